@@ -1,0 +1,1 @@
+"""agents: see the issue tracker for what lands here."""

@@ -1,0 +1,1 @@
+"""BlindGraspEnv and its tasks."""

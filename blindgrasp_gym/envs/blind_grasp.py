@@ -1,0 +1,737 @@
+"""``BlindGraspEnv``: a fully actuated hand holds an object it cannot see.
+
+The class docstring is the user manual; :data:`ENV_DOC_TABLES` in the README mirror it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import EzPickle
+
+from ..grasp.fingertip_surface import surface_coordinates, surface_margin
+from ..grasp.friction import required_friction
+from ..grasp.task_frame import euler_xyz, task_state, virtual_frame_rotation
+from ..models.hands import HandSpec, hand_spec
+from ..models.objects import OBJECT_PRESETS, ObjectSpec, object_spec
+from ..models.scene import OBJECT_BODY, OBJECT_GEOM, SceneOptions, build_scene, tip_site_name
+from ..sensing.tactile import TactileReader, TactileReading
+from .grasp_init import FingerChain, ray_surface_point, solve_finger_ik
+from .tasks import TASKS, Task, make_task
+
+__all__ = ["BlindGraspEnv", "TACTILE_FIELDS", "FAILURE_REASONS"]
+
+# Per-fingertip tactile channels, in observation order, and their widths.
+TACTILE_FIELDS = (
+    ("contact", 1),     # 1.0 if the fingertip touches the object
+    ("location", 3),    # contact point in the fingertip frame ℱ_i (m)
+    ("xi", 2),          # surface coordinates (a, b) of §6.5.1 (rad)
+    ("normal", 3),      # unit contact normal, fingertip → object, palm frame 𝒫
+    ("force", 3),       # force of the fingertip on the object, 𝒫 (N)
+    ("force_normal", 1),  # normal component f_n (N)
+    ("force_tangential", 1),  # ‖f_t‖ (N)
+    ("slip", 1),        # 1.0 if the contact slides faster than slip_speed
+)
+FAILURE_REASONS = ("contact_lost", "off_fingertip", "dropped", "unstable")
+_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
+             mujoco.mjtWarning.mjWARN_BADQVEL)
+
+_KWARGS: dict[str, tuple[tuple[type, ...], str]] = {
+    "hand": ((str,), "HandModel1 | Allegro10x | Allegro"),
+    "task": ((str,), " | ".join(TASKS)),
+    "object": ((str, dict, ObjectSpec, type(None)),
+               "a preset name (" + ", ".join(sorted(OBJECT_PRESETS)) + "), a dict or ObjectSpec"),
+    "object_mass": ((int, float, type(None)), "kg > 0"),
+    "friction": ((int, float, type(None)), "μ > 0"),
+    "delta_r": ((list, tuple, np.ndarray, type(None)), "6 numbers (m, m, m, rad, rad, rad)"),
+    "tactile": ((bool,), "True | False"),
+    "tactile_noise": ((int, float, dict), "std ≥ 0 or {location, normal, force, force_quantum}"),
+    "control_dt": ((int, float), "s, a multiple of physics_dt"),
+    "physics_dt": ((int, float), "s"),
+    "hand_gravity": ((bool,), "True | False"),
+    "joint_damping": ((int, float), "β ≥ 0 (N·m·s/rad)"),
+    "joint_friction": ((int, float), "≥ 0 (N·m)"),
+    "randomize": ((bool,), "True | False"),
+    "horizon_s": ((int, float), "s > 0"),
+    "contact_grace_s": ((int, float), "s ≥ 0"),
+    "slip_speed": ((int, float, type(None)), "m/s > 0"),
+    "task_kwargs": ((dict, type(None)), "dict passed to the task"),
+    "render_mode": ((str, type(None)), "None | 'rgb_array' | 'human'"),
+    "width": ((int,), "pixels"),
+    "height": ((int,), "pixels"),
+}
+
+
+def _check_kwargs(kwargs: dict[str, Any]) -> None:
+    unknown = sorted(set(kwargs) - set(_KWARGS))
+    if unknown:
+        raise TypeError(f"BlindGraspEnv got unknown keyword argument(s) {unknown}; accepted: "
+                        f"{sorted(_KWARGS)}")
+    for k, v in kwargs.items():
+        types, accepted = _KWARGS[k]
+        if isinstance(v, bool) and bool not in types:
+            raise TypeError(f"{k}={v!r}: expected {accepted}")
+        if not isinstance(v, types):
+            raise TypeError(f"{k}={v!r} has type {type(v).__name__}; expected {accepted}")
+
+
+def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rotation matrix taking unit vector a onto unit vector b."""
+    a = a / np.linalg.norm(a)
+    b = b / np.linalg.norm(b)
+    v = np.cross(a, b)
+    c = float(a @ b)
+    if c > 1 - 1e-12:
+        return np.eye(3)
+    if c < -1 + 1e-12:
+        p = np.eye(3)[np.argmin(np.abs(a))]
+        k = np.cross(a, p)
+        k /= np.linalg.norm(k)
+        return 2 * np.outer(k, k) - np.eye(3)
+    K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + K + K @ K / (1 + c)
+
+
+class BlindGraspEnv(gym.Env, EzPickle):
+    r"""A fully actuated robotic hand holds an object in a fingertip grasp and must manipulate it
+    while sensing only its joints and fingertips (thesis ch. 3–6, tactile-based blind grasping).
+
+    ## Description
+    The hand (``HandModel1``: 3 fingers × 3 joints; ``Allegro10x``: index, middle, thumb × 4;
+    ``Allegro``: 4 × 4 at real scale, grasping with index, middle, thumb) holds a rigid object
+    with hemispherical fingertips (point contacts with Coulomb friction). The task sets a
+    reference r(t) for the *task-frame state* x = (p_a, γ_a) of (4.10)–(4.12) — the fingertip
+    centroid and the orientation of the fingertip triangle, a function of q only. The policy
+    never observes the object: not its pose, velocity, mass, shape or friction. Privileged truth
+    is in ``info`` for evaluation.
+
+    ## Action Space
+    ``Box(-u_max, u_max, (m,), float32)``: joint torques in N·m, one per joint in
+    ``env.unwrapped.joint_names`` order (u_max = 10 for HandModel1, 70 for Allegro10x, 0.70 for
+    Allegro). Out-of-range torques are clipped; ``info["action_clipped"]`` says so.
+    NaN/inf, a wrong shape or a non-float dtype raise ``ValueError``.
+
+    ## Observation Space
+    ``Box(-inf, inf, (N,), float32)``; ``env.unwrapped.obs_layout`` maps each name to its slice.
+
+    | name | size | meaning | unit |
+    |---|---|---|---|
+    | ``q`` | m | joint angles | rad |
+    | ``qdot`` | m | joint velocities | rad/s |
+    | ``<finger>/contact`` | 1 | fingertip touches the object (0/1) | – |
+    | ``<finger>/location`` | 3 | contact point in the fingertip frame ℱ_i | m |
+    | ``<finger>/xi`` | 2 | fingertip surface coordinates (a, b), §6.5.1 | rad |
+    | ``<finger>/normal`` | 3 | contact normal (fingertip → object) in 𝒫 | – |
+    | ``<finger>/force`` | 3 | contact force on the object in 𝒫 | N |
+    | ``<finger>/force_normal`` | 1 | f_n | N |
+    | ``<finger>/force_tangential`` | 1 | ‖f_t‖ | N |
+    | ``<finger>/slip`` | 1 | contact sliding (0/1) | – |
+    | ``x`` | 6 | task-frame state (p_a, γ_a), (4.10)–(4.12) | m, rad |
+    | ``r`` | 6 | reference | m, rad |
+    | ``e`` | 6 | error e = x − r | m, rad |
+
+    The tactile rows exist for each grasping finger unless ``tactile=False`` (proprioception-only
+    blind grasping). Tactile values are zero when there is no contact. All entries are sampled at
+    the start of the final physics substep of the control period (one coherent snapshot).
+
+    ## Rewards
+    ``reward = tracking + control + failure``: tracking = −(‖e_p‖ / L + 0.25 ‖e_γ‖) with L the
+    hand's length scale (1 m; 0.1 m for the real Allegro), control = −1e-3 ‖u / u_max‖²,
+    failure = −10 on the terminating step. ``info["reward_tracking" | "reward_control" |
+    "reward_failure"]`` hold the terms. ``info["cost"]`` is 1.0 on any step with a grasp
+    constraint violated (slip, joint limit, contact off the fingertip, contact lost) — the
+    Safety-Gymnasium convention.
+
+    ## Starting State
+    A settled force-closure fingertip grasp: every grasping fingertip in contact, no slip, object
+    at rest under gravity. With ``randomize=True`` the object (from the hand's preset list), its
+    mass (×U(0.5, 1.5)), friction (U(0.7, 1.0)), centre-of-mass offset and the grasp placement
+    are drawn from the seeded ``np_random``.
+
+    ## Episode End
+    Termination with ``info["failure"]`` ∈ {``contact_lost`` (a grasping fingertip out of contact
+    longer than ``contact_grace_s``), ``off_fingertip`` (contact outside the fingertip
+    hemisphere), ``dropped``, ``unstable`` (non-finite or diverging physics)}. Truncation when
+    the simulated time reaches ``horizon_s`` (kept in the env so the keyword always applies).
+
+    ## Arguments
+    | parameter | type | default | description |
+    |---|---|---|---|
+    | ``hand`` | str | ``"HandModel1"`` | ``HandModel1``, ``Allegro10x``, ``Allegro`` |
+    | ``task`` | str | ``"setpoint"`` | ``setpoint``, ``trajectory``, ``disturbance``, ``twist_and_pull``, ``reorient`` |
+    | ``object`` | str / dict / ObjectSpec | hand's default | preset name or object spec |
+    | ``object_mass`` | float | preset | object mass (kg); inertia scales with it |
+    | ``friction`` | float | preset (0.9) | fingertip–object μ |
+    | ``delta_r`` | 6 floats | task default | set-point change Δr (m, rad) |
+    | ``tactile`` | bool | True | include the tactile channels |
+    | ``tactile_noise`` | float / dict | 0 | Gaussian noise: float s → location s·r, normal s, force s·‖f‖; dict keys ``location`` (m), ``normal``, ``force`` (N), ``force_quantum`` (N) |
+    | ``control_dt`` | float | 0.003 | T_s, zero-order hold (s) |
+    | ``physics_dt`` | float | 0.0005 | MuJoCo timestep (s) |
+    | ``hand_gravity`` | bool | False | gravity on the hand links (off: compensated) |
+    | ``joint_damping`` | float | 0 | τ_e = −β q̇ (N·m·s/rad) |
+    | ``joint_friction`` | float | 0 | static joint friction (N·m) |
+    | ``randomize`` | bool | False | randomise object and grasp on reset |
+    | ``horizon_s`` | float | 15 | episode length (s) |
+    | ``contact_grace_s`` | float | 0.05 | allowed contact loss before failure (s) |
+    | ``slip_speed`` | float | 0.005·L | sliding speed that counts as slip (m/s) |
+    | ``task_kwargs`` | dict | {} | extra task parameters (e.g. ``wrench``, ``amplitude``) |
+    | ``render_mode`` | str | None | ``rgb_array`` (offscreen) or ``human`` |
+
+    ## Version History
+    * v0: initial release.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 333}
+
+    def __init__(self, **kwargs: Any):
+        _check_kwargs(kwargs)
+        EzPickle.__init__(self, **kwargs)
+        self._renderer = None
+        self._viewer = None
+        hand = kwargs.get("hand", "HandModel1")
+        self.hand: HandSpec = hand_spec(hand)
+        task_name = kwargs.get("task", "setpoint")
+        if task_name not in TASKS:
+            raise ValueError(f"unknown task {task_name!r}; choose one of {sorted(TASKS)}")
+        self.control_dt = float(kwargs.get("control_dt", 0.003))
+        physics_dt = float(kwargs.get("physics_dt", 0.0005))
+        if not (physics_dt > 0 and self.control_dt > 0):
+            raise ValueError("control_dt and physics_dt must be positive seconds")
+        skip = self.control_dt / physics_dt
+        if abs(skip - round(skip)) > 1e-6 or round(skip) < 1:
+            raise ValueError(f"control_dt={self.control_dt} must be a whole multiple of "
+                             f"physics_dt={physics_dt} (e.g. 0.003 with 0.0005)")
+        self.frame_skip = int(round(skip))
+        self.horizon_s = float(kwargs.get("horizon_s", 15.0))
+        if not self.horizon_s > 0:
+            raise ValueError(f"horizon_s must be > 0 s, got {self.horizon_s}")
+        self.contact_grace_s = float(kwargs.get("contact_grace_s", 0.05))
+        if self.contact_grace_s < 0:
+            raise ValueError("contact_grace_s must be ≥ 0 s")
+        L = self.hand.length_scale
+        self.slip_speed = float(kwargs.get("slip_speed") or 0.005 * L)
+        self.tactile = bool(kwargs.get("tactile", True))
+        self.randomize = bool(kwargs.get("randomize", False))
+        self._noise = self._parse_noise(kwargs.get("tactile_noise", 0.0))
+        for k in ("joint_damping", "joint_friction"):
+            if float(kwargs.get(k, 0.0)) < 0:
+                raise ValueError(f"{k} must be ≥ 0, got {kwargs[k]}")
+        self.options = SceneOptions(timestep=physics_dt,
+                                    hand_gravity=bool(kwargs.get("hand_gravity", False)),
+                                    joint_damping=float(kwargs.get("joint_damping", 0.0)),
+                                    joint_friction=float(kwargs.get("joint_friction", 0.0)))
+        obj = kwargs.get("object")
+        self.object_base: ObjectSpec = object_spec(obj if obj is not None
+                                                   else self.hand.default_object)
+        mass, mu = kwargs.get("object_mass"), kwargs.get("friction")
+        if mass is not None:
+            if not (np.isfinite(mass) and mass > 0):
+                raise ValueError(f"object_mass must be > 0 kg, got {mass}")
+            inertia = self.object_base.inertia
+            if inertia is not None:
+                inertia = tuple(np.asarray(inertia) * mass / self.object_base.mass)
+            self.object_base = replace(self.object_base, mass=float(mass), inertia=inertia)
+        if mu is not None:
+            if not (np.isfinite(mu) and mu > 0):
+                raise ValueError(f"friction must be > 0, got {mu}")
+            self.object_base = replace(self.object_base, friction=float(mu))
+        task_kwargs = dict(kwargs.get("task_kwargs") or {})
+        if "wrench" in task_kwargs:
+            task_kwargs["wrench_step"] = task_kwargs.pop("wrench")
+        if kwargs.get("delta_r") is not None:
+            if task_name != "setpoint":
+                raise ValueError(f"delta_r applies to task='setpoint' only, not {task_name!r}")
+            task_kwargs["delta_r"] = kwargs["delta_r"]
+        try:
+            self.task: Task = make_task(task_name, L, **task_kwargs)
+        except TypeError as exc:
+            raise TypeError(f"bad task_kwargs for task {task_name!r}: {exc}") from None
+
+        self.fingers = [f.name for f in self.hand.grasping_fingers]
+        self.radii = np.array([f.tip_radius for f in self.hand.grasping_fingers])
+        self.joint_names = self.hand.joint_names
+        self.n_joints = self.hand.n_joints
+        self.u_max = self.hand.torque_limit
+        self.q_min, self.q_max = self.hand.q_min, self.hand.q_max
+        self._models: dict[str, tuple[mujoco.MjModel, mujoco.MjData]] = {}
+        self._use_model(self.object_base.shape)
+        self.R0 = self._nominal_frame_rotation()
+
+        # Observation layout.
+        layout: dict[str, slice] = {}
+        i = 0
+        m = self.n_joints
+
+        def add(name, size):
+            nonlocal i
+            layout[name] = slice(i, i + size)
+            i += size
+
+        add("q", m)
+        add("qdot", m)
+        if self.tactile:
+            for f in self.fingers:
+                for field, w in TACTILE_FIELDS:
+                    add(f"{f}/{field}", w)
+        add("x", 6)
+        add("r", 6)
+        add("e", 6)
+        self.obs_layout = layout
+        self.obs_size = i
+        self.observation_space = spaces.Box(-np.inf, np.inf, (i,), np.float32)
+        self.action_space = spaces.Box(-self.u_max, self.u_max, (m,), np.float32)
+
+        self.render_mode = kwargs.get("render_mode")
+        if self.render_mode not in (None, "rgb_array", "human"):
+            raise ValueError(f"render_mode={self.render_mode!r}; use None, 'rgb_array' or 'human'")
+        self.width = int(kwargs.get("width", 480))
+        self.height = int(kwargs.get("height", 360))
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_dt))}
+        self.time = 0.0
+        self._lost = np.zeros(len(self.fingers))
+        self._obj_spec = self.object_base
+        self._rel0 = np.zeros(3)
+        self._warn0 = np.zeros(len(_WARNINGS), dtype=int)
+        self._u = np.zeros(m)
+
+    # ------------------------------------------------------------------ construction helpers
+    @staticmethod
+    def _parse_noise(noise) -> dict[str, float]:
+        keys = ("location", "normal", "force", "force_quantum", "force_rel")
+        if isinstance(noise, dict):
+            bad = set(noise) - set(keys[:4])
+            if bad:
+                raise ValueError(f"tactile_noise keys {sorted(bad)} unknown; use {list(keys[:4])}")
+            out = {k: float(noise.get(k, 0.0)) for k in keys[:4]}
+            out["force_rel"] = 0.0
+            out["location_rel"] = 0.0
+        else:
+            s = float(noise)
+            out = {"location": 0.0, "normal": s, "force": 0.0, "force_quantum": 0.0,
+                   "force_rel": s, "location_rel": s}
+        if any((not np.isfinite(v)) or v < 0 for v in out.values()):
+            raise ValueError(f"tactile_noise values must be finite and ≥ 0, got {noise!r}")
+        return out
+
+    def _use_model(self, shape: str) -> None:
+        if shape not in self._models:
+            spec = self.object_base if self.object_base.shape == shape else next(
+                object_spec(n) for n in self.hand.random_objects if object_spec(n).shape == shape)
+            model = build_scene(self.hand, spec, self.options)
+            self._models[shape] = (model, mujoco.MjData(model))
+        self.model, self.data = self._models[shape]
+        m = self.model
+        self._obj_body = m.body(OBJECT_BODY).id
+        self._obj_geom = m.geom(OBJECT_GEOM).id
+        self._obj_qadr = m.jnt_qposadr[m.body_jntadr[self._obj_body]]
+        self._obj_dadr = m.jnt_dofadr[m.body_jntadr[self._obj_body]]
+        self._reader = TactileReader(m, self.fingers, self._obj_body)
+        fs = self.hand.grasping_fingers
+        self._chains = [FingerChain(m, [j.name for j in f.joints], tip_site_name(f.name))
+                        for f in fs]
+        self._frame_sites = self._reader.site[list(self.hand.frame_order)]
+        self._nq_hand = self.n_joints
+        if self._renderer is not None and self._renderer_model is not m:
+            self._renderer.close()
+            self._renderer = None
+
+    def _nominal_grasp_targets(self, obj: ObjectSpec, center: np.ndarray, R_obj: np.ndarray,
+                               dirs: np.ndarray, squeeze: float) -> tuple[np.ndarray, np.ndarray]:
+        tips, normals = [], []
+        for f, d in zip(self.hand.grasping_fingers, dirs):
+            p, n = ray_surface_point(obj.shape, obj.size, R_obj.T @ d)
+            p, n = center + R_obj @ p, R_obj @ n
+            tips.append(p + (f.tip_radius - squeeze) * n)
+            normals.append(n)
+        return np.array(tips), np.array(normals)
+
+    def _object_rotation(self, obj: ObjectSpec) -> np.ndarray:
+        if obj.shape == "box" and max(obj.size) > min(obj.size) * 1.01:
+            k = int(np.argmax(obj.size))
+            return _rotation_between(np.eye(3)[k], np.asarray(self.hand.long_axis, float))
+        if obj.shape == "cylinder":
+            return _rotation_between(np.array([0.0, 0, 1]),
+                                     np.asarray(self.hand.cylinder_axis, float))
+        return np.eye(3)
+
+    def _nominal_frame_rotation(self) -> np.ndarray:
+        """R0 of :func:`task_state`: the virtual-frame rotation of the hand's nominal grasp."""
+        obj = object_spec(self.hand.default_object)
+        tips, _ = self._nominal_grasp_targets(obj, np.asarray(self.hand.grasp_center),
+                                              self._object_rotation(obj),
+                                              np.asarray(self.hand.approach, float), 0.0)
+        o = list(self.hand.frame_order)
+        R = virtual_frame_rotation(*tips[o])
+        return R
+
+    # ------------------------------------------------------------------ reset
+    def _sample_object(self, rng: np.random.Generator) -> ObjectSpec:
+        if not self.randomize:
+            return self.object_base
+        names = self.hand.random_objects
+        base = object_spec(names[int(rng.integers(len(names)))])
+        mass = base.mass * rng.uniform(0.5, 1.5)
+        inertia = None if base.inertia is None else tuple(np.asarray(base.inertia) * mass / base.mass)
+        he = base.half_extent()
+        com = tuple(rng.uniform(-0.1, 0.1, 3) * he) if base.shape == "box" else (0.0, 0.0, 0.0)
+        return replace(base, mass=mass, inertia=inertia, friction=rng.uniform(0.7, 1.0),
+                       com_offset=com)
+
+    def _apply_object(self, obj: ObjectSpec) -> None:
+        m = self.model
+        b, g = self._obj_body, self._obj_geom
+        m.body_mass[b] = obj.mass
+        m.body_inertia[b] = obj.principal_inertia()
+        m.body_ipos[b] = obj.com_offset
+        m.geom_friction[g, 0] = obj.friction
+        if obj.shape == "box":
+            m.geom_size[g] = 0.5 * np.asarray(obj.size)
+        elif obj.shape == "sphere":
+            m.geom_size[g] = [obj.size[0], 0, 0]
+        else:
+            m.geom_size[g] = [obj.size[0], 0.5 * obj.size[1], 0]
+        m.geom_rbound[g] = float(np.linalg.norm(obj.half_extent()))
+        m.geom_aabb[g] = np.concatenate([np.zeros(3), obj.half_extent()])
+        mujoco.mj_setConst(m, self.data)
+
+    def _try_grasp(self, obj: ObjectSpec, rng: np.random.Generator, jitter: bool) -> str | None:
+        """Place hand and object in a settled grasp; return None on success or a reason."""
+        m, d = self.model, self.data
+        L = self.hand.length_scale
+        R_obj = self._object_rotation(obj)
+        center = np.asarray(self.hand.grasp_center, float).copy()
+        dirs = np.asarray(self.hand.approach, float).copy()
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        if jitter:
+            center += rng.uniform(-0.02, 0.02, 3) * L
+            ang = rng.uniform(-0.1, 0.1)
+            g = -np.asarray(self.hand.gravity_dir, float)
+            K = np.array([[0, -g[2], g[1]], [g[2], 0, -g[0]], [-g[1], g[0], 0]])
+            R_obj = (np.eye(3) + np.sin(ang) * K + (1 - np.cos(ang)) * K @ K) @ R_obj
+            dirs = dirs + rng.uniform(-0.08, 0.08, dirs.shape)
+            dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        squeeze = 0.005 * self.radii.min()
+        tips, normals = self._nominal_grasp_targets(obj, center, R_obj, dirs, squeeze)
+        mujoco.mj_resetData(m, d)
+        q_mid = 0.5 * (self.q_min + self.q_max)
+        d.qpos[:self.n_joints] = q_mid
+        for i, ch in enumerate(self._chains):
+            q0 = d.qpos[ch.qadr].copy()
+            q, err = solve_finger_ik(m, d, ch, tips[i], rng, q0)
+            if err > 1e-3 * L:
+                return "ik_unreachable"
+            d.qpos[ch.qadr] = q
+        mujoco.mj_kinematics(m, d)
+        for i, ch in enumerate(self._chains):
+            z = d.site_xmat[ch.site_id].reshape(3, 3)[:, 2]
+            if float(-normals[i] @ z) < np.cos(np.deg2rad(60)):
+                return "contact_near_fingertip_edge"
+        # Object pose: geometric centre at `center`, orientation R_obj.
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, R_obj.ravel())
+        d.qpos[self._obj_qadr:self._obj_qadr + 3] = center
+        d.qpos[self._obj_qadr + 3:self._obj_qadr + 7] = quat
+        d.qvel[:] = 0
+        mujoco.mj_forward(m, d)
+        return self._settle(obj)
+
+    def _settle(self, obj: ObjectSpec) -> str | None:
+        """Run the holding controller until the grasp is at rest; None on success.
+
+        Holding forces (privileged, reset only): a squeeze λ along each measured contact normal,
+        balanced by the minimum-norm correction G⁺(−w_g − G f) so that the contact forces
+        cancel gravity w_g on the object (grasp map (3.3) about the object's COM).
+        """
+        m, d = self.model, self.data
+        n = len(self.fingers)
+        g = m.opt.gravity.copy()
+        w_g = np.concatenate([obj.mass * g, np.zeros(3)])
+        L = self.hand.length_scale
+        lam = max(self.hand.squeeze_gain * 0.2 * L,
+                  3.0 * obj.mass * np.linalg.norm(g) / (n * obj.friction))
+        steps = int(round(2.5 / self.control_dt))
+        check_every = int(round(0.1 / self.control_dt))
+        m_diag = m.dof_M0[:self.n_joints]  # joint-space inertia diagonal at qpos0
+        jac = np.zeros((3, m.nv))
+        G = np.zeros((6, 3 * n))
+        for i in range(n):
+            G[:3, 3 * i:3 * i + 3] = np.eye(3)
+        for k in range(steps):
+            rd = self._reader.read(d)
+            p_t = d.site_xpos[self._reader.site]
+            normals = np.where(rd.found[:, None], rd.normal, 0.0)
+            # Fingertips not yet touching move towards the fingertip centroid.
+            towards = p_t.mean(axis=0) - p_t
+            towards /= np.linalg.norm(towards, axis=1, keepdims=True)
+            dirs = np.where(rd.found[:, None], normals, towards)
+            f = lam * dirs
+            com = d.xipos[self._obj_body]
+            pc = np.where(rd.found[:, None], rd.point, p_t)
+            for i in range(n):
+                r_ = pc[i] - com
+                G[3:, 3 * i:3 * i + 3] = np.array([[0, -r_[2], r_[1]], [r_[2], 0, -r_[0]],
+                                                   [-r_[1], r_[0], 0]])
+            f = f.ravel()
+            f += np.linalg.lstsq(G, -w_g - G @ f, rcond=None)[0]
+            f = f.reshape(n, 3)
+            u = np.zeros(m.nu)
+            for i, ch in enumerate(self._chains):
+                # J_h,i of (3.1): the fingertip's Jacobian at the contact point.
+                mujoco.mj_jac(m, d, jac, None, pc[i], self._reader.tip_body[i])
+                u[ch.dadr] += jac[:, ch.dadr].T @ f[i]
+            # Joint damping (time constant 20 ms) during settling only, to come to rest quickly.
+            u[:self.n_joints] -= m_diag / 0.02 * d.qvel[:self.n_joints]
+            d.ctrl[:] = np.clip(u, -self.u_max, self.u_max)
+            mujoco.mj_step(m, d, nstep=self.frame_skip)
+            if not np.all(np.isfinite(d.qacc)):
+                return "unstable"
+            if k >= 0.3 / self.control_dt and k % check_every == 0 and self._at_rest(L):
+                break
+        mujoco.mj_forward(m, d)
+        self._u_hold = d.ctrl.copy()
+        reading = self._reader.read(d)
+        if not reading.found.all():
+            return "contact_missing"
+        if not self._at_rest(L):
+            return "object_moving"
+        if np.any(reading.slip_speed > self.slip_speed):
+            return "slipping"
+        xi = surface_coordinates(reading.point_f, 1.0)
+        if np.any(surface_margin(xi) < 0.1):
+            return "off_fingertip"
+        return None
+
+    def _at_rest(self, L: float) -> bool:
+        d = self.data
+        v = d.qvel[self._obj_dadr:self._obj_dadr + 6]
+        return bool(np.linalg.norm(v[:3]) < 0.002 * L and np.linalg.norm(v[3:]) < 0.05
+                    and np.abs(d.qvel[:self.n_joints]).max() < 0.02)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        rng = self.np_random
+        reason = "no attempt"
+        for attempt in range(20):
+            obj = self._sample_object(rng)
+            self._use_model(obj.shape)
+            self._apply_object(obj)
+            reason = self._try_grasp(obj, rng, jitter=self.randomize or attempt > 0)
+            if reason is None:
+                break
+        else:
+            raise RuntimeError(f"could not settle a grasp for {self.hand.name} with object "
+                               f"{obj.name!r} after 20 attempts (last: {reason}); check the "
+                               "object size/mass against the hand")
+        self._obj_spec = obj
+        self.time = 0.0
+        self._lost[:] = 0.0
+        self._warn0 = np.array([self.data.warning[w].number for w in _WARNINGS])
+        self._u = self._u_hold.copy()
+        self._reading = self._reader.read(self.data)
+        x0 = self._task_state()
+        self.task.reset(x0, rng)
+        self._rel0 = self._object_com() - x0[:3]
+        obs = self._get_obs(self._reading, x0)
+        info = self._get_info(self._reading, x0, failure=None, cost=0.0)
+        info["hold_torque"] = self._u_hold.copy()
+        return obs, info
+
+    # ------------------------------------------------------------------ step
+    def _validate_action(self, action) -> np.ndarray:
+        a = np.asarray(action)
+        if a.dtype.kind not in "f":
+            raise ValueError(f"action dtype {a.dtype} is not floating point; pass a float32 or "
+                             f"float64 array of {self.n_joints} joint torques (N·m)")
+        if a.shape != (self.n_joints,):
+            raise ValueError(f"action has shape {a.shape}; expected ({self.n_joints},) joint "
+                             f"torques in N·m in the order of env.unwrapped.joint_names")
+        if not np.all(np.isfinite(a)):
+            bad = np.flatnonzero(~np.isfinite(a)).tolist()
+            raise ValueError(f"action contains NaN or inf at index {bad}; every torque must be a "
+                             f"finite number of N·m")
+        return a.astype(np.float64, copy=False)
+
+    def step(self, action):
+        a = self._validate_action(action)
+        u = np.clip(a, -self.u_max, self.u_max)
+        clipped = bool(np.any(u != a))
+        m, d = self.model, self.data
+        d.ctrl[:] = u
+        self._u = u
+        w = self.task.wrench(self.time)
+        if w is not None:
+            d.xfrc_applied[self._obj_body] = w
+        else:
+            d.xfrc_applied[self._obj_body] = 0.0
+        mujoco.mj_step(m, d, nstep=self.frame_skip)
+        self.time += self.control_dt
+        failure = None
+        warn = np.array([d.warning[w_].number for w_ in _WARNINGS])
+        if np.any(warn > self._warn0) or not (np.all(np.isfinite(d.qpos))
+                                               and np.all(np.isfinite(d.qvel))):
+            failure = "unstable"
+        if failure == "unstable":
+            obs = np.zeros(self.obs_size, np.float32)
+            info = {"failure": failure, "cost": 1.0, "time": self.time,
+                    "action_clipped": clipped, "reward_tracking": 0.0, "reward_control": 0.0,
+                    "reward_failure": -10.0}
+            return obs, -10.0, True, False, info
+        reading = self._reader.read(d)
+        x = self._task_state()
+        self._lost = np.where(reading.found, 0.0, self._lost + self.control_dt)
+        xi = surface_coordinates(reading.point_f, 1.0)
+        margin = np.where(reading.found, surface_margin(xi), np.pi)
+        if np.any(self._lost > self.contact_grace_s):
+            failure = "contact_lost"
+        elif np.any(margin < 0):
+            failure = "off_fingertip"
+        elif self._dropped(x):
+            failure = "dropped"
+        slip = reading.slip_speed > self.slip_speed
+        q = d.sensordata[:self.n_joints]
+        joint_violation = np.any(q < self.q_min - 1e-3) or np.any(q > self.q_max + 1e-3)
+        cost = float(bool(np.any(slip)) or joint_violation or bool(np.any(margin < 0))
+                     or not reading.found.all())
+        self._reading = reading
+        obs = self._get_obs(reading, x)
+        reward, rinfo = self._get_rew(obs, u, failure)
+        info = self._get_info(reading, x, failure, cost, xi=xi, margin=margin, slip=slip)
+        info.update(rinfo)
+        info["action_clipped"] = clipped
+        truncated = failure is None and self.time >= self.horizon_s - 1e-9
+        return obs, reward, failure is not None, truncated, info
+
+    # ------------------------------------------------------------------ observation
+    def _task_state(self) -> np.ndarray:
+        return task_state(self.data.site_xpos[self._frame_sites], self.R0)
+
+    def _object_com(self) -> np.ndarray:
+        return self.data.xipos[self._obj_body].copy()
+
+    def _dropped(self, x: np.ndarray) -> bool:
+        rel = self._object_com() - x[:3]
+        return float(np.linalg.norm(rel - self._rel0)) > float(np.max(self._obj_spec.half_extent()))
+
+    def _get_obs(self, reading: TactileReading, x: np.ndarray) -> np.ndarray:
+        m = self.n_joints
+        sd = self.data.sensordata
+        r, _, _ = self.task.reference(self.time)
+        parts = [sd[:2 * m]]
+        if self.tactile:
+            found = reading.found.astype(float)[:, None]
+            loc, normal, force = reading.point_f, reading.normal, reading.force
+            fn = reading.force_n
+            noise = self._noise
+            if noise["normal"] or noise["location"] or noise["force"] or noise["force_rel"] \
+                    or noise["location_rel"] or noise["force_quantum"]:
+                loc, normal, force, fn = self._add_noise(reading)
+            xi = surface_coordinates(loc, 1.0) * found
+            ft = force - fn[:, None] * normal
+            ftn = np.linalg.norm(ft, axis=1)[:, None]
+            slip = (reading.slip_speed > self.slip_speed).astype(float)[:, None]
+            tact = np.concatenate([found, loc, xi, normal, force, fn[:, None], ftn, slip], axis=1)
+            parts.append(tact.ravel())
+        parts += [x, r, x - r]
+        return np.concatenate(parts).astype(np.float32)
+
+    def _add_noise(self, rd: TactileReading):
+        rng, s = self.np_random, self._noise
+        n = len(self.fingers)
+        on = rd.found[:, None]
+        loc = rd.point_f + on * rng.normal(0, 1, (n, 3)) * (s["location"]
+                                                            + s["location_rel"] * self.radii[:, None])
+        normal = rd.normal + on * rng.normal(0, s["normal"], (n, 3))
+        nn = np.linalg.norm(normal, axis=1, keepdims=True)
+        normal = np.where(on, normal / np.where(nn > 0, nn, 1), 0.0)
+        fmag = np.linalg.norm(rd.force, axis=1, keepdims=True)
+        force = rd.force + on * rng.normal(0, 1, (n, 3)) * (s["force"] + s["force_rel"] * fmag)
+        if s["force_quantum"] > 0:
+            force = np.round(force / s["force_quantum"]) * s["force_quantum"]
+        fn = np.einsum("ij,ij->i", force, normal)
+        return loc, normal, force, fn
+
+    def _get_rew(self, obs: np.ndarray, u: np.ndarray, failure: str | None):
+        e = obs[self.obs_layout["e"]].astype(float)
+        L = self.hand.length_scale
+        tracking = -(math.sqrt(float(e[:3] @ e[:3])) / L + 0.25 * math.sqrt(float(e[3:] @ e[3:])))
+        un = u / self.u_max
+        control = -1e-3 * float(un @ un)
+        fail = -10.0 if failure is not None else 0.0
+        return tracking + control + fail, {"reward_tracking": tracking,
+                                           "reward_control": control, "reward_failure": fail}
+
+    def _get_info(self, reading: TactileReading, x: np.ndarray, failure: str | None, cost: float,
+                  xi=None, margin=None, slip=None) -> dict[str, Any]:
+        d = self.data
+        a = self._obj_qadr
+        da = self._obj_dadr
+        quat = d.qpos[a + 3:a + 7].copy()
+        R = d.xmat[self._obj_body].reshape(3, 3)
+        if xi is None:
+            xi = surface_coordinates(reading.point_f, 1.0)
+            margin = np.where(reading.found, surface_margin(xi), np.pi)
+            slip = reading.slip_speed > self.slip_speed
+        q = d.sensordata[:self.n_joints]
+        beta = required_friction(reading.force, np.where(reading.found[:, None], reading.normal,
+                                                         0.0)) if reading.found.any() else \
+            np.zeros(len(self.fingers))
+        return {
+            "time": self.time,
+            "failure": failure,
+            "cost": cost,
+            "object_pos": d.xpos[self._obj_body].copy(),
+            "object_com": d.xipos[self._obj_body].copy(),
+            "object_quat": quat,
+            "object_euler": euler_xyz(R),
+            "object_linvel": d.qvel[da:da + 3].copy(),
+            "object_angvel": R @ d.qvel[da + 3:da + 6],
+            "object_mass": self._obj_spec.mass,
+            "object_name": self._obj_spec.name,
+            "friction": self._obj_spec.friction,
+            "contact_found": reading.found.copy(),
+            "contact_points": reading.point.copy(),
+            "contact_normals": reading.normal.copy(),
+            "contact_forces": reading.force.copy(),
+            "required_friction": beta,
+            "slip": slip,
+            "contact_margin": margin,
+            "joint_margin": np.minimum(q - self.q_min, self.q_max - q),
+            "torque": self._u.copy(),
+        }
+
+    # ------------------------------------------------------------------ rendering
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
+            return None
+        if self.render_mode == "rgb_array":
+            if self._renderer is None:
+                self._renderer = mujoco.Renderer(self.model, self.height, self.width)
+                self._renderer_model = self.model
+                self._camera = mujoco.MjvCamera()
+                mujoco.mjv_defaultFreeCamera(self.model, self._camera)
+                self._camera.lookat[:] = np.asarray(self.hand.grasp_center)
+                self._camera.distance = 6.0 * float(np.max(self.hand.palm_half_size))
+                self._camera.azimuth, self._camera.elevation = 135.0, -25.0
+            self._renderer.update_scene(self.data, self._camera)
+            return self._renderer.render()
+        if self._viewer is None:
+            import mujoco.viewer
+
+            self._viewer = mujoco.viewer.launch_passive(self.model, self.data)
+        self._viewer.sync()
+        return None
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None

@@ -1,0 +1,150 @@
+"""Manipulation tasks: the reference r(t) for the task-frame state x and any external wrench.
+
+Each task is a small object with ``reference(t) -> (r, ṙ, r̈)`` (6-vectors in the units of
+x = (p_a, γ_a): m and rad) and ``wrench(t) -> w_e`` (N, N·m, applied at the object's centre of
+mass in 𝒫). ``reset(x0, rng)`` fixes the initial state x(0) and draws any random targets.
+Lengths in the thesis studies are for the 1×-scale hands; ``length_scale`` (0.1 for the real
+Allegro) scales them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["Task", "SetPoint", "Trajectory", "Disturbance", "TwistAndPull", "Reorient", "TASKS",
+           "make_task"]
+
+
+@dataclass
+class Task:
+    length_scale: float = 1.0
+    x0: np.ndarray = field(default_factory=lambda: np.zeros(6))
+
+    name = "task"
+
+    def reset(self, x0: np.ndarray, rng: np.random.Generator) -> None:
+        self.x0 = np.array(x0, dtype=float)
+
+    def reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self.x0.copy(), np.zeros(6), np.zeros(6)
+
+    def wrench(self, t: float) -> np.ndarray | None:
+        return None
+
+    def _scale(self) -> np.ndarray:
+        s = self.length_scale
+        return np.array([s, s, s, 1.0, 1.0, 1.0])
+
+
+def _as6(v, name: str) -> np.ndarray:
+    a = np.asarray(v, dtype=float)
+    if a.shape != (6,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be 6 finite numbers (m, m, m, rad, rad, rad), got {v!r}")
+    return a
+
+
+@dataclass
+class SetPoint(Task):
+    """§4.4.1: r = x(0) + Δr, constant. ``delta_r`` is in the hand's own units (not scaled)."""
+
+    delta_r: np.ndarray | None = None
+    name = "setpoint"
+
+    def __post_init__(self):
+        if self.delta_r is None:
+            self.delta_r = np.array([0.0, 0.0, 0.05, 0.0, 0.0, 0.2]) * self._scale()
+        self.delta_r = _as6(self.delta_r, "delta_r")
+
+    def reference(self, t):
+        return self.x0 + self.delta_r, np.zeros(6), np.zeros(6)
+
+
+@dataclass
+class Trajectory(Task):
+    """§4.6 rose curve: r = x(0) + (0, A cos 2t cos t, A cos 2t sin t, 0, 0, 0), A = 0.08 m."""
+
+    amplitude: float = 0.08
+    name = "trajectory"
+
+    def reference(self, t):
+        A = self.amplitude * self.length_scale
+        c2, s2, c1, s1 = np.cos(2 * t), np.sin(2 * t), np.cos(t), np.sin(t)
+        # y = A c2 c1, z = A c2 s1 and their first and second time derivatives.
+        y, z = A * c2 * c1, A * c2 * s1
+        dy = A * (-2 * s2 * c1 - c2 * s1)
+        dz = A * (-2 * s2 * s1 + c2 * c1)
+        ddy = A * (-4 * c2 * c1 + 4 * s2 * s1 - c2 * c1)
+        ddz = A * (-4 * c2 * s1 - 4 * s2 * c1 - c2 * s1)
+        r = self.x0 + np.array([0.0, y, z, 0, 0, 0])
+        return r, np.array([0.0, dy, dz, 0, 0, 0]), np.array([0.0, ddy, ddz, 0, 0, 0])
+
+
+@dataclass
+class Disturbance(Task):
+    """§5.4.1: hold r = x(0) while a step wrench w_e acts on the object from ``step_time``."""
+
+    wrench_step: np.ndarray | None = None
+    step_time: float = 0.0
+    name = "disturbance"
+
+    def __post_init__(self):
+        if self.wrench_step is None:
+            self.wrench_step = np.array([0.0, 0.0, -1.0, 0.0, 0.0, 0.0])
+        self.wrench_step = _as6(self.wrench_step, "wrench")
+
+    def wrench(self, t):
+        return self.wrench_step if t >= self.step_time else None
+
+
+@dataclass
+class TwistAndPull(Task):
+    """§6.5.1: Δr(t) = (0, 0, 0.0125 t cos 2t + 0.1, 0, 0, 0.3 cos 2t) (lengths scaled)."""
+
+    name = "twist_and_pull"
+
+    def reference(self, t):
+        s = self.length_scale
+        c, sn = np.cos(2 * t), np.sin(2 * t)
+        r = self.x0 + np.array([0, 0, s * (0.0125 * t * c + 0.1), 0, 0, 0.3 * c])
+        dr = np.array([0, 0, s * 0.0125 * (c - 2 * t * sn), 0, 0, -0.6 * sn])
+        ddr = np.array([0, 0, s * 0.0125 * (-4 * sn - 4 * t * c), 0, 0, -1.2 * c])
+        return r, dr, ddr
+
+
+@dataclass
+class Reorient(Task):
+    """Random reorientation: a new orientation target Δγ ~ U(±max_angle) per axis each episode,
+    and a position offset ~ U(±max_offset) (m, scaled)."""
+
+    max_angle: float = 0.3
+    max_offset: float = 0.03
+    target: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    name = "reorient"
+
+    def reset(self, x0, rng):
+        super().reset(x0, rng)
+        d = np.concatenate([rng.uniform(-1, 1, 3) * self.max_offset * self.length_scale,
+                            rng.uniform(-1, 1, 3) * self.max_angle])
+        self.target = self.x0 + d
+
+    def reference(self, t):
+        return self.target.copy(), np.zeros(6), np.zeros(6)
+
+
+TASKS = {
+    "setpoint": SetPoint,
+    "trajectory": Trajectory,
+    "disturbance": Disturbance,
+    "twist_and_pull": TwistAndPull,
+    "reorient": Reorient,
+}
+
+
+def make_task(name: str, length_scale: float, **kwargs) -> Task:
+    try:
+        cls = TASKS[name]
+    except KeyError:
+        raise ValueError(f"unknown task {name!r}; choose one of {sorted(TASKS)}") from None
+    return cls(length_scale=length_scale, **kwargs)

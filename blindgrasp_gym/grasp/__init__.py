@@ -1,0 +1,1 @@
+"""The thesis mathematics as pure NumPy functions (no MuJoCo state)."""

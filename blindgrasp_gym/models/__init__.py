@@ -1,0 +1,1 @@
+"""Hand and object models built with mujoco.MjSpec from the thesis tables."""

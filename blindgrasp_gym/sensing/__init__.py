@@ -1,0 +1,1 @@
+"""Sensing: what the fingertips and joints report (the only place the env reads contacts)."""

@@ -1,0 +1,95 @@
+"""Fingertip tactile readout from MuJoCo's ``contact`` sensors.
+
+One 17-wide contact sensor per grasping fingertip (``geom1`` = fingertip sphere, ``geom2`` = the
+object, reduce = min-distance, one contact; fields found, force, torque, dist, pos, normal, tangent).
+MuJoCo's conventions, which this module converts to the package's:
+
+* sensor ``normal`` is a unit vector from geom1 to geom2: from the fingertip into the object —
+  the direction the fingertip pushes. It is the package's contact normal n_i (frame 𝒫).
+* sensor ``force`` is (f_n, f_t1, f_t2) in the contact frame (n, t1, n × t1): the force the
+  fingertip applies to the object. The package reports it in 𝒫: f_i = f_n n + f_t1 t1 + f_t2 t2.
+* sensor ``pos`` is the contact point in 𝒫; the package also reports it in the fingertip frame
+  ℱ_i, p_fc,i = R_pfᵀ (p_c − p_f), and as surface coordinates ξ_i = (a, b) of §6.5.1.
+
+Everything read here comes from the simulator's last ``mj_forward`` stage, i.e. the state at the
+start of the final physics substep of a control period (DESIGN.md §3: one coherent sample).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from ..models.scene import CONTACT_SENSOR_DIM, tip_site_name
+
+__all__ = ["TactileReading", "TactileReader"]
+
+
+@dataclass
+class TactileReading:
+    """Per-fingertip contact data, all arrays (n, ·); zeros where ``found`` is False."""
+
+    found: np.ndarray      # (n,) bool
+    point: np.ndarray      # (n, 3) contact point in 𝒫 (m)
+    normal: np.ndarray     # (n, 3) unit normal, fingertip → object, 𝒫
+    force: np.ndarray      # (n, 3) force of the fingertip on the object, 𝒫 (N)
+    force_n: np.ndarray    # (n,) normal component (N), > 0 when pressing
+    point_f: np.ndarray    # (n, 3) contact point in the fingertip frame ℱ_i (m)
+    slip_speed: np.ndarray  # (n,) tangential sliding speed at the contact (m/s)
+
+
+class TactileReader:
+    """Reads contact sensors and fingertip frames of ``model`` for the given fingers."""
+
+    def __init__(self, model: mujoco.MjModel, fingers: list[str], object_body: int):
+        self.n = len(fingers)
+        adr = np.array([model.sensor_adr[model.sensor(f"{f}_touch").id] for f in fingers])
+        self._found = adr
+        self._force = adr[:, None] + np.arange(1, 4)
+        self._pos = adr[:, None] + np.arange(8, 11)
+        self._normal = adr[:, None] + np.arange(11, 14)
+        self._tangent = adr[:, None] + np.arange(14, 17)
+        assert CONTACT_SENSOR_DIM == 17
+        self.site = np.array([model.site(tip_site_name(f)).id for f in fingers])
+        self.tip_body = model.site_bodyid[self.site]
+        self.obj_body = object_body
+        root = model.body_rootid
+        self._tip_root = root[self.tip_body]
+        self._obj_root = root[object_body]
+
+    def read(self, data: mujoco.MjData) -> TactileReading:
+        sd = data.sensordata
+        found = sd[self._found] > 0.5
+        fc = sd[self._force]
+        n = sd[self._normal]
+        t1 = sd[self._tangent]
+        t2 = np.cross(n, t1)
+        force = fc[:, 0:1] * n + fc[:, 1:2] * t1 + fc[:, 2:3] * t2
+        p = sd[self._pos]
+        p_f = data.site_xpos[self.site]
+        R = data.site_xmat[self.site].reshape(self.n, 3, 3)
+        point_f = np.einsum("nji,nj->ni", R, p - p_f)
+        # Sliding speed: relative velocity of the object and fingertip material points at p.
+        cvel = data.cvel
+        com = data.subtree_com
+        w_o = cvel[self.obj_body, :3]
+        v_o = cvel[self.obj_body, 3:] + np.cross(w_o, p - com[self._obj_root])
+        w_t = cvel[self.tip_body, :3]
+        v_t = cvel[self.tip_body, 3:] + np.cross(w_t, p - com[self._tip_root])
+        dv = v_o - v_t
+        dv_t = dv - np.einsum("ij,ij->i", dv, n)[:, None] * n
+        slip = np.linalg.norm(dv_t, axis=1)
+        if not found.all():
+            m = ~found
+            force[m] = 0.0
+            p = p.copy()
+            p[m] = 0.0
+            point_f[m] = 0.0
+            n = n.copy()
+            n[m] = 0.0
+            slip[m] = 0.0
+            fc = fc.copy()
+            fc[m] = 0.0
+        return TactileReading(found, p, n, force, fc[:, 0].copy(), point_f, slip)

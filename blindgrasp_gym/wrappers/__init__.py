@@ -1,0 +1,1 @@
+"""wrappers: see the issue tracker for what lands here."""
