@@ -1,1 +1,5 @@
-"""agents: see the issue tracker for what lands here."""
+"""Baseline policies with the Stable-Baselines3 ``predict`` contract."""
+
+from .squeeze_hold import SqueezeHoldPolicy
+
+__all__ = ["SqueezeHoldPolicy"]

@@ -7,6 +7,8 @@ x = (p_a, γ_a) uses a local parameterisation γ_a of SO(3) (4.12).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["centroid", "virtual_frame_rotation", "euler_xyz", "rotation_from_euler_xyz",
@@ -24,11 +26,14 @@ def virtual_frame_rotation(p_t1: np.ndarray, p_t2: np.ndarray, p_t3: np.ndarray)
     ρ_y = (p_t1 − p_t2)/‖·‖, ρ_z = (p_t3 − p_t1) × (p_t2 − p_t1)/‖·‖, ρ_x = ρ_y × ρ_z.
     """
     ry = p_t1 - p_t2
-    ry = ry / np.linalg.norm(ry)
-    rz = np.cross(p_t3 - p_t1, p_t2 - p_t1)
-    rz = rz / np.linalg.norm(rz)
-    rx = np.cross(ry, rz)
-    return np.column_stack([rx, ry, rz])
+    ry = ry / math.sqrt(ry @ ry)
+    a, b = p_t3 - p_t1, p_t2 - p_t1
+    rz = np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                   a[0] * b[1] - a[1] * b[0]])
+    rz = rz / math.sqrt(rz @ rz)
+    rx = np.array([ry[1] * rz[2] - ry[2] * rz[1], ry[2] * rz[0] - ry[0] * rz[2],
+                   ry[0] * rz[1] - ry[1] * rz[0]])
+    return np.array([rx, ry, rz]).T
 
 
 def euler_xyz(R: np.ndarray) -> np.ndarray:
@@ -39,9 +44,9 @@ def euler_xyz(R: np.ndarray) -> np.ndarray:
     γ2 = ±π/2. Returns (3,) rad.
     """
     return np.array([
-        np.arctan2(-R[1, 2], R[2, 2]),
-        np.arcsin(np.clip(R[0, 2], -1.0, 1.0)),
-        np.arctan2(-R[0, 1], R[0, 0]),
+        math.atan2(-R[1, 2], R[2, 2]),
+        math.asin(min(1.0, max(-1.0, float(R[0, 2])))),
+        math.atan2(-R[0, 1], R[0, 0]),
     ])
 
 
@@ -64,4 +69,7 @@ def task_state(p_t: np.ndarray, R0: np.ndarray | None = None) -> np.ndarray:
     R = virtual_frame_rotation(p_t[0], p_t[1], p_t[2])
     if R0 is not None:
         R = R0.T @ R
-    return np.concatenate([centroid(p_t), euler_xyz(R)])
+    out = np.empty(6)
+    out[:3] = (p_t[0] + p_t[1] + p_t[2]) / 3.0
+    out[3:] = euler_xyz(R)
+    return out

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from ..grasp.vec import cross_rows, norm_rows
 from ..models.scene import CONTACT_SENSOR_DIM, tip_site_name
 
 __all__ = ["TactileReading", "TactileReader"]
@@ -46,12 +47,8 @@ class TactileReader:
     def __init__(self, model: mujoco.MjModel, fingers: list[str], object_body: int):
         self.n = len(fingers)
         adr = np.array([model.sensor_adr[model.sensor(f"{f}_touch").id] for f in fingers])
-        self._found = adr
-        self._force = adr[:, None] + np.arange(1, 4)
-        self._pos = adr[:, None] + np.arange(8, 11)
-        self._normal = adr[:, None] + np.arange(11, 14)
-        self._tangent = adr[:, None] + np.arange(14, 17)
         assert CONTACT_SENSOR_DIM == 17
+        self._idx = (adr[:, None] + np.arange(17)).ravel()
         self.site = np.array([model.site(tip_site_name(f)).id for f in fingers])
         self.tip_body = model.site_bodyid[self.site]
         self.obj_body = object_body
@@ -60,36 +57,31 @@ class TactileReader:
         self._obj_root = root[object_body]
 
     def read(self, data: mujoco.MjData) -> TactileReading:
-        sd = data.sensordata
-        found = sd[self._found] > 0.5
-        fc = sd[self._force]
-        n = sd[self._normal]
-        t1 = sd[self._tangent]
-        t2 = np.cross(n, t1)
-        force = fc[:, 0:1] * n + fc[:, 1:2] * t1 + fc[:, 2:3] * t2
-        p = sd[self._pos]
-        p_f = data.site_xpos[self.site]
+        T = data.sensordata[self._idx].reshape(self.n, 17)
+        found = T[:, 0] > 0.5
+        n = T[:, 11:14]
+        t1 = T[:, 14:17]
+        t2 = cross_rows(n, t1)
+        force = T[:, 1:2] * n + T[:, 2:3] * t1 + T[:, 3:4] * t2
+        p = T[:, 8:11]
         R = data.site_xmat[self.site].reshape(self.n, 3, 3)
-        point_f = np.einsum("nji,nj->ni", R, p - p_f)
+        point_f = np.einsum("nji,nj->ni", R, p - data.site_xpos[self.site])
         # Sliding speed: relative velocity of the object and fingertip material points at p.
-        cvel = data.cvel
+        cv_o = data.cvel[self.obj_body]
+        cv_t = data.cvel[self.tip_body]
         com = data.subtree_com
-        w_o = cvel[self.obj_body, :3]
-        v_o = cvel[self.obj_body, 3:] + np.cross(w_o, p - com[self._obj_root])
-        w_t = cvel[self.tip_body, :3]
-        v_t = cvel[self.tip_body, 3:] + np.cross(w_t, p - com[self._tip_root])
-        dv = v_o - v_t
+        w_o = np.broadcast_to(cv_o[:3], (self.n, 3))
+        dv = (cv_o[3:] + cross_rows(w_o, p - com[self._obj_root])
+              - cv_t[:, 3:] - cross_rows(cv_t[:, :3], p - com[self._tip_root]))
         dv_t = dv - np.einsum("ij,ij->i", dv, n)[:, None] * n
-        slip = np.linalg.norm(dv_t, axis=1)
+        slip = norm_rows(dv_t)
+        fn = T[:, 1].copy()
         if not found.all():
             m = ~found
-            force[m] = 0.0
+            for a in (force, point_f, slip, fn):
+                a[m] = 0.0
             p = p.copy()
             p[m] = 0.0
-            point_f[m] = 0.0
             n = n.copy()
             n[m] = 0.0
-            slip[m] = 0.0
-            fc = fc.copy()
-            fc[m] = 0.0
-        return TactileReading(found, p, n, force, fc[:, 0].copy(), point_f, slip)
+        return TactileReading(found, p, n, force, fn, point_f, slip)

@@ -1,0 +1,157 @@
+"""The ``blindgrasp`` command."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["main"]
+
+
+def _cmd_list(args: argparse.Namespace) -> int:
+    from .registration import env_ids
+
+    for env_id in env_ids():
+        print(env_id)
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    import gymnasium as gym
+    from tqdm import tqdm
+
+    import blindgrasp_gym  # noqa: F401  (registers the ids)
+
+    from .agents import SqueezeHoldPolicy
+
+    try:
+        env_kwargs = json.loads(args.env_kwargs)
+    except json.JSONDecodeError as exc:
+        print(f"error: --env-kwargs is not valid JSON: {exc}", file=sys.stderr)
+        return 2
+    try:
+        env = gym.make(args.env, **env_kwargs)
+    except (gym.error.Error, ValueError, TypeError) as exc:
+        print(f"error: cannot make {args.env!r}: {exc}", file=sys.stderr)
+        return 2
+    policy = SqueezeHoldPolicy(env, k_f=args.k_f)
+    obs, info = env.reset(seed=args.seed)
+    base = env.unwrapped
+    steps = int(round(args.seconds / base.control_dt))
+    every = max(1, int(round(args.print_every / base.control_dt)))
+    rows = []
+    print(f"{args.env}: {base.hand.name} holding {info['object_name']} "
+          f"({info['object_mass']:.3f} kg, mu={info['friction']:.2f}) with the centroid squeeze "
+          f"(4.21), k_f={policy.k_f:g} N/m, for {args.seconds:g} s")
+    print(f"{'t [s]':>7} {'|e_p| [m]':>10} {'|e_g| [rad]':>11} {'sag [m]':>9} "
+          f"{'f_n [N]':>22} {'max beta':>8} {'cost':>4}")
+    z0 = info["object_com"].copy()
+    failure = None
+    for k in tqdm(range(steps), desc="demo", unit="step", leave=False,
+                  disable=None if args.progress else True):
+        u, _ = policy.predict(obs)
+        obs, reward, terminated, truncated, info = env.step(u)
+        e = obs[base.obs_layout["e"]]
+        fn = np.array([info["contact_forces"][i] @ info["contact_normals"][i]
+                       for i in range(len(base.fingers))])
+        row = {"t": info["time"], "e_p": float(np.linalg.norm(e[:3])),
+               "e_gamma": float(np.linalg.norm(e[3:])),
+               "sag": float(z0[2] - info["object_com"][2]),
+               "max_beta": float(np.max(info["required_friction"])), "cost": info["cost"],
+               "reward": float(reward)}
+        for i, f in enumerate(base.fingers):
+            row[f"f_n_{f}"] = float(fn[i])
+            row[f"beta_{f}"] = float(info["required_friction"][i])
+        rows.append(row)
+        if (k + 1) % every == 0 or terminated or truncated:
+            fns = " ".join(f"{v:6.2f}" for v in fn)
+            tqdm.write(f"{row['t']:7.3f} {row['e_p']:10.4f} {row['e_gamma']:11.4f} "
+                       f"{row['sag']:9.4f} {fns:>22} {row['max_beta']:8.3f} {int(row['cost']):4d}")
+        if terminated or truncated:
+            failure = info["failure"]
+            break
+    env.close()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    csv_path = out / "demo.csv"
+    with csv_path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    png = out / "demo.png"
+    _plot_demo(rows, base.fingers, base.object_base.friction, png, args.env)
+    summary = {"env": args.env, "steps": len(rows), "failure": failure,
+               "final_sag_m": rows[-1]["sag"], "max_required_friction":
+                   max(r["max_beta"] for r in rows), "cost_steps": int(sum(r["cost"] for r in rows))}
+    (out / "demo.json").write_text(json.dumps(summary, indent=2))
+    print(f"{'failure: ' + failure if failure else 'grasp held'}; "
+          f"final sag {summary['final_sag_m']:.4f} m, max beta {summary['max_required_friction']:.3f}")
+    print(f"saved {png}, {csv_path} and {out / 'demo.json'}")
+    return 0
+
+
+def _plot_demo(rows, fingers, mu, path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.array([r["t"] for r in rows])
+    fig, ax = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
+    ax[0].plot(t, [r["e_p"] for r in rows], label="‖e_p‖ [m]")
+    ax[0].plot(t, [r["sag"] for r in rows], label="object sag [m]")
+    ax[0].set_ylabel("m")
+    ax[0].legend()
+    ax[0].set_title(f"{title}: centroid squeeze (4.21)")
+    for f in fingers:
+        ax[1].plot(t, [r[f"f_n_{f}"] for r in rows], label=f)
+        ax[2].plot(t, [r[f"beta_{f}"] for r in rows], label=f)
+    ax[1].set_ylabel("normal force f_n [N]")
+    ax[1].legend()
+    ax[2].axhline(mu, color="k", ls="--", lw=1, label="μ")
+    ax[2].set_ylabel("required friction β_i")
+    ax[2].set_xlabel("t [s]")
+    ax[2].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="blindgrasp",
+        description="blindgrasp-gym: tactile-based blind grasping environments (MuJoCo).")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    s = sub.add_parser("list", help="list the registered environment ids")
+    s.set_defaults(func=_cmd_list)
+    s = sub.add_parser("demo", help="hold an object with the centroid squeeze (4.21), print a "
+                                    "per-step summary and save a plot/CSV")
+    s.add_argument("--env", default="BlindGrasp/HandModel1-SetPoint-v0",
+                   help="environment id (default: %(default)s); see `blindgrasp list`")
+    s.add_argument("--env-kwargs", default="{}", help="JSON keyword arguments for gymnasium.make")
+    s.add_argument("--seconds", type=float, default=3.0, help="simulated seconds (default 3)")
+    s.add_argument("--k-f", type=float, default=None, help="squeeze gain k_f in N/m")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--print-every", type=float, default=0.25, help="seconds between rows")
+    s.add_argument("--out", default="runs/demo", help="output folder (default %(default)s)")
+    s.add_argument("--no-progress", dest="progress", action="store_false")
+    s.set_defaults(func=_cmd_demo)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 0
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,52 @@
+"""The controllers' *nominal* hand model (DESIGN.md §3): MuJoCo kinematics/dynamics of the hand
+alone, evaluated at the measured joint state. Controllers never read the simulator's ``MjData``;
+they read this.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from .hands import HandSpec, hand_spec
+from .scene import SceneOptions, build_nominal_hand, tip_site_name
+
+__all__ = ["NominalHand"]
+
+
+class NominalHand:
+    """Nominal hand model of ``hand`` (a name or :class:`HandSpec`).
+
+    ``length_scale``/``mass_scale`` perturb the links (see :func:`build_nominal_hand`).
+    Call :meth:`update` with the measured (q, q̇), then read fingertip positions and Jacobians.
+    """
+
+    def __init__(self, hand: str | HandSpec, length_scale=1.0, mass_scale=1.0,
+                 options: SceneOptions = SceneOptions()):
+        self.hand = hand_spec(hand) if isinstance(hand, str) else hand
+        self.model = build_nominal_hand(self.hand, options, length_scale, mass_scale)
+        self.data = mujoco.MjData(self.model)
+        self.fingers = [f.name for f in self.hand.grasping_fingers]
+        self.site_ids = np.array([self.model.site(tip_site_name(f)).id for f in self.fingers])
+        self.finger_dofs = [np.array([self.model.joint(j.name).id for j in f.joints])
+                            for f in self.hand.grasping_fingers]
+        self.nv = self.model.nv
+        self._jac = np.zeros((3, self.nv))
+
+    def update(self, q: np.ndarray, qdot: np.ndarray | None = None) -> None:
+        """Set the joint state (rad, rad/s) and recompute kinematics."""
+        d = self.data
+        d.qpos[:] = q
+        if qdot is not None:
+            d.qvel[:] = qdot
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_comPos(self.model, d)
+
+    def tip_positions(self) -> np.ndarray:
+        """p_t,i: fingertip-centre positions in 𝒫, (n, 3) m."""
+        return self.data.site_xpos[self.site_ids].copy()
+
+    def tip_jacobian(self, i: int) -> np.ndarray:
+        """(3, m) positional Jacobian of fingertip centre i (columns for all joints)."""
+        mujoco.mj_jacSite(self.model, self.data, self._jac, None, int(self.site_ids[i]))
+        return self._jac.copy()
