@@ -722,9 +722,10 @@ class BlindGraspEnv(gym.Env, EzPickle):
             self._renderer.update_scene(self.data, self._camera)
             return self._renderer.render()
         if self._viewer is None:
-            import mujoco.viewer
+            import importlib
 
-            self._viewer = mujoco.viewer.launch_passive(self.model, self.data)
+            viewer = importlib.import_module("mujoco.viewer")
+            self._viewer = viewer.launch_passive(self.model, self.data)
         self._viewer.sync()
         return None
 
