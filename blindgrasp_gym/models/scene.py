@@ -139,7 +139,7 @@ def _add_hand(spec: mujoco.MjSpec, hand: HandSpec, options: SceneOptions) -> Non
         tip.add_geom(name=tip_geom_name(finger.name), type=mujoco.mjtGeom.mjGEOM_SPHERE,
                      size=[r, 0, 0], contype=_TIP_CONTYPE if finger.grasping else 0,
                      conaffinity=0, condim=3, friction=[0.0, 0.0, 0.0], mass=0,
-                     solref=[0.002, 1.0], solimp=[0.95, 0.99, 0.001, 0.5, 2.0],
+                     solref=[0.002, 1.0], solimp=[0.95, 0.99, r / 60.0, 0.5, 2.0],
                      rgba=[0.9, 0.55, 0.2, 1.0] if finger.grasping else [0.6, 0.6, 0.6, 1.0])
         tip.add_site(name=tip_site_name(finger.name), size=[0.1 * r, 0, 0],
                      rgba=[0.1, 0.1, 0.1, 1.0])
@@ -163,7 +163,7 @@ CONTACT_SENSOR_FIELDS = ("found", "force", "torque", "dist", "pos", "normal", "t
 CONTACT_SENSOR_DIM = 17
 
 
-def _add_object(spec: mujoco.MjSpec, obj: ObjectSpec, pos: np.ndarray) -> None:
+def _add_object(spec: mujoco.MjSpec, obj: ObjectSpec, pos: np.ndarray, tip_radius: float) -> None:
     body = spec.worldbody.add_body(name=OBJECT_BODY, pos=list(pos))
     body.add_freejoint(name="object_free")
     body.simple = False  # the COM offset is changed in place on reset (mj_setConst)
@@ -180,6 +180,9 @@ def _add_object(spec: mujoco.MjSpec, obj: ObjectSpec, pos: np.ndarray) -> None:
     body.add_geom(name=OBJECT_GEOM, type=gtype, size=size, contype=_OBJ_CONTYPE,
                   conaffinity=_TIP_CONTYPE, condim=3, priority=1,
                   friction=[obj.friction, 0.005, 0.0001], mass=0,
+                  # The higher-priority geom's contact parameters are used: stiff, with the
+                  # impedance width scaled to the fingertip (r/60) so penetration stays ≪ r.
+                  solref=[0.002, 1.0], solimp=[0.95, 0.99, tip_radius / 60.0, 0.5, 2.0],
                   rgba=[0.2, 0.5, 0.85, 0.6])
 
 
@@ -193,7 +196,8 @@ def build_scene(hand: HandSpec, obj: ObjectSpec, options: SceneOptions = SceneOp
     """
     spec = _new_spec(hand, options)
     _add_hand(spec, hand, options)
-    _add_object(spec, obj, np.zeros(3) if object_pos is None else object_pos)
+    r_tip = min(f.tip_radius for f in hand.grasping_fingers)
+    _add_object(spec, obj, np.zeros(3) if object_pos is None else object_pos, r_tip)
     mask = sum(1 << i for i in range(len(CONTACT_SENSOR_FIELDS)))
     for finger in hand.grasping_fingers:
         spec.add_sensor(name=f"{finger.name}_touch", type=mujoco.mjtSensor.mjSENS_CONTACT,

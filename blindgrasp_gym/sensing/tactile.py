@@ -8,8 +8,10 @@ MuJoCo's conventions, which this module converts to the package's:
   the direction the fingertip pushes. It is the package's contact normal n_i (frame 𝒫).
 * sensor ``force`` is (f_n, f_t1, f_t2) in the contact frame (n, t1, n × t1): the force the
   fingertip applies to the object. The package reports it in 𝒫: f_i = f_n n + f_t1 t1 + f_t2 t2.
-* sensor ``pos`` is the contact point in 𝒫; the package also reports it in the fingertip frame
-  ℱ_i, p_fc,i = R_pfᵀ (p_c − p_f), and as surface coordinates ξ_i = (a, b) of §6.5.1.
+* sensor ``pos`` is the contact point in 𝒫 (midway through MuJoCo's small penetration). The
+  package reports where the fingertip *surface* is pressed: the radial projection of
+  R_pfᵀ (p_c − p_f) onto the sphere of radius r, p_fc,i in ℱ_i, and its surface coordinates
+  ξ_i = (a, b) of §6.5.1.
 
 Everything read here comes from the simulator's last ``mj_forward`` stage, i.e. the state at the
 start of the final physics substep of a control period (DESIGN.md §3: one coherent sample).
@@ -37,19 +39,23 @@ class TactileReading:
     normal: np.ndarray     # (n, 3) unit normal, fingertip → object, 𝒫
     force: np.ndarray      # (n, 3) force of the fingertip on the object, 𝒫 (N)
     force_n: np.ndarray    # (n,) normal component (N), > 0 when pressing
-    point_f: np.ndarray    # (n, 3) contact point in the fingertip frame ℱ_i (m)
+    point_f: np.ndarray    # (n, 3) contact point on the fingertip surface, frame ℱ_i (m)
     slip_speed: np.ndarray  # (n,) tangential sliding speed at the contact (m/s)
 
 
 class TactileReader:
     """Reads contact sensors and fingertip frames of ``model`` for the given fingers."""
 
-    def __init__(self, model: mujoco.MjModel, fingers: list[str], object_body: int):
+    def __init__(self, model: mujoco.MjModel, fingers: list[str], object_body: int,
+                 radii: np.ndarray | None = None):
         self.n = len(fingers)
         adr = np.array([model.sensor_adr[model.sensor(f"{f}_touch").id] for f in fingers])
         assert CONTACT_SENSOR_DIM == 17
         self._idx = (adr[:, None] + np.arange(17)).ravel()
         self.site = np.array([model.site(tip_site_name(f)).id for f in fingers])
+        if radii is None:
+            radii = np.array([model.geom_size[model.geom(f"{f}_tip_geom").id, 0] for f in fingers])
+        self.radii = np.asarray(radii, dtype=float)
         self.tip_body = model.site_bodyid[self.site]
         self.obj_body = object_body
         root = model.body_rootid
@@ -65,7 +71,10 @@ class TactileReader:
         force = T[:, 1:2] * n + T[:, 2:3] * t1 + T[:, 3:4] * t2
         p = T[:, 8:11]
         R = data.site_xmat[self.site].reshape(self.n, 3, 3)
-        point_f = np.einsum("nji,nj->ni", R, p - data.site_xpos[self.site])
+        v = np.einsum("nji,nj->ni", R, p - data.site_xpos[self.site])
+        # A tactile skin reports where on its surface it is pressed: project radially.
+        vn = norm_rows(v)
+        point_f = v * (self.radii / np.where(vn > 0, vn, 1.0))[:, None]
         # Sliding speed: relative velocity of the object and fingertip material points at p.
         cv_o = data.cvel[self.obj_body]
         cv_t = data.cvel[self.tip_body]
