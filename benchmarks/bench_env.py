@@ -1,0 +1,76 @@
+"""Env step cost against the bare ``mj_step`` calls it makes, per hand, measured in one run.
+
+    python benchmarks/bench_env.py [--steps 2000] [--json PATH]
+
+For each hand: env steps per second and ratio = (time of one ``env.step``) / (time of
+``mj_step(model, data, nstep=frame_skip)`` on the same model and state). Both are timed in the
+same process, interleaved in blocks, median of the blocks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+import mujoco
+import numpy as np
+
+from blindgrasp_gym.envs.blind_grasp import BlindGraspEnv
+
+HANDS = ("HandModel1", "Allegro10x", "Allegro")
+
+
+def bench(hand: str, steps: int, blocks: int = 10) -> dict:
+    env = BlindGraspEnv(hand=hand)
+    _, info = env.reset(seed=0)
+    u = info["hold_torque"].astype(np.float32)
+    per = max(1, steps // blocks)
+    t_env, t_mj = [], []
+    for _ in range(blocks):
+        env.reset(seed=0)
+        t0 = time.perf_counter()
+        n = 0
+        for _ in range(per):
+            _, _, term, trunc, _ = env.step(u)
+            n += 1
+            if term or trunc:
+                break
+        t_env.append((time.perf_counter() - t0) / n)
+        # Bare physics from the same reset state, same control, same substeps.
+        env.reset(seed=0)
+        m, d = env.model, env.data
+        d.ctrl[:] = u
+        t0 = time.perf_counter()
+        for _ in range(n):
+            mujoco.mj_step(m, d, nstep=env.frame_skip)
+        t_mj.append((time.perf_counter() - t0) / n)
+    s_env, s_mj = float(np.median(t_env)), float(np.median(t_mj))
+    return {"hand": hand, "frame_skip": env.frame_skip, "env_step_us": s_env * 1e6,
+            "mj_step_us": s_mj * 1e6, "ratio": s_env / s_mj, "env_steps_per_s": 1.0 / s_env,
+            "realtime_factor": env.control_dt / s_env}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--steps", type=int, default=2000)
+    p.add_argument("--json", default=None, help="write the results here")
+    args = p.parse_args()
+    rows = [bench(h, args.steps) for h in HANDS]
+    print(f"{'hand':<11} {'substeps':>8} {'env.step [us]':>14} {'mj_step x N [us]':>17} "
+          f"{'ratio':>6} {'steps/s':>8} {'x realtime':>10}")
+    for r in rows:
+        print(f"{r['hand']:<11} {r['frame_skip']:>8} {r['env_step_us']:>14.1f} "
+              f"{r['mj_step_us']:>17.1f} {r['ratio']:>6.2f} {r['env_steps_per_s']:>8.0f} "
+              f"{r['realtime_factor']:>10.1f}")
+    if args.json:
+        meta = {"python": platform.python_version(), "mujoco": mujoco.__version__,
+                "machine": platform.machine()}
+        with open(args.json, "w") as fh:
+            json.dump({"meta": meta, "results": rows}, fh, indent=2)
+        print(f"saved {args.json}")
+
+
+if __name__ == "__main__":
+    main()
