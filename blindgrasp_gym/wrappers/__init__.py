@@ -1,1 +1,5 @@
-"""wrappers: see the issue tracker for what lands here."""
+"""Gymnasium wrappers for the BlindGrasp environments."""
+
+from .observation_dict import ObservationDict
+
+__all__ = ["ObservationDict"]
