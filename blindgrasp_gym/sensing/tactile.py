@@ -56,11 +56,11 @@ class TactileReader:
         if radii is None:
             radii = np.array([model.geom_size[model.geom(f"{f}_tip_geom").id, 0] for f in fingers])
         self.radii = np.asarray(radii, dtype=float)
+        self._geom_finger = np.full(model.ngeom, -1, dtype=int)
+        for i, f in enumerate(fingers):
+            self._geom_finger[model.geom(f"{f}_tip_geom").id] = i
         self.tip_body = model.site_bodyid[self.site]
         self.obj_body = object_body
-        root = model.body_rootid
-        self._tip_root = root[self.tip_body]
-        self._obj_root = root[object_body]
 
     def read(self, data: mujoco.MjData) -> TactileReading:
         T = data.sensordata[self._idx].reshape(self.n, 17)
@@ -75,15 +75,21 @@ class TactileReader:
         # A tactile skin reports where on its surface it is pressed: project radially.
         vn = norm_rows(v)
         point_f = v * (self.radii / np.where(vn > 0, vn, 1.0))[:, None]
-        # Sliding speed: relative velocity of the object and fingertip material points at p.
-        cv_o = data.cvel[self.obj_body]
-        cv_t = data.cvel[self.tip_body]
-        com = data.subtree_com
-        w_o = np.broadcast_to(cv_o[:3], (self.n, 3))
-        dv = (cv_o[3:] + cross_rows(w_o, p - com[self._obj_root])
-              - cv_t[:, 3:] - cross_rows(cv_t[:, :3], p - com[self._tip_root]))
-        dv_t = dv - np.einsum("ij,ij->i", dv, n)[:, None] * n
-        slip = norm_rows(dv_t)
+        # Sliding speed: the tangential rows of MuJoCo's contact constraint velocity (efc_vel,
+        # relative velocity in the contact frame) for each fingertip's contact.
+        slip = np.zeros(self.n)
+        ncon = data.ncon
+        if ncon:
+            con = data.contact
+            g1 = con.geom1[:ncon]
+            fi = self._geom_finger[g1]
+            fi = np.where(fi >= 0, fi, self._geom_finger[con.geom2[:ncon]])
+            adr = con.efc_address[:ncon]
+            ok = (fi >= 0) & (adr >= 0)
+            if ok.any():
+                ev = data.efc_vel
+                a = adr[ok]
+                slip[fi[ok]] = np.sqrt(ev[a + 1] ** 2 + ev[a + 2] ** 2)
         fn = T[:, 1].copy()
         if not found.all():
             m = ~found
