@@ -26,13 +26,13 @@ def test_unfelt_object_changes_leave_observation_unchanged():
     m.body_ipos[b] += 0.01
     m.geom_friction[g, 0] = 0.3
     m.geom_rgba[g] = [1, 0, 0, 1]
-    obs2 = env._get_obs(env._reader.read(d), env._task_state())
+    obs2 = env._observe()[0]
     np.testing.assert_array_equal(obs, obs2)
     # Moving the object's *recorded* pose without re-running physics: the observation is built
     # from sensors and hand kinematics only, so it must not change either.
     a = env._obj_qadr
     d.qpos[a:a + 3] += 0.05
-    obs3 = env._get_obs(env._reader.read(d), env._task_state())
+    obs3 = env._observe()[0]
     np.testing.assert_array_equal(obs, obs3)
 
 

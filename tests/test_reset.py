@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from blindgrasp_gym.envs.blind_grasp import BlindGraspEnv
-from blindgrasp_gym.grasp.fingertip_surface import surface_coordinates, surface_margin
+from blindgrasp_gym.grasp.fingertip_surface import surface_margin
 
 N_SEEDS = 50
 

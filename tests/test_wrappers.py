@@ -1,7 +1,6 @@
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 import blindgrasp_gym  # noqa: F401
 from blindgrasp_gym.wrappers import ObservationDict

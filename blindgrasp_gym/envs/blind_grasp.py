@@ -16,12 +16,11 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from ..grasp.fingertip_surface import surface_coordinates, surface_margin
-from ..grasp.friction import required_friction
-from ..grasp.task_frame import euler_xyz, task_state, virtual_frame_rotation
+from ..grasp.task_frame import task_state_floats, virtual_frame_rotation
 from ..models.hands import HandSpec, hand_spec
 from ..models.objects import OBJECT_PRESETS, ObjectSpec, object_spec
 from ..models.scene import OBJECT_BODY, OBJECT_GEOM, SceneOptions, build_scene, tip_site_name
-from ..sensing.tactile import TactileReader, TactileReading
+from ..sensing.tactile import TACTILE_WIDTH, TactileReader, TactileSample
 from .grasp_init import FingerChain, ray_surface_point, solve_finger_ik
 from .tasks import TASKS, Task, make_task
 
@@ -294,10 +293,20 @@ class BlindGraspEnv(gym.Env, EzPickle):
         self.height = int(kwargs.get("height", 360))
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_dt))}
         self.time = 0.0
-        self._lost = np.zeros(len(self.fingers))
+        self._lost = [0.0] * len(self.fingers)
         self._obj_spec = self.object_base
         self._rel0 = np.zeros(3)
+        self._warn_ids = np.array([int(w) for w in _WARNINGS])
         self._warn0 = np.zeros(len(_WARNINGS), dtype=int)
+        self._action_shape = (m,)
+        self._wrench = None
+        self._drop_distance = float(np.max(self.object_base.half_extent()))
+        self._R0_list = self.R0.tolist()
+        self._q_lo0, self._q_hi0 = self.q_min.tolist(), self.q_max.tolist()
+        # Joint-limit violation counts beyond MuJoCo's soft-limit penetration of 1e-3 rad.
+        self._q_lo = (self.q_min - 1e-3).tolist()
+        self._q_hi = (self.q_max + 1e-3).tolist()
+        self._noisy = any(v > 0 for v in self._noise.values())
         self._u = np.zeros(m)
 
     # ------------------------------------------------------------------ construction helpers
@@ -530,179 +539,183 @@ class BlindGraspEnv(gym.Env, EzPickle):
                                "object size/mass against the hand")
         self._obj_spec = obj
         self.time = 0.0
-        self._lost[:] = 0.0
-        self._warn0 = np.array([self.data.warning[w].number for w in _WARNINGS])
+        self._lost = [0.0] * len(self.fingers)
+        self._warn0 = self.data.warning.number[self._warn_ids].copy()
         self._u = self._u_hold.copy()
-        self._reading = self._reader.read(self.data)
+        self._wrench = None
+        self.data.xfrc_applied[self._obj_body] = 0.0
         x0 = self._task_state()
-        self.task.reset(x0, rng)
-        self._rel0 = self._object_com() - x0[:3]
-        obs = self._get_obs(self._reading, x0)
-        info = self._get_info(self._reading, x0, failure=None, cost=0.0)
+        self.task.reset(np.array(x0), rng)
+        c = self.data.xipos[self._obj_body]
+        self._rel0 = tuple(float(c[k] - x0[k]) for k in range(3))
+        self._drop_distance = float(np.max(obj.half_extent()))
+        obs, smp, _, _ = self._observe()
+        info = self._get_info(smp, self._q_list(), failure=None, cost=0.0)
         info["hold_torque"] = self._u_hold.copy()
         return obs, info
 
     # ------------------------------------------------------------------ step
-    def _validate_action(self, action) -> np.ndarray:
+    def _validate_action(self, action) -> tuple[np.ndarray, float]:
+        """Checked action and max |u_j| (one reduction serves the NaN/inf check and clipping)."""
         a = np.asarray(action)
-        if a.dtype.kind not in "f":
+        if a.dtype.kind != "f":
             raise ValueError(f"action dtype {a.dtype} is not floating point; pass a float32 or "
                              f"float64 array of {self.n_joints} joint torques (N·m)")
-        if a.shape != (self.n_joints,):
+        if a.shape != self._action_shape:
             raise ValueError(f"action has shape {a.shape}; expected ({self.n_joints},) joint "
                              f"torques in N·m in the order of env.unwrapped.joint_names")
-        if not np.all(np.isfinite(a)):
+        peak = float(np.abs(a).max())
+        if not math.isfinite(peak):
             bad = np.flatnonzero(~np.isfinite(a)).tolist()
             raise ValueError(f"action contains NaN or inf at index {bad}; every torque must be a "
                              f"finite number of N·m")
-        return a.astype(np.float64, copy=False)
+        return a, peak
 
     def step(self, action):
-        a = self._validate_action(action)
-        u = np.clip(a, -self.u_max, self.u_max)
-        clipped = bool(np.any(u != a))
-        m, d = self.model, self.data
+        a, peak = self._validate_action(action)
+        clipped = peak > self.u_max
+        u = np.clip(a, -self.u_max, self.u_max) if clipped else a
+        d = self.data
         d.ctrl[:] = u
         self._u = u
         w = self.task.wrench(self.time)
-        if w is not None:
-            d.xfrc_applied[self._obj_body] = w
-        else:
-            d.xfrc_applied[self._obj_body] = 0.0
-        mujoco.mj_step(m, d, nstep=self.frame_skip)
+        if w is not self._wrench:  # tasks return the same array while the wrench is constant
+            d.xfrc_applied[self._obj_body] = 0.0 if w is None else w
+            self._wrench = w
+        mujoco.mj_step(self.model, d, nstep=self.frame_skip)
         self.time += self.control_dt
-        failure = None
-        warn = np.array([d.warning[w_].number for w_ in _WARNINGS])
-        if np.any(warn > self._warn0) or not (np.all(np.isfinite(d.qpos))
-                                               and np.all(np.isfinite(d.qvel))):
-            failure = "unstable"
-        if failure == "unstable":
-            obs = np.zeros(self.obs_size, np.float32)
-            info = {"failure": failure, "cost": 1.0, "time": self.time,
+        # MuJoCo flags non-finite or huge qpos/qvel/qacc with these warnings (and resets).
+        if (d.warning.number[self._warn_ids] > self._warn0).any():
+            info = {"failure": "unstable", "cost": 1.0, "time": self.time,
                     "action_clipped": clipped, "reward_tracking": 0.0, "reward_control": 0.0,
                     "reward_failure": -10.0}
-            return obs, -10.0, True, False, info
-        reading = self._reader.read(d)
-        x = self._task_state()
-        self._lost = np.where(reading.found, 0.0, self._lost + self.control_dt)
-        xi = surface_coordinates(reading.point_f, 1.0)
-        margin = np.where(reading.found, surface_margin(xi), np.pi)
-        if np.any(self._lost > self.contact_grace_s):
+            return np.zeros(self.obs_size, np.float32), -10.0, True, False, info
+        obs, smp, x, r = self._observe()
+        n, dt = len(self.fingers), self.control_dt
+        lost = self._lost
+        for i in range(n):
+            lost[i] = 0.0 if smp.found[i] else lost[i] + dt
+        off = min(smp.margin) < 0.0
+        failure = None
+        if max(lost) > self.contact_grace_s:
             failure = "contact_lost"
-        elif np.any(margin < 0):
+        elif off:
             failure = "off_fingertip"
         elif self._dropped(x):
             failure = "dropped"
-        slip = reading.slip_speed > self.slip_speed
-        q = d.sensordata[:self.n_joints]
-        joint_violation = np.any(q < self.q_min - 1e-3) or np.any(q > self.q_max + 1e-3)
-        cost = float(bool(np.any(slip)) or joint_violation or bool(np.any(margin < 0))
-                     or not reading.found.all())
-        self._reading = reading
-        obs = self._get_obs(reading, x)
-        reward, rinfo = self._get_rew(obs, u, failure)
-        info = self._get_info(reading, x, failure, cost, xi=xi, margin=margin, slip=slip)
+        slipping = max(smp.slip_speed) > self.slip_speed
+        q = self._q_list()
+        joint_violation = any(v < lo or v > hi for v, lo, hi in zip(q, self._q_lo, self._q_hi))
+        cost = 1.0 if (slipping or joint_violation or off or not all(smp.found)) else 0.0
+        reward, rinfo = self._get_rew(x, r, u, failure)
+        info = self._get_info(smp, q, failure, cost)
         info.update(rinfo)
         info["action_clipped"] = clipped
         truncated = failure is None and self.time >= self.horizon_s - 1e-9
         return obs, reward, failure is not None, truncated, info
 
     # ------------------------------------------------------------------ observation
-    def _task_state(self) -> np.ndarray:
-        return task_state(self.data.site_xpos[self._frame_sites], self.R0)
+    def _q_list(self) -> list[float]:
+        return self.data.sensordata[:self.n_joints].tolist()
+
+    def _task_state(self) -> list[float]:
+        p = self.data.site_xpos[self._frame_sites].tolist()
+        return task_state_floats(p[0], p[1], p[2], self._R0_list)
 
     def _object_com(self) -> np.ndarray:
         return self.data.xipos[self._obj_body].copy()
 
-    def _dropped(self, x: np.ndarray) -> bool:
-        rel = self._object_com() - x[:3]
-        return float(np.linalg.norm(rel - self._rel0)) > float(np.max(self._obj_spec.half_extent()))
+    def _dropped(self, x: list[float]) -> bool:
+        c = self.data.xipos[self._obj_body].tolist()
+        r0 = self._rel0
+        return math.dist((c[0] - x[0], c[1] - x[1], c[2] - x[2]), r0) > self._drop_distance
 
-    def _get_obs(self, reading: TactileReading, x: np.ndarray) -> np.ndarray:
-        m = self.n_joints
-        sd = self.data.sensordata
-        r, _, _ = self.task.reference(self.time)
-        parts = [sd[:2 * m]]
+    def _observe(self):
+        """(obs, tactile sample, x, r): one pass over the simulator snapshot."""
+        d = self.data
+        smp = self._reader.sample(d)
+        x = self._task_state()
+        r = self.task.reference(self.time)[0].tolist()
+        parts = d.sensordata[:2 * self.n_joints].tolist()
         if self.tactile:
-            found = reading.found.astype(float)[:, None]
-            loc, normal, force = reading.point_f, reading.normal, reading.force
-            fn = reading.force_n
-            noise = self._noise
-            if noise["normal"] or noise["location"] or noise["force"] or noise["force_rel"] \
-                    or noise["location_rel"] or noise["force_quantum"]:
-                loc, normal, force, fn = self._add_noise(reading)
-            xi = surface_coordinates(loc, 1.0) * found
-            ft = force - fn[:, None] * normal
-            ftn = np.linalg.norm(ft, axis=1)[:, None]
-            slip = (reading.slip_speed > self.slip_speed).astype(float)[:, None]
-            tact = np.concatenate([found, loc, xi, normal, force, fn[:, None], ftn, slip], axis=1)
-            parts.append(tact.ravel())
-        parts += [x, r, x - r]
-        return np.concatenate(parts).astype(np.float32)
+            rows = smp.rows
+            if self._noisy:
+                rows = self._noisy_rows(smp)
+            thr = self.slip_speed
+            w = TACTILE_WIDTH
+            for i in range(len(self.fingers)):  # slip speed → 0/1 flag
+                rows[w * i + w - 1] = 1.0 if rows[w * i + w - 1] > thr else 0.0
+            parts += rows
+        parts += x
+        parts += r
+        parts += [xi - ri for xi, ri in zip(x, r)]
+        return np.array(parts, dtype=np.float32), smp, x, r
 
-    def _add_noise(self, rd: TactileReading):
+    def _noisy_rows(self, smp: TactileSample) -> list[float]:
+        """Tactile rows with the configured Gaussian noise / force quantisation."""
         rng, s = self.np_random, self._noise
         n = len(self.fingers)
-        on = rd.found[:, None]
-        loc = rd.point_f + on * rng.normal(0, 1, (n, 3)) * (s["location"]
-                                                            + s["location_rel"] * self.radii[:, None])
-        normal = rd.normal + on * rng.normal(0, s["normal"], (n, 3))
+        rows = np.asarray(smp.rows).reshape(n, TACTILE_WIDTH)
+        on = rows[:, 0:1]
+        loc = rows[:, 1:4] + on * rng.normal(0, 1, (n, 3)) * (
+            s["location"] + s["location_rel"] * self.radii[:, None])
+        normal = rows[:, 6:9] + on * rng.normal(0, s["normal"], (n, 3))
         nn = np.linalg.norm(normal, axis=1, keepdims=True)
-        normal = np.where(on, normal / np.where(nn > 0, nn, 1), 0.0)
-        fmag = np.linalg.norm(rd.force, axis=1, keepdims=True)
-        force = rd.force + on * rng.normal(0, 1, (n, 3)) * (s["force"] + s["force_rel"] * fmag)
+        normal = np.where(on > 0, normal / np.where(nn > 0, nn, 1), 0.0)
+        force = rows[:, 9:12]
+        fmag = np.linalg.norm(force, axis=1, keepdims=True)
+        force = force + on * rng.normal(0, 1, (n, 3)) * (s["force"] + s["force_rel"] * fmag)
         if s["force_quantum"] > 0:
             force = np.round(force / s["force_quantum"]) * s["force_quantum"]
         fn = np.einsum("ij,ij->i", force, normal)
-        return loc, normal, force, fn
+        ft = np.linalg.norm(force - fn[:, None] * normal, axis=1)
+        xi = surface_coordinates(loc, 1.0) * on
+        out = np.concatenate([on, loc, xi, normal, force, fn[:, None], ft[:, None],
+                              rows[:, 14:15]], axis=1)
+        return out.ravel().tolist()
 
-    def _get_rew(self, obs: np.ndarray, u: np.ndarray, failure: str | None):
-        e = obs[self.obs_layout["e"]].astype(float)
-        L = self.hand.length_scale
-        tracking = -(math.sqrt(float(e[:3] @ e[:3])) / L + 0.25 * math.sqrt(float(e[3:] @ e[3:])))
-        un = u / self.u_max
+    def _get_rew(self, x: list[float], r: list[float], u: np.ndarray, failure: str | None):
+        e = [xi - ri for xi, ri in zip(x, r)]
+        tracking = -(math.hypot(e[0], e[1], e[2]) / self.hand.length_scale
+                     + 0.25 * math.hypot(e[3], e[4], e[5]))
+        un = u * (1.0 / self.u_max)
         control = -1e-3 * float(un @ un)
         fail = -10.0 if failure is not None else 0.0
         return tracking + control + fail, {"reward_tracking": tracking,
                                            "reward_control": control, "reward_failure": fail}
 
-    def _get_info(self, reading: TactileReading, x: np.ndarray, failure: str | None, cost: float,
-                  xi=None, margin=None, slip=None) -> dict[str, Any]:
+    def _get_info(self, smp: TactileSample, q: list[float], failure: str | None,
+                  cost: float) -> dict[str, Any]:
         d = self.data
-        a = self._obj_qadr
-        da = self._obj_dadr
-        quat = d.qpos[a + 3:a + 7].copy()
-        R = d.xmat[self._obj_body].reshape(3, 3)
-        if xi is None:
-            xi = surface_coordinates(reading.point_f, 1.0)
-            margin = np.where(reading.found, surface_margin(xi), np.pi)
-            slip = reading.slip_speed > self.slip_speed
-        q = d.sensordata[:self.n_joints]
-        beta = required_friction(reading.force, np.where(reading.found[:, None], reading.normal,
-                                                         0.0)) if reading.found.any() else \
-            np.zeros(len(self.fingers))
+        n = len(self.fingers)
+        a, da, b = self._obj_qadr, self._obj_dadr, self._obj_body
+        v = d.qvel[da:da + 6]
+        # β_i = ‖f_t‖ / f_n (3.2); 0 without contact.
+        beta = [ft / fn if fn > 0 else (math.inf if ft > 0 else 0.0)
+                for fn, ft in zip(smp.force_n, smp.force_t)]
+        thr = self.slip_speed
         return {
             "time": self.time,
             "failure": failure,
             "cost": cost,
-            "object_pos": d.xpos[self._obj_body].copy(),
-            "object_com": d.xipos[self._obj_body].copy(),
-            "object_quat": quat,
-            "object_euler": euler_xyz(R),
-            "object_linvel": d.qvel[da:da + 3].copy(),
-            "object_angvel": R @ d.qvel[da + 3:da + 6],
+            "object_pos": d.xpos[b].copy(),
+            "object_com": d.xipos[b].copy(),
+            "object_quat": d.qpos[a + 3:a + 7].copy(),
+            "object_linvel": v[:3].copy(),
+            "object_angvel": d.xmat[b].reshape(3, 3) @ v[3:],  # free joint: body-frame ω
             "object_mass": self._obj_spec.mass,
             "object_name": self._obj_spec.name,
             "friction": self._obj_spec.friction,
-            "contact_found": reading.found.copy(),
-            "contact_points": reading.point.copy(),
-            "contact_normals": reading.normal.copy(),
-            "contact_forces": reading.force.copy(),
-            "required_friction": beta,
-            "slip": slip,
-            "contact_margin": margin,
-            "joint_margin": np.minimum(q - self.q_min, self.q_max - q),
-            "torque": self._u.copy(),
+            "contact_found": np.array(smp.found),
+            "contact_points": np.array(smp.point).reshape(n, 3),
+            "contact_normals": np.array(smp.normal).reshape(n, 3),
+            "contact_forces": np.array(smp.force).reshape(n, 3),
+            "required_friction": np.array(beta),
+            "slip": np.array([s > thr for s in smp.slip_speed]),
+            "contact_margin": np.array(smp.margin),
+            "joint_margin": np.array([min(v_ - lo, hi - v_)
+                                      for v_, lo, hi in zip(q, self._q_lo0, self._q_hi0)]),
+            "torque": np.array(self._u, dtype=float),
         }
 
     # ------------------------------------------------------------------ rendering

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 __all__ = ["centroid", "virtual_frame_rotation", "euler_xyz", "rotation_from_euler_xyz",
-           "task_state"]
+           "task_state", "task_state_floats"]
 
 
 def centroid(p_t: np.ndarray) -> np.ndarray:
@@ -60,16 +60,45 @@ def rotation_from_euler_xyz(gamma: np.ndarray) -> np.ndarray:
     return Rx @ Ry @ Rz
 
 
+def task_state_floats(p1, p2, p3, R0=None) -> list[float]:
+    """:func:`task_state` on plain floats (the env's hot path): fingertip points p1, p2, p3 as
+    3-sequences (m), ``R0`` a 3×3 nested sequence or None. Returns [p_a, γ_a] (6 floats)."""
+    x1, y1, z1 = p1
+    x2, y2, z2 = p2
+    x3, y3, z3 = p3
+    # ρ_y = (p_t1 − p_t2)/‖·‖, ρ_z = (p_t3 − p_t1) × (p_t2 − p_t1)/‖·‖, ρ_x = ρ_y × ρ_z   (4.11)
+    uy = (x1 - x2, y1 - y2, z1 - z2)
+    k = 1.0 / math.sqrt(uy[0] * uy[0] + uy[1] * uy[1] + uy[2] * uy[2])
+    ry = (uy[0] * k, uy[1] * k, uy[2] * k)
+    a = (x3 - x1, y3 - y1, z3 - z1)
+    b = (x2 - x1, y2 - y1, z2 - z1)
+    uz = (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+    k = 1.0 / math.sqrt(uz[0] * uz[0] + uz[1] * uz[1] + uz[2] * uz[2])
+    rz = (uz[0] * k, uz[1] * k, uz[2] * k)
+    rx = (ry[1] * rz[2] - ry[2] * rz[1], ry[2] * rz[0] - ry[0] * rz[2],
+          ry[0] * rz[1] - ry[1] * rz[0])
+    if R0 is None:
+        m00, m01, m02, m12, m22 = rx[0], ry[0], rz[0], rz[1], rz[2]
+    else:
+        # M = R0ᵀ R_pa: M[i, j] = (column i of R0) · (column j of R_pa).
+        c = [(R0[0][i], R0[1][i], R0[2][i]) for i in range(3)]
+
+        def dot(u, v):
+            return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+        m00, m01, m02 = dot(c[0], rx), dot(c[0], ry), dot(c[0], rz)
+        m12, m22 = dot(c[1], rz), dot(c[2], rz)
+    # (4.12), see euler_xyz
+    return [(x1 + x2 + x3) / 3.0, (y1 + y2 + y3) / 3.0, (z1 + z2 + z3) / 3.0,
+            math.atan2(-m12, m22), math.asin(min(1.0, max(-1.0, m02))), math.atan2(-m01, m00)]
+
+
 def task_state(p_t: np.ndarray, R0: np.ndarray | None = None) -> np.ndarray:
     """x = (p_a, γ_a) (4.10)–(4.12) from the three frame-defining fingertip points ``p_t`` (3, 3).
 
     ``R0`` is a fixed reference rotation of the hand (default I): γ_a parameterises R0ᵀ R_pa, which
     keeps the hand's nominal grasp away from the singularity of (4.12). Returns (6,).
     """
-    R = virtual_frame_rotation(p_t[0], p_t[1], p_t[2])
-    if R0 is not None:
-        R = R0.T @ R
-    out = np.empty(6)
-    out[:3] = (p_t[0] + p_t[1] + p_t[2]) / 3.0
-    out[3:] = euler_xyz(R)
-    return out
+    p = np.asarray(p_t, dtype=float).tolist()
+    return np.array(task_state_floats(p[0], p[1], p[2],
+                                      None if R0 is None else np.asarray(R0).tolist()))

@@ -14,7 +14,7 @@ Units: metres, kilograms, kg·m², radians, N·m.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
