@@ -142,3 +142,35 @@ def test_slip_flag_when_sliding():
         if term:
             break
     assert seen
+
+
+def test_slip_speed_matches_body_velocities_at_the_contact():
+    """efc-based sliding speed vs. the relative tangential velocity of the two bodies' material
+    points at the contact, from mj_objectVelocity (an independent computation)."""
+    env = BlindGraspEnv(hand="HandModel1", task="disturbance",
+                        task_kwargs={"wrench": [0, 0, -30.0, 0, 0, 0]})
+    _, info = env.reset(seed=0)
+    u = info["hold_torque"].astype(np.float32)
+    m, d = env.model, env.data
+    compared = 0
+    for _ in range(30):
+        _, _, term, _, _ = env.step(u)
+        if term:
+            break
+        rd = env._reader.read(d)
+        for i in range(len(env.fingers)):
+            if not rd.found[i]:
+                continue
+            p, n = rd.point[i], rd.normal[i]
+            vel = []
+            for body in (env._obj_body, env._reader.tip_body[i]):
+                v6 = np.zeros(6)
+                mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, body, v6, 0)
+                w, v = v6[:3], v6[3:]
+                vel.append(v + np.cross(w, p - d.xipos[body]))  # mjOBJ_BODY: at the COM
+            dv = vel[0] - vel[1]
+            dv_t = dv - (dv @ n) * n
+            np.testing.assert_allclose(rd.slip_speed[i], np.linalg.norm(dv_t), rtol=0.02,
+                                       atol=1e-4)
+            compared += 1
+    assert compared > 10
