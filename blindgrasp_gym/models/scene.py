@@ -98,7 +98,7 @@ def _add_hand(spec: mujoco.MjSpec, hand: HandSpec, options: SceneOptions) -> Non
     world = spec.worldbody
     palm = world.add_body(name="palm", pos=list(hand.palm_pos))
     palm.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=list(hand.palm_half_size),
-                  contype=0, conaffinity=0, rgba=[0.35, 0.35, 0.4, 1.0])
+                  contype=0, conaffinity=0, mass=0, rgba=[0.35, 0.35, 0.4, 1.0])
     gravcomp = 0.0 if options.hand_gravity else 1.0
     for finger in hand.fingers:
         R = np.asarray(finger.base_rot, dtype=float)
@@ -121,7 +121,7 @@ def _add_hand(spec: mujoco.MjSpec, hand: HandSpec, options: SceneOptions) -> Non
             body.explicitinertial = True
             body.gravcomp = gravcomp
             half = 0.5 * seg.width
-            body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.45 * half, 0, 0],
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.9 * half, 0, 0],
                           fromto=[0, 0, 0, *off], contype=0, conaffinity=0, mass=0,
                           rgba=[0.75, 0.75, 0.8, 1.0])
             parent = body
