@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import blindgrasp_gym
+import blindgrasp_gym  # noqa: F401  (registers the ids)
 from blindgrasp_gym.registration import env_ids
 
 

@@ -20,23 +20,12 @@ from ..grasp.task_frame import task_state_floats, virtual_frame_rotation
 from ..models.hands import HandSpec, hand_spec
 from ..models.objects import OBJECT_PRESETS, ObjectSpec, object_spec
 from ..models.scene import OBJECT_BODY, OBJECT_GEOM, SceneOptions, build_scene, tip_site_name
-from ..sensing.tactile import TACTILE_WIDTH, TactileReader, TactileSample
+from ..sensing.tactile import TACTILE_FIELDS, TACTILE_WIDTH, TactileReader, TactileSample
 from .grasp_init import FingerChain, ray_surface_point, solve_finger_ik
 from .tasks import TASKS, Task, make_task
 
 __all__ = ["BlindGraspEnv", "TACTILE_FIELDS", "FAILURE_REASONS"]
 
-# Per-fingertip tactile channels, in observation order, and their widths.
-TACTILE_FIELDS = (
-    ("contact", 1),     # 1.0 if the fingertip touches the object
-    ("location", 3),    # contact point in the fingertip frame ℱ_i (m)
-    ("xi", 2),          # surface coordinates (a, b) of §6.5.1 (rad)
-    ("normal", 3),      # unit contact normal, fingertip → object, palm frame 𝒫
-    ("force", 3),       # force of the fingertip on the object, 𝒫 (N)
-    ("force_normal", 1),  # normal component f_n (N)
-    ("force_tangential", 1),  # ‖f_t‖ (N)
-    ("slip", 1),        # 1.0 if the contact slides faster than slip_speed
-)
 FAILURE_REASONS = ("contact_lost", "off_fingertip", "dropped", "unstable")
 _WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
              mujoco.mjtWarning.mjWARN_BADQVEL)
@@ -345,7 +334,6 @@ class BlindGraspEnv(gym.Env, EzPickle):
         self._chains = [FingerChain(m, [j.name for j in f.joints], tip_site_name(f.name))
                         for f in fs]
         self._frame_sites = self._reader.site[list(self.hand.frame_order)]
-        self._nq_hand = self.n_joints
         if self._renderer is not None and self._renderer_model is not m:
             self._renderer.close()
             self._renderer = None
@@ -621,9 +609,6 @@ class BlindGraspEnv(gym.Env, EzPickle):
     def _task_state(self) -> list[float]:
         p = self.data.site_xpos[self._frame_sites].tolist()
         return task_state_floats(p[0], p[1], p[2], self._R0_list)
-
-    def _object_com(self) -> np.ndarray:
-        return self.data.xipos[self._obj_body].copy()
 
     def _dropped(self, x: list[float]) -> bool:
         c = self.data.xipos[self._obj_body].tolist()

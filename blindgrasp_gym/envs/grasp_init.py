@@ -17,20 +17,10 @@ Procedure
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import mujoco
 import numpy as np
 
-__all__ = ["GraspSample", "ray_surface_point", "solve_finger_ik", "FingerChain"]
-
-
-@dataclass
-class GraspSample:
-    object_pos: np.ndarray        # (3,) m, geometric centre in 𝒫
-    object_quat: np.ndarray       # (4,) w, x, y, z
-    contacts: np.ndarray          # (n, 3) intended contact points in 𝒫
-    normals: np.ndarray           # (n, 3) outward object normals at the contacts
+__all__ = ["ray_surface_point", "solve_finger_ik", "FingerChain"]
 
 
 def ray_surface_point(shape: str, size: tuple[float, ...], direction: np.ndarray

@@ -28,8 +28,6 @@ class NominalHand:
         self.data = mujoco.MjData(self.model)
         self.fingers = [f.name for f in self.hand.grasping_fingers]
         self.site_ids = np.array([self.model.site(tip_site_name(f)).id for f in self.fingers])
-        self.finger_dofs = [np.array([self.model.joint(j.name).id for j in f.joints])
-                            for f in self.hand.grasping_fingers]
         self.nv = self.model.nv
         self._jac = np.zeros((3, self.nv))
 

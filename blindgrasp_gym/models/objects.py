@@ -10,7 +10,6 @@ mass in the object frame 𝒪. The centre of mass may be offset from the geometr
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Any
 
 import numpy as np
 
@@ -80,9 +79,6 @@ class ObjectSpec:
             return np.full(3, self.size[0])
         r, h = self.size
         return np.array([r, r, 0.5 * h])
-
-    def with_(self, **changes: Any) -> "ObjectSpec":
-        return replace(self, **changes)
 
 
 OBJECT_PRESETS: dict[str, ObjectSpec] = {

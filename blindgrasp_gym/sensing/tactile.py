@@ -27,11 +27,20 @@ import numpy as np
 
 from ..models.scene import CONTACT_SENSOR_DIM, tip_site_name
 
-__all__ = ["TactileReading", "TactileSample", "TactileReader", "TACTILE_WIDTH"]
+__all__ = ["TactileReading", "TactileSample", "TactileReader", "TACTILE_FIELDS", "TACTILE_WIDTH"]
 
-# Per-fingertip observation row: contact, location (3), ξ (2), normal (3), force (3), f_n, ‖f_t‖,
-# slip — see blindgrasp_gym.envs.blind_grasp.TACTILE_FIELDS.
-TACTILE_WIDTH = 15
+# Per-fingertip tactile channels, in observation order, and their widths.
+TACTILE_FIELDS = (
+    ("contact", 1),     # 1.0 if the fingertip touches the object
+    ("location", 3),    # pressed point on the fingertip surface, fingertip frame ℱ_i (m)
+    ("xi", 2),          # surface coordinates (a, b) of §6.5.1 (rad)
+    ("normal", 3),      # unit contact normal, fingertip → object, palm frame 𝒫
+    ("force", 3),       # force of the fingertip on the object, 𝒫 (N)
+    ("force_normal", 1),  # normal component f_n (N)
+    ("force_tangential", 1),  # ‖f_t‖ (N)
+    ("slip", 1),        # 1.0 if the contact slides faster than the env's slip_speed
+)
+TACTILE_WIDTH = sum(w for _, w in TACTILE_FIELDS)
 _HALF_PI = 0.5 * math.pi
 
 
