@@ -15,7 +15,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
-from ..grasp.fingertip_surface import surface_coordinates, surface_margin
+from ..grasp.fingertip_surface import surface_coordinates
 from ..grasp.task_frame import task_state_floats, virtual_frame_rotation
 from ..models.hands import HandSpec, hand_spec
 from ..models.objects import OBJECT_PRESETS, ObjectSpec, object_spec
@@ -284,7 +284,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
         self.time = 0.0
         self._lost = [0.0] * len(self.fingers)
         self._obj_spec = self.object_base
-        self._rel0 = np.zeros(3)
+        self._rel0 = (0.0, 0.0, 0.0)
         self._warn_ids = np.array([int(w) for w in _WARNINGS])
         self._warn0 = np.zeros(len(_WARNINGS), dtype=int)
         self._action_shape = (m,)
@@ -301,18 +301,19 @@ class BlindGraspEnv(gym.Env, EzPickle):
     # ------------------------------------------------------------------ construction helpers
     @staticmethod
     def _parse_noise(noise) -> dict[str, float]:
-        keys = ("location", "normal", "force", "force_quantum", "force_rel")
+        """Noise standard deviations: absolute (``location`` m, ``normal``, ``force`` N), relative
+        (``location_rel`` × r, ``force_rel`` × ‖f‖) and the force quantum (N)."""
+        out = dict.fromkeys(("location", "location_rel", "normal", "force", "force_rel",
+                             "force_quantum"), 0.0)
         if isinstance(noise, dict):
-            bad = set(noise) - set(keys[:4])
+            user = ("location", "normal", "force", "force_quantum")
+            bad = set(noise) - set(user)
             if bad:
-                raise ValueError(f"tactile_noise keys {sorted(bad)} unknown; use {list(keys[:4])}")
-            out = {k: float(noise.get(k, 0.0)) for k in keys[:4]}
-            out["force_rel"] = 0.0
-            out["location_rel"] = 0.0
+                raise ValueError(f"tactile_noise keys {sorted(bad)} unknown; use {list(user)}")
+            out.update({k: float(v) for k, v in noise.items()})
         else:
             s = float(noise)
-            out = {"location": 0.0, "normal": s, "force": 0.0, "force_quantum": 0.0,
-                   "force_rel": s, "location_rel": s}
+            out.update(location_rel=s, normal=s, force_rel=s)
         if any((not np.isfinite(v)) or v < 0 for v in out.values()):
             raise ValueError(f"tactile_noise values must be finite and ≥ 0, got {noise!r}")
         return out
@@ -363,9 +364,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
         tips, _ = self._nominal_grasp_targets(obj, np.asarray(self.hand.grasp_center),
                                               self._object_rotation(obj),
                                               np.asarray(self.hand.approach, float), 0.0)
-        o = list(self.hand.frame_order)
-        R = virtual_frame_rotation(*tips[o])
-        return R
+        return virtual_frame_rotation(*tips[list(self.hand.frame_order)])
 
     # ------------------------------------------------------------------ reset
     def _sample_object(self, rng: np.random.Generator) -> ObjectSpec:
@@ -492,16 +491,15 @@ class BlindGraspEnv(gym.Env, EzPickle):
                 break
         mujoco.mj_forward(m, d)
         self._u_hold = d.ctrl.copy()
-        reading = self._reader.read(d)
-        if not reading.found.all():
+        smp = self._reader.sample(d)
+        if not all(smp.found):
             return "contact_missing"
         if not self._at_rest(L):
             return "object_moving"
-        if np.any(reading.slip_speed > self.slip_speed):
+        if max(smp.slip_speed) > self.slip_speed:
             return "slipping"
-        xi = surface_coordinates(reading.point_f, 1.0)
-        if np.any(surface_margin(xi) < 0.1):
-            return "off_fingertip"
+        if min(smp.margin) < 0.1:
+            return "near_fingertip_edge"
         return None
 
     def _at_rest(self, L: float) -> bool:
