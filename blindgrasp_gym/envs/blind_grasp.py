@@ -105,6 +105,15 @@ class BlindGraspEnv(gym.Env, EzPickle):
     Allegro). Out-of-range torques are clipped; ``info["action_clipped"]`` says so.
     NaN/inf, a wrong shape or a non-float dtype raise ``ValueError``.
 
+    | index | joint (HandModel1) | min | max | unit |
+    |---|---|---|---|---|
+    | 3i + 0 | ``f<i>_j0``: base flexion of finger i | −u_max | u_max | N·m |
+    | 3i + 1 | ``f<i>_j1``: base abduction | −u_max | u_max | N·m |
+    | 3i + 2 | ``f<i>_j2``: flexion between the links | −u_max | u_max | N·m |
+
+    Allegro10x / Allegro: 4i + k is joint ``<finger>_j<k>`` (k = 0 abduction, 1–3 flexion; thumb
+    j0 rotation, j1 abduction, j2–j3 flexion) for fingers (index, middle[, ring], thumb).
+
     ## Observation Space
     ``Box(-inf, inf, (N,), float32)``; ``env.unwrapped.obs_layout`` maps each name to its slice.
 
