@@ -47,3 +47,64 @@ def test_task_references_derivatives_by_finite_differences():
             _, dr, ddr = task.reference(t)
             np.testing.assert_allclose((r_p - r_m) / (2 * h), dr, atol=1e-6)
             np.testing.assert_allclose((dr_p - dr_m) / (2 * h), ddr, atol=1e-5)
+
+
+def _frame_points(rng):
+    while True:
+        P = rng.uniform(-1, 1, (3, 3))
+        if np.linalg.norm(np.cross(P[2] - P[0], P[1] - P[0])) > 0.1 and \
+                np.linalg.norm(P[0] - P[1]) > 0.1:
+            g = euler_xyz(virtual_frame_rotation(*P))
+            if abs(g[1]) < 1.2:
+                return P
+
+
+def test_task_state_rate_by_finite_differences():
+    from blindgrasp_gym.grasp.task_frame import task_state_rate
+    rng = np.random.default_rng(0)
+    R0 = rotation_from_euler_xyz(np.array([0.2, 0.1, -0.4]))
+    h = 1e-6
+    for _ in range(50):
+        P = _frame_points(rng)
+        V = rng.standard_normal((3, 3))
+        fd = (task_state(P + h * V, R0) - task_state(P - h * V, R0)) / (2 * h)
+        np.testing.assert_allclose(task_state_rate(P, V, R0), fd, atol=1e-6)
+
+
+def test_angular_velocity_and_S_by_finite_differences():
+    from blindgrasp_gym.grasp.task_frame import (euler_rate_matrix,
+                                                 virtual_frame_angular_velocity)
+    rng = np.random.default_rng(1)
+    h = 1e-6
+    for _ in range(50):
+        P = _frame_points(rng)
+        V = rng.standard_normal((3, 3))
+        R = virtual_frame_rotation(*P)
+        dR = (virtual_frame_rotation(*(P + h * V)) - virtual_frame_rotation(*(P - h * V))) / (2 * h)
+        W = dR @ R.T
+        w_fd = np.array([W[2, 1], W[0, 2], W[1, 0]])
+        np.testing.assert_allclose(virtual_frame_angular_velocity(P, V), w_fd, atol=1e-6)
+        g = rng.uniform(-1, 1, 3)
+        dg = rng.standard_normal(3)
+        dRg = (rotation_from_euler_xyz(g + h * dg) - rotation_from_euler_xyz(g - h * dg)) / (2 * h)
+        Wg = dRg @ rotation_from_euler_xyz(g).T
+        np.testing.assert_allclose(euler_rate_matrix(g) @ dg, [Wg[2, 1], Wg[0, 2], Wg[1, 0]],
+                                   atol=1e-6)
+
+
+def test_grasp_map_and_gains():
+    from blindgrasp_gym.grasp.gains import pid_gains
+    from blindgrasp_gym.grasp.grasp_map import grasp_map
+    rng = np.random.default_rng(2)
+    p = rng.standard_normal((3, 3))
+    c = rng.standard_normal(3)
+    f = rng.standard_normal((3, 3))
+    w = grasp_map(p, c) @ f.ravel()
+    np.testing.assert_allclose(w[:3], f.sum(axis=0))
+    np.testing.assert_allclose(w[3:], sum(np.cross(p[i] - c, f[i]) for i in range(3)))
+    Kp, Ki, Kd = pid_gains(0.02, 1.0, 2.5, 0.0005)  # §4.4.1
+    np.testing.assert_allclose(np.diag(Kp), 100.02)
+    np.testing.assert_allclose(np.diag(Ki), 40.0)
+    np.testing.assert_allclose(np.diag(Kd), 40.05)
+    Kp, Ki, Kd = pid_gains(0.02, 1.0, 2.5, 0.005)   # table 5.1
+    np.testing.assert_allclose([Kp[0, 0], Ki[0, 0], Kd[0, 0]], [10.02, 4.0, 4.05])

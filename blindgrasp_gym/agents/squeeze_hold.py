@@ -2,7 +2,7 @@
 
 u = Σ_i Ĵ_t,iᵀ k_f (p_a − p_t,i), with p_t,i and Ĵ_t,i from the nominal hand model at the measured
 q (proprioception only). It holds the object but has no manipulation term, so under gravity the
-object sags (DESIGN.md §3) — a reference point for everything else.
+grasp sinks (DESIGN.md §3) — a reference point for everything else.
 """
 
 from __future__ import annotations
@@ -10,30 +10,25 @@ from __future__ import annotations
 import numpy as np
 
 from ..models.nominal import NominalHand
+from .base import Policy
 
-__all__ = ["SqueezeHoldPolicy"]
+__all__ = ["SqueezeHoldPolicy", "centroid_squeeze"]
 
 
-class SqueezeHoldPolicy:
-    """``predict(obs) -> (u, None)`` with u in N·m. ``k_f`` in N/m (default: the hand's value)."""
+def centroid_squeeze(p_t: np.ndarray, k_f: float) -> np.ndarray:
+    """(4.21) u_f = k_f (p_a − p_t,1, …, p_a − p_t,n): (n, 3) → (n, 3) N."""
+    return k_f * (p_t.mean(axis=0) - p_t)
+
+
+class SqueezeHoldPolicy(Policy):
+    """``k_f`` in N/m (default: the hand's value)."""
 
     def __init__(self, env, k_f: float | None = None):
-        base = env.unwrapped
-        self.layout = base.obs_layout
-        self.nominal = NominalHand(base.hand)
-        self.k_f = float(base.hand.squeeze_gain if k_f is None else k_f)
-        self.u_max = base.u_max
+        super().__init__(env)
+        self.nominal = NominalHand(self.hand)
+        self.k_f = float(self.hand.squeeze_gain if k_f is None else k_f)
 
-    def reset(self) -> None:
-        """No internal state."""
-
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        obs = np.asarray(observation, dtype=float)
-        q = obs[self.layout["q"]]
-        self.nominal.update(q)
-        p_t = self.nominal.tip_positions()
-        p_a = p_t.mean(axis=0)  # (4.10)
-        u = np.zeros(q.shape[0])
-        for i in range(p_t.shape[0]):
-            u += self.nominal.tip_jacobian(i).T @ (self.k_f * (p_a - p_t[i]))  # (4.21)
-        return np.clip(u, -self.u_max, self.u_max).astype(np.float32), state
+    def act(self, obs):
+        self.nominal.update(obs[self.layout["q"]])
+        f = centroid_squeeze(self.nominal.tip_positions(), self.k_f)
+        return self.nominal.jacobian_transpose_times(f)

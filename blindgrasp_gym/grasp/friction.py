@@ -1,10 +1,11 @@
-"""Friction quantities of the point-contact-with-friction model, thesis (3.2)."""
+"""Friction quantities of the point-contact-with-friction model, thesis (3.2), (5.22)–(5.24)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["normal_tangential", "required_friction"]
+__all__ = ["normal_tangential", "required_friction", "inscribed_pyramid_coefficient",
+           "friction_pyramid", "effective_friction", "contact_frame"]
 
 
 def normal_tangential(f: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -23,3 +24,44 @@ def required_friction(f: np.ndarray, n: np.ndarray) -> np.ndarray:
     out[pos] = ftn[pos] / fn[pos]
     out[~pos & (ftn > 0)] = np.inf
     return out
+
+
+def inscribed_pyramid_coefficient(mu: float, l_s: int = 4) -> float:
+    """μ' = μ cos(π / l_s): the l_s-faced pyramid with this coefficient is inscribed in the cone of
+    μ (§5.3.2; for l_s = 4, μ' = √2/2 μ as in §5.4.1)."""
+    if l_s < 3:
+        raise ValueError(f"a friction pyramid needs l_s ≥ 3 faces, got {l_s}")
+    return float(mu) * float(np.cos(np.pi / l_s))
+
+
+def friction_pyramid(mu_lin: float, l_s: int = 4, n: int = 1) -> np.ndarray:
+    """Λ(μ') of (5.22)–(5.24): (n·l_s, 3n), block diagonal, with Λ z ≻ 0 ⟹ each contact-frame force
+    z_i = (f_x, f_y, f_n) lies in the friction cone. Row j of a block:
+    μ' f_n − cos θ_j f_x − sin θ_j f_y, θ_j = 2πj / l_s."""
+    if l_s < 3:
+        raise ValueError(f"a friction pyramid needs l_s ≥ 3 faces, got {l_s}")
+    th = 2 * np.pi * np.arange(l_s) / l_s
+    block = np.column_stack([-np.cos(th), -np.sin(th), np.full(l_s, float(mu_lin))])
+    return np.kron(np.eye(n), block)
+
+
+def effective_friction(mu_hat: float, alpha: float) -> float:
+    """μ̃ = tan(atan μ̂ − α) (§5.3.2): the friction left when a hemispherical fingertip may roll by
+    up to α rad between samples. Raises ``ValueError`` when no cone remains (Assumption 5.11)."""
+    mu = float(np.tan(np.arctan(mu_hat) - alpha))
+    if not mu > 0:
+        raise ValueError(f"rolling of α={alpha} rad leaves no friction cone for μ̂={mu_hat} "
+                         "(Assumption 5.11); reduce T_s or α")
+    return mu
+
+
+def contact_frame(normal: np.ndarray) -> np.ndarray:
+    """R_pc with third column the unit contact normal (fingertip → object) and two tangents,
+    from a tactile normal (3,) → (3, 3); maps contact-frame vectors (f_x, f_y, f_n) to 𝒫."""
+    n = np.asarray(normal, dtype=float)
+    n = n / np.linalg.norm(n)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    t1 = np.cross(helper, n)
+    t1 /= np.linalg.norm(t1)
+    t2 = np.cross(n, t1)
+    return np.column_stack([t1, t2, n])

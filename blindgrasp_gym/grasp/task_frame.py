@@ -12,7 +12,9 @@ import math
 import numpy as np
 
 __all__ = ["centroid", "virtual_frame_rotation", "euler_xyz", "rotation_from_euler_xyz",
-           "task_state", "task_state_floats"]
+           "task_state", "task_state_floats", "euler_rate_matrix", "virtual_frame_angular_velocity",
+           "task_state_rate", "task_velocity_map", "virtual_frame_axis_rates",
+           "virtual_frame_axis_jacobians"]
 
 
 def centroid(p_t: np.ndarray) -> np.ndarray:
@@ -102,3 +104,77 @@ def task_state(p_t: np.ndarray, R0: np.ndarray | None = None) -> np.ndarray:
     p = np.asarray(p_t, dtype=float).tolist()
     return np.array(task_state_floats(p[0], p[1], p[2],
                                       None if R0 is None else np.asarray(R0).tolist()))
+
+
+def euler_rate_matrix(gamma: np.ndarray, R0: np.ndarray | None = None) -> np.ndarray:
+    """(4.13) S(γ) with ω_a = S(γ) γ̇ for R_pa = R0 R_x(γ1) R_y(γ2) R_z(γ3); (3, 3).
+
+    ω = R0 (e_x γ̇1 + R_x(γ1) e_y γ̇2 + R_x(γ1) R_y(γ2) e_z γ̇3), ω in 𝒫 (rad/s).
+    Singular at cos γ2 = 0.
+    """
+    a, b = gamma[0], gamma[1]
+    S = np.array([[1.0, 0.0, math.sin(b)],
+                  [0.0, math.cos(a), -math.sin(a) * math.cos(b)],
+                  [0.0, math.sin(a), math.cos(a) * math.cos(b)]])
+    return S if R0 is None else R0 @ S
+
+
+def virtual_frame_axis_rates(p_t: np.ndarray, v_t: np.ndarray
+                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Time derivatives (ρ̇_x, ρ̇_y, ρ̇_z) of the axes of (4.11) when the points ``p_t`` (3, 3) move
+    with ``v_t`` (3, 3); linear in ``v_t``. A normalised vector ρ = u/‖u‖ has
+    ρ̇ = (I − ρρᵀ) u̇ / ‖u‖."""
+    p1, p2, p3 = p_t
+    v1, v2, v3 = v_t
+    uy = p1 - p2
+    ny = np.linalg.norm(uy)
+    ry = uy / ny
+    dry = (v1 - v2 - ry * (ry @ (v1 - v2))) / ny
+    a, b = p3 - p1, p2 - p1
+    uz = np.cross(a, b)
+    nz = np.linalg.norm(uz)
+    rz = uz / nz
+    duz = np.cross(v3 - v1, b) + np.cross(a, v2 - v1)
+    drz = (duz - rz * (rz @ duz)) / nz
+    drx = np.cross(dry, rz) + np.cross(ry, drz)
+    return drx, dry, drz
+
+
+def virtual_frame_axis_jacobians(p_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """J_ρx, J_ρy: ∂ρ_x/∂p_t and ∂ρ_y/∂p_t of (4.11) as (3, 3, 3) arrays [finger i] (3 × 3 each),
+    the Jacobians of (6.121). Exact: the axis rates are linear in the point velocities."""
+    Jx, Jy = np.zeros((3, 3, 3)), np.zeros((3, 3, 3))
+    for i in range(3):
+        for k in range(3):
+            v = np.zeros((3, 3))
+            v[i, k] = 1.0
+            drx, dry, _ = virtual_frame_axis_rates(p_t, v)
+            Jx[i][:, k], Jy[i][:, k] = drx, dry
+    return Jx, Jy
+
+
+def virtual_frame_angular_velocity(p_t: np.ndarray, v_t: np.ndarray) -> np.ndarray:
+    """ω_a of the frame (4.11) when the three points ``p_t`` (3, 3) move with ``v_t`` (3, 3), m/s.
+
+    From Ṙ Rᵀ = ω×: ω = ½ Σ_k ρ_k × ρ̇_k. Returns (3,) rad/s in 𝒫.
+    """
+    R = virtual_frame_rotation(*p_t)
+    rates = virtual_frame_axis_rates(p_t, v_t)
+    return 0.5 * sum(np.cross(R[:, k], rates[k]) for k in range(3))
+
+
+def task_state_rate(p_t: np.ndarray, v_t: np.ndarray, R0: np.ndarray | None = None
+                    ) -> np.ndarray:
+    """ẋ = (ṗ_a, γ̇_a) from fingertip positions (3, 3) and velocities (3, 3), via (4.10) and
+    ω_a = S(γ) γ̇ (4.13)–(4.14). Returns (6,) in m/s, rad/s."""
+    x = task_state(p_t, R0)
+    w = virtual_frame_angular_velocity(p_t, v_t)
+    return np.concatenate([np.mean(v_t, axis=0),
+                           np.linalg.solve(euler_rate_matrix(x[3:], R0), w)])
+
+
+def task_velocity_map(gamma: np.ndarray, R0: np.ndarray | None = None) -> np.ndarray:
+    """(4.14) P = diag(I, S(γ)) with (ṗ_a, ω_a) = P ẋ; (6, 6)."""
+    P = np.eye(6)
+    P[3:, 3:] = euler_rate_matrix(gamma, R0)
+    return P

@@ -44,6 +44,17 @@ class NominalHand:
         """p_t,i: fingertip-centre positions in 𝒫, (n, 3) m."""
         return self.data.site_xpos[self.site_ids].copy()
 
+    def tip_jacobians(self) -> np.ndarray:
+        """Ĵ_h of (4.18) with p_ft at the fingertip centre, per finger: (n, 3, m)."""
+        return np.array([self.tip_jacobian(i) for i in range(len(self.fingers))])
+
+    def jacobian_transpose_times(self, forces: np.ndarray) -> np.ndarray:
+        """Σ_i Ĵ_iᵀ f_i: joint torques (m,) N·m for fingertip forces ``forces`` (n, 3) N."""
+        u = np.zeros(self.nv)
+        for i in range(len(self.fingers)):
+            u += self.tip_jacobian(i).T @ forces[i]
+        return u
+
     def tip_jacobian(self, i: int) -> np.ndarray:
         """(3, m) positional Jacobian of fingertip centre i (columns for all joints)."""
         mujoco.mj_jacSite(self.model, self.data, self._jac, None, int(self.site_ids[i]))

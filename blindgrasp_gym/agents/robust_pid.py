@@ -1,0 +1,90 @@
+"""Robust PID set-point manipulation for tactile-based blind grasping, thesis §4.3.
+
+u = Ĵ_hᵀ ((Pᵀ Ĝ)† u_m + u_f)                                  (4.16)
+u_m = −K_p e − K_i T_s Σ e − K_d ė                              (4.17), sampled as (5.14)
+u_f = k_f (p_a − p_t,1, …, p_a − p_t,n)                         (4.21)
+
+Ĵ_h (4.18) and Ĝ (4.19) come from the nominal hand model at the measured q; x = (p_a, γ_a) and ẋ
+are recomputed from the nominal fingertip positions and velocities (4.10)–(4.14). Gains by (4.43)
+from (M̂, K1, K2, ε) unless K_p, K_i, K_d are given. Options: integral saturation (6.119 uses a
+saturated integrator) and stopping the integrator inside a tolerance.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..grasp.gains import pid_gains
+from ..grasp.grasp_map import grasp_map
+from ..grasp.task_frame import task_state, task_state_rate, task_velocity_map
+from ..models.nominal import NominalHand
+from .base import Policy
+from .squeeze_hold import centroid_squeeze
+
+__all__ = ["RobustPIDPolicy"]
+
+
+def _gain(v) -> np.ndarray:
+    a = np.asarray(v, dtype=float)
+    if a.ndim == 0:
+        return a * np.eye(6)
+    if a.shape == (6,):
+        return np.diag(a)
+    if a.shape == (6, 6):
+        return a
+    raise ValueError(f"a gain must be a scalar, 6 diagonal entries or a 6×6 matrix, got {a.shape}")
+
+
+class RobustPIDPolicy(Policy):
+    """The chapter-4 law. Defaults are the §4.6 Hand Model 1 values (M̂ = 0.01 I, K1 = I,
+    K2 = 2.5 I, ε = 0.001, k_f = 10 N/m).
+
+    integral_limit  |T_s Σ e_j| ≤ limit per component (None: no saturation)
+    integral_tol    the integrator stops while ‖e‖ < tol (None: never stops)
+    nominal         a :class:`NominalHand` (e.g. perturbed); default: the exact hand
+    """
+
+    def __init__(self, env, *, M_hat=0.01, K1=1.0, K2=2.5, eps: float = 0.001,
+                 K_p=None, K_i=None, K_d=None, k_f: float | None = None,
+                 integral_limit: float | None = None, integral_tol: float | None = None,
+                 nominal: NominalHand | None = None):
+        super().__init__(env)
+        base = env.unwrapped
+        Kp, Ki, Kd = pid_gains(M_hat, K1, K2, eps)
+        self.K_p = Kp if K_p is None else _gain(K_p)
+        self.K_i = Ki if K_i is None else _gain(K_i)
+        self.K_d = Kd if K_d is None else _gain(K_d)
+        self.k_f = float(self.hand.squeeze_gain if k_f is None else k_f)
+        self.integral_limit = integral_limit
+        self.integral_tol = integral_tol
+        self.nominal = nominal if nominal is not None else NominalHand(self.hand)
+        self.R0 = base.R0
+        self.order = list(self.hand.frame_order)
+        self.integral = np.zeros(6)
+
+    def reset(self) -> None:
+        self.integral[:] = 0.0
+
+    def act(self, obs):
+        lay = self.layout
+        q, qd, r = obs[lay["q"]], obs[lay["qdot"]], obs[lay["r"]]
+        nom = self.nominal
+        nom.update(q)
+        p_t = nom.tip_positions()
+        J = nom.tip_jacobians()
+        v_t = J @ qd
+        o = self.order
+        x = task_state(p_t[o], self.R0)
+        e = x - r
+        e[3:] = (e[3:] + np.pi) % (2 * np.pi) - np.pi
+        de = task_state_rate(p_t[o], v_t[o], self.R0)  # set point: ṙ = 0
+        if self.integral_tol is None or np.linalg.norm(e) >= self.integral_tol:
+            self.integral += e * self.control_dt                    # T_s Σ e_j, (5.14)
+        if self.integral_limit is not None:
+            np.clip(self.integral, -self.integral_limit, self.integral_limit, out=self.integral)
+        u_m = -self.K_p @ e - self.K_i @ self.integral - self.K_d @ de      # (4.17)
+        G = grasp_map(p_t, p_t.mean(axis=0))                               # (4.19)
+        P = task_velocity_map(x[3:], self.R0)                              # (4.14)
+        f_m = np.linalg.pinv(P.T @ G) @ u_m
+        f = f_m.reshape(-1, 3) + centroid_squeeze(p_t, self.k_f)           # (4.21)
+        return nom.jacobian_transpose_times(f)                             # (4.16)
