@@ -30,15 +30,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from .agents import SqueezeHoldPolicy
 
     try:
-        env_kwargs = json.loads(args.env_kwargs)
-    except json.JSONDecodeError as exc:
-        print(f"error: --env-kwargs is not valid JSON: {exc}", file=sys.stderr)
-        return 2
-    try:
+        env_kwargs = _parse_json(args.env_kwargs, "--env-kwargs")
         env = gym.make(args.env, **env_kwargs)
     except (gym.error.Error, ValueError, TypeError) as exc:
-        print(f"error: cannot make {args.env!r}: {exc}", file=sys.stderr)
-        return 2
+        return _fail(f"cannot make {args.env!r}: {exc}")
     policy = SqueezeHoldPolicy(env, k_f=args.k_f)
     obs, info = env.reset(seed=args.seed)
     base = env.unwrapped
@@ -122,6 +117,113 @@ def _plot_demo(rows, fingers, mu, path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def _parse_json(text: str, flag: str) -> dict:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{flag} is not valid JSON: {exc}") from None
+    if not isinstance(value, dict):
+        raise ValueError(f"{flag} must be a JSON object, got {text!r}")
+    return value
+
+
+def _fail(message: str) -> int:
+    print(f"error: {message}", file=sys.stderr)
+    return 2
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    import gymnasium as gym
+    from tqdm import tqdm
+
+    import blindgrasp_gym  # noqa: F401  (registers the ids)
+
+    from .agents import agent_names, make_agent
+    from .evaluation import run_episode, summarise
+
+    try:
+        env_kwargs = _parse_json(args.env_kwargs, "--env-kwargs")
+        agent_kwargs = _parse_json(args.agent_kwargs, "--agent-kwargs")
+    except ValueError as exc:
+        return _fail(str(exc))
+    agents = [a.strip() for a in args.agent.split(",") if a.strip()]
+    unknown = [a for a in agents if a not in agent_names()]
+    if unknown:
+        return _fail(f"unknown agent(s) {unknown}; choose from {agent_names()}")
+    try:
+        env = gym.make(args.env, **env_kwargs)
+    except (gym.error.Error, ValueError, TypeError) as exc:
+        return _fail(f"cannot make {args.env!r}: {exc}")
+    out = {"env": args.env, "env_kwargs": env_kwargs, "agents": {}}
+    rows = []
+    for name in agents:
+        try:
+            policy = make_agent(name, env, **agent_kwargs)
+        except (ValueError, TypeError) as exc:
+            return _fail(str(exc))
+        results = []
+        for ep in tqdm(range(args.episodes), desc=name, unit="ep", leave=False,
+                       disable=None if args.progress else True):
+            results.append(run_episode(env, policy, args.seed + ep, max_steps=args.max_steps))
+        summary = summarise(results)
+        out["agents"][name] = {"summary": summary, "episodes": [r.to_json() for r in results]}
+        rows.append((name, summary))
+        if args.out:
+            _plot_episode(results[0], name, Path(args.out), env.unwrapped)
+    env.close()
+    _print_table(rows)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(out, indent=2))
+        print(f"saved {args.json}")
+    if args.out:
+        print(f"saved plots in {args.out}")
+    return 0
+
+
+def _print_table(rows) -> None:
+    head = (f"{'agent':<22} {'success':>7} {'|e_p| [m]':>10} {'|e_g| [rad]':>11} "
+            f"{'settle [s]':>10} {'max beta':>8} {'mu':>5} {'cost':>6} {'sat':>5} "
+            f"{'us/step':>8}  failures")
+    print(head)
+    for name, s in rows:
+        settle = f"{s['settling_time']:.2f}" if s["settling_time"] is not None else "-"
+        fails = ", ".join(f"{k}×{v}" for k, v in s["failures"].items()) or "-"
+        print(f"{name:<22} {s['success_rate']:>7.2f} {s['final_pos_error']:>10.4f} "
+              f"{s['final_ori_error']:>11.4f} {settle:>10} {s['max_required_friction']:>8.3f} "
+              f"{s['friction']:>5.2f} {s['cost_steps']:>6.0f} {s['saturation_fraction']:>5.2f} "
+              f"{s['compute_us_per_step']:>8.0f}  {fails}")
+
+
+def _plot_episode(result, name: str, out: Path, base) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    tr = result.trace
+    fig, ax = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
+    ax[0].plot(tr["t"], tr["e_p"], label="‖e_p‖ [m]")
+    ax[0].plot(tr["t"], tr["e_gamma"], label="‖e_γ‖ [rad]")
+    ax[0].legend()
+    ax[0].set_title(f"{name} (seed {result.seed})"
+                    + (f": {result.failure} at {result.failure_time:.2f} s" if result.failure
+                       else ""))
+    if len(tr["torque"]):
+        ax[1].plot(tr["t"][:len(tr["torque"])], tr["torque"])
+    ax[1].set_ylabel("torque [N·m]")
+    for i, f in enumerate(base.fingers):
+        ax[2].plot(tr["t"][:len(tr["beta"])], tr["beta"][:, i], label=f)
+    ax[2].axhline(result.friction, color="k", ls="--", lw=1, label="μ")
+    ax[2].set_ylabel("required friction β_i")
+    ax[2].set_xlabel("t [s]")
+    ax[2].legend()
+    fig.tight_layout()
+    fig.savefig(out / f"{name}.png", dpi=110)
+    plt.close(fig)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="blindgrasp",
@@ -141,6 +243,24 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default="runs/demo", help="output folder (default %(default)s)")
     s.add_argument("--no-progress", dest="progress", action="store_false")
     s.set_defaults(func=_cmd_demo)
+    s = sub.add_parser("evaluate", help="run baseline policies and print a comparison table",
+                       description="Run each agent for N seeded episodes; print success rate, "
+                                   "final errors, settling time, failures, max required "
+                                   "friction, constraint-violation steps, torque saturation "
+                                   "and compute time per step.")
+    s.add_argument("--env", default="BlindGrasp/HandModel1-SetPoint-v0")
+    s.add_argument("--env-kwargs", default="{}", help="JSON keyword arguments for gymnasium.make")
+    s.add_argument("--agent", default="robust-pid",
+                   help="agent name or comma-separated names: zero, random, squeeze, "
+                        "robust-pid, conventional-centroid, passivity")
+    s.add_argument("--agent-kwargs", default="{}", help="JSON keyword arguments for the agent")
+    s.add_argument("--episodes", type=int, default=1)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--max-steps", type=int, default=None, help="cap on steps per episode")
+    s.add_argument("--out", default=None, help="folder for error/torque/β plots (PNG)")
+    s.add_argument("--json", default=None, help="write per-episode results here")
+    s.add_argument("--no-progress", dest="progress", action="store_false")
+    s.set_defaults(func=_cmd_evaluate)
     return p
 
 

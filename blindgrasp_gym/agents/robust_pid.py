@@ -5,7 +5,10 @@ u_m = −K_p e − K_i T_s Σ e − K_d ė                              (4.17), 
 u_f = k_f (p_a − p_t,1, …, p_a − p_t,n)                         (4.21)
 
 Ĵ_h (4.18) and Ĝ (4.19) come from the nominal hand model at the measured q; x = (p_a, γ_a) and ẋ
-are recomputed from the nominal fingertip positions and velocities (4.10)–(4.14). Gains by (4.43)
+are recomputed from the nominal fingertip positions and velocities (4.10)–(4.14). With
+``tactile=True`` the touched points p_c (from the tactile location and the nominal fingertip
+frame) replace p_t in Ĝ and in the squeeze: Ĝ of (5.11) and u_f of (5.15) — the chapter-5
+"conventional-centroid" controller (5.13)–(5.15). Gains by (4.43)
 from (M̂, K1, K2, ε) unless K_p, K_i, K_d are given. Options: integral saturation (6.119 uses a
 saturated integrator) and stopping the integrator inside a tolerance.
 """
@@ -19,7 +22,6 @@ from ..grasp.grasp_map import grasp_map
 from ..grasp.task_frame import task_state, task_state_rate, task_velocity_map
 from ..models.nominal import NominalHand
 from .base import Policy
-from .squeeze_hold import centroid_squeeze
 
 __all__ = ["RobustPIDPolicy"]
 
@@ -47,7 +49,7 @@ class RobustPIDPolicy(Policy):
     def __init__(self, env, *, M_hat=0.01, K1=1.0, K2=2.5, eps: float = 0.001,
                  K_p=None, K_i=None, K_d=None, k_f: float | None = None,
                  integral_limit: float | None = None, integral_tol: float | None = None,
-                 nominal: NominalHand | None = None):
+                 tactile: bool = False, nominal: NominalHand | None = None):
         super().__init__(env)
         base = env.unwrapped
         Kp, Ki, Kd = pid_gains(M_hat, K1, K2, eps)
@@ -61,6 +63,12 @@ class RobustPIDPolicy(Policy):
         self.R0 = base.R0
         self.order = list(self.hand.frame_order)
         self.integral = np.zeros(6)
+        self.tactile = bool(tactile)
+        if self.tactile:
+            if not base.tactile:
+                raise ValueError("tactile=True needs an environment with tactile=True")
+            self.loc = [self.layout[f"{f}/location"] for f in base.fingers]
+            self.touch = [self.layout[f"{f}/contact"].start for f in base.fingers]
 
     def reset(self) -> None:
         self.integral[:] = 0.0
@@ -83,8 +91,19 @@ class RobustPIDPolicy(Policy):
         if self.integral_limit is not None:
             np.clip(self.integral, -self.integral_limit, self.integral_limit, out=self.integral)
         u_m = -self.K_p @ e - self.K_i @ self.integral - self.K_d @ de      # (4.17)
-        G = grasp_map(p_t, p_t.mean(axis=0))                               # (4.19)
+        p_g = self._contact_points(obs, p_t) if self.tactile else p_t
+        p_a = p_t.mean(axis=0)
+        G = grasp_map(p_g, p_a)                                 # (4.19), or (5.11) with touch
         P = task_velocity_map(x[3:], self.R0)                              # (4.14)
         f_m = np.linalg.pinv(P.T @ G) @ u_m
-        f = f_m.reshape(-1, 3) + centroid_squeeze(p_t, self.k_f)           # (4.21)
+        f = f_m.reshape(-1, 3) + self.k_f * (p_a - p_g)                    # (4.21) / (5.15)
         return nom.jacobian_transpose_times(f)                             # (4.16)
+
+    def _contact_points(self, obs, p_t):
+        """p_c,i = p_t,i + R_pf,i p_fc,i from the tactile location; p_t,i without contact."""
+        R = self.nominal.tip_rotations()
+        p = p_t.copy()
+        for i, (sl, c) in enumerate(zip(self.loc, self.touch)):
+            if obs[c] > 0.5:
+                p[i] = p_t[i] + R[i] @ obs[sl]
+        return p

@@ -47,14 +47,15 @@ def _as6(v, name: str) -> np.ndarray:
 
 @dataclass
 class SetPoint(Task):
-    """§4.4.1: r = x(0) + Δr, constant. ``delta_r`` is in the hand's own units (not scaled)."""
+    """§4.4.1: r = x(0) + Δr, constant. Default Δr = (0, 0, 0.02 L, 0, 0, 0.1): lift by 2 cm and
+    turn by 0.1 rad (L = 0.1 for the real Allegro); a given ``delta_r`` is used as is."""
 
     delta_r: np.ndarray | None = None
     name = "setpoint"
 
     def __post_init__(self):
         if self.delta_r is None:
-            self.delta_r = np.array([0.0, 0.0, 0.05, 0.0, 0.0, 0.2]) * self._scale()
+            self.delta_r = np.array([0.0, 0.0, 0.02, 0.0, 0.0, 0.1]) * self._scale()
         self.delta_r = _as6(self.delta_r, "delta_r")
 
     def reference(self, t):

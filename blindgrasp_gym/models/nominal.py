@@ -44,6 +44,10 @@ class NominalHand:
         """p_t,i: fingertip-centre positions in 𝒫, (n, 3) m."""
         return self.data.site_xpos[self.site_ids].copy()
 
+    def tip_rotations(self) -> np.ndarray:
+        """R_pf,i: fingertip frame ℱ_i → 𝒫 rotations, (n, 3, 3)."""
+        return self.data.site_xmat[self.site_ids].reshape(-1, 3, 3).copy()
+
     def tip_jacobians(self) -> np.ndarray:
         """Ĵ_h of (4.18) with p_ft at the fingertip centre, per finger: (n, 3, m)."""
         return np.array([self.tip_jacobian(i) for i in range(len(self.fingers))])

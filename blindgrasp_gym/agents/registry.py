@@ -1,0 +1,61 @@
+"""Policies by name, with the thesis's gains for each hand as defaults."""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+from .base import Policy
+from .passivity import PassivityPolicy
+from .robust_pid import RobustPIDPolicy
+from .squeeze_hold import SqueezeHoldPolicy
+from .trivial import RandomPolicy, ZeroPolicy
+
+__all__ = ["AGENTS", "make_agent", "agent_names"]
+
+# Gains of the thesis studies, per hand (lengths and masses differ by orders of magnitude).
+_PID_DEFAULTS: dict[str, dict[str, Any]] = {
+    "HandModel1": dict(M_hat=0.01, K1=1.0, K2=2.5, eps=0.001, k_f=10.0),       # §4.6, table 4.3
+    "Allegro10x": dict(M_hat=0.02, K1=1.0, K2=2.5, eps=0.0005, k_f=10.0),      # §4.4.1
+    "Allegro": dict(K_p=[500, 500, 500, 0.8, 0.8, 0.8], K_i=[50, 50, 50, 0.6, 0.6, 0.6],
+                    K_d=[0.008, 0.008, 0.008, 0.16, 0.16, 0.16], k_f=60.0),   # §6.5.3 hardware
+}
+_CENTROID_DEFAULTS: dict[str, dict[str, Any]] = {
+    **_PID_DEFAULTS,
+    "Allegro10x": dict(M_hat=0.02, K1=1.0, K2=2.5, eps=0.005, k_f=10.0),       # table 5.1
+}
+
+
+def _robust_pid(env, **kw):
+    return RobustPIDPolicy(env, **{**_PID_DEFAULTS[env.unwrapped.hand.name], **kw})
+
+
+def _conventional_centroid(env, **kw):
+    return RobustPIDPolicy(env, tactile=True,
+                           **{**_CENTROID_DEFAULTS[env.unwrapped.hand.name], **kw})
+
+
+AGENTS: dict[str, tuple[Callable[..., Policy], str]] = {
+    "zero": (ZeroPolicy, "zero torque"),
+    "random": (RandomPolicy, "uniform random torques within the limits (seeded)"),
+    "squeeze": (SqueezeHoldPolicy, "centroid squeeze (4.21) only"),
+    "robust-pid": (_robust_pid, "chapter-4 robust PID (4.16), (4.17), (4.21)"),
+    "conventional-centroid": (_conventional_centroid,
+                              "chapter-5 conventional centroid law (5.13)-(5.15), tactile Ĝ"),
+    "passivity": (PassivityPolicy, "passivity-based blind grasping [116], (6.120)-(6.126)"),
+}
+
+
+def agent_names() -> list[str]:
+    return list(AGENTS)
+
+
+def make_agent(name: str, env, **kwargs) -> Policy:
+    """The policy ``name`` for ``env`` with keyword overrides of its defaults."""
+    try:
+        factory, _ = AGENTS[name]
+    except KeyError:
+        raise ValueError(f"unknown agent {name!r}; choose one of {agent_names()}") from None
+    try:
+        return factory(env, **kwargs)
+    except TypeError as exc:
+        raise TypeError(f"bad agent keyword arguments for {name!r}: {exc}") from None

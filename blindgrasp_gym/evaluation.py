@@ -1,0 +1,119 @@
+"""Run policies on BlindGrasp environments and summarise what happened, per episode.
+
+Metrics per episode (all from ``info`` — the privileged truth — and the observation's error):
+success (no failure before the horizon), final ‖e_p‖ (m) and ‖e_γ‖ (rad), settling time (first
+time after which ‖e_p‖ stays within ``settle_tol`` of its final value... see
+:func:`settling_time`), failure reason and time, the maximum required friction β_i = ‖f_t‖/f_n
+against μ, cost steps (grasp-constraint violations), torque-saturation fraction and the
+controller's compute time per step.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+__all__ = ["EpisodeResult", "run_episode", "settling_time", "summarise"]
+
+
+@dataclass
+class EpisodeResult:
+    seed: int
+    steps: int
+    success: bool
+    failure: str | None
+    failure_time: float | None
+    final_pos_error: float
+    final_ori_error: float
+    settling_time: float | None
+    max_required_friction: float
+    friction: float
+    cost_steps: int
+    saturation_fraction: float
+    compute_us_per_step: float
+    trace: dict = field(default_factory=dict, repr=False)
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d.pop("trace")
+        return d
+
+
+def settling_time(t: np.ndarray, err: np.ndarray, band: float) -> float | None:
+    """First time after which |err| stays within ``band`` for the rest of the run (None if never)."""
+    outside = np.flatnonzero(np.abs(err) > band)
+    if outside.size == 0:
+        return float(t[0])
+    k = outside[-1] + 1
+    return float(t[k]) if k < len(t) else None
+
+
+def run_episode(env, policy, seed: int, *, max_steps: int | None = None,
+                settle_band: float | None = None, keep_trace: bool = True) -> EpisodeResult:
+    base = env.unwrapped
+    obs, info = env.reset(seed=seed)
+    policy.reset()
+    lay = base.obs_layout
+    mu = float(info["friction"])
+    L = base.hand.length_scale
+    band = 0.005 * L if settle_band is None else settle_band
+    t_hist, ep, eg, beta, torque, sat = [], [], [], [], [], []
+    cost, compute, failure, t_fail = 0, 0.0, None, None
+    limit = max_steps if max_steps is not None else int(round(base.horizon_s / base.control_dt))
+    steps = 0
+    for _ in range(limit):
+        t0 = time.perf_counter()
+        u, _ = policy.predict(obs)
+        compute += time.perf_counter() - t0
+        obs, _, terminated, truncated, info = env.step(u)
+        steps += 1
+        e = obs[lay["e"]]
+        t_hist.append(info["time"])
+        ep.append(float(np.linalg.norm(e[:3])))
+        eg.append(float(np.linalg.norm(e[3:])))
+        if "required_friction" in info:
+            b = np.asarray(info["required_friction"], dtype=float)
+            beta.append(np.where(np.isfinite(b), b, 0.0))
+            torque.append(np.asarray(info["torque"]))
+        sat.append(bool(np.any(np.abs(u) >= base.u_max * (1 - 1e-6))))
+        cost += int(info["cost"] > 0)
+        if terminated:
+            failure, t_fail = info["failure"], info["time"]
+            break
+        if truncated:
+            break
+    t = np.array(t_hist)
+    beta_arr = np.array(beta) if beta else np.zeros((1, len(base.fingers)))
+    trace = {"t": t, "e_p": np.array(ep), "e_gamma": np.array(eg), "beta": beta_arr,
+             "torque": np.array(torque)} if keep_trace else {}
+    return EpisodeResult(
+        seed=seed, steps=steps, success=failure is None, failure=failure, failure_time=t_fail,
+        final_pos_error=ep[-1], final_ori_error=eg[-1],
+        settling_time=settling_time(t, np.array(ep) - ep[-1], band) if failure is None else None,
+        max_required_friction=float(beta_arr.max()), friction=mu, cost_steps=cost,
+        saturation_fraction=float(np.mean(sat)), compute_us_per_step=compute / steps * 1e6,
+        trace=trace)
+
+
+def summarise(results: list[EpisodeResult]) -> dict:
+    """Aggregate over episodes (means over episodes; failures counted by reason)."""
+    reasons: dict[str, int] = {}
+    for r in results:
+        if r.failure:
+            reasons[r.failure] = reasons.get(r.failure, 0) + 1
+    settle = [r.settling_time for r in results if r.settling_time is not None]
+    return {
+        "episodes": len(results),
+        "success_rate": float(np.mean([r.success for r in results])),
+        "final_pos_error": float(np.mean([r.final_pos_error for r in results])),
+        "final_ori_error": float(np.mean([r.final_ori_error for r in results])),
+        "settling_time": float(np.mean(settle)) if settle else None,
+        "failures": reasons,
+        "max_required_friction": float(max(r.max_required_friction for r in results)),
+        "friction": float(np.mean([r.friction for r in results])),
+        "cost_steps": float(np.mean([r.cost_steps for r in results])),
+        "saturation_fraction": float(np.mean([r.saturation_fraction for r in results])),
+        "compute_us_per_step": float(np.mean([r.compute_us_per_step for r in results])),
+    }

@@ -1,0 +1,98 @@
+import json
+
+import numpy as np
+import pytest
+
+from blindgrasp_gym.agents import agent_names, make_agent
+from blindgrasp_gym.cli import main
+from blindgrasp_gym.envs.blind_grasp import BlindGraspEnv
+from blindgrasp_gym.evaluation import run_episode, settling_time
+
+
+@pytest.fixture(scope="module")
+def env():
+    return BlindGraspEnv(hand="HandModel1", horizon_s=2.0)
+
+
+@pytest.mark.parametrize("name", agent_names())
+def test_agents_honour_predict_contract(env, name):
+    pol = make_agent(name, env)
+    obs, _ = env.reset(seed=0)
+    u, state = pol.predict(obs, state=None, episode_start=np.array([True]))
+    assert state is None
+    assert u.shape == env.action_space.shape and u.dtype == np.float32
+    assert np.all(np.abs(u) <= env.u_max)
+    assert not getattr(pol, "privileged", False)
+    with pytest.raises(ValueError, match="one observation"):
+        pol.predict(np.stack([obs, obs]))
+
+
+def test_unknown_agent_and_kwargs(env):
+    with pytest.raises(ValueError, match="robust-pid"):
+        make_agent("magic", env)
+    with pytest.raises(TypeError, match="robust-pid"):
+        make_agent("robust-pid", env, colour=1)
+
+
+def test_robust_pid_holds_and_reduces_a_small_set_point_error():
+    env = BlindGraspEnv(hand="HandModel1", delta_r=[0, 0, 0.0, 0, 0, 0.1], horizon_s=3.0)
+    res = run_episode(env, make_agent("robust-pid", env), seed=0)
+    assert res.success, res.failure
+    assert res.final_ori_error < 0.2 * 0.1           # the 0.1 rad step is mostly removed
+    assert res.final_pos_error < 0.02                # and the weight does not drop the object
+
+
+def test_zero_torque_loses_the_grasp():
+    env = BlindGraspEnv(hand="HandModel1", horizon_s=2.0)
+    res = run_episode(env, make_agent("zero", env), seed=0)
+    assert not res.success and res.failure in ("contact_lost", "dropped")
+
+
+def test_robust_pid_integrator_state_resets():
+    env = BlindGraspEnv(hand="HandModel1")
+    pol = make_agent("robust-pid", env)
+    obs, _ = env.reset(seed=0)
+    for _ in range(5):
+        u, _ = pol.predict(obs)
+        obs, *_ = env.step(u)
+    assert np.any(pol.integral != 0)
+    pol.predict(obs, episode_start=np.array([True]))
+    pol.reset()
+    assert np.all(pol.integral == 0)
+
+
+def test_random_policy_is_seeded(env):
+    a, b = make_agent("random", env, seed=3), make_agent("random", env, seed=3)
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_array_equal(a.predict(obs)[0], b.predict(obs)[0])
+
+
+def test_settling_time():
+    t = np.arange(10) * 0.1
+    assert settling_time(t, np.array([5, 4, 3, 2, 1, 0.1, 0, 0, 0, 0]), 0.5) == pytest.approx(0.5)
+    assert settling_time(t, np.ones(10), 0.5) is None
+
+
+def test_evaluate_cli(tmp_path, capsys):
+    out = tmp_path / "ev"
+    rc = main(["evaluate", "--agent", "robust-pid,zero", "--env-kwargs", '{"horizon_s": 0.3}',
+               "--out", str(out), "--json", str(out / "ev.json"), "--no-progress"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "robust-pid" in text and "zero" in text and "success" in text
+    data = json.loads((out / "ev.json").read_text())
+    assert set(data["agents"]) == {"robust-pid", "zero"}
+    assert (out / "robust-pid.png").stat().st_size > 1000
+    ep = data["agents"]["robust-pid"]["episodes"][0]
+    assert {"success", "failure", "max_required_friction", "cost_steps",
+            "compute_us_per_step"} <= set(ep)
+
+
+@pytest.mark.parametrize("argv,match", [
+    (["evaluate", "--agent", "magic"], "unknown agent"),
+    (["evaluate", "--env", "BlindGrasp/Nope-v0"], "cannot make"),
+    (["evaluate", "--env-kwargs", "{bad"], "not valid JSON"),
+])
+def test_evaluate_cli_errors(argv, match, capsys):
+    assert main(argv) == 2
+    assert match in capsys.readouterr().err
