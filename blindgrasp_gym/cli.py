@@ -183,6 +183,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 def _print_table(rows) -> None:
     head = (f"{'agent':<22} {'success':>7} {'|e_p| [m]':>10} {'|e_g| [rad]':>11} "
+            f"{'rms e_p':>8} "
             f"{'settle [s]':>10} {'max beta':>8} {'mu':>5} {'cost':>6} {'sat':>5} "
             f"{'us/step':>8}  failures")
     print(head)
@@ -190,7 +191,7 @@ def _print_table(rows) -> None:
         settle = f"{s['settling_time']:.2f}" if s["settling_time"] is not None else "-"
         fails = ", ".join(f"{k}×{v}" for k, v in s["failures"].items()) or "-"
         print(f"{name:<22} {s['success_rate']:>7.2f} {s['final_pos_error']:>10.4f} "
-              f"{s['final_ori_error']:>11.4f} {settle:>10} {s['max_required_friction']:>8.3f} "
+              f"{s['final_ori_error']:>11.4f} {s['rms_pos_error']:>8.4f} {settle:>10} {s['max_required_friction']:>8.3f} "
               f"{s['friction']:>5.2f} {s['cost_steps']:>6.0f} {s['saturation_fraction']:>5.2f} "
               f"{s['compute_us_per_step']:>8.0f}  {fails}")
 
@@ -252,7 +253,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--env-kwargs", default="{}", help="JSON keyword arguments for gymnasium.make")
     s.add_argument("--agent", default="robust-pid",
                    help="agent name or comma-separated names: zero, random, squeeze, "
-                        "robust-pid, conventional-centroid, passivity")
+                        "robust-pid, robust-tracking, conventional-centroid, passivity")
     s.add_argument("--agent-kwargs", default="{}", help="JSON keyword arguments for the agent")
     s.add_argument("--episodes", type=int, default=1)
     s.add_argument("--seed", type=int, default=0)

@@ -1,9 +1,8 @@
 """Run policies on BlindGrasp environments and summarise what happened, per episode.
 
 Metrics per episode (all from ``info`` — the privileged truth — and the observation's error):
-success (no failure before the horizon), final ‖e_p‖ (m) and ‖e_γ‖ (rad), settling time (first
-time after which ‖e_p‖ stays within ``settle_tol`` of its final value... see
-:func:`settling_time`), failure reason and time, the maximum required friction β_i = ‖f_t‖/f_n
+success (no failure before the horizon), final and RMS ‖e_p‖ (m) and ‖e_γ‖ (rad), settling time
+(the first time after which ‖e_p‖ stays within a band of its final value, :func:`settling_time`), failure reason and time, the maximum required friction β_i = ‖f_t‖/f_n
 against μ, cost steps (grasp-constraint violations), torque-saturation fraction and the
 controller's compute time per step.
 """
@@ -27,6 +26,8 @@ class EpisodeResult:
     failure_time: float | None
     final_pos_error: float
     final_ori_error: float
+    rms_pos_error: float
+    rms_ori_error: float
     settling_time: float | None
     max_required_friction: float
     friction: float
@@ -91,6 +92,8 @@ def run_episode(env, policy, seed: int, *, max_steps: int | None = None,
     return EpisodeResult(
         seed=seed, steps=steps, success=failure is None, failure=failure, failure_time=t_fail,
         final_pos_error=ep[-1], final_ori_error=eg[-1],
+        rms_pos_error=float(np.sqrt(np.mean(np.square(ep)))),
+        rms_ori_error=float(np.sqrt(np.mean(np.square(eg)))),
         settling_time=settling_time(t, np.array(ep) - ep[-1], band) if failure is None else None,
         max_required_friction=float(beta_arr.max()), friction=mu, cost_steps=cost,
         saturation_fraction=float(np.mean(sat)), compute_us_per_step=compute / steps * 1e6,
@@ -109,6 +112,8 @@ def summarise(results: list[EpisodeResult]) -> dict:
         "success_rate": float(np.mean([r.success for r in results])),
         "final_pos_error": float(np.mean([r.final_pos_error for r in results])),
         "final_ori_error": float(np.mean([r.final_ori_error for r in results])),
+        "rms_pos_error": float(np.mean([r.rms_pos_error for r in results])),
+        "rms_ori_error": float(np.mean([r.rms_ori_error for r in results])),
         "settling_time": float(np.mean(settle)) if settle else None,
         "failures": reasons,
         "max_required_friction": float(max(r.max_required_friction for r in results)),

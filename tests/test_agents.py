@@ -96,3 +96,25 @@ def test_evaluate_cli(tmp_path, capsys):
 def test_evaluate_cli_errors(argv, match, capsys):
     assert main(argv) == 2
     assert match in capsys.readouterr().err
+
+
+def test_robust_tracking_follows_the_rose_curve_and_estimates_the_disturbance():
+    env = BlindGraspEnv(hand="HandModel1", task="trajectory", horizon_s=2.0)
+    pol = make_agent("robust-tracking", env, eps=0.0001)
+    res = run_episode(env, pol, seed=0)
+    assert res.success, res.failure
+    assert np.linalg.norm(pol.eta) > 0          # the observer picked up the unknown weight
+    assert res.rms_pos_error < 0.2
+
+
+def test_robust_tracking_reference_matches_observation():
+    env = BlindGraspEnv(hand="HandModel1", task="trajectory")
+    pol = make_agent("robust-tracking", env)
+    obs, _ = env.reset(seed=0)
+    pol.reset()
+    for k in range(3):
+        r_obs = obs[env.obs_layout["r"]]
+        r_pol = pol.reference(k * env.control_dt)[0]
+        np.testing.assert_allclose(r_obs, r_pol, atol=1e-6)
+        u, _ = pol.predict(obs)
+        obs, *_ = env.step(u)

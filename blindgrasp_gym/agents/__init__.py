@@ -4,8 +4,9 @@ from .base import Policy
 from .passivity import PassivityPolicy
 from .registry import AGENTS, agent_names, make_agent
 from .robust_pid import RobustPIDPolicy
+from .robust_tracking import RobustTrackingPolicy
 from .squeeze_hold import SqueezeHoldPolicy
 from .trivial import RandomPolicy, ZeroPolicy
 
-__all__ = ["Policy", "PassivityPolicy", "RobustPIDPolicy", "SqueezeHoldPolicy", "RandomPolicy",
+__all__ = ["Policy", "PassivityPolicy", "RobustPIDPolicy", "RobustTrackingPolicy", "SqueezeHoldPolicy", "RandomPolicy",
            "ZeroPolicy", "AGENTS", "agent_names", "make_agent"]

@@ -7,6 +7,7 @@ from typing import Any, Callable
 from .base import Policy
 from .passivity import PassivityPolicy
 from .robust_pid import RobustPIDPolicy
+from .robust_tracking import RobustTrackingPolicy
 from .squeeze_hold import SqueezeHoldPolicy
 from .trivial import RandomPolicy, ZeroPolicy
 
@@ -39,6 +40,8 @@ AGENTS: dict[str, tuple[Callable[..., Policy], str]] = {
     "random": (RandomPolicy, "uniform random torques within the limits (seeded)"),
     "squeeze": (SqueezeHoldPolicy, "centroid squeeze (4.21) only"),
     "robust-pid": (_robust_pid, "chapter-4 robust PID (4.16), (4.17), (4.21)"),
+    "robust-tracking": (RobustTrackingPolicy,
+                        "chapter-4 tracking law (4.47)-(4.50), high-gain observer, r̈ feed-forward"),
     "conventional-centroid": (_conventional_centroid,
                               "chapter-5 conventional centroid law (5.13)-(5.15), tactile Ĝ"),
     "passivity": (PassivityPolicy, "passivity-based blind grasping [116], (6.120)-(6.126)"),
