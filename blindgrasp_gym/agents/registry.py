@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any, Callable
 
 from .base import Policy
+from .gfo import GraspForcePolicy
 from .passivity import PassivityPolicy
 from .robust_pid import RobustPIDPolicy
 from .robust_tracking import RobustTrackingPolicy
@@ -44,6 +45,10 @@ AGENTS: dict[str, tuple[Callable[..., Policy], str]] = {
                         "chapter-4 tracking law (4.47)-(4.50), high-gain observer, r̈ feed-forward"),
     "conventional-centroid": (_conventional_centroid,
                               "chapter-5 conventional centroid law (5.13)-(5.15), tactile Ĝ"),
+    "gfo": (lambda env, **kw: GraspForcePolicy(env, **kw),
+            "chapter-5 grasp force optimisation (5.26), (5.27) with friction margin ε"),
+    "conventional-gfo": (lambda env, **kw: GraspForcePolicy(env, **{"margin": 0.0, **kw}),
+                         "the same QP with ε = 0 (§5.4.1)"),
     "passivity": (PassivityPolicy, "passivity-based blind grasping [116], (6.120)-(6.126)"),
 }
 
