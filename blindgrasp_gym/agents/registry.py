@@ -17,14 +17,13 @@ __all__ = ["AGENTS", "make_agent", "agent_names"]
 # Gains of the thesis studies, per hand (lengths and masses differ by orders of magnitude).
 _PID_DEFAULTS: dict[str, dict[str, Any]] = {
     "HandModel1": dict(M_hat=0.01, K1=1.0, K2=2.5, eps=0.001, k_f=10.0),       # §4.6, table 4.3
-    "Allegro10x": dict(M_hat=0.02, K1=1.0, K2=2.5, eps=0.0005, k_f=10.0),      # §4.4.1
+    # Table 5.1 (the sampled-data study at T_s = 3 ms). The §4.4.1 value ε = 0.0005 (K_d = 40)
+    # destabilises the orientation loop of this grasp when sampled at 3 ms.
+    "Allegro10x": dict(M_hat=0.02, K1=1.0, K2=2.5, eps=0.005, k_f=10.0),
     "Allegro": dict(K_p=[500, 500, 500, 0.8, 0.8, 0.8], K_i=[50, 50, 50, 0.6, 0.6, 0.6],
                     K_d=[0.008, 0.008, 0.008, 0.16, 0.16, 0.16], k_f=60.0),   # §6.5.3 hardware
 }
-_CENTROID_DEFAULTS: dict[str, dict[str, Any]] = {
-    **_PID_DEFAULTS,
-    "Allegro10x": dict(M_hat=0.02, K1=1.0, K2=2.5, eps=0.005, k_f=10.0),       # table 5.1
-}
+_CENTROID_DEFAULTS = _PID_DEFAULTS
 
 
 def _robust_pid(env, **kw):

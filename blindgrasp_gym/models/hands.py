@@ -318,8 +318,8 @@ def allegro_10x() -> HandSpec:
         thumb_links=(0.554, 0.514, 0.40), thumb_masses=(0.176, 0.499, 0.556),
         width=0.196, base_mass=0.119, fingers_used=("index", "middle"),
     )
-    return replace(spec, default_object="box_200x034x034",
-                   random_objects=("box_200x034x034", "cube_034", "sphere_034", "cylinder_034"))
+    return replace(spec, default_object="box_200x033x033",
+                   random_objects=("box_200x033x033", "cube_034", "sphere_034", "cylinder_034"))
 
 
 _HANDS = {"HandModel1": hand_model_1, "Allegro10x": allegro_10x, "Allegro": allegro}

@@ -105,9 +105,9 @@ OBJECT_PRESETS: dict[str, ObjectSpec] = {
     "cylinder_026": ObjectSpec("cylinder", (0.13, 0.30), 0.11, friction=0.9,
                                name="cylinder_026"),
     # Allegro-scale shapes: 10× (Allegro10x) and real scale.
-    "cube_034": ObjectSpec("box", (0.34, 0.34, 0.34), 0.5, friction=0.9, name="cube_034"),
-    "sphere_034": ObjectSpec("sphere", (0.17,), 0.5, friction=0.9, name="sphere_034"),
-    "cylinder_034": ObjectSpec("cylinder", (0.17, 0.5), 0.5, friction=0.9, name="cylinder_034"),
+    "cube_034": ObjectSpec("box", (0.34, 0.34, 0.34), 0.05, friction=0.9, name="cube_034"),
+    "sphere_034": ObjectSpec("sphere", (0.17,), 0.05, friction=0.9, name="sphere_034"),
+    "cylinder_034": ObjectSpec("cylinder", (0.17, 0.5), 0.05, friction=0.9, name="cylinder_034"),
     "cube_0034": ObjectSpec("box", (0.034, 0.034, 0.034), 0.02, friction=0.9, name="cube_0034"),
     "sphere_0034": ObjectSpec("sphere", (0.017,), 0.02, friction=0.9, name="sphere_0034"),
     "cylinder_0034": ObjectSpec("cylinder", (0.017, 0.05), 0.02, friction=0.9,
