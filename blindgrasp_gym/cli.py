@@ -225,6 +225,24 @@ def _plot_episode(result, name: str, out: Path, base) -> None:
     plt.close(fig)
 
 
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from .experiments import STUDIES, run_study
+
+    if args.list or not args.study:
+        for name, st in STUDIES.items():
+            print(f"{name:<16} {st.section:<22} {st.description}")
+        return 0
+    if args.study not in STUDIES:
+        return _fail(f"unknown study {args.study!r}; see `blindgrasp reproduce --list`")
+    report = run_study(args.study, Path(args.out), progress=args.progress,
+                       horizon_s=args.horizon_s)
+    print(f"{report['study']} ({report['section']}): {report['description']}")
+    for c in report["claims"]:
+        print(f"  [{'holds' if c['holds'] else 'FAILS'}] {c['claim']}\n          {c['evidence']}")
+    print(f"saved {Path(args.out) / (args.study + '.json')} and {args.study}.png")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="blindgrasp",
@@ -262,6 +280,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", default=None, help="write per-episode results here")
     s.add_argument("--no-progress", dest="progress", action="store_false")
     s.set_defaults(func=_cmd_evaluate)
+    s = sub.add_parser("reproduce", help="run a thesis simulation study and check its claims",
+                       description="Run a thesis study, print its claims with holds/FAILS and "
+                                   "the evidence, save STUDY.json and STUDY.png in --out.")
+    s.add_argument("study", nargs="?", help="study name (see --list)")
+    s.add_argument("--list", action="store_true", help="list the studies")
+    s.add_argument("--out", default="runs/reproduce", help="output folder")
+    s.add_argument("--horizon-s", type=float, default=None,
+                   help="override the simulated time (s) of every run (default: the study's)")
+    s.add_argument("--no-progress", dest="progress", action="store_false")
+    s.set_defaults(func=_cmd_reproduce)
     return p
 
 

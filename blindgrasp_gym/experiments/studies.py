@@ -1,0 +1,230 @@
+"""The thesis studies as runnable experiments with their claims checked (DESIGN.md §5).
+
+Each study is a list of runs (environment id + keyword arguments, agent + keyword arguments) and
+a function that turns the runs' traces into the thesis's claims, each with ``holds`` and the
+evidence. Numbers differ from the thesis (MuJoCo soft contacts at 0.5 ms and sampled control at
+3 ms instead of ode45 with an ideal rolling contact; grasp layouts the thesis does not give);
+``docs/reproductions.md`` explains where and why.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import gymnasium as gym
+import numpy as np
+
+import blindgrasp_gym  # noqa: F401  (registers the ids)
+
+from ..agents import make_agent
+from ..evaluation import EpisodeResult, run_episode
+
+__all__ = ["Run", "Study", "STUDIES", "run_study"]
+
+
+@dataclass
+class Run:
+    label: str
+    env_id: str
+    env_kwargs: dict
+    agent: str
+    agent_kwargs: dict = field(default_factory=dict)
+
+
+@dataclass
+class Study:
+    name: str
+    section: str
+    description: str
+    runs: list[Run]
+    claims: Callable[[dict[str, EpisodeResult]], list[dict]]
+
+
+def _late_rms(r: EpisodeResult, frac: float = 0.5) -> float:
+    """RMS ‖e_p‖ over the last ``frac`` of the run (m)."""
+    e = r.trace["e_p"]
+    k = int(len(e) * (1 - frac))
+    return float(np.sqrt(np.mean(np.square(e[k:]))))
+
+
+def _claim(text: str, holds: bool, evidence: str) -> dict:
+    return {"claim": text, "holds": bool(holds), "evidence": evidence}
+
+
+def _desc(r: EpisodeResult) -> str:
+    return ("held" if r.success else f"failed ({r.failure} at {r.failure_time:.2f} s)")
+
+
+# -------------------------------------------------------------------------------- §4.4.1
+_SETPOINT_ENV = dict(object="box_200x034x034", delta_r=[0, -0.1, -0.2, 0, 0, 0],
+                     joint_damping=0.1, horizon_s=15.0)
+
+
+def _ch4_setpoint_claims(res):
+    pid = [res[f"robust-pid m={m}"] for m in (0.1, 0.5, 1.0)]
+    con = [res[f"passivity m={m}"] for m in (0.1, 0.5, 1.0)]
+    return [
+        _claim("The proposed PID converges for every object mass with the same gains",
+               all(r.success and r.final_pos_error < 0.01 for r in pid),
+               "; ".join(f"m={m}: {_desc(r)}, final ‖e_p‖ {r.final_pos_error:.3f} m"
+                         for m, r in zip((0.1, 0.5, 1.0), pid))),
+        _claim("The conventional law has a steady-state offset that grows with mass",
+               all(r.success for r in con[:2]) and con[1].final_pos_error > con[0].final_pos_error,
+               "; ".join(f"m={m}: {_desc(r)}, final ‖e_p‖ {r.final_pos_error:.3f} m"
+                         for m, r in zip((0.1, 0.5, 1.0), con))),
+        _claim("The conventional law drops the 1.0 kg object", not con[2].success,
+               f"m=1.0: {_desc(con[2])}"),
+    ]
+
+
+# -------------------------------------------------------------------------------- Fig 4.9
+def _ch4_gain_sweep_claims(res):
+    runs = [(eps, res[f"robust-pid eps={eps}"]) for eps in (0.02, 0.01, 0.005)]
+    ok = [r for _, r in runs if r.success]
+    over = [float(np.max(r.trace["e_p"]) - r.trace["e_p"][0]) for _, r in runs]
+    settle = [r.settling_time for _, r in runs]
+    return [
+        _claim("Smaller ε: less overshoot", len(ok) == 3 and over[0] >= over[1] >= over[2],
+               ", ".join(f"ε={e}: {_desc(r)}, overshoot {o:.3f} m"
+                         for (e, r), o in zip(runs, over))),
+        _claim("Smaller ε: faster settling", len(ok) == 3 and settle[0] >= settle[1] >= settle[2],
+               ", ".join(f"ε={e}: settling {s if s is None else round(s, 2)} s"
+                         for (e, _), s in zip(runs, settle))),
+    ]
+
+
+# -------------------------------------------------------------------------------- §4.6
+def _ch4_tracking_claims(res):
+    sp = res["robust-pid eps=0.001"]
+    t1, t2 = res["robust-tracking eps=0.001"], res["robust-tracking eps=0.0001"]
+    return [
+        _claim("The set-point law tracks the rose curve worse than the tracking law",
+               sp.success and t1.success and _late_rms(sp) > _late_rms(t1),
+               f"RMS ‖e_p‖ over the last half: set-point {_late_rms(sp):.4f} m, "
+               f"tracking {_late_rms(t1):.4f} m ({_desc(sp)}, {_desc(t1)})"),
+        _claim("The tracking error bound shrinks as ε goes 0.001 → 0.0001",
+               t1.success and t2.success and _late_rms(t2) < _late_rms(t1),
+               f"RMS ‖e_p‖ over the last half: ε=0.001 {_late_rms(t1):.4f} m, "
+               f"ε=0.0001 {_late_rms(t2):.4f} m"),
+    ]
+
+
+# -------------------------------------------------------------------------------- §5.4.1
+_SLIP_ENV = dict(object="box_200x033x033", friction=0.9, joint_damping=0.001, horizon_s=15.0,
+                 task_kwargs={"wrench": [0, 0, -1.0, 0, 0, 0], "step_time": 0.0})
+
+
+def _ch5_slip_claims(res):
+    cc, cg, g = res["conventional-centroid"], res["conventional-gfo"], res["gfo"]
+    mu = g.friction
+    return [
+        _claim("Conventional-centroid needs more friction than μ (it slips)",
+               cc.max_required_friction >= mu - 1e-3 or not cc.success,
+               f"max β {cc.max_required_friction:.3f} vs μ {mu}; {_desc(cc)}"),
+        _claim("Conventional GFO (ε = 0) slips after the step",
+               cg.max_required_friction >= mu - 1e-3 or not cg.success,
+               f"max β {cg.max_required_friction:.3f}; {_desc(cg)}"),
+        _claim("The proposed GFO keeps β_i < μ at all times",
+               g.success and g.max_required_friction < mu,
+               f"max β {g.max_required_friction:.3f} < μ {mu}; {_desc(g)}"),
+    ]
+
+
+STUDIES: dict[str, Study] = {
+    "ch4-setpoint": Study(
+        "ch4-setpoint", "§4.4.1, Fig 4.3–4.8",
+        "Allegro10x, 2.0×0.34×0.34 m box, m ∈ {0.1, 0.5, 1.0} kg, Δr = (0, −0.1, −0.2, 0, 0, 0), "
+        "τ_e = −0.1 q̇: robust PID vs the passivity law [116]",
+        [Run(f"{a} m={m}", "BlindGrasp/Allegro10x-SetPoint-v0",
+             {**_SETPOINT_ENV, "object_mass": m}, a)
+         for a in ("robust-pid", "passivity") for m in (0.1, 0.5, 1.0)],
+        _ch4_setpoint_claims),
+    "ch4-gain-sweep": Study(
+        "ch4-gain-sweep", "Fig 4.9",
+        "Allegro10x, 0.1 kg box, robust PID with ε ∈ {0.02, 0.01, 0.005} (M̂ = 0.02, K1 = I, "
+        "K2 = 2.5 I)",
+        [Run(f"robust-pid eps={e}", "BlindGrasp/Allegro10x-SetPoint-v0",
+             {**_SETPOINT_ENV, "object_mass": 0.1}, "robust-pid", {"eps": e})
+         for e in (0.02, 0.01, 0.005)],
+        _ch4_gain_sweep_claims),
+    "ch4-tracking": Study(
+        "ch4-tracking", "§4.6, Fig 4.17–4.18",
+        "Hand Model 1, 0.26 m cube (0.11 kg), rose curve r_y = 0.08 cos 2t cos t, "
+        "r_z = 0.08 cos 2t sin t: set-point PID vs the tracking law for ε = 0.001, 0.0001",
+        [Run("robust-pid eps=0.001", "BlindGrasp/HandModel1-Trajectory-v0", {"horizon_s": 15.0},
+             "robust-pid", {"eps": 0.001}),
+         Run("robust-tracking eps=0.001", "BlindGrasp/HandModel1-Trajectory-v0",
+             {"horizon_s": 15.0}, "robust-tracking", {"eps": 0.001}),
+         Run("robust-tracking eps=0.0001", "BlindGrasp/HandModel1-Trajectory-v0",
+             {"horizon_s": 15.0}, "robust-tracking", {"eps": 0.0001})],
+        _ch4_tracking_claims),
+    "ch5-slip": Study(
+        "ch5-slip", "§5.4.1, Fig 5.6–5.7",
+        "Allegro10x, 2.0×0.33×0.33 m box, 0.05 kg, μ = 0.9, μ̃' = 0.64, step w_e = (0, 0, −1, 0, 0, 0)"
+        " N, table 5.1 gains: conventional centroid vs conventional GFO vs the proposed GFO",
+        [Run(a, "BlindGrasp/Allegro10x-Disturbance-v0", _SLIP_ENV, a)
+         for a in ("conventional-centroid", "conventional-gfo", "gfo")],
+        _ch5_slip_claims),
+}
+
+
+def run_study(name: str, out: Path | None = None, progress: bool = True,
+              horizon_s: float | None = None) -> dict:
+    """Run every run of study ``name``; return (and save under ``out``) the report."""
+    from tqdm import tqdm
+
+    study = STUDIES[name]
+    results: dict[str, EpisodeResult] = {}
+    for run in tqdm(study.runs, desc=name, unit="run", disable=None if progress else True):
+        kwargs = dict(run.env_kwargs)
+        if horizon_s is not None:
+            kwargs["horizon_s"] = horizon_s
+        env = gym.make(run.env_id, **kwargs)
+        policy = make_agent(run.agent, env, **run.agent_kwargs)
+        results[run.label] = run_episode(env, policy, seed=0)
+        env.close()
+    report = {
+        "study": name,
+        "section": study.section,
+        "description": study.description,
+        "runs": [{"label": r.label, "controller": r.agent, "env": r.env_id,
+                  "params": {"env": r.env_kwargs, "agent": r.agent_kwargs},
+                  "metrics": results[r.label].to_json()} for r in study.runs],
+        "claims": study.claims(results),
+        "differences": "Simulated with MuJoCo (soft point contacts, 0.5 ms physics, 3 ms "
+                       "zero-order-hold control) instead of ode45; grasp layouts and some "
+                       "parameters are this package's (see docs/reproductions.md).",
+    }
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / f"{name}.json").write_text(json.dumps(report, indent=2))
+        _plot(study, results, out / f"{name}.png")
+    return report
+
+
+def _plot(study: Study, results: dict[str, EpisodeResult], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    for label, r in results.items():
+        t = r.trace["t"]
+        ax[0].plot(t, r.trace["e_p"], label=label)
+        ax[1].plot(t[:len(r.trace["beta"])], r.trace["beta"].max(axis=1), label=label)
+    mu = next(iter(results.values())).friction
+    ax[1].axhline(mu, color="k", ls="--", lw=1, label="μ")
+    ax[0].set_ylabel("‖e_p‖ [m]")
+    ax[1].set_ylabel("max_i β_i")
+    ax[1].set_xlabel("t [s]")
+    ax[0].set_title(f"{study.name} ({study.section})")
+    ax[0].legend(fontsize=8)
+    ax[1].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
