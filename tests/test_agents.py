@@ -118,3 +118,51 @@ def test_robust_tracking_reference_matches_observation():
         np.testing.assert_allclose(r_obs, r_pol, atol=1e-6)
         u, _ = pol.predict(obs)
         obs, *_ = env.step(u)
+
+
+def test_object_weight_guess_reduces_the_initial_sag():
+    """(4.46): feeding m̂_o g forward lets the PID hold the weight from the first step."""
+    sags = {}
+    for guess in (0.0, 0.11):
+        env = BlindGraspEnv(hand="HandModel1", delta_r=[0] * 6, horizon_s=0.6)
+        _, info0 = env.reset(seed=0)
+        pol = make_agent("robust-pid", env, object_mass_guess=guess)
+        res = run_episode(env, pol, seed=0)
+        assert res.success
+        sags[guess] = float(np.max(res.trace["e_p"]))
+    assert sags[0.11] < 0.5 * sags[0.0]
+
+
+def test_gravity_compensation_with_hand_gravity():
+    """With hand gravity on, τ̂_g(q) from the nominal model keeps the grasp."""
+    env = BlindGraspEnv(hand="HandModel1", hand_gravity=True, delta_r=[0] * 6, horizon_s=0.5)
+    on = run_episode(env, make_agent("robust-pid", env, gravity_compensation=True), seed=0)
+    off = run_episode(env, make_agent("robust-pid", env), seed=0)
+    assert on.success
+    assert on.final_pos_error < off.final_pos_error or not off.success
+
+
+def test_nominal_gravity_torque_matches_simulator():
+    import mujoco
+
+    from blindgrasp_gym.models.nominal import NominalHand
+    env = BlindGraspEnv(hand="HandModel1", hand_gravity=True)
+    env.reset(seed=0)
+    nom = NominalHand("HandModel1")
+    q = env.data.qpos[:9].copy()
+    nom.update(q)
+    d = mujoco.MjData(env.model)
+    d.qpos[:] = env.data.qpos
+    mujoco.mj_forward(env.model, d)
+    np.testing.assert_allclose(nom.gravity_torque(), d.qfrc_bias[:9], atol=1e-9)
+
+
+def test_dither_adds_the_signal():
+    env = BlindGraspEnv(hand="HandModel1")
+    obs, _ = env.reset(seed=0)
+    plain = make_agent("robust-pid", env)
+    dith = make_agent("robust-pid", env, dither=(0.5, 10.0, 0.1))
+    for k in range(3):
+        u0, u1 = plain.act(obs), dith.act(obs)
+        t = k * env.control_dt
+        np.testing.assert_allclose(u1 - u0, 0.5 * np.sin(2 * np.pi * 10 * t) + 0.1, atol=1e-9)

@@ -53,3 +53,12 @@ def test_truncation_at_horizon():
         if trunc or term:
             break
     assert trunc and not term and k == 9
+
+
+@pytest.mark.parametrize("hand", ["HandModel1", "Allegro10x", "Allegro"])
+def test_reset_with_hand_gravity_and_joint_friction(hand):
+    env = BlindGraspEnv(hand=hand, hand_gravity=True, joint_damping=0.001, joint_friction=0.0001)
+    obs, info = env.reset(seed=0)
+    assert info["contact_found"].all()
+    # The hold torque now carries the links' weight too.
+    assert not np.allclose(info["hold_torque"], BlindGraspEnv(hand=hand).reset(seed=0)[1]["hold_torque"])

@@ -10,7 +10,13 @@ are recomputed from the nominal fingertip positions and velocities (4.10)–(4.1
 frame) replace p_t in Ĝ and in the squeeze: Ĝ of (5.11) and u_f of (5.15) — the chapter-5
 "conventional-centroid" controller (5.13)–(5.15). Gains by (4.43)
 from (M̂, K1, K2, ε) unless K_p, K_i, K_d are given. Options: integral saturation (6.119 uses a
-saturated integrator) and stopping the integrator inside a tolerance.
+saturated integrator) and stopping the integrator inside a tolerance, and the extras of (4.46):
+
+u = Ĵ_hᵀ((Pᵀ Ĝ)† u_m + u_f) + τ̂_g(q) + d(t) + Ĵ_hᵀ (Pᵀ Ĝ)† m̂_o g                (4.46)
+
+with τ̂_g the nominal hand-gravity torque (``gravity_compensation``), d_j(t) = a sin(2π f t) + b
+a dither against static friction (``dither=(a, f, b)``, (4.45); off inside ``integral_tol`` like
+the integrator) and m̂_o g the weight of a guessed object mass (``object_mass_guess``, kg).
 """
 
 from __future__ import annotations
@@ -49,7 +55,10 @@ class RobustPIDPolicy(Policy):
     def __init__(self, env, *, M_hat=0.01, K1=1.0, K2=2.5, eps: float = 0.001,
                  K_p=None, K_i=None, K_d=None, k_f: float | None = None,
                  integral_limit: float | None = None, integral_tol: float | None = None,
-                 tactile: bool = False, nominal: NominalHand | None = None):
+                 tactile: bool = False, gravity_compensation: bool = False,
+                 object_mass_guess: float = 0.0,
+                 dither: tuple[float, float, float] | None = None,
+                 nominal: NominalHand | None = None):
         super().__init__(env)
         base = env.unwrapped
         Kp, Ki, Kd = pid_gains(M_hat, K1, K2, eps)
@@ -63,6 +72,12 @@ class RobustPIDPolicy(Policy):
         self.R0 = base.R0
         self.order = list(self.hand.frame_order)
         self.integral = np.zeros(6)
+        self.gravity_compensation = bool(gravity_compensation)
+        self.object_mass_guess = float(object_mass_guess)
+        self.dither = dither
+        g = np.asarray(self.hand.gravity_dir, dtype=float) * 9.81
+        self._weight = np.concatenate([-self.object_mass_guess * g, np.zeros(3)])  # holds m̂_o g
+        self.k = 0
         self.tactile = bool(tactile)
         if self.tactile:
             if not base.tactile:
@@ -72,6 +87,7 @@ class RobustPIDPolicy(Policy):
 
     def reset(self) -> None:
         self.integral[:] = 0.0
+        self.k = 0
 
     def act(self, obs):
         lay = self.layout
@@ -86,7 +102,8 @@ class RobustPIDPolicy(Policy):
         e = x - r
         e[3:] = (e[3:] + np.pi) % (2 * np.pi) - np.pi
         de = task_state_rate(p_t[o], v_t[o], self.R0)  # set point: ṙ = 0
-        if self.integral_tol is None or np.linalg.norm(e) >= self.integral_tol:
+        outside = self.integral_tol is None or np.linalg.norm(e) >= self.integral_tol
+        if outside:
             self.integral += e * self.control_dt                    # T_s Σ e_j, (5.14)
         if self.integral_limit is not None:
             np.clip(self.integral, -self.integral_limit, self.integral_limit, out=self.integral)
@@ -95,9 +112,17 @@ class RobustPIDPolicy(Policy):
         p_a = p_t.mean(axis=0)
         G = grasp_map(p_g, p_a)                                 # (4.19), or (5.11) with touch
         P = task_velocity_map(x[3:], self.R0)                              # (4.14)
-        f_m = np.linalg.pinv(P.T @ G) @ u_m
+        f_m = np.linalg.pinv(P.T @ G) @ (u_m + self._weight)               # (4.46) m̂_o g
         f = f_m.reshape(-1, 3) + self.k_f * (p_a - p_g)                    # (4.21) / (5.15)
-        return nom.jacobian_transpose_times(f)                             # (4.16)
+        u = nom.jacobian_transpose_times(f)                                # (4.16)
+        if self.gravity_compensation:
+            u += nom.gravity_torque()                                      # τ̂_g(q)
+        t = self.k * self.control_dt
+        self.k += 1
+        if self.dither is not None and outside:
+            a, freq, b = self.dither
+            u += a * np.sin(2 * np.pi * freq * t) + b                      # d(t), (4.45)
+        return u
 
     def _contact_points(self, obs, p_t):
         """p_c,i = p_t,i + R_pf,i p_fc,i from the tactile location; p_t,i without contact."""

@@ -490,8 +490,11 @@ class BlindGraspEnv(gym.Env, EzPickle):
                 # J_h,i of (3.1): the fingertip's Jacobian at the contact point.
                 mujoco.mj_jac(m, d, jac, None, pc[i], self._reader.tip_body[i])
                 u[ch.dadr] += jac[:, ch.dadr].T @ f[i]
-            # Joint damping (time constant 20 ms) during settling only, to come to rest quickly.
-            u[:self.n_joints] -= m_diag / 0.02 * d.qvel[:self.n_joints]
+            # Joint damping (time constant 20 ms) during settling only, to come to rest quickly,
+            # and the hand's own gravity when it is not compensated (hand_gravity=True).
+            nj = self.n_joints
+            u[:nj] -= m_diag / 0.02 * d.qvel[:nj]
+            u[:nj] += d.qfrc_bias[:nj] - d.qfrc_gravcomp[:nj]
             d.ctrl[:] = np.clip(u, -self.u_max, self.u_max)
             mujoco.mj_step(m, d, nstep=self.frame_skip)
             if not np.all(np.isfinite(d.qacc)):

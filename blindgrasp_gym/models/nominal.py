@@ -40,6 +40,20 @@ class NominalHand:
         mujoco.mj_kinematics(self.model, d)
         mujoco.mj_comPos(self.model, d)
 
+    def gravity_torque(self) -> np.ndarray:
+        """τ̂_g(q): joint torques (m,) N·m that gravity exerts on the hand links, at the state of
+        the last :meth:`update` (the bias force with q̇ = 0; the gravity compensation of
+        (4.46) and ĝ of (5.9))."""
+        d = self.data
+        qvel = d.qvel.copy()
+        d.qvel[:] = 0.0
+        mujoco.mj_comVel(self.model, d)
+        out = np.zeros(self.nv)
+        mujoco.mj_rne(self.model, d, 0, out)
+        d.qvel[:] = qvel
+        mujoco.mj_comVel(self.model, d)
+        return out
+
     def tip_positions(self) -> np.ndarray:
         """p_t,i: fingertip-centre positions in 𝒫, (n, 3) m."""
         return self.data.site_xpos[self.site_ids].copy()
