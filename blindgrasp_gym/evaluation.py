@@ -56,6 +56,7 @@ def run_episode(env, policy, seed: int, *, max_steps: int | None = None,
     base = env.unwrapped
     obs, info = env.reset(seed=seed)
     policy.reset()
+    privileged = getattr(policy, "privileged", False)
     lay = base.obs_layout
     mu = float(info["friction"])
     L = base.hand.length_scale
@@ -65,6 +66,8 @@ def run_episode(env, policy, seed: int, *, max_steps: int | None = None,
     limit = max_steps if max_steps is not None else int(round(base.horizon_s / base.control_dt))
     steps = 0
     for _ in range(limit):
+        if privileged:
+            policy.observe_info(info)
         t0 = time.perf_counter()
         u, _ = policy.predict(obs)
         compute += time.perf_counter() - t0

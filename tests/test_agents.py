@@ -17,12 +17,14 @@ def env():
 @pytest.mark.parametrize("name", agent_names())
 def test_agents_honour_predict_contract(env, name):
     pol = make_agent(name, env)
-    obs, _ = env.reset(seed=0)
+    obs, info = env.reset(seed=0)
+    assert getattr(pol, "privileged", False) == (name == "computed-torque")
+    if pol.privileged:
+        pol.observe_info(info)
     u, state = pol.predict(obs, state=None, episode_start=np.array([True]))
     assert state is None
     assert u.shape == env.action_space.shape and u.dtype == np.float32
     assert np.all(np.abs(u) <= env.u_max)
-    assert not getattr(pol, "privileged", False)
     with pytest.raises(ValueError, match="one observation"):
         pol.predict(np.stack([obs, obs]))
 
@@ -166,3 +168,13 @@ def test_dither_adds_the_signal():
         u0, u1 = plain.act(obs), dith.act(obs)
         t = k * env.control_dt
         np.testing.assert_allclose(u1 - u0, 0.5 * np.sin(2 * np.pi * 10 * t) + 0.1, atol=1e-9)
+
+
+def test_computed_torque_is_privileged_and_converges():
+    env = BlindGraspEnv(hand="HandModel1", horizon_s=1.5)
+    pol = make_agent("computed-torque", env)
+    obs, _ = env.reset(seed=0)
+    with pytest.raises(RuntimeError, match="privileged"):
+        pol.predict(obs)
+    res = run_episode(env, pol, seed=0)
+    assert res.success and res.final_pos_error < 0.01 and res.final_ori_error < 0.05

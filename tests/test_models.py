@@ -132,3 +132,25 @@ def test_tactile_noise_changes_touch_not_proprioception():
     o3, _ = q.reset(seed=0)
     f = o3[lay["f0/force"]]
     np.testing.assert_allclose(f / 0.5, np.round(f / 0.5), atol=1e-5)
+
+
+def test_nominal_dynamics_against_inverse_dynamics():
+    """M_h q̈ + C_h q̇ + τ_g = mj_inverse's torque (hand gravity on, so no gravcomp)."""
+    hand = hand_spec("HandModel1")
+    nom = NominalHand(hand, options=SceneOptions(hand_gravity=True))
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q = rng.uniform(hand.q_min, hand.q_max)
+        qd = rng.standard_normal(9)
+        qdd = rng.standard_normal(9)
+        nom.update(q, qd)
+        M = nom.mass_matrix()
+        expect = M @ qdd + nom.coriolis_torque() + nom.gravity_torque()
+        d = nom.data
+        d.qacc[:] = qdd
+        mujoco.mj_inverse(nom.model, d)
+        np.testing.assert_allclose(d.qfrc_inverse, expect, atol=1e-9)
+        np.testing.assert_allclose(M, M.T, atol=1e-12)
+    # The point Jacobian at the fingertip centre equals the tip-site Jacobian.
+    p = nom.tip_positions()[1]
+    np.testing.assert_allclose(nom.point_jacobian(1, p), nom.tip_jacobian(1), atol=1e-12)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any, Callable
 
 from .base import Policy
+from .computed_torque import ComputedTorquePolicy
 from .gfo import GraspForcePolicy
 from .passivity import PassivityPolicy
 from .robust_pid import RobustPIDPolicy
@@ -48,6 +49,8 @@ AGENTS: dict[str, tuple[Callable[..., Policy], str]] = {
             "chapter-5 grasp force optimisation (5.26), (5.27) with friction margin ε"),
     "conventional-gfo": (lambda env, **kw: GraspForcePolicy(env, **{"margin": 0.0, **kw}),
                          "the same QP with ε = 0 (§5.4.1)"),
+    "computed-torque": (ComputedTorquePolicy,
+                        "(6.112)-(6.116) with the exact model — privileged (reads info)"),
     "passivity": (PassivityPolicy, "passivity-based blind grasping [116], (6.120)-(6.126)"),
 }
 

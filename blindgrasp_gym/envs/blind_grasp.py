@@ -550,6 +550,9 @@ class BlindGraspEnv(gym.Env, EzPickle):
         obs, smp, _, _ = self._observe()
         info = self._get_info(smp, self._q_list(), failure=None, cost=0.0)
         info["hold_torque"] = self._u_hold.copy()
+        # Object mass properties (privileged), for model-based reference controllers.
+        info["object_inertia"] = obj.principal_inertia()
+        info["object_com_offset"] = np.asarray(obj.com_offset, dtype=float)
         return obs, info
 
     # ------------------------------------------------------------------ step

@@ -54,6 +54,29 @@ class NominalHand:
         mujoco.mj_comVel(self.model, d)
         return out
 
+    def point_jacobian(self, i: int, point: np.ndarray) -> np.ndarray:
+        """(3, m) Jacobian of the fingertip-i material point at ``point`` (m, 𝒫): J_h,i of (3.1)."""
+        mujoco.mj_jac(self.model, self.data, self._jac, None, np.asarray(point, dtype=float),
+                      int(self.model.site_bodyid[self.site_ids[i]]))
+        return self._jac.copy()
+
+    def mass_matrix(self) -> np.ndarray:
+        """M_h(q), (m, m) kg·m², at the last :meth:`update`."""
+        mujoco.mj_crb(self.model, self.data)
+        M = np.zeros((self.nv, self.nv))
+        try:
+            mujoco.mj_fullM(self.model, self.data, M)          # MuJoCo 4
+        except TypeError:
+            mujoco.mj_fullM(self.model, M, self.data.qM)       # MuJoCo 3.x
+        return M
+
+    def coriolis_torque(self) -> np.ndarray:
+        """C_h(q, q̇) q̇, (m,) N·m, at the last :meth:`update` (bias force minus gravity)."""
+        mujoco.mj_comVel(self.model, self.data)
+        out = np.zeros(self.nv)
+        mujoco.mj_rne(self.model, self.data, 0, out)
+        return out - self.gravity_torque()
+
     def tip_positions(self) -> np.ndarray:
         """p_t,i: fingertip-centre positions in 𝒫, (n, 3) m."""
         return self.data.site_xpos[self.site_ids].copy()
