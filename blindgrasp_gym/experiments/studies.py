@@ -101,10 +101,12 @@ def _ch4_tracking_claims(res):
     sp = res["robust-pid eps=0.001"]
     t1, t2 = res["robust-tracking eps=0.001"], res["robust-tracking eps=0.0001"]
     return [
-        _claim("The set-point law tracks the rose curve worse than the tracking law",
-               sp.success and t1.success and _late_rms(sp) > _late_rms(t1),
-               f"RMS ‖e_p‖ over the last half: set-point {_late_rms(sp):.4f} m, "
-               f"tracking {_late_rms(t1):.4f} m ({_desc(sp)}, {_desc(t1)})"),
+        _claim("The set-point law tracks the rose curve worse than the tracking law "
+               "(ε = 0.0001, as in Fig 4.18)",
+               sp.success and t2.success and _late_rms(sp) > _late_rms(t2),
+               f"RMS ‖e_p‖ over the last half: set-point (ε=0.001) {_late_rms(sp):.4f} m, "
+               f"tracking ε=0.0001 {_late_rms(t2):.4f} m, tracking ε=0.001 "
+               f"{_late_rms(t1):.4f} m ({_desc(sp)}, {_desc(t2)})"),
         _claim("The tracking error bound shrinks as ε goes 0.001 → 0.0001",
                t1.success and t2.success and _late_rms(t2) < _late_rms(t1),
                f"RMS ‖e_p‖ over the last half: ε=0.001 {_late_rms(t1):.4f} m, "
