@@ -458,8 +458,9 @@ class BlindGraspEnv(gym.Env, EzPickle):
         g = m.opt.gravity.copy()
         w_g = np.concatenate([obj.mass * g, np.zeros(3)])
         L = self.hand.length_scale
+        # Squeeze with at least the object's weight per finger (more when friction is low).
         lam = max(self.hand.squeeze_gain * 0.2 * L,
-                  3.0 * obj.mass * np.linalg.norm(g) / (n * obj.friction))
+                  3.0 * obj.mass * np.linalg.norm(g) / (n * min(obj.friction, 1.0)))
         steps = int(round(2.5 / self.control_dt))
         check_every = int(round(0.1 / self.control_dt))
         m_diag = m.dof_M0[:self.n_joints]  # joint-space inertia diagonal at qpos0
