@@ -22,11 +22,12 @@ from ..grasp.friction import contact_frame, effective_friction, friction_pyramid
     inscribed_pyramid_coefficient
 from ..grasp.gains import pid_gains
 from ..grasp.grasp_map import grasp_map
-from ..grasp.task_frame import task_state, task_state_rate, task_velocity_map
+from ..grasp.task_frame import task_velocity_map
 from ..models.nominal import NominalHand
 from ..qp import DenseQP
 from .base import Policy
-from .robust_pid import _gain
+from ..grasp.gains import gain_matrix as _gain
+from .blind_state import blind_state, task_error
 
 __all__ = ["GraspForcePolicy"]
 
@@ -76,18 +77,10 @@ class GraspForcePolicy(Policy):
         self.problem = None   # (P, c, A, b, G, h_l, h_u) of the last QP, for inspection
 
     def act(self, obs):
-        lay = self.layout
-        q, qd, r = obs[lay["q"]], obs[lay["qdot"]], obs[lay["r"]]
-        nom = self.nominal
-        nom.update(q)
-        p_t = nom.tip_positions()
-        J = nom.tip_jacobians()
-        Rf = nom.tip_rotations()
-        o = self.order
-        x = task_state(p_t[o], self.R0)
-        e = x - r
-        e[3:] = (e[3:] + np.pi) % (2 * np.pi) - np.pi
-        de = task_state_rate(p_t[o], (J @ qd)[o], self.R0)
+        s = blind_state(self.nominal, obs, self.layout, self.order, self.R0)
+        p_t, J, x, de = s.p_t, s.J, s.x, s.dx
+        Rf = self.nominal.tip_rotations()
+        e = task_error(x, obs[self.layout["r"]])
         self.integral += e * self.control_dt
         u_m = -self.K_p @ e - self.K_i @ self.integral - self.K_d @ de      # (5.14)
         p_a = p_t.mean(axis=0)

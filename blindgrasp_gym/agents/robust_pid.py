@@ -23,24 +23,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..grasp.gains import gain_matrix as _gain
 from ..grasp.gains import pid_gains
 from ..grasp.grasp_map import grasp_map
-from ..grasp.task_frame import task_state, task_state_rate, task_velocity_map
+from ..grasp.task_frame import task_velocity_map
 from ..models.nominal import NominalHand
 from .base import Policy
+from .blind_state import blind_state, task_error
 
 __all__ = ["RobustPIDPolicy"]
-
-
-def _gain(v) -> np.ndarray:
-    a = np.asarray(v, dtype=float)
-    if a.ndim == 0:
-        return a * np.eye(6)
-    if a.shape == (6,):
-        return np.diag(a)
-    if a.shape == (6, 6):
-        return a
-    raise ValueError(f"a gain must be a scalar, 6 diagonal entries or a 6×6 matrix, got {a.shape}")
 
 
 class RobustPIDPolicy(Policy):
@@ -90,18 +81,10 @@ class RobustPIDPolicy(Policy):
         self.k = 0
 
     def act(self, obs):
-        lay = self.layout
-        q, qd, r = obs[lay["q"]], obs[lay["qdot"]], obs[lay["r"]]
-        nom = self.nominal
-        nom.update(q)
-        p_t = nom.tip_positions()
-        J = nom.tip_jacobians()
-        v_t = J @ qd
-        o = self.order
-        x = task_state(p_t[o], self.R0)
-        e = x - r
-        e[3:] = (e[3:] + np.pi) % (2 * np.pi) - np.pi
-        de = task_state_rate(p_t[o], v_t[o], self.R0)  # set point: ṙ = 0
+        s = blind_state(self.nominal, obs, self.layout, self.order, self.R0)
+        nom, p_t, x = self.nominal, s.p_t, s.x
+        e = task_error(x, obs[self.layout["r"]])
+        de = s.dx  # set point: ṙ = 0
         outside = self.integral_tol is None or np.linalg.norm(e) >= self.integral_tol
         if outside:
             self.integral += e * self.control_dt                    # T_s Σ e_j, (5.14)

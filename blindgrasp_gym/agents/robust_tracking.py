@@ -25,10 +25,11 @@ from typing import Callable
 import numpy as np
 
 from ..grasp.grasp_map import grasp_map
-from ..grasp.task_frame import task_state, task_state_rate, task_velocity_map
+from ..grasp.task_frame import task_velocity_map
 from ..models.nominal import NominalHand
 from .base import Policy
-from .robust_pid import _gain
+from ..grasp.gains import gain_matrix as _gain
+from .blind_state import blind_state, task_error
 
 __all__ = ["RobustTrackingPolicy"]
 
@@ -61,20 +62,13 @@ class RobustTrackingPolicy(Policy):
         self._last = None  # (r̈, u_m) of the previous step
 
     def act(self, obs):
-        lay = self.layout
-        q, qd = obs[lay["q"]], obs[lay["qdot"]]
         t = self.k * self.control_dt
         self.k += 1
         r, dr, ddr = self.reference(t)
-        nom = self.nominal
-        nom.update(q)
-        p_t = nom.tip_positions()
-        J = nom.tip_jacobians()
-        o = self.order
-        x = task_state(p_t[o], self.R0)
-        e = x - r
-        e[3:] = (e[3:] + np.pi) % (2 * np.pi) - np.pi
-        de = task_state_rate(p_t[o], (J @ qd)[o], self.R0) - dr
+        s = blind_state(self.nominal, obs, self.layout, self.order, self.R0)
+        nom, p_t, x = self.nominal, s.p_t, s.x
+        e = task_error(x, r)
+        de = s.dx - dr
         a = self.control_dt / self.eps
         if self.w is None:
             self.w = -de.copy()                                             # w(0) = −ė(0)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["pid_gains"]
+__all__ = ["pid_gains", "gain_matrix"]
 
 
 def pid_gains(M_hat, K1, K2, eps: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -23,3 +23,15 @@ def pid_gains(M_hat, K1, K2, eps: float) -> tuple[np.ndarray, np.ndarray, np.nda
 
     M, k1, k2 = mat(M_hat), mat(K1), mat(K2)
     return M @ (k1 + k2 / eps), M @ k1 / eps, M @ (k2 + np.eye(6) / eps)
+
+
+def gain_matrix(v) -> np.ndarray:
+    """A gain given as a scalar (× I₆), 6 diagonal entries or a 6×6 matrix → (6, 6)."""
+    a = np.asarray(v, dtype=float)
+    if a.ndim == 0:
+        return a * np.eye(6)
+    if a.shape == (6,):
+        return np.diag(a)
+    if a.shape == (6, 6):
+        return a
+    raise ValueError(f"a gain must be a scalar, 6 diagonal entries or a 6×6 matrix, got {a.shape}")

@@ -1,0 +1,46 @@
+"""What a blind controller knows each step, from joint sensing and the nominal hand model alone.
+
+q, q̇ from the observation; fingertip centres p_t,i and Jacobians Ĵ_t,i (4.18) from the nominal
+model; the task-frame state x = (p_a, γ_a) (4.10)–(4.12) and its rate ẋ (4.13)–(4.14) from them.
+Shared by the chapter-4/5 controllers so each computes it the same way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..grasp.task_frame import task_state, task_state_rate
+from ..models.nominal import NominalHand
+
+__all__ = ["BlindState", "blind_state", "task_error"]
+
+
+@dataclass
+class BlindState:
+    q: np.ndarray      # (m,) rad
+    qd: np.ndarray     # (m,) rad/s
+    p_t: np.ndarray    # (n, 3) fingertip centres, m
+    J: np.ndarray      # (n, 3, m) fingertip-centre Jacobians
+    x: np.ndarray      # (6,) task-frame state (m, rad)
+    dx: np.ndarray     # (6,) its rate (m/s, rad/s)
+
+
+def blind_state(nominal: NominalHand, obs: np.ndarray, layout: dict, order: list[int],
+                R0: np.ndarray) -> BlindState:
+    """Evaluate the nominal model at the observed joint state."""
+    q, qd = obs[layout["q"]], obs[layout["qdot"]]
+    nominal.update(q)
+    p_t = nominal.tip_positions()
+    J = nominal.tip_jacobians()
+    x = task_state(p_t[order], R0)
+    dx = task_state_rate(p_t[order], (J @ qd)[order], R0)
+    return BlindState(q, qd, p_t, J, x, dx)
+
+
+def task_error(x: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """e = x − r with the orientation part wrapped to (−π, π]."""
+    e = x - r
+    e[3:] = (e[3:] + np.pi) % (2 * np.pi) - np.pi
+    return e
