@@ -60,6 +60,21 @@ class NominalHand:
                       int(self.model.site_bodyid[self.site_ids[i]]))
         return self._jac.copy()
 
+    def point_jacobians_and_rates(self, i: int, point: np.ndarray
+                                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(J_p, J_r, J̇_p q̇, J̇_r q̇) of fingertip i's body at ``point``: translational and
+        rotational Jacobians (3, m) and their drift terms (3,) at the last :meth:`update`
+        (which must have set q̇)."""
+        m, d = self.model, self.data
+        body = int(m.site_bodyid[self.site_ids[i]])
+        point = np.asarray(point, dtype=float)
+        jp, jr = np.zeros((3, self.nv)), np.zeros((3, self.nv))
+        mujoco.mj_jac(m, d, jp, jr, point, body)
+        mujoco.mj_comVel(m, d)
+        djp, djr = np.zeros((3, self.nv)), np.zeros((3, self.nv))
+        mujoco.mj_jacDot(m, d, djp, djr, point, body)
+        return jp, jr, djp @ d.qvel, djr @ d.qvel
+
     def mass_matrix(self) -> np.ndarray:
         """M_h(q), (m, m) kg·m², at the last :meth:`update`."""
         mujoco.mj_crb(self.model, self.data)

@@ -1,0 +1,354 @@
+"""The chapter-6 grasp-constraint safety filter: a CBF quadratic program around any policy.
+
+u* = argmin ‖u − u_nom‖²  s.t.  Â u ≥ b̂ + ν̂,  u_min ≤ u ≤ u_max                 (6.101)
+
+with the rows
+* no slip (6.81): Λ(μ̂') R_cp f̂_c(u) ≥ ε·1, the contact forces of the blind model being affine
+  in u (6.79);
+* joint limits (6.82)–(6.88): zeroing CBFs of relative degree two,
+  h = q_max − q − δ_q (and q − q_min − δ_q), B = ḣ + α₁(h) − β_q, Ḃ + α₂(B) ≥ ν̂;
+* contact location (6.89)–(6.98): the same on the fingertip coordinates ξ = (a, b) with the
+  workspace −π/2 < a < π/2, −π < b < 0 of §6.5.1, margins δ_r, β_r. With the object surface
+  locally flat (6.106) the contact on the hemisphere is where the object normal n_o meets it:
+  ξ = φ(R_pfᵀ n_o), so ξ̇ and ξ̈ follow from the fingertip and object angular velocities and
+  accelerations — the flat-object case of (6.93)–(6.96);
+* torque bounds (6.99) as box constraints.
+
+The hand terms come from the nominal hand model, the object terms from the blind model of
+§6.4.2 (:mod:`blindgrasp_gym.wrappers.grasp_model`), contact points and normals from touch.
+PIQP is called directly (setup once, update each step). When the QP is not solved, the inputs
+are not finite, or the optional Lipschitz check ‖u_k − u_{k−1}‖ ≤ a‖x_k − x_{k−1}‖ fails, the
+filter falls back to the chapter-5 GFO law holding r = x_{k−1} (Remark 6.8) and says so.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import gymnasium as gym
+import numpy as np
+
+from ..agents.gfo import GraspForcePolicy
+from ..grasp.friction import contact_frame, friction_pyramid, inscribed_pyramid_coefficient
+from ..grasp.grasp_map import skew
+from ..models.nominal import NominalHand
+from ..models.objects import object_spec
+from ..qp import DenseQP
+from .grasp_model import BlindObjectModel, grasp_dynamics
+
+__all__ = ["linear", "cubic", "FilterSettings", "GraspConstraintFilter", "GraspSafetyFilter"]
+
+
+def linear(k: float) -> Callable[[float], float]:
+    """α(h) = k h, an extended class-K function."""
+    f = lambda h: k * h  # noqa: E731
+    f.derivative = lambda h: k
+    return f
+
+
+def cubic(k: float) -> Callable[[float], float]:
+    """α(h) = k h³, an extended class-K function."""
+    f = lambda h: k * h ** 3  # noqa: E731
+    f.derivative = lambda h: 3 * k * h * h
+    return f
+
+
+def _derivative(alpha, h: float) -> float:
+    d = getattr(alpha, "derivative", None)
+    if d is not None:
+        return float(d(h))
+    eps = 1e-6 * max(1.0, abs(h))
+    return (alpha(h + eps) - alpha(h - eps)) / (2 * eps)
+
+
+@dataclass
+class FilterSettings:
+    """Margins and gains; defaults are §6.5.2's (Hand Model 1, blind nominal)."""
+
+    mu_hat: float = 0.9              # friction guess μ̂ (inscribed 4-sided pyramid)
+    l_s: int = 4
+    eps: float = 0.03                # no-slip margin ε (N), (6.81)
+    delta_q: float = 0.1             # joint-limit margins (rad, rad/s), (6.82)–(6.84)
+    beta_q: float = 0.05
+    delta_r: float = 0.1             # fingertip-workspace margins (rad, rad/s), (6.89)–(6.91)
+    beta_r: float = 1.0
+    nu: float = 0.00011              # sampling margin ν̂ (6.101)
+    alpha1: Callable = field(default_factory=lambda: linear(2.0))
+    alpha2: Callable = field(default_factory=lambda: cubic(1.0))
+    object_mass: float | None = None     # m̂_o (kg); None: the hand's default object
+    object_size: tuple | None = None     # (ĥ, ŵ, d̂) (m) of the cuboid inertia (6.103)
+    joint_damping: float | None = None   # β̂ of τ̂_e = −β̂ q̇; None: the env's
+    lipschitz: float | None = None       # a of Remark 6.8; None: no check
+    solver: str = "piqp"
+
+
+class GraspConstraintFilter:
+    """``solve(obs, u_nom) -> (u, report)`` for one BlindGrasp environment (no Gymnasium needed
+    at run time: the env only provides the layout and the hand description)."""
+
+    def __init__(self, env, settings: FilterSettings | None = None, **overrides: Any):
+        s = settings or FilterSettings()
+        for k, v in overrides.items():
+            if not hasattr(s, k):
+                raise TypeError(f"unknown safety-filter setting {k!r}; accepted: "
+                                f"{sorted(FilterSettings.__dataclass_fields__)}")
+            setattr(s, k, v)
+        self.settings = s
+        base = env.unwrapped
+        if not base.tactile:
+            raise ValueError("the safety filter needs touch (contact points and normals): make "
+                             "the environment with tactile=True")
+        self.layout = base.obs_layout
+        self.hand = base.hand
+        self.fingers = list(base.fingers)
+        self.n, self.m = len(self.fingers), base.n_joints
+        self.u_max = float(base.u_max)
+        self.q_min, self.q_max = base.q_min.copy(), base.q_max.copy()
+        self.radii = base.radii.copy()
+        self.order = list(self.hand.frame_order)
+        self.gravity = np.asarray(base.model.opt.gravity, dtype=float)
+        default = object_spec(self.hand.default_object)
+        self.object = BlindObjectModel(
+            mass=float(s.object_mass if s.object_mass is not None else default.mass),
+            size=tuple(s.object_size if s.object_size is not None else 2 * default.half_extent()))
+        self.damping = float(base.options.joint_damping if s.joint_damping is None
+                             else s.joint_damping)
+        self.nominal = NominalHand(self.hand, options=base.options)
+        self.mu_lin = inscribed_pyramid_coefficient(s.mu_hat, s.l_s)
+        self.Lambda = friction_pyramid(self.mu_lin, s.l_s)
+        self.rows = s.l_s * self.n + 2 * self.m + 4 * self.n
+        self.qp = DenseQP(self.m, 0, self.rows, solver=s.solver)
+        self.fallback_policy = GraspForcePolicy(env)
+        self.names = ([f"slip/{f}/{j}" for f in self.fingers for j in range(s.l_s)]
+                      + [f"q_max/{j}" for j in base.joint_names]
+                      + [f"q_min/{j}" for j in base.joint_names]
+                      + [f"{k}/{f}" for f in self.fingers
+                         for k in ("a_min", "a_max", "b_min", "b_max")])
+        self.reset()
+
+    def reset(self) -> None:
+        self.prev_u = None
+        self.prev_state = None
+        self.last_x = None
+        self.fallback_policy.reset()
+        self.stats = {"steps": 0, "interventions": 0, "fallbacks": 0, "time_s": 0.0}
+
+    # ------------------------------------------------------------------ constraints
+    def constraints(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+        """Â (rows, m), b̂ (rows,) with Â u ≥ b̂ meaning (6.81), (6.88), (6.98) with ν̂, and the
+        barrier values {name: (h, B)}."""
+        s = self.settings
+        lay = self.layout
+        q, qd = obs[lay["q"]].astype(float), obs[lay["qdot"]].astype(float)
+        self.nominal.update(q, qd)
+        p_t = self.nominal.tip_positions()
+        R_pf0 = self.nominal.tip_rotations()
+        touch = np.array([obs[lay[f"{f}/contact"]][0] > 0.5 for f in self.fingers])
+        p_c = p_t.copy()
+        normals = np.zeros((self.n, 3))
+        for i, f in enumerate(self.fingers):
+            if touch[i]:
+                p_c[i] = p_t[i] + R_pf0[i] @ obs[lay[f"{f}/location"]]
+                normals[i] = obs[lay[f"{f}/normal"]]
+            else:
+                d = p_t.mean(axis=0) - p_t[i]
+                normals[i] = d / np.linalg.norm(d)
+        dyn = grasp_dynamics(self.nominal, q, qd, p_c, self.object, self.gravity, self.order,
+                             self.damping)
+        A = np.zeros((self.rows, self.m))
+        b = np.zeros(self.rows)
+        barriers: dict[str, tuple[float, float]] = {}
+        r = 0
+        # No slip (6.81).
+        for i in range(self.n):
+            Rcp = contact_frame(normals[i]).T
+            L = self.Lambda @ Rcp
+            A[r:r + s.l_s] = L @ dyn.F[3 * i:3 * i + 3]
+            b[r:r + s.l_s] = s.eps - L @ dyn.f0[3 * i:3 * i + 3]
+            if not touch[i]:      # no contact: nothing to keep in the cone
+                A[r:r + s.l_s] = 0.0
+                b[r:r + s.l_s] = -1.0
+            r += s.l_s
+        # Joint limits (6.82)–(6.88): q̈ = Q u + q0.
+        a1, a2 = s.alpha1, s.alpha2
+        for sign, bound, tag in ((-1.0, self.q_max, "q_max"), (1.0, self.q_min, "q_min")):
+            h = sign * (q - bound) - s.delta_q                  # q_max − q − δ or q − q_min − δ
+            dh = sign * qd
+            for j in range(self.m):
+                B = dh[j] + a1(h[j]) - s.beta_q
+                A[r] = sign * dyn.Q[j]
+                b[r] = s.nu - sign * dyn.q0[j] - _derivative(a1, h[j]) * dh[j] - a2(B)
+                barriers[self.names[r]] = (float(h[j]), float(B))
+                r += 1
+        # Contact location (6.89)–(6.98), flat object: ξ = φ(R_pfᵀ n_o).
+        Wu = dyn.X[3:][None] - np.einsum("nij,jk->nik", dyn.Jr, dyn.Q)        # (n, 3, m)
+        w0 = dyn.x0[3:][None] - np.einsum("nij,j->ni", dyn.Jr, dyn.q0) - dyn.dJr_qd
+        for i, f in enumerate(self.fingers):
+            xi = obs[lay[f"{f}/xi"]].astype(float)
+            if not touch[i]:
+                for k in ("a_min", "a_max", "b_min", "b_max"):
+                    barriers[f"{k}/{f}"] = (math.nan, math.nan)
+                b[r:r + 4] = -1.0
+                r += 4
+                continue
+            n_o = -normals[i]
+            Rt = dyn.R_pf[i].T
+            w_o, w_f = dyn.omega_o, dyn.omega_f[i]
+            w_rel = w_o - w_f
+            v = Rt @ n_o
+            dv = Rt @ np.cross(w_rel, n_o)
+            dv_drift = Rt @ (np.cross(w_rel, np.cross(w_o, n_o)) - np.cross(w_f, np.cross(w_rel, n_o)))
+            Dphi = _dphi(v)
+            dxi = Dphi @ dv
+            S = Rt @ (-skew(n_o))
+            Xi = Dphi @ S @ Wu[i]                                               # ξ̈ = Xi u + xi0
+            xi0 = Dphi @ (S @ w0[i] + dv_drift) + _d2phi(v, dv)
+            bounds = ((1.0, xi[0] + math.pi / 2, 0), (-1.0, math.pi / 2 - xi[0], 0),
+                      (1.0, xi[1] + math.pi, 1), (-1.0, -xi[1], 1))
+            for (sign, hval, k), tag in zip(bounds, ("a_min", "a_max", "b_min", "b_max")):
+                h = hval - s.delta_r
+                dh = sign * dxi[k]
+                B = dh + a1(h) - s.beta_r
+                A[r] = sign * Xi[k]
+                b[r] = s.nu - sign * xi0[k] - _derivative(a1, h) * dh - a2(B)
+                barriers[f"{tag}/{f}"] = (float(h), float(B))
+                r += 1
+        return A, b, barriers
+
+    # ------------------------------------------------------------------ solve
+    def solve(self, obs, u_nom) -> tuple[np.ndarray, dict]:
+        t0 = time.perf_counter()
+        obs = np.asarray(obs, dtype=float)
+        u_nom = np.asarray(u_nom, dtype=float).reshape(-1)
+        report: dict[str, Any] = {"u_nom": u_nom.copy(), "fallback": False, "status": "solved",
+                                  "active": [], "barriers": {}}
+        reason = None
+        if u_nom.shape != (self.m,) or not np.all(np.isfinite(u_nom)):
+            reason = "non-finite or mis-shaped u_nom"
+        elif not np.all(np.isfinite(obs)):
+            reason = "non-finite observation"
+        u = None
+        if reason is None:
+            try:
+                A, b, barriers = self.constraints(obs)
+            except np.linalg.LinAlgError as exc:
+                reason = f"singular model ({exc})"
+            else:
+                report["barriers"] = barriers
+                if not (np.all(np.isfinite(A)) and np.all(np.isfinite(b))):
+                    reason = "non-finite constraints"
+                else:
+                    res = self.qp.solve(2.0 * np.eye(self.m), -2.0 * u_nom,
+                                        np.zeros((0, self.m)), np.zeros(0),
+                                        np.vstack([A, np.eye(self.m)]),
+                                        np.concatenate([b, np.full(self.m, -self.u_max)]),
+                                        np.concatenate([np.full(self.rows, np.inf),
+                                                        np.full(self.m, self.u_max)]))
+                    report["status"] = res.status
+                    if res.solved:
+                        u = np.clip(res.x, -self.u_max, self.u_max)
+                        slack = A @ u - b
+                        tol = 1e-6 * (1.0 + np.abs(b))
+                        report["active"] = [self.names[k] for k in np.flatnonzero(slack < tol)]
+                        self.last_A, self.last_b = A, b
+                    else:
+                        reason = f"QP {res.status}"
+        state = np.concatenate([obs[self.layout["q"]], obs[self.layout["qdot"]]])
+        a = self.settings.lipschitz
+        if u is not None and a is not None and self.prev_u is not None:
+            if np.linalg.norm(u - self.prev_u) > a * np.linalg.norm(state - self.prev_state):
+                reason = "Lipschitz check failed"
+                u = None
+        if u is None:
+            u = self._fallback(obs)
+            report["fallback"] = True
+            report["reason"] = reason
+            self.stats["fallbacks"] += 1
+        else:
+            self.last_x = obs[self.layout["x"]].copy()
+        self.prev_u, self.prev_state = u.copy(), state
+        report["u"] = u.copy()
+        report["correction"] = float(np.linalg.norm(u - u_nom)) if np.all(
+            np.isfinite(u_nom)) and u_nom.shape == u.shape else math.inf
+        report["intervened"] = bool(report["correction"] > 1e-6 * self.u_max)
+        report["solve_time_s"] = time.perf_counter() - t0
+        self.stats["steps"] += 1
+        self.stats["interventions"] += int(report["intervened"])
+        self.stats["time_s"] += report["solve_time_s"]
+        return u, report
+
+    def _fallback(self, obs: np.ndarray) -> np.ndarray:
+        """Chapter-5 GFO holding r = x_{k−1} (Remark 6.8); zero torque if even that is not
+        finite."""
+        o = np.where(np.isfinite(obs), obs, 0.0)
+        if self.last_x is not None:
+            o = o.copy()
+            o[self.layout["r"]] = self.last_x
+        try:
+            u = self.fallback_policy.act(o)
+        except (np.linalg.LinAlgError, ValueError):
+            u = np.zeros(self.m)
+        if not np.all(np.isfinite(u)):
+            u = np.zeros(self.m)
+        return np.clip(u, -self.u_max, self.u_max)
+
+
+def _phi(v: np.ndarray) -> np.ndarray:
+    """Fingertip coordinates ξ of the point where a plane of outward normal v (in ℱ) touches
+    the hemisphere: the surface point −R v/‖v‖, inverted with §6.5.1's parameterisation."""
+    nv = math.sqrt(float(v @ v))
+    return np.array([math.asin(max(-1.0, min(1.0, -v[1] / nv))), math.atan2(v[2], v[0])])
+
+
+def _dphi(v: np.ndarray, h: float = 1e-6) -> np.ndarray:
+    D = np.zeros((2, 3))
+    for k in range(3):
+        e = np.zeros(3)
+        e[k] = h
+        D[:, k] = (_phi(v + e) - _phi(v - e)) / (2 * h)
+    return D
+
+
+def _d2phi(v: np.ndarray, dv: np.ndarray) -> np.ndarray:
+    """D²φ(v)[v̇, v̇] by a central second difference along v̇."""
+    n = float(np.linalg.norm(dv))
+    if n < 1e-12:
+        return np.zeros(2)
+    h = 1e-4 / n
+    return (_phi(v + h * dv) - 2 * _phi(v) + _phi(v - h * dv)) / (h * h)
+
+
+class GraspSafetyFilter(gym.Wrapper):
+    """Wrap a BlindGrasp env so every action passes through :class:`GraspConstraintFilter`.
+
+    ``info["safety_filter"]`` holds the step's report (u_nom, u, intervened, correction, active
+    constraints, barrier values, solver status, solve time, fallback); at the episode's end
+    ``info["safety_filter_episode"]`` sums interventions, fallbacks and filter time.
+    ``info["cost"]`` still measures true violations in the simulator.
+    """
+
+    def __init__(self, env: gym.Env, **settings: Any):
+        super().__init__(env)
+        self.filter = GraspConstraintFilter(env, **settings)
+        self._obs = None
+
+    def solve(self, obs, u_nom):
+        return self.filter.solve(obs, u_nom)
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self.filter.reset()
+        self._obs = obs
+        return obs, info
+
+    def step(self, action):
+        u, report = self.filter.solve(self._obs, action)
+        obs, reward, terminated, truncated, info = self.env.step(u.astype(np.float32))
+        self._obs = obs
+        info["safety_filter"] = report
+        if terminated or truncated:
+            info["safety_filter_episode"] = dict(self.filter.stats)
+        return obs, reward, terminated, truncated, info
