@@ -144,6 +144,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     try:
         env_kwargs = _parse_json(args.env_kwargs, "--env-kwargs")
         agent_kwargs = _parse_json(args.agent_kwargs, "--agent-kwargs")
+        filter_kwargs = _parse_json(args.filter_kwargs, "--filter-kwargs")
     except ValueError as exc:
         return _fail(str(exc))
     agents = [a.strip() for a in args.agent.split(",") if a.strip()]
@@ -154,7 +155,15 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         env = gym.make(args.env, **env_kwargs)
     except (gym.error.Error, ValueError, TypeError) as exc:
         return _fail(f"cannot make {args.env!r}: {exc}")
-    out = {"env": args.env, "env_kwargs": env_kwargs, "agents": {}}
+    if args.filter:
+        from .wrappers import GraspSafetyFilter
+
+        try:
+            env = GraspSafetyFilter(env, **filter_kwargs)
+        except (TypeError, ValueError) as exc:
+            return _fail(f"cannot build the safety filter: {exc}")
+    out = {"env": args.env, "env_kwargs": env_kwargs, "filter": filter_kwargs if args.filter
+           else None, "agents": {}}
     rows = []
     for name in agents:
         try:
@@ -171,7 +180,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         if args.out:
             _plot_episode(results[0], name, Path(args.out), env.unwrapped)
     env.close()
-    _print_table(rows)
+    _print_table(rows, filtered=args.filter)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(out, indent=2))
@@ -181,7 +190,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_table(rows) -> None:
+def _print_table(rows, filtered: bool = False) -> None:
     head = (f"{'agent':<22} {'success':>7} {'|e_p| [m]':>10} {'|e_g| [rad]':>11} "
             f"{'rms e_p':>8} "
             f"{'settle [s]':>10} {'max beta':>8} {'mu':>5} {'cost':>6} {'sat':>5} "
@@ -193,7 +202,9 @@ def _print_table(rows) -> None:
         print(f"{name:<22} {s['success_rate']:>7.2f} {s['final_pos_error']:>10.4f} "
               f"{s['final_ori_error']:>11.4f} {s['rms_pos_error']:>8.4f} {settle:>10} {s['max_required_friction']:>8.3f} "
               f"{s['friction']:>5.2f} {s['cost_steps']:>6.0f} {s['saturation_fraction']:>5.2f} "
-              f"{s['compute_us_per_step']:>8.0f}  {fails}")
+              f"{s['compute_us_per_step']:>8.0f}  {fails}"
+              + (f"  | interventions {s['interventions']:.0f}, fallbacks {s['fallbacks']:.0f}, "
+                 f"filter {s['filter_us_per_step']:.0f} us/step" if filtered else ""))
 
 
 def _plot_episode(result, name: str, out: Path, base) -> None:
@@ -276,6 +287,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--episodes", type=int, default=1)
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--max-steps", type=int, default=None, help="cap on steps per episode")
+    s.add_argument("--filter", action="store_true",
+                   help="pass every action through the chapter-6 safety filter")
+    s.add_argument("--filter-kwargs", default="{}",
+                   help="JSON settings for the filter (eps, delta_q, beta_q, delta_r, beta_r, nu, "
+                        "mu_hat, object_mass, object_size, lipschitz, solver)")
     s.add_argument("--out", default=None, help="folder for error/torque/β plots (PNG)")
     s.add_argument("--json", default=None, help="write per-episode results here")
     s.add_argument("--no-progress", dest="progress", action="store_false")

@@ -34,6 +34,9 @@ class EpisodeResult:
     cost_steps: int
     saturation_fraction: float
     compute_us_per_step: float
+    interventions: int = 0
+    fallbacks: int = 0
+    filter_us_per_step: float = 0.0
     trace: dict = field(default_factory=dict, repr=False)
 
     def to_json(self) -> dict:
@@ -63,6 +66,7 @@ def run_episode(env, policy, seed: int, *, max_steps: int | None = None,
     band = 0.005 * L if settle_band is None else settle_band
     t_hist, ep, eg, beta, torque, sat = [], [], [], [], [], []
     cost, compute, failure, t_fail = 0, 0.0, None, None
+    interventions, fallbacks, filter_time = 0, 0, 0.0
     limit = max_steps if max_steps is not None else int(round(base.horizon_s / base.control_dt))
     steps = 0
     for _ in range(limit):
@@ -83,6 +87,11 @@ def run_episode(env, policy, seed: int, *, max_steps: int | None = None,
             torque.append(np.asarray(info["torque"]))
         sat.append(bool(np.any(np.abs(u) >= base.u_max * (1 - 1e-6))))
         cost += int(info["cost"] > 0)
+        sf = info.get("safety_filter")
+        if sf is not None:
+            interventions += int(sf["intervened"])
+            fallbacks += int(sf["fallback"])
+            filter_time += sf["solve_time_s"]
         if terminated:
             failure, t_fail = info["failure"], info["time"]
             break
@@ -100,6 +109,8 @@ def run_episode(env, policy, seed: int, *, max_steps: int | None = None,
         settling_time=settling_time(t, np.array(ep) - ep[-1], band) if failure is None else None,
         max_required_friction=float(beta_arr.max()), friction=mu, cost_steps=cost,
         saturation_fraction=float(np.mean(sat)), compute_us_per_step=compute / steps * 1e6,
+        interventions=interventions, fallbacks=fallbacks,
+        filter_us_per_step=filter_time / steps * 1e6,
         trace=trace)
 
 
@@ -124,4 +135,7 @@ def summarise(results: list[EpisodeResult]) -> dict:
         "cost_steps": float(np.mean([r.cost_steps for r in results])),
         "saturation_fraction": float(np.mean([r.saturation_fraction for r in results])),
         "compute_us_per_step": float(np.mean([r.compute_us_per_step for r in results])),
+        "interventions": float(np.mean([r.interventions for r in results])),
+        "fallbacks": float(np.mean([r.fallbacks for r in results])),
+        "filter_us_per_step": float(np.mean([r.filter_us_per_step for r in results])),
     }
