@@ -246,7 +246,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     if args.study not in STUDIES:
         return _fail(f"unknown study {args.study!r}; see `blindgrasp reproduce --list`")
     report = run_study(args.study, Path(args.out), progress=args.progress,
-                       horizon_s=args.horizon_s)
+                       horizon_s=args.horizon_s, max_episodes=args.max_episodes)
     print(f"{report['study']} ({report['section']}): {report['description']}")
     for c in report["claims"]:
         print(f"  [{'holds' if c['holds'] else 'FAILS'}] {c['claim']}\n          {c['evidence']}")
@@ -304,6 +304,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default="runs/reproduce", help="output folder")
     s.add_argument("--horizon-s", type=float, default=None,
                    help="override the simulated time (s) of every run (default: the study's)")
+    s.add_argument("--max-episodes", type=int, default=None,
+                   help="cap the episodes of multi-episode runs (ch6-random has 100)")
     s.add_argument("--no-progress", dest="progress", action="store_false")
     s.set_defaults(func=_cmd_reproduce)
     return p

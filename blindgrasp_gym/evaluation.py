@@ -65,6 +65,7 @@ def run_episode(env, policy, seed: int, *, max_steps: int | None = None,
     L = base.hand.length_scale
     band = 0.005 * L if settle_band is None else settle_band
     t_hist, ep, eg, beta, torque, sat = [], [], [], [], [], []
+    cmargin, jmargin = [], []
     cost, compute, failure, t_fail = 0, 0.0, None, None
     interventions, fallbacks, filter_time = 0, 0, 0.0
     limit = max_steps if max_steps is not None else int(round(base.horizon_s / base.control_dt))
@@ -85,6 +86,8 @@ def run_episode(env, policy, seed: int, *, max_steps: int | None = None,
             b = np.asarray(info["required_friction"], dtype=float)
             beta.append(np.where(np.isfinite(b), b, 0.0))
             torque.append(np.asarray(info["torque"]))
+            cmargin.append(float(np.min(info["contact_margin"])))
+            jmargin.append(float(np.min(info["joint_margin"])))
         sat.append(bool(np.any(np.abs(u) >= base.u_max * (1 - 1e-6))))
         cost += int(info["cost"] > 0)
         sf = info.get("safety_filter")
@@ -100,7 +103,8 @@ def run_episode(env, policy, seed: int, *, max_steps: int | None = None,
     t = np.array(t_hist)
     beta_arr = np.array(beta) if beta else np.zeros((1, len(base.fingers)))
     trace = {"t": t, "e_p": np.array(ep), "e_gamma": np.array(eg), "beta": beta_arr,
-             "torque": np.array(torque)} if keep_trace else {}
+             "torque": np.array(torque), "contact_margin": np.array(cmargin),
+             "joint_margin": np.array(jmargin)} if keep_trace else {}
     return EpisodeResult(
         seed=seed, steps=steps, success=failure is None, failure=failure, failure_time=t_fail,
         final_pos_error=ep[-1], final_ori_error=eg[-1],

@@ -20,7 +20,8 @@ import numpy as np
 import blindgrasp_gym  # noqa: F401  (registers the ids)
 
 from ..agents import make_agent
-from ..evaluation import EpisodeResult, run_episode
+from ..evaluation import EpisodeResult, run_episode, summarise
+from ..wrappers import GraspSafetyFilter, cubic, linear
 
 __all__ = ["Run", "Study", "STUDIES", "run_study"]
 
@@ -32,6 +33,8 @@ class Run:
     env_kwargs: dict
     agent: str
     agent_kwargs: dict = field(default_factory=dict)
+    filter: dict | None = None      # safety-filter settings; None: no filter
+    episodes: int = 1               # > 1: seeds 0..episodes−1, results as a list
 
 
 @dataclass
@@ -135,6 +138,52 @@ def _ch5_slip_claims(res):
     ]
 
 
+# -------------------------------------------------------------------------------- chapter 6
+_BLIND_PID = dict(K_p=0.26, K_i=0.1, K_d=0.125, k_f=1.0, integral_limit=3.0, tactile=True)
+_TWIST = dict(delta_r=[0, 0, 0, 0, 0, float(np.pi / 2)], horizon_s=15.0)
+_BLIND_FILTER = dict(object_mass=0.21, eps=0.03, delta_r=0.1, beta_r=1.0, delta_q=0.1,
+                     beta_q=0.05, nu=0.00011)
+
+
+def _ch6_pair_claims(nominal: str, filtered: str, first: str, within: float | None):
+    def claims(res):
+        nom, fil = res[nominal], res[filtered]
+        out = [_claim(first, (not nom.success) and (within is None or nom.failure_time <= within),
+                      f"nominal alone: {_desc(nom)}, {nom.cost_steps} violation steps"),
+               _claim("With the filter every grasp constraint holds for the whole run",
+                      fil.success and fil.cost_steps == 0,
+                      f"filtered: {_desc(fil)}, {fil.cost_steps} violation steps, "
+                      f"{fil.interventions} interventions, {fil.fallbacks} fallbacks")]
+        return out
+    return claims
+
+
+def _ch6_passivity_claims(res):
+    fil = res["passivity + filter"]
+    return [
+        _claim("The filter keeps the grasp of the passivity nominal", fil.success and
+               fil.cost_steps == 0, f"{_desc(fil)}, {fil.cost_steps} violation steps"),
+        _claim("The steady state is reached short of the reference",
+               fil.success and fil.final_ori_error > 0.05,
+               f"final ‖e_γ‖ {fil.final_ori_error:.3f} rad of the π/2 turn"),
+    ]
+
+
+def _ch6_random_claims(res):
+    out = []
+    stats = {}
+    for label in ("random", "random + filter"):
+        eps = res[label]
+        stats[label] = (np.mean([not e.success for e in eps]),
+                        np.sum([e.cost_steps for e in eps]) / max(1, np.sum([e.steps for e in eps])))
+    (f0, v0), (f1, v1) = stats["random"], stats["random + filter"]
+    out.append(_claim("The filter cuts grasp failures of random torques", f1 < f0,
+                      f"failure rate {f0:.2f} without, {f1:.2f} with the filter"))
+    out.append(_claim("The filter cuts the share of steps with a violated constraint", v1 < v0,
+                      f"violation fraction {v0:.3f} without, {v1:.3f} with the filter"))
+    return out
+
+
 STUDIES: dict[str, Study] = {
     "ch4-setpoint": Study(
         "ch4-setpoint", "§4.4.1, Fig 4.3–4.8",
@@ -170,12 +219,55 @@ STUDIES: dict[str, Study] = {
         [Run(a, "BlindGrasp/Allegro10x-Disturbance-v0", _SLIP_ENV, a)
          for a in ("conventional-centroid", "conventional-gfo", "gfo")],
         _ch5_slip_claims),
+    "ch6-exact": Study(
+        "ch6-exact", "§6.5.1, Fig 6.5–6.6",
+        "Hand Model 1, 0.26 m cube (0.11 kg), twist-and-pull Δr(t), computed-torque nominal "
+        "(K_p = 100, K_d = 25, k_f = 50) alone and through the filter (α₁ = 3.3h, α₂ = 10h³, "
+        "ε = 0.0001, m̂_o = 0.11 kg)",
+        [Run("computed-torque", "BlindGrasp/HandModel1-TwistAndPull-v0", {"horizon_s": 15.0},
+             "computed-torque"),
+         Run("computed-torque + filter", "BlindGrasp/HandModel1-TwistAndPull-v0",
+             {"horizon_s": 15.0}, "computed-torque",
+             filter=dict(eps=0.0001, object_mass=0.11, alpha1=linear(3.3),
+                         alpha2=cubic(10.0)))],
+        _ch6_pair_claims("computed-torque", "computed-torque + filter",
+                         "The nominal alone fails (joint limits, rolling off, slip)", None)),
+    "ch6-blind": Study(
+        "ch6-blind", "§6.5.2, Fig 6.7–6.8",
+        "Hand Model 1, 0.26 m cube, blind PID (6.117)–(6.119) with r = x(0) + (0, 0, 0, 0, 0, π/2)"
+        ", alone and through the filter with the blind model (m̂_o off by 0.1 kg; ε = 0.03, "
+        "δ_r = 0.1, β_r = 1.0, δ_q = 0.1, β_q = 0.05)",
+        [Run("blind PID", "BlindGrasp/HandModel1-SetPoint-v0", _TWIST, "robust-pid", _BLIND_PID),
+         Run("blind PID + filter", "BlindGrasp/HandModel1-SetPoint-v0", _TWIST, "robust-pid",
+             _BLIND_PID, filter=_BLIND_FILTER)],
+        _ch6_pair_claims("blind PID", "blind PID + filter",
+                         "The nominal alone loses the grasp within about a second", 2.0)),
+    "ch6-passivity": Study(
+        "ch6-passivity", "§6.5.2, Fig 6.9",
+        "Hand Model 1, 0.26 m cube, the passivity law [116] with r = x(0) + (0, 0, 0, 0, 0, π/2)"
+        " through the blind filter",
+        [Run("passivity + filter", "BlindGrasp/HandModel1-SetPoint-v0", _TWIST, "passivity",
+             filter=_BLIND_FILTER)],
+        _ch6_passivity_claims),
+    "ch6-random": Study(
+        "ch6-random", "this package",
+        "Hand Model 1 with object randomisation: 100 seeded episodes (2 s) of random torques "
+        "(±0.3 u_max) with and without the blind filter",
+        [Run("random", "BlindGrasp/HandModel1-SetPoint-v0", {"randomize": True, "horizon_s": 2.0},
+             "random", {"scale": 0.3}, episodes=100),
+         Run("random + filter", "BlindGrasp/HandModel1-SetPoint-v0",
+             {"randomize": True, "horizon_s": 2.0}, "random", {"scale": 0.3},
+             filter={"object_mass": 0.21}, episodes=100)],
+        _ch6_random_claims),
 }
 
 
 def run_study(name: str, out: Path | None = None, progress: bool = True,
-              horizon_s: float | None = None) -> dict:
-    """Run every run of study ``name``; return (and save under ``out``) the report."""
+              horizon_s: float | None = None, max_episodes: int | None = None) -> dict:
+    """Run every run of study ``name``; return (and save under ``out``) the report.
+
+    ``horizon_s`` overrides every run's simulated time and ``max_episodes`` caps multi-episode
+    runs (both for quick checks; the claims are then about the shortened runs)."""
     from tqdm import tqdm
 
     study = STUDIES[name]
@@ -185,16 +277,30 @@ def run_study(name: str, out: Path | None = None, progress: bool = True,
         if horizon_s is not None:
             kwargs["horizon_s"] = horizon_s
         env = gym.make(run.env_id, **kwargs)
-        policy = make_agent(run.agent, env, **run.agent_kwargs)
-        results[run.label] = run_episode(env, policy, seed=0)
+        wrapped = GraspSafetyFilter(env, **run.filter) if run.filter is not None else env
+        eps = []
+        n_eps = run.episodes if max_episodes is None else min(run.episodes, max_episodes)
+        for seed in range(n_eps):
+            policy = make_agent(run.agent, env, **{**run.agent_kwargs,
+                                                   **({"seed": seed} if run.agent == "random"
+                                                      else {})})
+            eps.append(run_episode(wrapped, policy, seed=seed, keep_trace=run.episodes == 1))
+        if run.episodes > 1:
+            results[run.label] = eps
+            env.close()
+            continue
+        results[run.label] = eps[0]
         env.close()
     report = {
         "study": name,
         "section": study.section,
         "description": study.description,
         "runs": [{"label": r.label, "controller": r.agent, "env": r.env_id,
-                  "params": {"env": r.env_kwargs, "agent": r.agent_kwargs},
-                  "metrics": results[r.label].to_json()} for r in study.runs],
+                  "params": {"env": r.env_kwargs, "agent": r.agent_kwargs,
+                             "filter": None if r.filter is None else
+                             {k: getattr(v, "label", repr(v)) if callable(v) else v
+                              for k, v in r.filter.items()}},
+                  "metrics": _metrics(results[r.label])} for r in study.runs],
         "claims": study.claims(results),
         "differences": "Simulated with MuJoCo (soft point contacts, 0.5 ms physics, 3 ms "
                        "zero-order-hold control) instead of ode45; grasp layouts and some "
@@ -208,22 +314,49 @@ def run_study(name: str, out: Path | None = None, progress: bool = True,
     return report
 
 
-def _plot(study: Study, results: dict[str, EpisodeResult], path: Path) -> None:
+def _metrics(r) -> dict:
+    if isinstance(r, list):
+        return {"summary": summarise(r), "episodes": [e.to_json() for e in r]}
+    return r.to_json()
+
+
+def _plot(study: Study, results: dict, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
-    for label, r in results.items():
+    single = {k: v for k, v in results.items() if not isinstance(v, list)}
+    if not single:   # multi-episode study: failure rate and violation fraction per run
+        fig, ax = plt.subplots(1, 2, figsize=(9, 3.8))
+        labels = list(results)
+        fail = [np.mean([not e.success for e in results[k]]) for k in labels]
+        viol = [np.sum([e.cost_steps for e in results[k]]) /
+                max(1, np.sum([e.steps for e in results[k]])) for k in labels]
+        ax[0].bar(labels, fail)
+        ax[0].set_ylabel("grasp failure rate")
+        ax[1].bar(labels, viol)
+        ax[1].set_ylabel("fraction of steps with a violation")
+        fig.suptitle(f"{study.name} ({study.section})")
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        return
+    fig, ax = plt.subplots(3, 1, figsize=(8, 8.5), sharex=True)
+    for label, r in single.items():
         t = r.trace["t"]
         ax[0].plot(t, r.trace["e_p"], label=label)
         ax[1].plot(t[:len(r.trace["beta"])], r.trace["beta"].max(axis=1), label=label)
-    mu = next(iter(results.values())).friction
+        ax[2].plot(t[:len(r.trace["contact_margin"])], r.trace["contact_margin"], label=label)
+    mu = next(iter(single.values())).friction
     ax[1].axhline(mu, color="k", ls="--", lw=1, label="μ")
+    ax[1].axhspan(mu, max(mu * 1.1, ax[1].get_ylim()[1]), color="0.85", zorder=0)
+    ax[2].axhspan(min(-0.1, ax[2].get_ylim()[0]), 0.0, color="0.85", zorder=0)
     ax[0].set_ylabel("‖e_p‖ [m]")
     ax[1].set_ylabel("max_i β_i")
-    ax[1].set_xlabel("t [s]")
+    ax[2].set_ylabel("min fingertip margin [rad]")
+    ax[2].set_xlabel("t [s]")
+    ax[2].legend(fontsize=8)
     ax[0].set_title(f"{study.name} ({study.section})")
     ax[0].legend(fontsize=8)
     ax[1].legend(fontsize=8)

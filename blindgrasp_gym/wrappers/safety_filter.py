@@ -46,6 +46,7 @@ def linear(k: float) -> Callable[[float], float]:
     """α(h) = k h, an extended class-K function."""
     f = lambda h: k * h  # noqa: E731
     f.derivative = lambda h: k
+    f.label = f"linear({k:g})"
     return f
 
 
@@ -53,6 +54,7 @@ def cubic(k: float) -> Callable[[float], float]:
     """α(h) = k h³, an extended class-K function."""
     f = lambda h: k * h ** 3  # noqa: E731
     f.derivative = lambda h: 3 * k * h * h
+    f.label = f"cubic({k:g})"
     return f
 
 
