@@ -21,6 +21,7 @@ import numpy as np
 
 from ..grasp.grasp_map import grasp_map
 from ..grasp.task_frame import euler_rate_matrix, euler_xyz, task_velocity_map
+from ..grasp.vec3 import cross3
 from ..models.nominal import NominalHand
 from .base import Policy
 
@@ -76,7 +77,7 @@ class ComputedTorquePolicy(Policy):
         R = _quat_to_mat(np.asarray(info["object_quat"], dtype=float))
         p_o = np.asarray(info["object_com"], dtype=float)
         w = np.asarray(info["object_angvel"], dtype=float)
-        v = np.asarray(info["object_linvel"], dtype=float) + np.cross(w, p_o - info["object_pos"])
+        v = np.asarray(info["object_linvel"], dtype=float) + cross3(w, p_o - info["object_pos"])
         g_o = euler_xyz(R)
         x_o = np.concatenate([p_o, g_o])
         dx_o = np.concatenate([v, np.linalg.solve(euler_rate_matrix(g_o), w)])
@@ -102,7 +103,7 @@ class ComputedTorquePolicy(Policy):
         M_o = np.zeros((6, 6))
         M_o[:3, :3] = m * np.eye(3)
         M_o[3:, 3:] = I_w
-        Co_dx = np.concatenate([np.zeros(3), np.cross(w, I_w @ w)])
+        Co_dx = np.concatenate([np.zeros(3), cross3(w, I_w @ w)])
         M_h = nom.mass_matrix()
         M_ho = M_o + A.T @ M_h @ A                                          # (6.115)
         twist = np.concatenate([v, w])

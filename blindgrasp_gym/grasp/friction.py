@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .vec3 import cross3
+
 __all__ = ["normal_tangential", "required_friction", "inscribed_pyramid_coefficient",
            "friction_pyramid", "effective_friction", "contact_frame"]
 
@@ -61,7 +63,7 @@ def contact_frame(normal: np.ndarray) -> np.ndarray:
     n = np.asarray(normal, dtype=float)
     n = n / np.linalg.norm(n)
     helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    t1 = np.cross(helper, n)
+    t1 = cross3(helper, n)
     t1 /= np.linalg.norm(t1)
-    t2 = np.cross(n, t1)
+    t2 = cross3(n, t1)
     return np.column_stack([t1, t2, n])

@@ -11,6 +11,8 @@ import math
 
 import numpy as np
 
+from .vec3 import cross3
+
 __all__ = ["centroid", "virtual_frame_rotation", "euler_xyz", "rotation_from_euler_xyz",
            "task_state", "task_state_floats", "euler_rate_matrix", "virtual_frame_angular_velocity",
            "task_state_rate", "task_velocity_map", "virtual_frame_axis_rates",
@@ -131,12 +133,12 @@ def virtual_frame_axis_rates(p_t: np.ndarray, v_t: np.ndarray
     ry = uy / ny
     dry = (v1 - v2 - ry * (ry @ (v1 - v2))) / ny
     a, b = p3 - p1, p2 - p1
-    uz = np.cross(a, b)
+    uz = cross3(a, b)
     nz = np.linalg.norm(uz)
     rz = uz / nz
-    duz = np.cross(v3 - v1, b) + np.cross(a, v2 - v1)
+    duz = cross3(v3 - v1, b) + cross3(a, v2 - v1)
     drz = (duz - rz * (rz @ duz)) / nz
-    drx = np.cross(dry, rz) + np.cross(ry, drz)
+    drx = cross3(dry, rz) + cross3(ry, drz)
     return drx, dry, drz
 
 
@@ -160,7 +162,7 @@ def virtual_frame_angular_velocity(p_t: np.ndarray, v_t: np.ndarray) -> np.ndarr
     """
     R = virtual_frame_rotation(*p_t)
     rates = virtual_frame_axis_rates(p_t, v_t)
-    return 0.5 * sum(np.cross(R[:, k], rates[k]) for k in range(3))
+    return 0.5 * sum(cross3(R[:, k], rates[k]) for k in range(3))
 
 
 def task_state_rate(p_t: np.ndarray, v_t: np.ndarray, R0: np.ndarray | None = None

@@ -22,6 +22,7 @@ import numpy as np
 
 from ..grasp.grasp_map import grasp_map
 from ..grasp.task_frame import virtual_frame_angular_velocity, virtual_frame_rotation
+from ..grasp.vec3 import cross3
 from ..models.nominal import NominalHand
 
 __all__ = ["BlindObjectModel", "GraspDynamics", "grasp_dynamics", "cuboid_inertia"]
@@ -59,8 +60,9 @@ class GraspDynamics:
 def grasp_dynamics(nominal: NominalHand, q: np.ndarray, qd: np.ndarray, p_c: np.ndarray,
                    obj: BlindObjectModel, gravity: np.ndarray, order: list[int],
                    joint_damping: float = 0.0) -> GraspDynamics:
-    """The affine maps above for the blind model at (q, q̇) with touched points ``p_c`` (n, 3)."""
-    nominal.update(q, qd)
+    """The affine maps above for the blind model at (q, q̇) with touched points ``p_c`` (n, 3).
+
+    ``nominal`` must already be updated to (q, q̇) (:meth:`NominalHand.update`)."""
     n = p_c.shape[0]
     m = nominal.nv
     p_t = nominal.tip_positions()
@@ -75,7 +77,7 @@ def grasp_dynamics(nominal: NominalHand, q: np.ndarray, qd: np.ndarray, p_c: np.
     Minv_o = np.zeros((6, 6))
     Minv_o[:3, :3] = np.eye(3) / obj.mass                               # (6.108)
     Minv_o[3:, 3:] = np.linalg.inv(I_w)
-    Co_dx = np.concatenate([np.zeros(3), np.cross(w_o, I_w @ w_o)])     # (6.109)
+    Co_dx = np.concatenate([np.zeros(3), cross3(w_o, I_w @ w_o)])     # (6.109)
     w_e = np.concatenate([obj.mass * gravity, np.zeros(3)])
     G = grasp_map(p_c, p_o)                                             # (6.110)
     J = np.zeros((3 * n, m))
@@ -89,7 +91,7 @@ def grasp_dynamics(nominal: NominalHand, q: np.ndarray, qd: np.ndarray, p_c: np.
         dJ_qd[3 * i:3 * i + 3] = djp
         Jr[i], dJr_qd[i] = jr, djr
         # (6.111): Ġ_iᵀ ẋ_o = −(ṗ_c,i − v_o) × ω_o
-        GdT_dx[3 * i:3 * i + 3] = -np.cross(jp @ qd - v_o, w_o)
+        GdT_dx[3 * i:3 * i + 3] = -cross3(jp @ qd - v_o, w_o)
     M = nominal.mass_matrix()
     Minv = np.linalg.inv(M)
     tau_e = -joint_damping * qd

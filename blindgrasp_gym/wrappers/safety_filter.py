@@ -34,6 +34,7 @@ import numpy as np
 from ..agents.gfo import GraspForcePolicy
 from ..grasp.friction import contact_frame, friction_pyramid, inscribed_pyramid_coefficient
 from ..grasp.grasp_map import skew
+from ..grasp.vec3 import cross3
 from ..models.nominal import NominalHand
 from ..models.objects import object_spec
 from ..qp import DenseQP
@@ -176,15 +177,17 @@ class GraspConstraintFilter:
             r += s.l_s
         # Joint limits (6.82)–(6.88): q̈ = Q u + q0.
         a1, a2 = s.alpha1, s.alpha2
-        for sign, bound, tag in ((-1.0, self.q_max, "q_max"), (1.0, self.q_min, "q_min")):
+        m = self.m
+        for sign, bound in ((-1.0, self.q_max), (1.0, self.q_min)):
             h = sign * (q - bound) - s.delta_q                  # q_max − q − δ or q − q_min − δ
             dh = sign * qd
-            for j in range(self.m):
-                B = dh[j] + a1(h[j]) - s.beta_q
-                A[r] = sign * dyn.Q[j]
-                b[r] = s.nu - sign * dyn.q0[j] - _derivative(a1, h[j]) * dh[j] - a2(B)
-                barriers[self.names[r]] = (float(h[j]), float(B))
-                r += 1
+            B = dh + np.array([a1(v) for v in h]) - s.beta_q
+            A[r:r + m] = sign * dyn.Q
+            b[r:r + m] = (s.nu - sign * dyn.q0 - np.array([_derivative(a1, v) for v in h]) * dh
+                          - np.array([a2(v) for v in B]))
+            for j in range(m):
+                barriers[self.names[r + j]] = (float(h[j]), float(B[j]))
+            r += m
         # Contact location (6.89)–(6.98), flat object: ξ = φ(R_pfᵀ n_o).
         Wu = dyn.X[3:][None] - np.einsum("nij,jk->nik", dyn.Jr, dyn.Q)        # (n, 3, m)
         w0 = dyn.x0[3:][None] - np.einsum("nij,j->ni", dyn.Jr, dyn.q0) - dyn.dJr_qd
@@ -201,8 +204,8 @@ class GraspConstraintFilter:
             w_o, w_f = dyn.omega_o, dyn.omega_f[i]
             w_rel = w_o - w_f
             v = Rt @ n_o
-            dv = Rt @ np.cross(w_rel, n_o)
-            dv_drift = Rt @ (np.cross(w_rel, np.cross(w_o, n_o)) - np.cross(w_f, np.cross(w_rel, n_o)))
+            dv = Rt @ cross3(w_rel, n_o)
+            dv_drift = Rt @ (cross3(w_rel, cross3(w_o, n_o)) - cross3(w_f, cross3(w_rel, n_o)))
             Dphi = _dphi(v)
             dxi = Dphi @ dv
             S = Rt @ (-skew(n_o))

@@ -1,0 +1,79 @@
+"""Safety-filter step time against the bare QP solve it makes, per hand, in one run.
+
+    python benchmarks/bench_filter.py [--steps 300] [--json PATH]
+
+For each hand: median and p99 of one filter step (build the constraints of (6.101) and solve),
+the bare PIQP solve of the same QP (DenseSolver update + solve), their ratio, and the same QP
+through ``qpsolvers.solve_qp(..., solver="piqp")`` (which rebuilds the solver every call).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+import qpsolvers
+
+from blindgrasp_gym.envs.blind_grasp import BlindGraspEnv
+from blindgrasp_gym.wrappers import GraspSafetyFilter
+
+HANDS = ("HandModel1", "Allegro10x", "Allegro")
+
+
+def bench(hand: str, steps: int) -> dict:
+    env = BlindGraspEnv(hand=hand)
+    f = GraspSafetyFilter(env)
+    obs, info = f.reset(seed=0)
+    u_nom = info["hold_torque"].astype(np.float32)
+    flt = f.filter
+    m = flt.m
+    t_filter, t_bare, t_qps = [], [], []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        u, rep = flt.solve(obs, u_nom)
+        t_filter.append(time.perf_counter() - t0)
+        if rep["fallback"]:
+            obs, *_ = f.step(u_nom)
+            continue
+        A, b = flt.last_A, flt.last_b
+        P, c = 2.0 * np.eye(m), -2.0 * u_nom.astype(float)
+        G = np.vstack([A, np.eye(m)])
+        lo = np.concatenate([b, np.full(m, -flt.u_max)])
+        hi = np.concatenate([np.full(len(b), np.inf), np.full(m, flt.u_max)])
+        t0 = time.perf_counter()
+        flt.qp.solve(P, c, np.zeros((0, m)), np.zeros(0), G, lo, hi)
+        t_bare.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        qpsolvers.solve_qp(P, c, -A, -b, lb=np.full(m, -flt.u_max), ub=np.full(m, flt.u_max),
+                           solver="piqp")
+        t_qps.append(time.perf_counter() - t0)
+        obs, *_ = env.step(u_nom)
+    tf, tb, tq = (np.array(x) * 1e6 for x in (t_filter, t_bare, t_qps))
+    return {"hand": hand, "joints": m, "rows": flt.rows,
+            "filter_median_us": float(np.median(tf)), "filter_p99_us": float(np.percentile(tf, 99)),
+            "piqp_median_us": float(np.median(tb)), "ratio": float(np.median(tf) / np.median(tb)),
+            "qpsolvers_median_us": float(np.median(tq))}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--steps", type=int, default=300)
+    p.add_argument("--json", default=None)
+    args = p.parse_args()
+    rows = [bench(h, args.steps) for h in HANDS]
+    print(f"{'hand':<11} {'joints':>6} {'rows':>5} {'filter med [us]':>15} {'p99 [us]':>9} "
+          f"{'PIQP med [us]':>13} {'ratio':>6} {'qpsolvers [us]':>14}")
+    for r in rows:
+        print(f"{r['hand']:<11} {r['joints']:>6} {r['rows']:>5} {r['filter_median_us']:>15.0f} "
+              f"{r['filter_p99_us']:>9.0f} {r['piqp_median_us']:>13.0f} {r['ratio']:>6.1f} "
+              f"{r['qpsolvers_median_us']:>14.0f}")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(rows, fh, indent=2)
+        print(f"saved {args.json}")
+
+
+if __name__ == "__main__":
+    main()
