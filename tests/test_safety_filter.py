@@ -120,3 +120,62 @@ def test_wrapper_around_every_registered_env(env_id):
         assert "safety_filter" in info
         if term or trunc:
             break
+
+
+def _sim_contact_forces(env, d):
+    import mujoco
+
+    tips = [env.model.geom(f"{f}_tip_geom").id for f in env.fingers]
+    out = np.zeros((len(tips), 3))
+    for k in range(d.ncon):
+        c = d.contact[k]
+        f6 = np.zeros(6)
+        mujoco.mj_contactForce(env.model, d, k, f6)
+        fw = c.frame.reshape(3, 3).T @ f6[:3]
+        if c.geom1 in tips:
+            out[tips.index(c.geom1)] = fw
+        else:
+            out[tips.index(c.geom2)] = -fw
+    return out
+
+
+@pytest.mark.parametrize("du", [0.3, -0.3, 0.6])
+def test_exact_model_predicts_contact_forces_and_joint_accelerations(du):
+    """The affine model behind the rows (6.79), (6.86) against MuJoCo's own constrained dynamics
+    at the same state and torque (exact object model)."""
+    import mujoco
+
+    from blindgrasp_gym.wrappers.grasp_model import ObjectState, grasp_dynamics
+    env = BlindGraspEnv(hand="HandModel1")
+    f = GraspSafetyFilter(env, exact=True)
+    obs, info = f.reset(seed=0)
+    flt = f.filter
+    lay = env.obs_layout
+    q, qd = obs[lay["q"]].astype(float), obs[lay["qdot"]].astype(float)
+    u = info["hold_torque"] + du
+    flt.nominal.update(q, qd)
+    dyn = grasp_dynamics(flt.nominal, q, qd, np.asarray(info["contact_points"]), flt.object,
+                         flt.gravity, flt.order, 0.0, exact=ObjectState.from_info(info))
+    d = mujoco.MjData(env.model)
+    d.qpos[:], d.qvel[:], d.ctrl[:] = env.data.qpos, env.data.qvel, u
+    mujoco.mj_forward(env.model, d)
+    f_sim = _sim_contact_forces(env, d)
+    f_pred = (dyn.F @ u + dyn.f0).reshape(3, 3)
+    assert np.linalg.norm(f_pred - f_sim) < 0.25 * np.linalg.norm(f_sim)
+    qdd_pred = dyn.Q @ u + dyn.q0
+    qdd_free = np.linalg.solve(flt.nominal.mass_matrix(), u)   # the hand without the object
+    err = np.linalg.norm(qdd_pred - d.qacc[:9])
+    assert err < 0.5 * np.linalg.norm(d.qacc[:9])
+    assert err < np.linalg.norm(qdd_free - d.qacc[:9])
+
+
+def test_exact_mode_needs_info():
+    from blindgrasp_gym.wrappers import GraspConstraintFilter
+    env = BlindGraspEnv(hand="HandModel1")
+    flt = GraspConstraintFilter(env, exact=True)
+    obs, info = env.reset(seed=0)
+    with pytest.raises(RuntimeError, match="observe_info"):
+        flt.solve(obs, info["hold_torque"])
+    flt.observe_info(info)
+    u, rep = flt.solve(obs, info["hold_torque"])
+    assert rep["status"] == "solved" and rep["correction"] < 1e-3 * env.u_max

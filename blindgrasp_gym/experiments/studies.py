@@ -222,14 +222,14 @@ STUDIES: dict[str, Study] = {
     "ch6-exact": Study(
         "ch6-exact", "§6.5.1, Fig 6.5–6.6",
         "Hand Model 1, 0.26 m cube (0.11 kg), twist-and-pull Δr(t), computed-torque nominal "
-        "(K_p = 100, K_d = 25, k_f = 50) alone and through the filter (α₁ = 3.3h, α₂ = 10h³, "
-        "ε = 0.0001, m̂_o = 0.11 kg)",
+        "(K_p = 100, K_d = 25, k_f = 50) alone and through the filter with the exact model "
+        "(α₁ = 2h, α₂ = h³, ε = 0.0001, ν̂ = 0.00011)",
         [Run("computed-torque", "BlindGrasp/HandModel1-TwistAndPull-v0", {"horizon_s": 15.0},
              "computed-torque"),
          Run("computed-torque + filter", "BlindGrasp/HandModel1-TwistAndPull-v0",
              {"horizon_s": 15.0}, "computed-torque",
-             filter=dict(eps=0.0001, object_mass=0.11, alpha1=linear(3.3),
-                         alpha2=cubic(10.0)))],
+             filter=dict(exact=True, eps=0.0001, nu=0.00011, alpha1=linear(2.0),
+                         alpha2=cubic(1.0)))],
         _ch6_pair_claims("computed-torque", "computed-torque + filter",
                          "The nominal alone fails (joint limits, rolling off, slip)", None)),
     "ch6-blind": Study(

@@ -42,6 +42,34 @@ class BlindObjectModel:
 
 
 @dataclass
+class ObjectState:
+    """The true object (privileged, from ``info``) for the exact-model mode: COM position p_o
+    (m), rotation R_po, COM velocity v_o (m/s), angular velocity ω_o (rad/s), mass (kg) and
+    principal inertia (kg·m², body frame)."""
+
+    p_o: np.ndarray
+    R_po: np.ndarray
+    v_o: np.ndarray
+    w_o: np.ndarray
+    mass: float
+    inertia: np.ndarray
+
+    @classmethod
+    def from_info(cls, info: dict) -> "ObjectState":
+        q = np.asarray(info["object_quat"], dtype=float)
+        w, x, y, z = q / np.linalg.norm(q)
+        R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                      [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+        p_o = np.asarray(info["object_com"], dtype=float)
+        w_o = np.asarray(info["object_angvel"], dtype=float)
+        v_o = np.asarray(info["object_linvel"], dtype=float) + np.cross(
+            w_o, p_o - np.asarray(info["object_pos"], dtype=float))
+        return cls(p_o, R, v_o, w_o, float(info["object_mass"]),
+                   np.asarray(info["object_inertia"], dtype=float))
+
+
+@dataclass
 class GraspDynamics:
     F: np.ndarray        # (3n, m) f̂_c = F u + f0
     f0: np.ndarray       # (3n,)
@@ -59,26 +87,35 @@ class GraspDynamics:
 
 def grasp_dynamics(nominal: NominalHand, q: np.ndarray, qd: np.ndarray, p_c: np.ndarray,
                    obj: BlindObjectModel, gravity: np.ndarray, order: list[int],
-                   joint_damping: float = 0.0) -> GraspDynamics:
+                   joint_damping: float = 0.0, exact: ObjectState | None = None,
+                   external_wrench: np.ndarray | None = None) -> GraspDynamics:
     """The affine maps above for the blind model at (q, q̇) with touched points ``p_c`` (n, 3).
 
-    ``nominal`` must already be updated to (q, q̇) (:meth:`NominalHand.update`)."""
+    ``nominal`` must already be updated to (q, q̇) (:meth:`NominalHand.update`). With ``exact``
+    the true object state replaces the blind guesses (the exact-model mode of §6.5.1)."""
     n = p_c.shape[0]
     m = nominal.nv
     p_t = nominal.tip_positions()
     Jt = nominal.tip_jacobians()
     # Blind object state (6.104)–(6.105): virtual frame and its velocity.
-    p_o = p_t.mean(axis=0)
-    R_po = virtual_frame_rotation(*p_t[order])
-    v_t = Jt @ qd
-    v_o = v_t.mean(axis=0)
-    w_o = virtual_frame_angular_velocity(p_t[order], v_t[order])
-    I_w = R_po @ cuboid_inertia(obj.mass, *obj.size) @ R_po.T
+    if exact is None:
+        p_o = p_t.mean(axis=0)
+        R_po = virtual_frame_rotation(*p_t[order])
+        v_t = Jt @ qd
+        v_o = v_t.mean(axis=0)
+        w_o = virtual_frame_angular_velocity(p_t[order], v_t[order])
+        mass = obj.mass
+        I_w = R_po @ cuboid_inertia(obj.mass, *obj.size) @ R_po.T
+    else:
+        p_o, R_po, v_o, w_o, mass = exact.p_o, exact.R_po, exact.v_o, exact.w_o, exact.mass
+        I_w = R_po @ np.diag(exact.inertia) @ R_po.T
     Minv_o = np.zeros((6, 6))
-    Minv_o[:3, :3] = np.eye(3) / obj.mass                               # (6.108)
+    Minv_o[:3, :3] = np.eye(3) / mass                                   # (6.108)
     Minv_o[3:, 3:] = np.linalg.inv(I_w)
     Co_dx = np.concatenate([np.zeros(3), cross3(w_o, I_w @ w_o)])     # (6.109)
-    w_e = np.concatenate([obj.mass * gravity, np.zeros(3)])
+    w_e = np.concatenate([mass * gravity, np.zeros(3)])
+    if external_wrench is not None:
+        w_e = w_e + external_wrench
     G = grasp_map(p_c, p_o)                                             # (6.110)
     J = np.zeros((3 * n, m))
     dJ_qd = np.zeros(3 * n)

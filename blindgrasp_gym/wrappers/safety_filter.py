@@ -38,7 +38,7 @@ from ..grasp.vec3 import cross3
 from ..models.nominal import NominalHand
 from ..models.objects import object_spec
 from ..qp import DenseQP
-from .grasp_model import BlindObjectModel, grasp_dynamics
+from .grasp_model import BlindObjectModel, ObjectState, grasp_dynamics
 
 __all__ = ["linear", "cubic", "FilterSettings", "GraspConstraintFilter", "GraspSafetyFilter"]
 
@@ -85,6 +85,7 @@ class FilterSettings:
     object_size: tuple | None = None     # (ĥ, ŵ, d̂) (m) of the cuboid inertia (6.103)
     joint_damping: float | None = None   # β̂ of τ̂_e = −β̂ q̇; None: the env's
     lipschitz: float | None = None       # a of Remark 6.8; None: no check
+    exact: bool = False                  # privileged exact object model from info (§6.5.1)
     solver: str = "piqp"
 
 
@@ -140,6 +141,12 @@ class GraspConstraintFilter:
         self.stats = {"steps": 0, "interventions": 0, "fallbacks": 0, "time_s": 0.0}
 
     # ------------------------------------------------------------------ constraints
+    def observe_info(self, info: dict) -> None:
+        """Exact-model mode: the step's privileged info (object state, true contacts)."""
+        if "object_inertia" in info:
+            self._inertia = np.asarray(info["object_inertia"], dtype=float)
+        self._info = {**info, "object_inertia": getattr(self, "_inertia", None)}
+
     def constraints(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
         """Â (rows, m), b̂ (rows,) with Â u ≥ b̂ meaning (6.81), (6.88), (6.98) with ν̂, and the
         barrier values {name: (h, B)}."""
@@ -159,8 +166,17 @@ class GraspConstraintFilter:
             else:
                 d = p_t.mean(axis=0) - p_t[i]
                 normals[i] = d / np.linalg.norm(d)
+        exact = None
+        if s.exact:
+            info = getattr(self, "_info", None)
+            if info is None or info.get("object_inertia") is None:
+                raise RuntimeError("exact=True needs observe_info(info) with the reset's info "
+                                   "first (the wrapper does this)")
+            exact = ObjectState.from_info(info)
+            found = np.asarray(info["contact_found"])
+            p_c = np.where(found[:, None], info["contact_points"], p_c)
         dyn = grasp_dynamics(self.nominal, q, qd, p_c, self.object, self.gravity, self.order,
-                             self.damping)
+                             self.damping, exact=exact)
         A = np.zeros((self.rows, self.m))
         b = np.zeros(self.rows)
         barriers: dict[str, tuple[float, float]] = {}
@@ -346,6 +362,7 @@ class GraspSafetyFilter(gym.Wrapper):
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
         self.filter.reset()
+        self.filter.observe_info(info)
         self._obs = obs
         return obs, info
 
@@ -353,6 +370,7 @@ class GraspSafetyFilter(gym.Wrapper):
         u, report = self.filter.solve(self._obs, action)
         obs, reward, terminated, truncated, info = self.env.step(u.astype(np.float32))
         self._obs = obs
+        self.filter.observe_info(info)
         info["safety_filter"] = report
         if terminated or truncated:
             info["safety_filter_episode"] = dict(self.filter.stats)
