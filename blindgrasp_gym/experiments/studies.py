@@ -245,9 +245,10 @@ STUDIES: dict[str, Study] = {
     "ch6-passivity": Study(
         "ch6-passivity", "§6.5.2, Fig 6.9",
         "Hand Model 1, 0.26 m cube, the passivity law [116] with r = x(0) + (0, 0, 0, 0, 0, π/2)"
-        " through the blind filter",
+        " through the blind filter (β_r = 1.5 rad/s, β_q = 0.1 rad/s as in §6.5.2's text; "
+        "α₂ = 3h³)",
         [Run("passivity + filter", "BlindGrasp/HandModel1-SetPoint-v0", _TWIST, "passivity",
-             filter=_BLIND_FILTER)],
+             filter={**_BLIND_FILTER, "beta_r": 1.5, "beta_q": 0.1, "alpha2": cubic(3.0)})],
         _ch6_passivity_claims),
     "ch6-random": Study(
         "ch6-random", "this package",
