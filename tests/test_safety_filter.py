@@ -179,3 +179,8 @@ def test_exact_mode_needs_info():
     flt.observe_info(info)
     u, rep = flt.solve(obs, info["hold_torque"])
     assert rep["status"] == "solved" and rep["correction"] < 1e-3 * env.u_max
+
+
+def test_sb3_env_checker_accepts_the_wrapped_env():
+    from stable_baselines3.common.env_checker import check_env
+    check_env(GraspSafetyFilter(BlindGraspEnv(hand="HandModel1")), warn=False)
