@@ -25,7 +25,7 @@ import numpy as np
 
 from ..grasp.gains import gain_matrix as _gain
 from ..grasp.gains import pid_gains
-from ..grasp.grasp_map import grasp_map
+from ..grasp.grasp_map import grasp_map, min_norm_solve
 from ..grasp.task_frame import task_velocity_map
 from ..models.nominal import NominalHand
 from .base import Policy
@@ -95,9 +95,9 @@ class RobustPIDPolicy(Policy):
         p_a = p_t.mean(axis=0)
         G = grasp_map(p_g, p_a)                                 # (4.19), or (5.11) with touch
         P = task_velocity_map(x[3:], self.R0)                              # (4.14)
-        f_m = np.linalg.pinv(P.T @ G) @ (u_m + self._weight)               # (4.46) m̂_o g
+        f_m = min_norm_solve(P.T @ G, u_m + self._weight)                  # (4.46) m̂_o g
         f = f_m.reshape(-1, 3) + self.k_f * (p_a - p_g)                    # (4.21) / (5.15)
-        u = nom.jacobian_transpose_times(f)                                # (4.16)
+        u = np.einsum("nij,ni->j", s.J, f)                                 # (4.16) Ĵ_hᵀ f
         if self.gravity_compensation:
             u += nom.gravity_torque()                                      # τ̂_g(q)
         t = self.k * self.control_dt

@@ -24,7 +24,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..grasp.grasp_map import grasp_map
+from ..grasp.grasp_map import grasp_map, min_norm_solve
 from ..grasp.task_frame import task_velocity_map
 from ..models.nominal import NominalHand
 from .base import Policy
@@ -66,7 +66,7 @@ class RobustTrackingPolicy(Policy):
         self.k += 1
         r, dr, ddr = self.reference(t)
         s = blind_state(self.nominal, obs, self.layout, self.order, self.R0)
-        nom, p_t, x = self.nominal, s.p_t, s.x
+        p_t, x = s.p_t, s.x
         e = task_error(x, r)
         de = s.dx - dr
         a = self.control_dt / self.eps
@@ -82,5 +82,5 @@ class RobustTrackingPolicy(Policy):
         p_a = p_t.mean(axis=0)
         G = grasp_map(p_t, p_a)
         P = task_velocity_map(x[3:], self.R0)
-        f = (np.linalg.pinv(P.T @ G) @ u_m).reshape(-1, 3) + self.k_f * (p_a - p_t)
-        return nom.jacobian_transpose_times(f)                              # (4.47)
+        f = min_norm_solve(P.T @ G, u_m).reshape(-1, 3) + self.k_f * (p_a - p_t)
+        return np.einsum("nij,ni->j", s.J, f)                               # (4.47)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["skew", "grasp_map"]
+__all__ = ["skew", "grasp_map", "min_norm_solve"]
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -20,10 +20,19 @@ def grasp_map(points: np.ndarray, reference: np.ndarray) -> np.ndarray:
     fingertip centres p_t and the centroid p_a it is the blind estimate Ĝ of (4.19); with the
     tactile contact points p_c and p_a it is Ĝ of (5.11).
     """
-    points = np.asarray(points, dtype=float)
-    n = points.shape[0]
+    d = (np.asarray(points, dtype=float) - reference).tolist()
+    n = len(d)
     G = np.zeros((6, 3 * n))
-    for i in range(n):
-        G[:3, 3 * i:3 * i + 3] = np.eye(3)
-        G[3:, 3 * i:3 * i + 3] = skew(points[i] - reference)
+    for i, (x, y, z) in enumerate(d):
+        c = 3 * i
+        G[0, c] = G[1, c + 1] = G[2, c + 2] = 1.0
+        G[3, c + 1], G[3, c + 2] = -z, y
+        G[4, c], G[4, c + 2] = z, -x
+        G[5, c], G[5, c + 1] = -y, x
     return G
+
+
+def min_norm_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """A† b for a full-row-rank A (the (Pᵀ Ĝ)† u_m of (4.16)): Aᵀ (A Aᵀ)⁻¹ b, cheaper than an SVD
+    pseudo-inverse for these 6 × 3n maps."""
+    return A.T @ np.linalg.solve(A @ A.T, b)

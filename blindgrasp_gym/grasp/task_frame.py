@@ -168,15 +168,53 @@ def virtual_frame_angular_velocity(p_t: np.ndarray, v_t: np.ndarray) -> np.ndarr
 def task_state_rate(p_t: np.ndarray, v_t: np.ndarray, R0: np.ndarray | None = None
                     ) -> np.ndarray:
     """ẋ = (ṗ_a, γ̇_a) from fingertip positions (3, 3) and velocities (3, 3), via (4.10) and
-    ω_a = S(γ) γ̇ (4.13)–(4.14). Returns (6,) in m/s, rad/s."""
-    x = task_state(p_t, R0)
-    w = virtual_frame_angular_velocity(p_t, v_t)
-    return np.concatenate([np.mean(v_t, axis=0),
-                           np.linalg.solve(euler_rate_matrix(x[3:], R0), w)])
+    ω_a = R0 S(γ) γ̇ (4.13)–(4.14). Returns (6,) in m/s, rad/s.
+
+    Plain floats (a controller evaluates this every step): ω_a = ½ Σ_k ρ_k × ρ̇_k with the axis
+    rates of :func:`virtual_frame_axis_rates`, then S(γ) γ̇ = R0ᵀ ω_a solved in closed form.
+    """
+    (x1, y1, z1), (x2, y2, z2), (x3, y3, z3) = np.asarray(p_t, dtype=float).tolist()
+    (a1, b1, c1), (a2, b2, c2), (a3, b3, c3) = np.asarray(v_t, dtype=float).tolist()
+
+    def cr(u, v):
+        return (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
+
+    def dot(u, v):
+        return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+    def unit_rate(u, du):
+        n = math.sqrt(dot(u, u))
+        r = (u[0] / n, u[1] / n, u[2] / n)
+        k = dot(r, du)
+        return r, ((du[0] - r[0] * k) / n, (du[1] - r[1] * k) / n, (du[2] - r[2] * k) / n)
+
+    ry, dry = unit_rate((x1 - x2, y1 - y2, z1 - z2), (a1 - a2, b1 - b2, c1 - c2))
+    ea, eb = (x3 - x1, y3 - y1, z3 - z1), (x2 - x1, y2 - y1, z2 - z1)
+    dea, deb = (a3 - a1, b3 - b1, c3 - c1), (a2 - a1, b2 - b1, c2 - c1)
+    p, q = cr(dea, eb), cr(ea, deb)
+    rz, drz = unit_rate(cr(ea, eb), (p[0] + q[0], p[1] + q[1], p[2] + q[2]))
+    rx = cr(ry, rz)
+    u, v = cr(dry, rz), cr(ry, drz)
+    drx = (u[0] + v[0], u[1] + v[1], u[2] + v[2])
+    wx, wy, wz = cr(rx, drx), cr(ry, dry), cr(rz, drz)
+    w = [0.5 * (wx[k] + wy[k] + wz[k]) for k in range(3)]
+    if R0 is not None:
+        R0l = np.asarray(R0, dtype=float).tolist()
+        w = [R0l[0][k] * w[0] + R0l[1][k] * w[1] + R0l[2][k] * w[2] for k in range(3)]
+    g = task_state_floats((x1, y1, z1), (x2, y2, z2), (x3, y3, z3),
+                          None if R0 is None else np.asarray(R0).tolist())
+    ca, sa = math.cos(g[3]), math.sin(g[3])
+    cb, sb = math.cos(g[4]), math.sin(g[4])
+    dg2 = ca * w[1] + sa * w[2]
+    dg3 = (-sa * w[1] + ca * w[2]) / cb
+    dg1 = w[0] - sb * dg3
+    return np.array([(a1 + a2 + a3) / 3.0, (b1 + b2 + b3) / 3.0, (c1 + c2 + c3) / 3.0,
+                     dg1, dg2, dg3])
 
 
 def task_velocity_map(gamma: np.ndarray, R0: np.ndarray | None = None) -> np.ndarray:
     """(4.14) P = diag(I, S(γ)) with (ṗ_a, ω_a) = P ẋ; (6, 6)."""
-    P = np.eye(6)
+    P = np.zeros((6, 6))
+    P[0, 0] = P[1, 1] = P[2, 2] = 1.0
     P[3:, 3:] = euler_rate_matrix(gamma, R0)
     return P

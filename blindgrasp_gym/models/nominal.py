@@ -102,7 +102,10 @@ class NominalHand:
 
     def tip_jacobians(self) -> np.ndarray:
         """Ĵ_h of (4.18) with p_ft at the fingertip centre, per finger: (n, 3, m)."""
-        return np.array([self.tip_jacobian(i) for i in range(len(self.fingers))])
+        out = np.empty((len(self.fingers), 3, self.nv))
+        for i, sid in enumerate(self.site_ids):
+            mujoco.mj_jacSite(self.model, self.data, out[i], None, int(sid))
+        return out
 
     def jacobian_transpose_times(self, forces: np.ndarray) -> np.ndarray:
         """Σ_i Ĵ_iᵀ f_i: joint torques (m,) N·m for fingertip forces ``forces`` (n, 3) N."""
