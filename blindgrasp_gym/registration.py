@@ -24,7 +24,14 @@ def env_ids() -> list[str]:
     return [f"BlindGrasp/{h}-{t}-v0" for h in HANDS for t in TASK_IDS]
 
 
+HARDWARE_ID = "BlindGrasp/AllegroHardware-v0"
+
+
 def register_envs() -> None:
+    if HARDWARE_ID not in gym.registry:
+        gym.register(id=HARDWARE_ID,
+                     entry_point="blindgrasp_gym.envs.allegro_hardware:AllegroHardwareEnv",
+                     disable_env_checker=True)
     for hand in HANDS:
         for tid, task in TASK_IDS.items():
             env_id = f"BlindGrasp/{hand}-{tid}-v0"

@@ -1,0 +1,263 @@
+"""``AllegroHardwareEnv``: the ``Allegro`` environment's API on a real Allegro Hand over CAN.
+
+Same observation layout and action space as ``BlindGrasp/Allegro-*`` (so any policy runs on the
+hardware unchanged), with touch emulated by thesis Algorithms 3.1–3.3
+(:mod:`blindgrasp_gym.hardware.tactile_emulation`): contact assumed at every grasping fingertip,
+location and normal estimated from the fingertip geometry, force and slip channels zero (the
+hand has no force sensing). x = (p_a, γ_a) comes from the nominal model's forward kinematics.
+
+Loop, per control period (3 ms): send the four torque frames (clamped to the per-joint PWM
+limits), wait for the four position frames, estimate q̇ by an exponential filter of the
+finite difference, q̇_k = a (q_k − q_{k−1})/Δt + (1 − a) q̇_{k−1} (``velocity_alpha`` a).
+Any fault — no position frame within ``timeout_s``, a bus error, an exception, Ctrl-C, close() —
+sends zero torque and servo off; the episode then ends with ``info["failure"]`` naming it.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Callable
+
+import gymnasium as gym
+import numpy as np
+
+from ..grasp.fingertip_surface import surface_coordinates
+from ..grasp.task_frame import task_state_floats
+from ..hardware import protocol as P
+from ..hardware.bus import from_message, open_bus, to_message
+from ..hardware.tactile_emulation import contact_normals, contact_points
+from ..models.nominal import NominalHand
+from .blind_grasp import BlindGraspEnv
+
+__all__ = ["AllegroHardwareEnv", "HardwareFault"]
+
+_FINGERS = ("index", "middle", "ring", "thumb")
+
+
+class HardwareFault(RuntimeError):
+    """The hand stopped answering or reported a fault; torque was set to zero and servo off."""
+
+
+class AllegroHardwareEnv(gym.Env):
+    """Allegro Hand (v4 CAN). Keyword arguments:
+
+    | parameter | default | meaning |
+    |---|---|---|
+    | ``interface``, ``channel`` | ``"virtual"``, ``"allegro"`` | python-can bus (``socketcan``/``can0``, ``pcan``/…) |
+    | ``device_id`` | 0 | CAN device id 0–3 |
+    | ``torque_constant`` | 1200 | PWM per N·m (800 on older units) |
+    | ``object_surface`` | ``"flat"`` | tactile emulation, ``"flat"`` or ``"round"`` |
+    | ``control_dt`` | 0.003 | control period (s) |
+    | ``timeout_s`` | 0.1 | longest wait for a position frame (s) |
+    | ``velocity_alpha`` | 0.5 | q̇ filter coefficient |
+    | ``wait_for_object`` | 0 | seconds to wait after reset, ``"key"`` for Enter, or a callable → bool |
+    | ``task`` / ``delta_r`` / ``horizon_s`` | as the simulated env | the reference |
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, interface: str = "virtual", channel: str = "allegro", device_id: int = 0,
+                 torque_constant: float = P.TORQUE_CONSTANT_V4, object_surface: str = "flat",
+                 control_dt: float = 0.003, timeout_s: float = 0.1, velocity_alpha: float = 0.5,
+                 wait_for_object: float | str | Callable[[], bool] = 0.0,
+                 status_convention: str = "w4", **task_kwargs: Any):
+        if object_surface not in ("flat", "round"):
+            raise ValueError(f"object_surface must be 'flat' or 'round', got {object_surface!r}")
+        if not 0 < velocity_alpha <= 1:
+            raise ValueError(f"velocity_alpha must be in (0, 1], got {velocity_alpha}")
+        P.wire_id(0, device_id)  # validates the id
+        self.sim = BlindGraspEnv(hand="Allegro", control_dt=control_dt, **task_kwargs)
+        self.observation_space = self.sim.observation_space
+        self.action_space = self.sim.action_space
+        self.obs_layout = self.sim.obs_layout
+        self.hand, self.fingers = self.sim.hand, self.sim.fingers
+        self.joint_names, self.n_joints = self.sim.joint_names, self.sim.n_joints
+        self.u_max, self.q_min, self.q_max = self.sim.u_max, self.sim.q_min, self.sim.q_max
+        self.task, self.R0, self.control_dt = self.sim.task, self.sim.R0, control_dt
+        self.horizon_s, self.radii, self.tactile = self.sim.horizon_s, self.sim.radii, True
+        self.options = self.sim.options
+        self.nominal = NominalHand(self.hand)
+        self.grasp_idx = [self.nominal.fingers.index(f) for f in self.fingers]
+        self.interface, self.channel, self.device_id = interface, channel, device_id
+        self.torque_constant, self.surface = float(torque_constant), object_surface
+        self.timeout_s, self.alpha = float(timeout_s), float(velocity_alpha)
+        self.wait_for_object, self.status_convention = wait_for_object, status_convention
+        self.bus = None
+        self.q = np.zeros(16)
+        self.qd = np.zeros(16)
+        self.timing = {"periods": 0, "deadline_misses": 0, "max_period_s": 0.0}
+        self.malformed_frames = 0
+        self.time = 0.0
+        self.device_info: P.Info | None = None
+
+    # ------------------------------------------------------------------ bus
+    def _send(self, frame: P.Frame) -> None:
+        self.bus.send(to_message(frame))
+
+    def _safe_stop(self) -> None:
+        """Zero torque on every finger, then servo off. Never raises."""
+        if self.bus is None:
+            return
+        try:
+            for f in range(4):
+                self._send(P.encode_torque(f, np.zeros(4), self.device_id)[0])
+            self._send(P.servo_off(self.device_id))
+        except Exception:  # noqa: BLE001 - the bus may be the fault
+            pass
+
+    def _recv(self, deadline: float):
+        while True:
+            left = deadline - time.perf_counter()
+            if left <= 0:
+                return None
+            msg = self.bus.recv(left)
+            if msg is None:
+                return None
+            try:
+                return from_message(msg)
+            except P.ProtocolError:
+                self.malformed_frames += 1
+
+    def _read_positions(self) -> np.ndarray:
+        """Wait for one position frame of each finger; raise HardwareFault on timeout."""
+        got = np.zeros(4, dtype=bool)
+        q = self.q.copy()
+        deadline = time.perf_counter() + self.timeout_s
+        while not got.all():
+            frame = self._recv(deadline)
+            if frame is None:
+                raise HardwareFault(f"no position frame for {self.timeout_s * 1e3:.0f} ms "
+                                    f"(missing fingers {[_FINGERS[i] for i in np.flatnonzero(~got)]})")
+            msg, dev = P.split_id(frame.arbitration_id)
+            if dev != self.device_id or not P.MSG_POSITION <= msg < P.MSG_POSITION + 4:
+                continue
+            try:
+                f, qf = P.decode_position(frame)
+            except P.ProtocolError:
+                self.malformed_frames += 1
+                continue
+            q[4 * f:4 * f + 4] = qf
+            got[f] = True
+        return q
+
+    def _request(self, frame: P.Frame, msg_id: int, timeout: float = 0.5) -> P.Frame:
+        self._send(frame)
+        deadline = time.perf_counter() + timeout
+        while True:
+            reply = self._recv(deadline)
+            if reply is None:
+                raise HardwareFault(f"no reply to request {msg_id:#04x} within {timeout} s; is "
+                                    "the hand powered and on this bus and device id?")
+            if not reply.is_remote and P.split_id(reply.arbitration_id) == (msg_id, self.device_id):
+                return reply
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if self.bus is None:
+            self.bus = open_bus(self.interface, self.channel)
+        while self.bus.recv(0.0) is not None:       # flush
+            pass
+        self._send(P.servo_off(self.device_id))
+        self.device_info = P.decode_info(self._request(P.info_request(self.device_id), P.MSG_INFO))
+        status = P.decode_status(self.device_info.status, self.status_convention)
+        if status.get("temperature_fault") or status.get("communication_fault"):
+            self._safe_stop()
+            raise HardwareFault(f"the hand reports a fault in its status byte: {status}")
+        self.serial = P.decode_serial(self._request(P.serial_request(self.device_id),
+                                                    P.MSG_SERIAL))
+        self._send(P.set_period(int(round(self.control_dt * 1000)), device_id=self.device_id))
+        self._send(P.servo_on(self.device_id))
+        self.q = self._read_positions()
+        self.qd[:] = 0.0
+        self._wait_for_object()
+        self.time = 0.0
+        self._t_last = time.perf_counter()
+        self.timing = {"periods": 0, "deadline_misses": 0, "max_period_s": 0.0}
+        obs, x = self._observe()
+        self.task.reset(np.array(x), self.np_random)
+        obs, _ = self._observe()
+        return obs, self._info(None)
+
+    def _wait_for_object(self) -> None:
+        w = self.wait_for_object
+        if callable(w):
+            while not w():
+                time.sleep(0.01)
+        elif w == "key":
+            input("Place the object in the grasp, then press Enter ")
+        elif float(w) > 0:
+            time.sleep(float(w))
+
+    def step(self, action):
+        a = np.asarray(action)
+        if a.dtype.kind != "f" or a.shape != (16,) or not np.all(np.isfinite(a)):
+            self._safe_stop()
+            raise ValueError("action must be 16 finite float joint torques (N·m); the hand was "
+                             "set to zero torque")
+        clamped = False
+        failure = None
+        try:
+            for f in range(4):
+                frame, c = P.encode_torque(f, a[4 * f:4 * f + 4], self.device_id,
+                                           self.torque_constant)
+                clamped |= c
+                self._send(frame)
+            q = self._read_positions()
+        except HardwareFault as exc:
+            failure = f"hardware: {exc}"
+        except Exception as exc:  # bus errors (can.CanError) and anything else
+            failure = f"hardware: {type(exc).__name__}: {exc}"
+        if failure is not None:
+            self._safe_stop()
+            obs, _ = self._observe()
+            return obs, 0.0, True, False, self._info(failure)
+        now = time.perf_counter()
+        dt = now - self._t_last
+        self._t_last = now
+        self.qd = self.alpha * (q - self.q) / max(dt, 1e-6) + (1 - self.alpha) * self.qd
+        self.q = q
+        self.time += self.control_dt
+        self.timing["periods"] += 1
+        self.timing["max_period_s"] = max(self.timing["max_period_s"], dt)
+        if dt > 1.5 * self.control_dt:
+            self.timing["deadline_misses"] += 1
+        obs, _ = self._observe()
+        info = self._info(None)
+        info["action_clipped"] = clamped
+        truncated = self.time >= self.horizon_s - 1e-9
+        return obs, 0.0, False, truncated, info
+
+    def _observe(self):
+        nom = self.nominal
+        nom.update(self.q)
+        p_t = nom.tip_positions()[self.grasp_idx]
+        R_pf = nom.tip_rotations()[self.grasp_idx]
+        normals = contact_normals(p_t, self.surface)                      # Alg. 3.1
+        loc = contact_points(normals, R_pf, self.radii)                   # Alg. 3.2–3.3
+        xi = surface_coordinates(loc, 1.0)
+        o = list(self.hand.frame_order)
+        x = task_state_floats(*p_t[o].tolist(), self.R0.tolist())
+        r = self.task.reference(self.time)[0]
+        obs = np.zeros(self.observation_space.shape, np.float32)
+        lay = self.obs_layout
+        obs[lay["q"]], obs[lay["qdot"]] = self.q, self.qd
+        for i, f in enumerate(self.fingers):
+            obs[lay[f"{f}/contact"]] = 1.0
+            obs[lay[f"{f}/location"]] = loc[i]
+            obs[lay[f"{f}/xi"]] = xi[i]
+            obs[lay[f"{f}/normal"]] = normals[i]
+        obs[lay["x"]], obs[lay["r"]] = x, r
+        obs[lay["e"]] = np.asarray(x) - r
+        return obs, x
+
+    def _info(self, failure: str | None) -> dict:
+        return {"time": self.time, "failure": failure, "cost": 0.0,
+                "timing": dict(self.timing), "malformed_frames": self.malformed_frames,
+                "device": None if self.device_info is None else vars(self.device_info).copy()}
+
+    def close(self):
+        self._safe_stop()
+        if self.bus is not None:
+            self.bus.shutdown()
+            self.bus = None

@@ -1,0 +1,160 @@
+"""A simulated Allegro Hand that speaks the v4 CAN protocol on a python-can bus.
+
+Backed by the MuJoCo ``Allegro`` environment (its physics, not its observation): it answers info
+and serial requests, obeys servo on/off and set-period, applies the last torque frame of each
+finger while the servo is on (zero otherwise — before the servo is switched on the object is
+held by the environment's settling torque, standing in for the operator's hand), steps the
+physics every period (3 ms) and broadcasts the four position frames. Faults can be injected for
+tests: dropped, delayed or corrupted frames, silence, a temperature fault in the status byte.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from . import protocol as P
+from .bus import from_message, open_bus, to_message
+
+__all__ = ["Faults", "SimulatedAllegro"]
+
+
+@dataclass
+class Faults:
+    drop: float = 0.0            # probability a position frame is not sent
+    corrupt: float = 0.0         # probability a position frame is sent with a wrong DLC
+    delay_s: float = 0.0         # extra delay before each period's position frames
+    silent: bool = False         # send nothing at all
+    temperature_fault: bool = False
+
+
+class SimulatedAllegro:
+    """``SimulatedAllegro(interface="virtual", channel="allegro").start()``; ``stop()`` ends it."""
+
+    def __init__(self, interface: str = "virtual", channel: str = "allegro", device_id: int = 0,
+                 env_kwargs: dict | None = None, seed: int = 0, period_s: float = 0.003,
+                 torque_constant: float = P.TORQUE_CONSTANT_V4, serial: str = "SIM00001",
+                 faults: Faults | None = None):
+        from ..envs.blind_grasp import BlindGraspEnv
+
+        self.env = BlindGraspEnv(hand="Allegro", control_dt=period_s, **(env_kwargs or {}))
+        _, info = self.env.reset(seed=seed)
+        self.hold = np.asarray(info["hold_torque"], dtype=float)
+        self.model, self.data = self.env.model, self.env.data
+        self.bus = open_bus(interface, channel)
+        self.device_id = device_id
+        self.period = float(period_s)
+        self.torque_constant = float(torque_constant)
+        self.serial = serial
+        self.faults = faults or Faults()
+        self.servo = False
+        self.position_period_ms = 0
+        self.torque = np.zeros(16)
+        self.rng = np.random.default_rng(seed)
+        self.frames_in = 0
+        self.malformed_in = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._lock = threading.Lock()
+
+    # ------------------------------------------------------------------ life cycle
+    def start(self) -> "SimulatedAllegro":
+        self._thread = threading.Thread(target=self._run, name="sim-allegro", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        self.bus.shutdown()
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()
+
+    @property
+    def q(self) -> np.ndarray:
+        """Joint angles of the simulated hand (rad, 16)."""
+        with self._lock:
+            return self.data.qpos[:16].copy()
+
+    # ------------------------------------------------------------------ loop
+    def _run(self) -> None:
+        t_next = time.perf_counter()
+        while not self._stop.is_set():
+            t_next += self.period
+            self._drain()
+            with self._lock:
+                self.data.ctrl[:] = np.clip(self.torque if self.servo else
+                                            (self.hold if not self._ever_on else 0.0),
+                                            -self.env.u_max, self.env.u_max)
+                mujoco.mj_step(self.model, self.data, nstep=self.env.frame_skip)
+            if self.position_period_ms > 0 and not self.faults.silent:
+                if self.faults.delay_s:
+                    time.sleep(self.faults.delay_s)
+                self._send_positions()
+            dt = t_next - time.perf_counter()
+            if dt > 0:
+                time.sleep(dt)
+            else:
+                t_next = time.perf_counter()
+
+    _ever_on = False
+
+    def _send_positions(self) -> None:
+        q = self.data.qpos[:16]
+        for f in range(4):
+            if self.rng.random() < self.faults.drop:
+                continue
+            frame = P.encode_position(f, q[4 * f:4 * f + 4], self.device_id)
+            if self.rng.random() < self.faults.corrupt:
+                frame = P.Frame(frame.arbitration_id, frame.data[:5])
+            self.bus.send(to_message(frame))
+
+    def _drain(self) -> None:
+        while True:
+            msg = self.bus.recv(0.0)
+            if msg is None:
+                return
+            self.frames_in += 1
+            try:
+                self._handle(from_message(msg))
+            except P.ProtocolError:
+                self.malformed_in += 1
+
+    def _handle(self, frame: P.Frame) -> None:
+        msg, dev = P.split_id(frame.arbitration_id)
+        if dev != self.device_id or self.faults.silent:
+            return
+        if frame.is_remote:
+            if msg == P.MSG_INFO:
+                status = int(self.servo) | (2 if self.faults.temperature_fault else 0)
+                self.bus.send(to_message(P.encode_info(
+                    P.Info(0x0402, 0x0406, False, 60 if not self.faults.temperature_fault else 90,
+                           status), self.device_id)))
+            elif msg == P.MSG_SERIAL:
+                self.bus.send(to_message(P.encode_serial(self.serial, self.device_id)))
+            elif P.MSG_POSITION <= msg < P.MSG_POSITION + 4:
+                f = msg - P.MSG_POSITION
+                self.bus.send(to_message(P.encode_position(
+                    f, self.data.qpos[4 * f:4 * f + 4], self.device_id)))
+            return
+        kind = P.decode(frame, torque_constant=self.torque_constant)
+        if kind[0] == "torque":
+            _, f, tau = kind
+            self.torque[4 * f:4 * f + 4] = tau
+        elif kind[0] == "servo_on":
+            self.servo = True
+            self._ever_on = True
+        elif kind[0] == "servo_off":
+            self.servo = False
+            self.torque[:] = 0.0
+        elif kind[0] == "set_period":
+            self.position_period_ms = kind[1][0]

@@ -1,0 +1,153 @@
+"""The hardware environment against the simulated Allegro on a python-can virtual bus."""
+
+import itertools
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import blindgrasp_gym  # noqa: F401
+from blindgrasp_gym.agents import make_agent
+from blindgrasp_gym.envs.allegro_hardware import AllegroHardwareEnv, HardwareFault
+from blindgrasp_gym.hardware import protocol as P
+from blindgrasp_gym.hardware.bus import from_message, open_bus
+from blindgrasp_gym.hardware.sim_device import Faults, SimulatedAllegro
+
+_channels = (f"bg-test-{i}" for i in itertools.count())
+
+
+@pytest.fixture
+def rig():
+    ch = next(_channels)
+    dev = SimulatedAllegro(channel=ch).start()
+    env = AllegroHardwareEnv(channel=ch, timeout_s=0.05)
+    yield dev, env
+    env.close()
+    dev.stop()
+
+
+def test_same_spaces_as_the_simulated_allegro(rig):
+    dev, env = rig
+    sim = gym.make("BlindGrasp/Allegro-SetPoint-v0").unwrapped
+    assert env.observation_space == sim.observation_space
+    assert env.action_space == sim.action_space
+    assert env.obs_layout == sim.obs_layout
+
+
+def test_observation_matches_the_device_and_policy_runs(rig):
+    dev, env = rig
+    obs, info = env.reset(seed=0)
+    assert info["device"]["hardware_version"] == 0x0402
+    # The device keeps stepping in real time: equal up to quantisation plus a few periods' motion.
+    np.testing.assert_allclose(env.q, dev.q, atol=0.05)
+    pol = make_agent("squeeze", env)
+    for _ in range(200):
+        u, _ = pol.predict(obs)
+        obs, _, term, trunc, info = env.step(u)
+        assert not term, info["failure"]
+        assert env.observation_space.contains(obs)
+    assert info["timing"]["periods"] == 200
+    # Emulated touch: unit normals, locations on the fingertip spheres.
+    for f, r in zip(env.fingers, env.radii):
+        assert abs(np.linalg.norm(obs[env.obs_layout[f"{f}/normal"]]) - 1) < 1e-5
+        assert abs(np.linalg.norm(obs[env.obs_layout[f"{f}/location"]]) - r) < 1e-6
+    np.testing.assert_allclose(env.q, dev.q, atol=0.01)   # one period of motion at most
+
+
+def test_torque_frames_are_within_the_limits(rig):
+    dev, env = rig
+    spy = open_bus("virtual", env.channel)
+    obs, _ = env.reset(seed=0)
+    while spy.recv(0.0) is not None:
+        pass
+    env.step(np.full(16, 5.0, np.float32))            # far beyond every joint limit
+    seen = 0
+    deadline = time.time() + 0.2
+    while time.time() < deadline and seen < 4:
+        m = spy.recv(0.05)
+        if m is None:
+            continue
+        frame = from_message(m)
+        msg, _ = P.split_id(frame.arbitration_id)
+        if P.MSG_TORQUE <= msg < P.MSG_TORQUE + 4:
+            f, pwm, _ = P.decode_torque(frame)
+            lim = P.PWM_LIMITS_THUMB if f == 3 else P.PWM_LIMITS_FINGER
+            assert np.all(np.abs(pwm) <= np.asarray(lim))
+            seen += 1
+    spy.shutdown()
+    assert seen == 4
+
+
+def test_silent_device_gives_zero_torque_servo_off_and_reset_recovers(rig):
+    dev, env = rig
+    obs, _ = env.reset(seed=0)
+    env.step(np.zeros(16, np.float32))
+    dev.faults.silent = True
+    t0 = time.perf_counter()
+    obs, _, term, _, info = env.step(np.full(16, 0.1, np.float32))
+    assert term and "no position frame" in info["failure"]
+    assert time.perf_counter() - t0 < 0.5
+    dev.faults.silent = False
+    time.sleep(0.05)
+    assert not dev.servo and np.all(dev.torque == 0.0)   # servo off, zero torque
+    obs, _ = env.reset(seed=0)                            # the device is back
+    obs, _, term, _, _ = env.step(np.zeros(16, np.float32))
+    assert not term
+
+
+def test_temperature_fault_refuses_to_start():
+    ch = next(_channels)
+    dev = SimulatedAllegro(channel=ch, faults=Faults(temperature_fault=True)).start()
+    env = AllegroHardwareEnv(channel=ch)
+    try:
+        with pytest.raises(HardwareFault, match="temperature_fault"):
+            env.reset(seed=0)
+        assert not dev.servo
+    finally:
+        env.close()
+        dev.stop()
+
+
+def test_corrupt_frames_are_counted_not_fatal():
+    ch = next(_channels)
+    dev = SimulatedAllegro(channel=ch, faults=Faults(corrupt=0.2)).start()
+    env = AllegroHardwareEnv(channel=ch, timeout_s=0.2)
+    try:
+        env.reset(seed=0)
+        for _ in range(50):
+            *_, term, _, info = env.step(np.zeros(16, np.float32))
+            if term:
+                break
+        assert info["malformed_frames"] > 0
+    finally:
+        env.close()
+        dev.stop()
+
+
+def test_bad_action_stops_the_hand(rig):
+    dev, env = rig
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="zero torque"):
+        env.step(np.full(16, np.nan, np.float32))
+    time.sleep(0.05)
+    assert not dev.servo
+
+
+def test_no_hand_on_the_bus():
+    env = AllegroHardwareEnv(channel=next(_channels))
+    with pytest.raises(HardwareFault, match="no reply"):
+        env.reset(seed=0)
+    env.close()
+
+
+def test_registered_id():
+    ch = next(_channels)
+    dev = SimulatedAllegro(channel=ch).start()
+    env = gym.make("BlindGrasp/AllegroHardware-v0", channel=ch)
+    try:
+        obs, _ = env.reset(seed=0)
+        assert obs.shape == env.observation_space.shape
+    finally:
+        env.close()
+        dev.stop()
