@@ -254,6 +254,110 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_hardware(args: argparse.Namespace) -> int:
+    import time
+
+    from .hardware import protocol as P
+    from .hardware.bus import from_message, open_bus, to_message
+
+    if args.action == "sim-device":
+        from .hardware.sim_device import SimulatedAllegro
+
+        dev = SimulatedAllegro(interface=args.interface, channel=args.channel,
+                               device_id=args.device_id).start()
+        print(f"simulated Allegro on {args.interface}:{args.channel} (device {args.device_id}); "
+              "Ctrl-C to stop")
+        try:
+            while True:
+                time.sleep(0.5)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            dev.stop()
+        return 0
+    if args.action == "check":
+        try:
+            bus = open_bus(args.interface, args.channel)
+        except Exception as exc:  # noqa: BLE001 - any bus problem is reported the same way
+            return _fail(f"cannot open {args.interface}:{args.channel}: {exc}")
+        try:
+            bus.send(to_message(P.info_request(args.device_id)))
+            bus.send(to_message(P.serial_request(args.device_id)))
+            got: dict = {}
+            deadline = time.time() + 1.0
+            while time.time() < deadline and len(got) < 2:
+                m = bus.recv(0.1)
+                if m is None or m.is_remote_frame:
+                    continue
+                try:
+                    kind = P.decode(from_message(m))
+                except P.ProtocolError:
+                    continue
+                if kind[0] in ("info", "serial"):
+                    got[kind[0]] = kind[1]
+        finally:
+            bus.shutdown()
+        if "info" not in got:
+            return _fail(f"no reply from device {args.device_id} on {args.interface}:"
+                         f"{args.channel}: check power, wiring, bitrate (1 Mbit/s) and device id")
+        info = got["info"]
+        print(f"hardware {info.hardware_version:#06x}, firmware {info.firmware_version:#06x}, "
+              f"{'left' if info.left_hand else 'right'} hand, {info.temperature_c} °C, "
+              f"status {P.decode_status(info.status, args.status_convention)}, "
+              f"serial {got.get('serial', '?')}")
+        return 0
+    # run
+    from .agents import make_agent
+    from .envs.allegro_hardware import AllegroHardwareEnv
+    from .wrappers import GraspSafetyFilter
+
+    from .envs.allegro_hardware import HardwareFault
+
+    device = None
+    if args.sim_device:
+        from .hardware.sim_device import SimulatedAllegro
+
+        device = SimulatedAllegro(interface=args.interface, channel=args.channel,
+                                  device_id=args.device_id).start()
+    wait = args.wait if args.wait == "key" else float(args.wait)
+    env = AllegroHardwareEnv(interface=args.interface, channel=args.channel,
+                             device_id=args.device_id, wait_for_object=wait,
+                             horizon_s=args.duration)
+    wrapped = GraspSafetyFilter(env) if args.filter else env
+    rows = []
+    try:
+        policy = make_agent(args.agent, env)
+        obs, info = wrapped.reset(seed=0)
+        while True:
+            u, _ = policy.predict(obs)
+            obs, _, term, trunc, info = wrapped.step(u)
+            rows.append({"t": info["time"], **{f"q{j}": float(v) for j, v in enumerate(env.q)},
+                         **{f"u{j}": float(v) for j, v in enumerate(u)},
+                         "intervened": info.get("safety_filter", {}).get("intervened", False)})
+            if term or trunc:
+                break
+    except KeyboardInterrupt:
+        print("interrupted: zero torque, servo off")
+        info = {"failure": "interrupted", "timing": env.timing}
+    except HardwareFault as exc:
+        env.close()
+        if device is not None:
+            device.stop()
+        return _fail(f"{exc} (zero torque and servo off were sent)")
+    finally:
+        env.close()
+        if device is not None:
+            device.stop()
+    if args.log and rows:
+        with open(args.log, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+        print(f"saved {args.log}")
+    print(f"{len(rows)} periods, failure: {info.get('failure')}, timing: {info.get('timing')}")
+    return 0 if info.get("failure") is None else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="blindgrasp",
@@ -308,6 +412,26 @@ def build_parser() -> argparse.ArgumentParser:
                    help="cap the episodes of multi-episode runs (ch6-random has 100)")
     s.add_argument("--no-progress", dest="progress", action="store_false")
     s.set_defaults(func=_cmd_reproduce)
+    s = sub.add_parser("hardware", help="run on an Allegro Hand over CAN, or simulate one",
+                       description="check: print the hand's info/serial/status (no motor moves); "
+                                   "run: a policy on the hand; sim-device: a simulated Allegro on "
+                                   "a python-can bus for a manual session.")
+    s.add_argument("action", choices=["check", "run", "sim-device"])
+    s.add_argument("--interface", default="socketcan", help="python-can interface (default "
+                   "socketcan; 'virtual' for the simulated device)")
+    s.add_argument("--channel", default="can0")
+    s.add_argument("--device-id", type=int, default=0)
+    s.add_argument("--agent", default="robust-pid")
+    s.add_argument("--filter", action="store_true", help="run through the safety filter")
+    s.add_argument("--duration", type=float, default=10.0, help="seconds (run)")
+    s.add_argument("--wait", default="key",
+                   help="before running: 'key' (Enter), or seconds to wait for the object")
+    s.add_argument("--log", default=None, help="CSV of q, torques and filter interventions")
+    s.add_argument("--status-convention", default="w4", choices=["w4", "fb"])
+    s.add_argument("--sim-device", action="store_true",
+                   help="run against a simulated Allegro started in this process (use with "
+                        "--interface virtual; python-can's virtual bus does not cross processes)")
+    s.set_defaults(func=_cmd_hardware)
     return p
 
 

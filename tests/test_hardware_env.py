@@ -151,3 +151,20 @@ def test_registered_id():
     finally:
         env.close()
         dev.stop()
+
+
+def test_hardware_cli(tmp_path, capsys):
+    from blindgrasp_gym.cli import main
+    ch = next(_channels)
+    dev = SimulatedAllegro(channel=ch).start()
+    try:
+        assert main(["hardware", "check", "--interface", "virtual", "--channel", ch]) == 0
+        assert "hardware 0x0402" in capsys.readouterr().out
+    finally:
+        dev.stop()
+    assert main(["hardware", "check", "--interface", "virtual", "--channel", next(_channels)]) == 2
+    log = tmp_path / "hw.csv"
+    assert main(["hardware", "run", "--interface", "virtual", "--channel", next(_channels),
+                 "--sim-device", "--agent", "squeeze", "--duration", "0.3", "--wait", "0",
+                 "--log", str(log)]) == 0
+    assert log.read_text().startswith("t,q0")

@@ -57,6 +57,7 @@ class SimulatedAllegro:
         self.rng = np.random.default_rng(seed)
         self.frames_in = 0
         self.malformed_in = 0
+        self.errors: list[str] = []
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._lock = threading.Lock()
@@ -89,27 +90,38 @@ class SimulatedAllegro:
     def _run(self) -> None:
         t_next = time.perf_counter()
         while not self._stop.is_set():
-            t_next += self.period
-            self._drain()
-            with self._lock:
-                self.data.ctrl[:] = np.clip(self.torque if self.servo else
-                                            (self.hold if not self._ever_on else 0.0),
-                                            -self.env.u_max, self.env.u_max)
-                mujoco.mj_step(self.model, self.data, nstep=self.env.frame_skip)
-            if self.position_period_ms > 0 and not self.faults.silent:
-                if self.faults.delay_s:
-                    time.sleep(self.faults.delay_s)
-                self._send_positions()
-            dt = t_next - time.perf_counter()
-            if dt > 0:
-                time.sleep(dt)
-            else:
-                t_next = time.perf_counter()
+            try:
+                t_next = self._period(t_next)
+            except Exception as exc:  # noqa: BLE001 - keep the device alive, like firmware would
+                self.errors.append(repr(exc))
+                t_next = time.perf_counter() + self.period
+                time.sleep(self.period)
+
+    def _period(self, t_next: float) -> float:
+        """One 3 ms period: handle frames, step the physics, report positions, wait."""
+        t_next += self.period
+        self._drain()
+        with self._lock:
+            u = self.torque if self.servo else (self.hold if not self._ever_on else 0.0)
+            self.data.ctrl[:] = np.clip(u, -self.env.u_max, self.env.u_max)
+            mujoco.mj_step(self.model, self.data, nstep=self.env.frame_skip)
+        if self.position_period_ms > 0 and not self.faults.silent:
+            if self.faults.delay_s:
+                time.sleep(self.faults.delay_s)
+            self._send_positions()
+        dt = t_next - time.perf_counter()
+        if dt > 0:
+            time.sleep(dt)
+        else:
+            t_next = time.perf_counter()
+        return t_next
 
     _ever_on = False
 
     def _send_positions(self) -> None:
-        q = self.data.qpos[:16]
+        # A real encoder report saturates at the int16 range rather than failing.
+        lim = 32767 * P.POSITION_SCALE
+        q = np.clip(self.data.qpos[:16], -lim, lim)
         for f in range(4):
             if self.rng.random() < self.faults.drop:
                 continue
@@ -143,8 +155,9 @@ class SimulatedAllegro:
                 self.bus.send(to_message(P.encode_serial(self.serial, self.device_id)))
             elif P.MSG_POSITION <= msg < P.MSG_POSITION + 4:
                 f = msg - P.MSG_POSITION
+                lim = 32767 * P.POSITION_SCALE
                 self.bus.send(to_message(P.encode_position(
-                    f, self.data.qpos[4 * f:4 * f + 4], self.device_id)))
+                    f, np.clip(self.data.qpos[4 * f:4 * f + 4], -lim, lim), self.device_id)))
             return
         kind = P.decode(frame, torque_constant=self.torque_constant)
         if kind[0] == "torque":

@@ -113,7 +113,7 @@ class GraspConstraintFilter:
         self.q_min, self.q_max = base.q_min.copy(), base.q_max.copy()
         self.radii = base.radii.copy()
         self.order = list(self.hand.frame_order)
-        self.gravity = np.asarray(base.model.opt.gravity, dtype=float)
+        self.gravity = base.options.gravity * np.asarray(self.hand.gravity_dir, dtype=float)
         default = object_spec(self.hand.default_object)
         self.object = BlindObjectModel(
             mass=float(s.object_mass if s.object_mass is not None else default.mass),

@@ -1,0 +1,84 @@
+"""The hardware control loop against the simulated Allegro on a virtual CAN bus.
+
+    python benchmarks/bench_hardware_loop.py [--seconds 10] [--agent robust-pid] [--filter]
+                                             [--json PATH]
+
+Achieved period, jitter (p50, p99 of the period), deadline-miss rate (period > 1.5 T_s), and
+time in policy + filter per period. The simulated device runs in the same process (python-can's
+virtual bus), so it competes for the same 2 cores — a harder setting than a real hand.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from blindgrasp_gym.agents import make_agent
+from blindgrasp_gym.envs.allegro_hardware import AllegroHardwareEnv
+from blindgrasp_gym.hardware.sim_device import SimulatedAllegro
+from blindgrasp_gym.wrappers import GraspSafetyFilter
+
+
+def run(seconds: float, agent: str, filtered: bool) -> dict:
+    ch = f"bench-{agent}-{filtered}"
+    dev = SimulatedAllegro(channel=ch).start()
+    env = AllegroHardwareEnv(channel=ch, horizon_s=seconds + 1)
+    wrapped = GraspSafetyFilter(env) if filtered else env
+    pol = make_agent(agent, env)
+    obs, _ = wrapped.reset(seed=0)
+    periods, compute = [], []
+    t_last = time.perf_counter()
+    t_end = t_last + seconds
+    try:
+        while time.perf_counter() < t_end:
+            t0 = time.perf_counter()
+            u, _ = pol.predict(obs)
+            if filtered:
+                u, _ = wrapped.solve(obs, u)
+                t1 = time.perf_counter()
+                obs, _, term, _, _ = env.step(u.astype(np.float32))
+            else:
+                t1 = time.perf_counter()
+                obs, _, term, _, _ = env.step(u)
+            compute.append(t1 - t0)
+            now = time.perf_counter()
+            periods.append(now - t_last)
+            t_last = now
+            if term:
+                obs, _ = wrapped.reset(seed=0)
+                t_last = time.perf_counter()
+    finally:
+        env.close()
+        dev.stop()
+    p = np.array(periods[1:]) * 1e3
+    return {"agent": agent, "filter": filtered, "periods": len(p),
+            "period_ms_mean": float(p.mean()), "period_ms_p50": float(np.median(p)),
+            "period_ms_p99": float(np.percentile(p, 99)),
+            "deadline_miss_rate": float(np.mean(p > 1.5 * 3.0)),
+            "policy_filter_us_median": float(np.median(compute) * 1e6)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--agent", default="robust-pid")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    rows = [run(args.seconds, args.agent, False), run(args.seconds, args.agent, True)]
+    print(f"{'agent':<12} {'filter':>6} {'periods':>7} {'mean [ms]':>9} {'p50 [ms]':>8} "
+          f"{'p99 [ms]':>8} {'misses':>7} {'policy+filter [us]':>18}")
+    for r in rows:
+        print(f"{r['agent']:<12} {str(r['filter']):>6} {r['periods']:>7} {r['period_ms_mean']:>9.3f} "
+              f"{r['period_ms_p50']:>8.3f} {r['period_ms_p99']:>8.3f} "
+              f"{100 * r['deadline_miss_rate']:>6.2f}% {r['policy_filter_us_median']:>18.0f}")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(rows, fh, indent=2)
+        print(f"saved {args.json}")
+
+
+if __name__ == "__main__":
+    main()
