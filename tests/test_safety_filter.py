@@ -184,3 +184,14 @@ def test_exact_mode_needs_info():
 def test_sb3_env_checker_accepts_the_wrapped_env():
     from stable_baselines3.common.env_checker import check_env
     check_env(GraspSafetyFilter(BlindGraspEnv(hand="HandModel1")), warn=False)
+
+
+def test_dphi_matches_finite_differences():
+    from blindgrasp_gym.wrappers.safety_filter import _dphi, _phi
+    rng = np.random.default_rng(0)
+    h = 1e-6
+    for _ in range(50):
+        v = rng.standard_normal(3)
+        v[1] *= 0.5
+        D = np.column_stack([(_phi(v + h * e) - _phi(v - h * e)) / (2 * h) for e in np.eye(3)])
+        np.testing.assert_allclose(_dphi(v), D, atol=1e-5)

@@ -59,6 +59,20 @@ def cubic(k: float) -> Callable[[float], float]:
     return f
 
 
+def _vec(alpha, h: np.ndarray) -> np.ndarray:
+    """α applied elementwise (vectorised when ``α`` accepts arrays, as linear/cubic do)."""
+    if getattr(alpha, "label", None) is not None:
+        return np.asarray(alpha(h), dtype=float)
+    return np.array([alpha(v) for v in h], dtype=float)
+
+
+def _vec_derivative(alpha, h: np.ndarray) -> np.ndarray:
+    d = getattr(alpha, "derivative", None)
+    if d is not None and getattr(alpha, "label", None) is not None:
+        return np.broadcast_to(np.asarray(d(h), dtype=float), h.shape)
+    return np.array([_derivative(alpha, v) for v in h])
+
+
 def _derivative(alpha, h: float) -> float:
     d = getattr(alpha, "derivative", None)
     if d is not None:
@@ -197,10 +211,9 @@ class GraspConstraintFilter:
         for sign, bound in ((-1.0, self.q_max), (1.0, self.q_min)):
             h = sign * (q - bound) - s.delta_q                  # q_max − q − δ or q − q_min − δ
             dh = sign * qd
-            B = dh + np.array([a1(v) for v in h]) - s.beta_q
+            B = dh + _vec(a1, h) - s.beta_q
             A[r:r + m] = sign * dyn.Q
-            b[r:r + m] = (s.nu - sign * dyn.q0 - np.array([_derivative(a1, v) for v in h]) * dh
-                          - np.array([a2(v) for v in B]))
+            b[r:r + m] = s.nu - sign * dyn.q0 - _vec_derivative(a1, h) * dh - _vec(a2, B)
             for j in range(m):
                 barriers[self.names[r + j]] = (float(h[j]), float(B[j]))
             r += m
@@ -324,13 +337,17 @@ def _phi(v: np.ndarray) -> np.ndarray:
     return np.array([math.asin(max(-1.0, min(1.0, -v[1] / nv))), math.atan2(v[2], v[0])])
 
 
-def _dphi(v: np.ndarray, h: float = 1e-6) -> np.ndarray:
-    D = np.zeros((2, 3))
-    for k in range(3):
-        e = np.zeros(3)
-        e[k] = h
-        D[:, k] = (_phi(v + e) - _phi(v - e)) / (2 * h)
-    return D
+def _dphi(v: np.ndarray) -> np.ndarray:
+    """∂φ/∂v (2, 3): a = asin(−v_y/‖v‖), b = atan2(v_z, v_x)."""
+    x, y, z = float(v[0]), float(v[1]), float(v[2])
+    n2 = x * x + y * y + z * z
+    n = math.sqrt(n2)
+    uy = y / n
+    c = math.sqrt(max(1e-12, 1.0 - uy * uy))
+    # ∂(y/n)/∂v = (e_y − u_y u)/n
+    g = np.array([-uy * x / n, 1.0 - uy * uy, -uy * z / n]) / n
+    rxz = x * x + z * z
+    return np.array([-g / c, [-z / rxz, 0.0, x / rxz]])
 
 
 def _d2phi(v: np.ndarray, dv: np.ndarray) -> np.ndarray:
