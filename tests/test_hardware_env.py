@@ -168,3 +168,25 @@ def test_hardware_cli(tmp_path, capsys):
                  "--sim-device", "--agent", "squeeze", "--duration", "0.3", "--wait", "0",
                  "--log", str(log)]) == 0
     assert log.read_text().startswith("t,q0")
+
+
+def test_reset_drives_to_the_pregrasp_posture_and_waits_for_the_object():
+    ch = next(_channels)
+    # A nearly weightless object: the fingers are not pushed while the PD law moves the ring.
+    dev = SimulatedAllegro(channel=ch, env_kwargs={"object_mass": 1e-4}).start()
+    target = dev.q
+    target[8:12] = np.clip(target[8:12] + 0.2, dev.env.q_min[8:12], dev.env.q_max[8:12])  # ring
+    calls = []
+    # Gains for the simulated hand, which has no motor inertia (a real Allegro's gears add
+    # much more); the defaults are the public driver's 0.5 N·m/rad, 0.02 N·m·s/rad.
+    env = AllegroHardwareEnv(channel=ch, pregrasp=target, pregrasp_gains=(0.05, 0.0005),
+                             wait_for_object=lambda: calls.append(1) or len(calls) > 3)
+    try:
+        env.reset(seed=0)
+        assert np.max(np.abs(env.q[8:12] - target[8:12])) < 0.02
+        assert len(calls) == 4
+    finally:
+        env.close()
+        dev.stop()
+    with pytest.raises(ValueError, match="pregrasp"):
+        AllegroHardwareEnv(channel=ch, pregrasp=np.full(16, 9.0))

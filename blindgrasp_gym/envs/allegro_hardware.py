@@ -50,6 +50,7 @@ class AllegroHardwareEnv(gym.Env):
     | ``control_dt`` | 0.003 | control period (s) |
     | ``timeout_s`` | 0.1 | longest wait for a position frame (s) |
     | ``velocity_alpha`` | 0.5 | q̇ filter coefficient |
+    | ``pregrasp`` | None | 16 joint angles (rad) driven to by a joint PD law on reset |
     | ``wait_for_object`` | 0 | seconds to wait after reset, ``"key"`` for Enter, or a callable → bool |
     | ``task`` / ``delta_r`` / ``horizon_s`` | as the simulated env | the reference |
     """
@@ -60,7 +61,8 @@ class AllegroHardwareEnv(gym.Env):
                  torque_constant: float = P.TORQUE_CONSTANT_V4, object_surface: str = "flat",
                  control_dt: float = 0.003, timeout_s: float = 0.1, velocity_alpha: float = 0.5,
                  wait_for_object: float | str | Callable[[], bool] = 0.0,
-                 status_convention: str = "w4", **task_kwargs: Any):
+                 status_convention: str = "w4", pregrasp=None, pregrasp_gains=(0.5, 0.02),
+                 pregrasp_timeout_s: float = 3.0, **task_kwargs: Any):
         if object_surface not in ("flat", "round"):
             raise ValueError(f"object_surface must be 'flat' or 'round', got {object_surface!r}")
         if not 0 < velocity_alpha <= 1:
@@ -82,6 +84,14 @@ class AllegroHardwareEnv(gym.Env):
         self.torque_constant, self.surface = float(torque_constant), object_surface
         self.timeout_s, self.alpha = float(timeout_s), float(velocity_alpha)
         self.wait_for_object, self.status_convention = wait_for_object, status_convention
+        if pregrasp is not None:
+            pregrasp = np.asarray(pregrasp, dtype=float)
+            if pregrasp.shape != (16,) or np.any(pregrasp < self.q_min) or np.any(
+                    pregrasp > self.q_max):
+                raise ValueError("pregrasp must be 16 joint angles inside the joint limits (rad)")
+        self.pregrasp = pregrasp
+        self.pregrasp_gains = tuple(float(g) for g in pregrasp_gains)
+        self.pregrasp_timeout_s = float(pregrasp_timeout_s)
         self.bus = None
         self.q = np.zeros(16)
         self.qd = np.zeros(16)
@@ -170,6 +180,8 @@ class AllegroHardwareEnv(gym.Env):
         self._send(P.servo_on(self.device_id))
         self.q = self._read_positions()
         self.qd[:] = 0.0
+        if self.pregrasp is not None:
+            self._go_to_pregrasp()
         self._wait_for_object()
         self.time = 0.0
         self._t_last = time.perf_counter()
@@ -178,6 +190,29 @@ class AllegroHardwareEnv(gym.Env):
         self.task.reset(np.array(x), self.np_random)
         obs, _ = self._observe()
         return obs, self._info(None)
+
+    def _go_to_pregrasp(self, tol: float = 0.02) -> None:
+        """Joint-space PD u = K_p (q* − q) − K_d q̇ (N·m/rad, N·m·s/rad) until ‖q* − q‖∞ < tol."""
+        kp, kd = self.pregrasp_gains
+        t_end = time.perf_counter() + self.pregrasp_timeout_s
+        t_last = time.perf_counter()
+        while True:
+            err = self.pregrasp - self.q
+            if np.max(np.abs(err)) < tol:
+                return
+            if time.perf_counter() > t_end:
+                self._safe_stop()
+                raise HardwareFault(f"pre-grasp posture not reached within "
+                                    f"{self.pregrasp_timeout_s} s (max error "
+                                    f"{np.max(np.abs(err)):.3f} rad)")
+            u = np.clip(kp * err - kd * self.qd, -self.u_max, self.u_max)
+            for f in range(4):
+                self._send(P.encode_torque(f, u[4 * f:4 * f + 4], self.device_id,
+                                           self.torque_constant)[0])
+            q = self._read_positions()
+            now = time.perf_counter()
+            self.qd = self.alpha * (q - self.q) / max(now - t_last, 1e-6) + (1 - self.alpha) * self.qd
+            self.q, t_last = q, now
 
     def _wait_for_object(self) -> None:
         w = self.wait_for_object
