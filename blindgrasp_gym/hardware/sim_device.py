@@ -28,7 +28,7 @@ class Faults:
     drop: float = 0.0            # probability a position frame is not sent
     corrupt: float = 0.0         # probability a position frame is sent with a wrong DLC
     delay_s: float = 0.0         # extra delay before each period's position frames
-    silent: bool = False         # send nothing at all
+    silent: bool = False         # transmit nothing (commands are still received)
     temperature_fault: bool = False
 
 
@@ -143,9 +143,11 @@ class SimulatedAllegro:
 
     def _handle(self, frame: P.Frame) -> None:
         msg, dev = P.split_id(frame.arbitration_id)
-        if dev != self.device_id or self.faults.silent:
+        if dev != self.device_id:
             return
         if frame.is_remote:
+            if self.faults.silent:   # a silent device still listens but never answers
+                return
             if msg == P.MSG_INFO:
                 status = int(self.servo) | (2 if self.faults.temperature_fault else 0)
                 self.bus.send(to_message(P.encode_info(
