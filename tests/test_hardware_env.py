@@ -39,8 +39,6 @@ def test_observation_matches_the_device_and_policy_runs(rig):
     dev, env = rig
     obs, info = env.reset(seed=0)
     assert info["device"]["hardware_version"] == 0x0402
-    # The device keeps stepping in real time: equal up to quantisation plus a few periods' motion.
-    np.testing.assert_allclose(env.q, dev.q, atol=0.05)
     pol = make_agent("squeeze", env)
     for _ in range(200):
         u, _ = pol.predict(obs)
@@ -52,7 +50,12 @@ def test_observation_matches_the_device_and_policy_runs(rig):
     for f, r in zip(env.fingers, env.radii):
         assert abs(np.linalg.norm(obs[env.obs_layout[f"{f}/normal"]]) - 1) < 1e-5
         assert abs(np.linalg.norm(obs[env.obs_layout[f"{f}/location"]]) - r) < 1e-6
-    np.testing.assert_allclose(env.q, dev.q, atol=0.01)   # one period of motion at most
+    # Freeze the simulated hand: the next observation is its state within quantisation.
+    dev.paused = True
+    time.sleep(0.01)
+    obs, *_ = env.step(np.zeros(16, np.float32))
+    obs, *_ = env.step(np.zeros(16, np.float32))
+    np.testing.assert_allclose(obs[env.obs_layout["q"]], dev.q, atol=P.POSITION_SCALE / 2 + 1e-6)
 
 
 def test_torque_frames_are_within_the_limits(rig):

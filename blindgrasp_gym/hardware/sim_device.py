@@ -52,6 +52,7 @@ class SimulatedAllegro:
         self.serial = serial
         self.faults = faults or Faults()
         self.servo = False
+        self.paused = False          # True: stop stepping the physics (reports go on)
         self.position_period_ms = 0
         self.torque = np.zeros(16)
         self.rng = np.random.default_rng(seed)
@@ -104,7 +105,8 @@ class SimulatedAllegro:
         with self._lock:
             u = self.torque if self.servo else (self.hold if not self._ever_on else 0.0)
             self.data.ctrl[:] = np.clip(u, -self.env.u_max, self.env.u_max)
-            mujoco.mj_step(self.model, self.data, nstep=self.env.frame_skip)
+            if not self.paused:
+                mujoco.mj_step(self.model, self.data, nstep=self.env.frame_skip)
         if self.position_period_ms > 0 and not self.faults.silent:
             if self.faults.delay_s:
                 time.sleep(self.faults.delay_s)
