@@ -148,7 +148,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     except ValueError as exc:
         return _fail(str(exc))
     agents = [a.strip() for a in args.agent.split(",") if a.strip()]
-    unknown = [a for a in agents if a not in agent_names()]
+    unknown = [a for a in agents if a not in agent_names() and not a.startswith("sb3:")]
     if unknown:
         return _fail(f"unknown agent(s) {unknown}; choose from {agent_names()}")
     try:
@@ -167,8 +167,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     rows = []
     for name in agents:
         try:
-            policy = make_agent(name, env, **agent_kwargs)
-        except (ValueError, TypeError) as exc:
+            if name.startswith("sb3:"):
+                from .training import load_sb3_agent
+                policy = load_sb3_agent(name[4:], env)
+            else:
+                policy = make_agent(name, env, **agent_kwargs)
+        except (ValueError, TypeError, OSError) as exc:
             return _fail(str(exc))
         results = []
         for ep in tqdm(range(args.episodes), desc=name, unit="ep", leave=False,
@@ -326,7 +330,11 @@ def _cmd_hardware(args: argparse.Namespace) -> int:
     wrapped = GraspSafetyFilter(env) if args.filter else env
     rows = []
     try:
-        policy = make_agent(args.agent, env)
+        if args.agent.startswith("sb3:"):
+            from .training import load_sb3_agent
+            policy = load_sb3_agent(args.agent[4:], env)
+        else:
+            policy = make_agent(args.agent, env)
         obs, info = wrapped.reset(seed=0)
         while True:
             u, _ = policy.predict(obs)
@@ -356,6 +364,56 @@ def _cmd_hardware(args: argparse.Namespace) -> int:
         print(f"saved {args.log}")
     print(f"{len(rows)} periods, failure: {info.get('failure')}, timing: {info.get('timing')}")
     return 0 if info.get("failure") is None else 1
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from .training import config_from_args, train
+
+    base = {}
+    try:
+        if args.config:
+            base = json.loads(Path(args.config).read_text())
+        for flag in ("env_kwargs", "filter_kwargs", "algo_kwargs"):
+            if getattr(args, flag) is not None:
+                setattr(args, flag, _parse_json(getattr(args, flag), "--" + flag.replace("_", "-")))
+        cfg = config_from_args(args, base)
+        cfg.validate()
+    except (ValueError, TypeError, OSError) as exc:
+        return _fail(str(exc))
+    final = train(cfg, progress=args.progress)
+    print(f"trained {cfg.algo} for {final['timesteps']} steps on {cfg.env}"
+          f"{' with the safety filter' if cfg.safety_filter else ''}: evaluation success "
+          f"{final['success_rate']:.2f}, mean episode {final['mean_steps']:.0f} steps, "
+          f"violation steps during training {final['train_cost']:.0f}, filter interventions "
+          f"{final['interventions']}, fallbacks {final['fallbacks']}")
+    print(f"saved {cfg.out}/model.zip, config.json, eval.json, learning_curve.png")
+    return 0
+
+
+def add_train_arguments(s: argparse.ArgumentParser) -> None:
+    s.add_argument("--config", default=None, help="JSON file of settings (flags override it)")
+    s.add_argument("--env", default=None, help="environment id (default BlindGrasp/HandModel1-"
+                                                "SetPoint-v0)")
+    s.add_argument("--env-kwargs", default=None, help="JSON keyword arguments for the env")
+    s.add_argument("--algo", default=None, help="ppo | sac | td3 (default sac)")
+    s.add_argument("--total-timesteps", type=int, default=None)
+    s.add_argument("--n-envs", type=int, default=None, help="parallel envs (SubprocVecEnv > 1)")
+    s.add_argument("--safety-filter", action="store_true", default=None,
+                   help="train with the chapter-6 filter in the loop")
+    s.add_argument("--filter-kwargs", default=None, help="JSON settings of the filter")
+    s.add_argument("--correction-penalty", type=float, default=None,
+                   help="reward penalty per normalised filter correction")
+    s.add_argument("--residual", default=None, help="learn a residual on this agent, e.g. "
+                                                    "robust-pid")
+    s.add_argument("--residual-scale", type=float, default=None)
+    s.add_argument("--seed", type=int, default=None)
+    s.add_argument("--out", default=None, help="output folder (default runs/train)")
+    s.add_argument("--eval-every", type=int, default=None)
+    s.add_argument("--eval-episodes", type=int, default=None)
+    s.add_argument("--device", default=None, choices=["auto", "cpu", "cuda"])
+    s.add_argument("--resume", default=None, help="continue from a previous --out folder")
+    s.add_argument("--algo-kwargs", default=None, help="JSON keyword arguments for the algorithm")
+    s.add_argument("--no-progress", dest="progress", action="store_false")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -432,6 +490,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run against a simulated Allegro started in this process (use with "
                         "--interface virtual; python-can's virtual bus does not cross processes)")
     s.set_defaults(func=_cmd_hardware)
+    s = sub.add_parser("train", help="train a Stable-Baselines3 policy (optionally filtered)",
+                       description="Train PPO/SAC/TD3 on a BlindGrasp task, optionally with the "
+                                   "safety filter in the loop and/or as a residual on a thesis "
+                                   "controller; writes model.zip, config.json, eval.json and a "
+                                   "learning curve.")
+    add_train_arguments(s)
+    s.set_defaults(func=_cmd_train)
     return p
 
 
