@@ -6,8 +6,8 @@ hardware unchanged), with touch emulated by thesis Algorithms 3.1–3.3
 location and normal estimated from the fingertip geometry, force and slip channels zero (the
 hand has no force sensing). x = (p_a, γ_a) comes from the nominal model's forward kinematics.
 
-Loop, per control period (3 ms): send the four torque frames (clamped to the per-joint PWM
-limits), wait for the four position frames, estimate q̇ by an exponential filter of the
+Loop, per control period (3 ms): drop any queued frames, send the four torque frames (clamped to
+the per-joint PWM limits), wait for the next four position frames (never stale ones), estimate q̇ by an exponential filter of the
 finite difference, q̇_k = a (q_k − q_{k−1})/Δt + (1 − a) q̇_{k−1} (``velocity_alpha`` a).
 Any fault — no position frame within ``timeout_s``, a bus error, an exception, Ctrl-C, close() —
 sends zero torque and servo off; the episode then ends with ``info["failure"]`` naming it.
@@ -233,6 +233,9 @@ class AllegroHardwareEnv(gym.Env):
         clamped = False
         failure = None
         try:
+            # Drop any backlog, so the positions read below are this period's, never stale ones.
+            while self.bus.recv(0.0) is not None:
+                pass
             for f in range(4):
                 frame, c = P.encode_torque(f, a[4 * f:4 * f + 4], self.device_id,
                                            self.torque_constant)
