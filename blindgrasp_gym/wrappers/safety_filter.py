@@ -307,7 +307,8 @@ class GraspConstraintFilter:
         report["u"] = u.copy()
         report["correction"] = float(np.linalg.norm(u - u_nom)) if np.all(
             np.isfinite(u_nom)) and u_nom.shape == u.shape else math.inf
-        report["intervened"] = bool(report["correction"] > 1e-6 * self.u_max)
+        # Counted when the change exceeds the QP tolerance by far (0.1 % of the torque limit).
+        report["intervened"] = bool(report["correction"] > 1e-3 * self.u_max)
         report["solve_time_s"] = time.perf_counter() - t0
         self.stats["steps"] += 1
         self.stats["interventions"] += int(report["intervened"])
