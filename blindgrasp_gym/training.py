@@ -4,7 +4,8 @@
 residual learning on top of a thesis controller and the chapter-6 filter, normalises observations
 with ``VecNormalize`` and actions to [−1, 1], trains PPO, SAC or TD3, evaluates every
 ``eval_every`` steps, keeps the best model and writes ``model.zip``, ``vecnormalize.pkl``,
-``config.json``, ``eval.json``, ``progress.csv`` and ``learning_curve.png`` in ``out``.
+``config.json``, ``eval.json``, ``learning_curve.png``, ``best_model.zip`` and a checkpoint per
+evaluation (``checkpoints/``) in ``out``. ``resume`` continues from a previous ``out``.
 
 With the filter the agent is trained on the executed action by default: the filter's torque is
 what the environment applies, and the transition stored is the proposed action (SB3 stores what
@@ -266,6 +267,9 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict:
             if self.num_timesteps >= self.next_eval:
                 self.next_eval += cfg.eval_every
                 self._eval()
+                ck = out / "checkpoints"
+                ck.mkdir(exist_ok=True)
+                self.model.save(ck / f"model_{self.num_timesteps}.zip")
             return True
 
         def _eval(self):

@@ -61,3 +61,16 @@ def test_filter_in_training_keeps_the_grasp_constraints(tmp_path):
 def test_bad_arguments_exit_2(argv, match, capsys):
     assert main(argv) == 2
     assert match in capsys.readouterr().err
+
+
+def test_resume_continues_training(tmp_path):
+    first = tmp_path / "a"
+    cfg = TrainConfig(env_kwargs={"horizon_s": 0.2}, algo="ppo", total_timesteps=64,
+                      eval_every=64, eval_episodes=1, out=str(first), algo_kwargs=ALGO_KW["ppo"],
+                      device="cpu")
+    train(cfg, progress=False)
+    assert any((first / "checkpoints").iterdir())
+    second = tmp_path / "b"
+    cfg2 = TrainConfig(**{**cfg.__dict__, "out": str(second), "resume": str(first)})
+    final = train(cfg2, progress=False)
+    assert final["timesteps"] == 128          # 64 before + 64 after resuming
