@@ -13,6 +13,17 @@ import numpy as np
 __all__ = ["main"]
 
 
+def _make_policy(name: str, env, **kwargs):
+    """A baseline agent by name, or a trained model with ``sb3:DIR``."""
+    if name.startswith("sb3:"):
+        from .training import load_sb3_agent
+
+        return load_sb3_agent(name[4:], env)
+    from .agents import make_agent
+
+    return make_agent(name, env, **kwargs)
+
+
 def _cmd_list(args: argparse.Namespace) -> int:
     from .registration import env_ids
 
@@ -138,7 +149,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
     import blindgrasp_gym  # noqa: F401  (registers the ids)
 
-    from .agents import agent_names, make_agent
+    from .agents import agent_names
     from .evaluation import run_episode, summarise
 
     try:
@@ -167,11 +178,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     rows = []
     for name in agents:
         try:
-            if name.startswith("sb3:"):
-                from .training import load_sb3_agent
-                policy = load_sb3_agent(name[4:], env)
-            else:
-                policy = make_agent(name, env, **agent_kwargs)
+            policy = _make_policy(name, env, **agent_kwargs)
         except (ValueError, TypeError, OSError) as exc:
             return _fail(str(exc))
         results = []
@@ -311,7 +318,6 @@ def _cmd_hardware(args: argparse.Namespace) -> int:
               f"serial {got.get('serial', '?')}")
         return 0
     # run
-    from .agents import make_agent
     from .envs.allegro_hardware import AllegroHardwareEnv
     from .wrappers import GraspSafetyFilter
 
@@ -330,11 +336,7 @@ def _cmd_hardware(args: argparse.Namespace) -> int:
     wrapped = GraspSafetyFilter(env) if args.filter else env
     rows = []
     try:
-        if args.agent.startswith("sb3:"):
-            from .training import load_sb3_agent
-            policy = load_sb3_agent(args.agent[4:], env)
-        else:
-            policy = make_agent(args.agent, env)
+        policy = _make_policy(args.agent, env)
         obs, info = wrapped.reset(seed=0)
         while True:
             u, _ = policy.predict(obs)
