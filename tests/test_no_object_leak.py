@@ -6,6 +6,14 @@ import pytest
 from blindgrasp_gym.envs.blind_grasp import BlindGraspEnv
 
 
+def _observations_now(env):
+    """The observation of the current simulator state by both paths: the Python reference and
+    the compiled snapshot (blindgrasp_gym/_snapshot.c)."""
+    assert env._snap is not None, env.snapshot_backend_reason
+    env._snap.read(env.data, env.task.reference(env.time)[0], env._lost.copy(), 0.0)
+    return env._observe()[0], env._compiled_obs()[0]
+
+
 def _reset_state(env):
     d = env.data
     return d.qpos.copy(), d.qvel.copy()
@@ -26,14 +34,14 @@ def test_unfelt_object_changes_leave_observation_unchanged():
     m.body_ipos[b] += 0.01
     m.geom_friction[g, 0] = 0.3
     m.geom_rgba[g] = [1, 0, 0, 1]
-    obs2 = env._observe()[0]
-    np.testing.assert_array_equal(obs, obs2)
+    for obs2 in _observations_now(env):
+        np.testing.assert_array_equal(obs, obs2)
     # Moving the object's *recorded* pose without re-running physics: the observation is built
     # from sensors and hand kinematics only, so it must not change either.
     a = env._obj_qadr
     d.qpos[a:a + 3] += 0.05
-    obs3 = env._observe()[0]
-    np.testing.assert_array_equal(obs, obs3)
+    for obs3 in _observations_now(env):
+        np.testing.assert_array_equal(obs, obs3)
 
 
 def test_observation_independent_of_object_mass_at_reset_geometry():

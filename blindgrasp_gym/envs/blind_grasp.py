@@ -20,6 +20,7 @@ from ..grasp.task_frame import task_state_floats, virtual_frame_rotation
 from ..models.hands import HandSpec, hand_spec
 from ..models.objects import OBJECT_PRESETS, ObjectSpec, object_spec
 from ..models.scene import OBJECT_BODY, OBJECT_GEOM, SceneOptions, build_scene, tip_site_name
+from ..sensing.snapshot import StepSnapshot, load_kernel
 from ..sensing.tactile import TACTILE_FIELDS, TACTILE_WIDTH, TactileReader, TactileSample
 from .grasp_init import FingerChain, ray_surface_point, solve_finger_ik
 from .tasks import TASKS, Task, make_task
@@ -263,6 +264,10 @@ class BlindGraspEnv(gym.Env, EzPickle):
         self.u_max = self.hand.torque_limit
         self.q_min, self.q_max = self.hand.q_min, self.hand.q_max
         self._models: dict[str, tuple[mujoco.MjModel, mujoco.MjData]] = {}
+        # The compiled step snapshot (sensing/snapshot.py), one per model; None: Python path.
+        self._kernel, self._kernel_reason = load_kernel()
+        self._snapshots: dict[str, StepSnapshot] = {}
+        self._snap: StepSnapshot | None = None
         self._use_model(self.object_base.shape)
         self.R0 = self._nominal_frame_rotation()
 
@@ -297,7 +302,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
         self.height = int(kwargs.get("height", 360))
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_dt))}
         self.time = 0.0
-        self._lost = [0.0] * len(self.fingers)
+        self._lost = np.zeros(len(self.fingers))
         self._obj_spec = self.object_base
         self._rel0 = (0.0, 0.0, 0.0)
         self._warn_ids = np.array([int(w) for w in _WARNINGS])
@@ -311,7 +316,6 @@ class BlindGraspEnv(gym.Env, EzPickle):
         self._q_lo = (self.q_min - 1e-3).tolist()
         self._q_hi = (self.q_max + 1e-3).tolist()
         self._noisy = any(v > 0 for v in self._noise.values())
-        self._u = np.zeros(m)
 
     # ------------------------------------------------------------------ construction helpers
     @staticmethod
@@ -544,9 +548,8 @@ class BlindGraspEnv(gym.Env, EzPickle):
                                "object size/mass against the hand")
         self._obj_spec = obj
         self.time = 0.0
-        self._lost = [0.0] * len(self.fingers)
+        self._lost = np.zeros(len(self.fingers))
         self._warn0 = self.data.warning.number[self._warn_ids].copy()
-        self._u = self._u_hold.copy()
         self._wrench = None
         self.data.xfrc_applied[self._obj_body] = 0.0
         x0 = self._task_state()
@@ -554,8 +557,15 @@ class BlindGraspEnv(gym.Env, EzPickle):
         c = self.data.xipos[self._obj_body]
         self._rel0 = tuple(float(c[k] - x0[k]) for k in range(3))
         self._drop_distance = float(np.max(obj.half_extent()))
-        obs, smp, _, _ = self._observe()
-        info = self._get_info(smp, self._q_list(), failure=None, cost=0.0)
+        self._snap = self._snapshot_for_model(obj.shape)
+        if self._snap is not None:
+            self._snap.start_episode(self._warn0, self._rel0, self._drop_distance)
+            self._snap.read(self.data, self.task.reference(self.time)[0], self._lost, 0.0)
+            obs, out = self._compiled_obs()
+            info = self._compiled_info(out, failure=None, cost=0.0)
+        else:
+            obs, smp, _, _ = self._observe()
+            info = self._get_info(smp, self._q_list(), failure=None, cost=0.0)
         info["hold_torque"] = self._u_hold.copy()
         # Object mass properties (privileged), for model-based reference controllers.
         info["object_inertia"] = obj.principal_inertia()
@@ -580,24 +590,30 @@ class BlindGraspEnv(gym.Env, EzPickle):
         return a, peak
 
     def step(self, action):
-        a, peak = self._validate_action(action)
-        clipped = peak > self.u_max
-        u = np.clip(a, -self.u_max, self.u_max) if clipped else a
-        d = self.data
-        d.ctrl[:] = u
-        self._u = u
+        d, snap = self.data, self._snap
+        # The compiled path checks, clips and writes the torques in one call; anything it does
+        # not accept (lists, other dtypes, wrong shapes, NaN/inf) goes to the Python validator,
+        # which raises the descriptive errors.
+        peak = snap.apply_action(d, action) if snap is not None else -1.0
+        if peak >= 0.0:
+            clipped = peak > self.u_max
+            u = None
+        else:
+            a, peak = self._validate_action(action)
+            clipped = peak > self.u_max
+            u = np.clip(a, -self.u_max, self.u_max) if clipped else a
+            d.ctrl[:] = u
         w = self.task.wrench(self.time)
         if w is not self._wrench:  # tasks return the same array while the wrench is constant
             d.xfrc_applied[self._obj_body] = 0.0 if w is None else w
             self._wrench = w
         mujoco.mj_step(self.model, d, nstep=self.frame_skip)
         self.time += self.control_dt
+        if snap is not None:
+            return self._step_compiled(snap, clipped)
         # MuJoCo flags non-finite or huge qpos/qvel/qacc with these warnings (and resets).
         if (d.warning.number[self._warn_ids] > self._warn0).any():
-            info = {"failure": "unstable", "cost": 1.0, "time": self.time,
-                    "action_clipped": clipped, "reward_tracking": 0.0, "reward_control": 0.0,
-                    "reward_failure": -10.0}
-            return np.zeros(self.obs_size, np.float32), -10.0, True, False, info
+            return self._unstable_step(clipped)
         obs, smp, x, r = self._observe()
         n, dt = len(self.fingers), self.control_dt
         lost = self._lost
@@ -605,7 +621,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
             lost[i] = 0.0 if smp.found[i] else lost[i] + dt
         off = min(smp.margin) < 0.0
         failure = None
-        if max(lost) > self.contact_grace_s:
+        if lost.max() > self.contact_grace_s:
             failure = "contact_lost"
         elif off:
             failure = "off_fingertip"
@@ -621,6 +637,89 @@ class BlindGraspEnv(gym.Env, EzPickle):
         info["action_clipped"] = clipped
         truncated = failure is None and self.time >= self.horizon_s - 1e-9
         return obs, reward, failure is not None, truncated, info
+
+    def _unstable_step(self, clipped: bool):
+        info = {"failure": "unstable", "cost": 1.0, "time": self.time,
+                "action_clipped": clipped, "reward_tracking": 0.0, "reward_control": 0.0,
+                "reward_failure": -10.0}
+        return np.zeros(self.obs_size, np.float32), -10.0, True, False, info
+
+    def _step_compiled(self, snap: StepSnapshot, clipped: bool):
+        """The rest of :meth:`step` on the compiled snapshot (same logic as the Python path)."""
+        (unstable, tracking, control, min_margin, slipping, joint_violation, all_found, dropped,
+         max_lost) = snap.read(self.data, self.task.reference(self.time)[0], self._lost,
+                               self.control_dt)
+        if unstable:
+            return self._unstable_step(clipped)
+        off = min_margin < 0.0
+        failure = None
+        if max_lost > self.contact_grace_s:
+            failure = "contact_lost"
+        elif off:
+            failure = "off_fingertip"
+        elif dropped:
+            failure = "dropped"
+        cost = 1.0 if (slipping or joint_violation or off or not all_found) else 0.0
+        fail = -10.0 if failure is not None else 0.0
+        obs, out = self._compiled_obs()
+        info = self._compiled_info(out, failure, cost)
+        info["reward_tracking"] = tracking
+        info["reward_control"] = control
+        info["reward_failure"] = fail
+        info["action_clipped"] = clipped
+        truncated = failure is None and self.time >= self.horizon_s - 1e-9
+        return obs, tracking + control + fail, failure is not None, truncated, info
+
+    def _compiled_obs(self) -> tuple[np.ndarray, np.ndarray]:
+        """(observation, a copy of the snapshot's ``out``) after :meth:`StepSnapshot.read`."""
+        snap = self._snap
+        out = snap.out.copy()
+        obs = out[:self.obs_size].astype(np.float32)
+        if self.tactile and self._noisy:
+            rows = self._noisy_rows(snap.tactile_rows(out))
+            rows[:, -1] = rows[:, -1] > self.slip_speed
+            t0 = self.obs_layout[f"{self.fingers[0]}/contact"].start
+            obs[t0:t0 + rows.size] = rows.ravel()
+        return obs, out
+
+    def _compiled_info(self, out: np.ndarray, failure: str | None, cost: float) -> dict:
+        obj = self._obj_spec
+        info = {"time": self.time, "failure": failure, "cost": cost}
+        info.update(self._snap.info(out))
+        info["object_mass"] = obj.mass
+        info["object_name"] = obj.name
+        info["friction"] = obj.friction
+        return info
+
+    def _snapshot_for_model(self, shape: str) -> StepSnapshot | None:
+        """The compiled snapshot of the current model (built once per model), or None."""
+        if self._kernel is None:
+            return None
+        snap = self._snapshots.get(shape)
+        if snap is None:
+            m, rd = self.model, self._reader
+            snap = StepSnapshot(
+                self._kernel, n=len(self.fingers), m=self.n_joints, obs_size=self.obs_size,
+                tactile=self.tactile, obj_body=self._obj_body, obj_qadr=self._obj_qadr,
+                obj_dadr=self._obj_dadr, frame_sites=self._frame_sites, warn_ids=self._warn_ids,
+                sensor_adr=rd.sensor_adr, tip_sites=rd.site,
+                tip_geoms=[m.geom(f"{f}_tip_geom").id for f in self.fingers],
+                slip_speed=self.slip_speed, length_scale=self.hand.length_scale,
+                u_max=self.u_max, R0=self.R0, contact_grace_s=self.contact_grace_s,
+                radii=rd.radii, q_lo=self._q_lo, q_hi=self._q_hi, q_lo0=self._q_lo0,
+                q_hi0=self._q_hi0)
+            self._snapshots[shape] = snap
+        return snap
+
+    @property
+    def snapshot_backend(self) -> str:
+        """``"compiled"`` when steps use ``blindgrasp_gym._snapshot``, else ``"python"`` (the
+        reason is in :attr:`snapshot_backend_reason`)."""
+        return "compiled" if self._kernel is not None else "python"
+
+    @property
+    def snapshot_backend_reason(self) -> str:
+        return self._kernel_reason
 
     # ------------------------------------------------------------------ observation
     def _q_list(self) -> list[float]:
@@ -645,7 +744,8 @@ class BlindGraspEnv(gym.Env, EzPickle):
         if self.tactile:
             rows = smp.rows
             if self._noisy:
-                rows = self._noisy_rows(smp)
+                noisy = self._noisy_rows(np.asarray(rows).reshape(len(self.fingers), -1))
+                rows = noisy.ravel().tolist()
             thr = self.slip_speed
             w = TACTILE_WIDTH
             for i in range(len(self.fingers)):  # slip speed → 0/1 flag
@@ -656,11 +756,10 @@ class BlindGraspEnv(gym.Env, EzPickle):
         parts += [xi - ri for xi, ri in zip(x, r)]
         return np.array(parts, dtype=np.float32), smp, x, r
 
-    def _noisy_rows(self, smp: TactileSample) -> list[float]:
-        """Tactile rows with the configured Gaussian noise / force quantisation."""
+    def _noisy_rows(self, rows: np.ndarray) -> np.ndarray:
+        """Tactile rows (n, 15) with the configured Gaussian noise / force quantisation."""
         rng, s = self.np_random, self._noise
         n = len(self.fingers)
-        rows = np.asarray(smp.rows).reshape(n, TACTILE_WIDTH)
         on = rows[:, 0:1]
         loc = rows[:, 1:4] + on * rng.normal(0, 1, (n, 3)) * (
             s["location"] + s["location_rel"] * self.radii[:, None])
@@ -675,9 +774,8 @@ class BlindGraspEnv(gym.Env, EzPickle):
         fn = np.einsum("ij,ij->i", force, normal)
         ft = np.linalg.norm(force - fn[:, None] * normal, axis=1)
         xi = surface_coordinates(loc, 1.0) * on
-        out = np.concatenate([on, loc, xi, normal, force, fn[:, None], ft[:, None],
-                              rows[:, 14:15]], axis=1)
-        return out.ravel().tolist()
+        return np.concatenate([on, loc, xi, normal, force, fn[:, None], ft[:, None],
+                               rows[:, 14:15]], axis=1)
 
     def _get_rew(self, x: list[float], r: list[float], u: np.ndarray, failure: str | None):
         e = [xi - ri for xi, ri in zip(x, r)]
@@ -720,7 +818,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
             "contact_margin": np.array(smp.margin),
             "joint_margin": np.array([min(v_ - lo, hi - v_)
                                       for v_, lo, hi in zip(q, self._q_lo0, self._q_hi0)]),
-            "torque": np.array(self._u, dtype=float),
+            "torque": d.ctrl.copy(),  # the applied (clipped) torques, N·m
         }
 
     # ------------------------------------------------------------------ rendering

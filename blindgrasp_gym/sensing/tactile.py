@@ -85,6 +85,7 @@ class TactileReader:
         self.n = len(fingers)
         adr = np.array([model.sensor_adr[model.sensor(f"{f}_touch").id] for f in fingers])
         assert CONTACT_SENSOR_DIM == 17
+        self.sensor_adr = adr  # sensordata address of each fingertip's contact sensor
         self._idx = (adr[:, None] + np.arange(17)).ravel()
         self.site = np.array([model.site(tip_site_name(f)).id for f in fingers])
         if radii is None:

@@ -1,0 +1,367 @@
+/* Compiled per-step snapshot of BlindGraspEnv: the env's hot path in C.
+ *
+ * This is the same computation as the Python reference path of
+ * blindgrasp_gym/envs/blind_grasp.py (TactileReader.sample, task_state_floats, the termination,
+ * cost, reward and privileged-info quantities), reading MuJoCo's mjData directly. A test checks
+ * both paths agree over rollouts; the env falls back to the Python path when this module is not
+ * built or was built against another MuJoCo version (see blindgrasp_gym/sensing/snapshot.py,
+ * which also documents the layout of the parameter and output arrays).
+ *
+ * Thesis references: contact force/normal conventions (3.1)-(3.2); fingertip surface
+ * coordinates xi = (asin(y/R), atan2(-z, -x)) and the workspace -pi/2 < a < pi/2, -pi < b < 0 of
+ * section 6.5.1; task-frame state x = (p_a, gamma_a) of (4.10)-(4.12).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+#include <mujoco/mjdata.h>
+#include <mujoco/mjmodel.h>
+#include <mujoco/mujoco.h>
+
+#define CONTACT_DIM 17 /* found, force(3), torque(3), dist, pos(3), normal(3), tangent(3) */
+#define ROW 15         /* tactile channels per finger (TACTILE_FIELDS) */
+#define OBJ 16         /* pos(3), com(3), quat(4), linvel(3), angvel(3) */
+#define HALF_PI 1.57079632679489661923
+#define PI 3.14159265358979323846
+
+/* Integer layout (int32 array), fixed header; per-finger arrays follow at I_FINGERS. */
+enum {
+  I_N, I_M, I_TACTILE, I_OBJ_BODY, I_OBJ_QADR, I_OBJ_DADR,
+  I_FRAME0, I_FRAME1, I_FRAME2, I_WARN_ID0, I_WARN_ID1, I_WARN_ID2,
+  I_WARN0_0, I_WARN0_1, I_WARN0_2,
+  I_OFF_OBS, I_OFF_ROWS, I_OFF_POINT, I_OFF_MARGIN, I_OFF_BETA, I_OFF_SLIP,
+  I_OFF_JMARGIN, I_OFF_OBJ, I_OFF_TORQUE, I_OUT_SIZE,
+  I_FINGERS /* then sensor_adr[n], tip_site[n], tip_geom[n] */
+};
+
+/* Float layout (float64 array), fixed header; per-finger/per-joint arrays follow at F_ARRAYS. */
+enum {
+  F_SLIP_SPEED, F_LENGTH, F_UMAX, F_DROP, F_REL0, F_R0 = F_REL0 + 3, F_GRACE = F_R0 + 9,
+  F_ARRAYS /* then radii[n], q_lo[m], q_hi[m], q_lo0[m], q_hi0[m] */
+};
+
+static const char *layout_doc =
+    "layout mismatch: rebuild the parameter arrays with blindgrasp_gym.sensing.snapshot";
+
+typedef struct {
+  Py_buffer b;
+  int held;
+} Buf;
+
+static int get_buf(PyObject *obj, Buf *buf, const char *fmt, Py_ssize_t min_len,
+                   const char *name, int writable) {
+  buf->held = 0;
+  if (PyObject_GetBuffer(obj, &buf->b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT |
+                                           (writable ? PyBUF_WRITABLE : 0)) < 0)
+    return -1;
+  buf->held = 1;
+  Py_ssize_t item = fmt[0] == 'i' ? 4 : 8;
+  if (buf->b.format == NULL || strcmp(buf->b.format, fmt) != 0 || buf->b.itemsize != item ||
+      buf->b.len / item < min_len) {
+    PyErr_Format(PyExc_ValueError, "%s: expected a C-contiguous '%s' array of at least %zd "
+                 "items; %s", name, fmt, min_len, layout_doc);
+    return -1;
+  }
+  return 0;
+}
+
+static void release(Buf *buf) {
+  if (buf->held) PyBuffer_Release(&buf->b);
+  buf->held = 0;
+}
+
+static mjData *data_from(PyObject *data) {
+  PyObject *addr = PyObject_GetAttrString(data, "_address");
+  if (!addr) return NULL;
+  void *p = PyLong_AsVoidPtr(addr);
+  Py_DECREF(addr);
+  if (!p && !PyErr_Occurred())
+    PyErr_SetString(PyExc_ValueError, "MjData has a null address");
+  return (mjData *)p;
+}
+
+/* (4.11) axes rho_x, rho_y, rho_z of the virtual frame from three fingertip points. */
+static void frame_axes(const double *p1, const double *p2, const double *p3, double *rx,
+                       double *ry, double *rz) {
+  double uy[3] = {p1[0] - p2[0], p1[1] - p2[1], p1[2] - p2[2]};
+  double k = 1.0 / sqrt(uy[0] * uy[0] + uy[1] * uy[1] + uy[2] * uy[2]);
+  for (int i = 0; i < 3; i++) ry[i] = uy[i] * k;
+  double a[3] = {p3[0] - p1[0], p3[1] - p1[1], p3[2] - p1[2]};
+  double b[3] = {p2[0] - p1[0], p2[1] - p1[1], p2[2] - p1[2]};
+  double uz[3] = {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                  a[0] * b[1] - a[1] * b[0]};
+  k = 1.0 / sqrt(uz[0] * uz[0] + uz[1] * uz[1] + uz[2] * uz[2]);
+  for (int i = 0; i < 3; i++) rz[i] = uz[i] * k;
+  rx[0] = ry[1] * rz[2] - ry[2] * rz[1];
+  rx[1] = ry[2] * rz[0] - ry[0] * rz[2];
+  rx[2] = ry[0] * rz[1] - ry[1] * rz[0];
+}
+
+/* (4.10)-(4.12) x = (p_a, gamma_a), gamma_a parameterising R0^T R_pa (R0 row-major). */
+static void task_state(const double *p1, const double *p2, const double *p3, const double *R0,
+                       double *x) {
+  double rx[3], ry[3], rz[3];
+  frame_axes(p1, p2, p3, rx, ry, rz);
+  double c[3][3]; /* column i of R0 */
+  for (int i = 0; i < 3; i++)
+    for (int j = 0; j < 3; j++) c[i][j] = R0[3 * j + i];
+#define DOT(u, v) ((u)[0] * (v)[0] + (u)[1] * (v)[1] + (u)[2] * (v)[2])
+  double m00 = DOT(c[0], rx), m01 = DOT(c[0], ry), m02 = DOT(c[0], rz);
+  double m12 = DOT(c[1], rz), m22 = DOT(c[2], rz);
+#undef DOT
+  x[0] = (p1[0] + p2[0] + p3[0]) / 3.0;
+  x[1] = (p1[1] + p2[1] + p3[1]) / 3.0;
+  x[2] = (p1[2] + p2[2] + p3[2]) / 3.0;
+  x[3] = atan2(-m12, m22);
+  x[4] = asin(fmin(1.0, fmax(-1.0, m02)));
+  x[5] = atan2(-m01, m00);
+}
+
+/* Tangential sliding speed per fingertip from the contact-constraint velocity efc_vel (normal
+ * row first for elliptic cones); the last contact of each fingertip geom wins. */
+static void slip_speeds(const mjData *d, int n, const int *tip_geom, double *slip) {
+  for (int i = 0; i < n; i++) slip[i] = 0.0;
+  for (int k = 0; k < d->ncon; k++) {
+    const mjContact *con = d->contact + k;
+    int finger = -1;
+    for (int i = 0; i < n && finger < 0; i++)
+      if (con->geom[0] == tip_geom[i]) finger = i;
+    for (int i = 0; i < n && finger < 0; i++)
+      if (con->geom[1] == tip_geom[i]) finger = i;
+    int a = con->efc_address;
+    if (finger >= 0 && a >= 0)
+      slip[finger] = hypot(d->efc_vel[a + 1], d->efc_vel[a + 2]);
+  }
+}
+
+PyDoc_STRVAR(apply_action_doc,
+"apply_action(data, action, u_max, nu) -> float\n\n"
+"Write the torques ``action`` (1-D float32/float64 buffer of length nu) clipped to +-u_max into\n"
+"data.ctrl and return max|action_j|. Returns -1.0 without touching ctrl when the action is\n"
+"not such a buffer, and NaN when it holds a non-finite value: the caller then validates it\n"
+"in Python, which raises the descriptive error.");
+
+static PyObject *snapshot_apply_action(PyObject *self, PyObject *args) {
+  PyObject *data_obj, *act_obj;
+  double umax;
+  Py_ssize_t nu;
+  if (!PyArg_ParseTuple(args, "OOdn", &data_obj, &act_obj, &umax, &nu)) return NULL;
+  mjData *d = data_from(data_obj);
+  if (!d) return NULL;
+  Py_buffer b;
+  if (PyObject_GetBuffer(act_obj, &b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
+    PyErr_Clear();
+    return PyFloat_FromDouble(-1.0);
+  }
+  int is_f = b.format && strcmp(b.format, "f") == 0 && b.itemsize == 4;
+  int is_d = b.format && strcmp(b.format, "d") == 0 && b.itemsize == 8;
+  /* mjData does not know nu (the model does): the caller passes it. */
+  if (!(is_f || is_d) || b.ndim != 1 || b.shape[0] != nu || nu > 64) {
+    PyBuffer_Release(&b);
+    return PyFloat_FromDouble(-1.0);
+  }
+  double peak = 0.0, v[64];
+  for (Py_ssize_t j = 0; j < nu; j++) {
+    double x = is_f ? (double)((const float *)b.buf)[j] : ((const double *)b.buf)[j];
+    if (!isfinite(x)) {
+      PyBuffer_Release(&b);
+      return PyFloat_FromDouble(NAN);
+    }
+    v[j] = x;
+    double ax = fabs(x);
+    if (ax > peak) peak = ax;
+  }
+  PyBuffer_Release(&b);
+  for (Py_ssize_t j = 0; j < nu; j++) d->ctrl[j] = fmin(umax, fmax(-umax, v[j]));
+  return PyFloat_FromDouble(peak);
+}
+
+PyDoc_STRVAR(read_doc,
+"read(data, ilayout, fparams, r, lost, dt, out) -> tuple\n\n"
+"One coherent snapshot of the simulator after a control period, written into ``out``\n"
+"(observation, raw tactile rows, contact points, surface margins, required friction, slip\n"
+"flags, joint margins, object state, torques; offsets in ``ilayout``). Updates the per-finger\n"
+"contact-loss timers ``lost`` by ``dt`` (s). Returns (unstable, tracking, control, min_margin,\n"
+"slipping, joint_violation, all_found, dropped, max_lost); when unstable is True nothing else\n"
+"is computed.");
+
+static PyObject *snapshot_read(PyObject *self, PyObject *args) {
+  PyObject *data_obj, *io, *fo, *ro, *lo, *oo;
+  double dt;
+  if (!PyArg_ParseTuple(args, "OOOOOdO", &data_obj, &io, &fo, &ro, &lo, &dt, &oo)) return NULL;
+  mjData *d = data_from(data_obj);
+  if (!d) return NULL;
+  Buf bi = {0}, bf = {0}, br = {0}, bl = {0}, bo = {0};
+  PyObject *result = NULL;
+  if (get_buf(io, &bi, "i", I_FINGERS, "ilayout", 0) < 0) goto done;
+  const int *I = (const int *)bi.b.buf;
+  const int n = I[I_N], m = I[I_M];
+  if (n != 3 && n != 4) {
+    PyErr_Format(PyExc_ValueError, "ilayout: %d grasping fingers; 3 or 4 expected", n);
+    goto done;
+  }
+  if (bi.b.len / 4 < I_FINGERS + 3 * n) {
+    PyErr_Format(PyExc_ValueError, "ilayout: too short for %d fingers; %s", n, layout_doc);
+    goto done;
+  }
+  if (get_buf(fo, &bf, "d", F_ARRAYS + n + 4 * m, "fparams", 0) < 0) goto done;
+  if (get_buf(ro, &br, "d", 6, "r", 0) < 0) goto done;
+  if (get_buf(lo, &bl, "d", n, "lost", 1) < 0) goto done;
+  if (get_buf(oo, &bo, "d", I[I_OUT_SIZE], "out", 1) < 0) goto done;
+  {
+    const double *F = (const double *)bf.b.buf, *r = (const double *)br.b.buf;
+    double *lost = (double *)bl.b.buf, *out = (double *)bo.b.buf;
+    const int *sensor_adr = I + I_FINGERS, *tip_site = sensor_adr + n, *tip_geom = tip_site + n;
+    const double *radii = F + F_ARRAYS, *q_lo = radii + n, *q_hi = q_lo + m,
+                 *q_lo0 = q_hi + m, *q_hi0 = q_lo0 + m;
+    const double thr = F[F_SLIP_SPEED];
+
+    /* MuJoCo flags non-finite or huge qpos/qvel/qacc with these warnings (and resets). */
+    for (int w = 0; w < 3; w++)
+      if (d->warning[I[I_WARN_ID0 + w]].number > I[I_WARN0_0 + w]) {
+        result = Py_BuildValue("(OdddOOOOd)", Py_True, 0.0, 0.0, 0.0, Py_False, Py_False,
+                               Py_False, Py_False, 0.0);
+        goto done;
+      }
+
+    double slip[4];
+    slip_speeds(d, n, tip_geom, slip);
+    double *rows = out + I[I_OFF_ROWS], *point = out + I[I_OFF_POINT];
+    double *margin = out + I[I_OFF_MARGIN], *beta = out + I[I_OFF_BETA];
+    double *slipf = out + I[I_OFF_SLIP];
+    int all_found = 1, slipping = 0;
+    double min_margin = INFINITY, max_lost = 0.0;
+    for (int i = 0; i < n; i++) {
+      const double *S = d->sensordata + sensor_adr[i];
+      double *row = rows + ROW * i;
+      if (S[0] < 0.5) {
+        memset(row, 0, ROW * sizeof(double));
+        point[3 * i] = point[3 * i + 1] = point[3 * i + 2] = 0.0;
+        margin[i] = PI;
+        beta[i] = 0.0;
+        slip[i] = 0.0;
+        all_found = 0;
+      } else {
+        double fn = S[1], f1 = S[2], f2 = S[3];
+        const double *p = S + 8, *nrm = S + 11, *t1 = S + 14;
+        /* Second tangent t2 = n x t1; force of the fingertip on the object in P. */
+        double t2[3] = {nrm[1] * t1[2] - nrm[2] * t1[1], nrm[2] * t1[0] - nrm[0] * t1[2],
+                        nrm[0] * t1[1] - nrm[1] * t1[0]};
+        double f[3];
+        for (int k = 0; k < 3; k++) f[k] = fn * nrm[k] + f1 * t1[k] + f2 * t2[k];
+        /* Contact point in F_i, R_pf^T (p - p_f), projected radially onto the sphere. */
+        const double *R = d->site_xmat + 9 * tip_site[i], *pf = d->site_xpos + 3 * tip_site[i];
+        double dp[3] = {p[0] - pf[0], p[1] - pf[1], p[2] - pf[2]};
+        double v[3];
+        for (int k = 0; k < 3; k++) v[k] = R[k] * dp[0] + R[3 + k] * dp[1] + R[6 + k] * dp[2];
+        double vn = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+        if (vn == 0.0) vn = 1.0;
+        double s = radii[i] / vn;
+        double xa = asin(fmax(-1.0, fmin(1.0, v[1] / vn))); /* section 6.5.1 */
+        double xb = atan2(-v[2], -v[0]);
+        double ft = hypot(f1, f2);
+        double vals[ROW] = {1.0, v[0] * s, v[1] * s, v[2] * s, xa, xb, nrm[0], nrm[1], nrm[2],
+                            f[0], f[1], f[2], fn, ft, slip[i]};
+        memcpy(row, vals, sizeof(vals));
+        memcpy(point + 3 * i, p, 3 * sizeof(double));
+        margin[i] = fmin(HALF_PI - fabs(xa), fmin(-xb, xb + PI));
+        beta[i] = fn > 0 ? ft / fn : (ft > 0 ? INFINITY : 0.0); /* (3.2) */
+      }
+      slipf[i] = slip[i] > thr ? 1.0 : 0.0;
+      if (slip[i] > thr) slipping = 1;
+      if (margin[i] < min_margin) min_margin = margin[i];
+      lost[i] = S[0] < 0.5 ? lost[i] + dt : 0.0;
+      if (lost[i] > max_lost) max_lost = lost[i];
+    }
+
+    /* Observation: q, qdot, tactile rows (slip as a 0/1 flag), x, r, e = x - r. */
+    double *obs = out + I[I_OFF_OBS];
+    memcpy(obs, d->sensordata, 2 * m * sizeof(double));
+    double *o = obs + 2 * m;
+    if (I[I_TACTILE]) {
+      for (int i = 0; i < n; i++) {
+        memcpy(o, rows + ROW * i, ROW * sizeof(double));
+        o[ROW - 1] = slipf[i];
+        o += ROW;
+      }
+    }
+    double x[6];
+    task_state(d->site_xpos + 3 * I[I_FRAME0], d->site_xpos + 3 * I[I_FRAME1],
+               d->site_xpos + 3 * I[I_FRAME2], F + F_R0, x);
+    double e[6];
+    for (int k = 0; k < 6; k++) {
+      e[k] = x[k] - r[k];
+      o[k] = x[k];
+      o[6 + k] = r[k];
+      o[12 + k] = e[k];
+    }
+
+    /* Joint limits (violation beyond MuJoCo's soft-limit penetration) and margins. */
+    int joint_violation = 0;
+    double *jm = out + I[I_OFF_JMARGIN];
+    for (int j = 0; j < m; j++) {
+      double q = d->sensordata[j];
+      if (q < q_lo[j] || q > q_hi[j]) joint_violation = 1;
+      jm[j] = fmin(q - q_lo0[j], q_hi0[j] - q);
+    }
+
+    /* Privileged object state; free joint: qvel angular part is in the body frame. */
+    const int b = I[I_OBJ_BODY], qa = I[I_OBJ_QADR], da = I[I_OBJ_DADR];
+    double *ob = out + I[I_OFF_OBJ];
+    memcpy(ob, d->xpos + 3 * b, 3 * sizeof(double));
+    memcpy(ob + 3, d->xipos + 3 * b, 3 * sizeof(double));
+    memcpy(ob + 6, d->qpos + qa + 3, 4 * sizeof(double));
+    memcpy(ob + 10, d->qvel + da, 3 * sizeof(double));
+    const double *Rb = d->xmat + 9 * b, *w = d->qvel + da + 3;
+    for (int k = 0; k < 3; k++) ob[13 + k] = Rb[3 * k] * w[0] + Rb[3 * k + 1] * w[1] + Rb[3 * k + 2] * w[2];
+    const double *c = d->xipos + 3 * b, *rel0 = F + F_REL0;
+    double dx = c[0] - x[0] - rel0[0], dy = c[1] - x[1] - rel0[1], dz = c[2] - x[2] - rel0[2];
+    int dropped = sqrt(dx * dx + dy * dy + dz * dz) > F[F_DROP];
+
+    /* Reward terms: tracking -(|e_p| / L + 0.25 |e_gamma|), control -1e-3 |u / u_max|^2. */
+    double tracking = -(sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]) / F[F_LENGTH] +
+                        0.25 * sqrt(e[3] * e[3] + e[4] * e[4] + e[5] * e[5]));
+    double control = 0.0, *tq = out + I[I_OFF_TORQUE];
+    for (int j = 0; j < m; j++) {
+      tq[j] = d->ctrl[j];
+      double un = d->ctrl[j] / F[F_UMAX];
+      control += un * un;
+    }
+    control *= -1e-3;
+    result = Py_BuildValue("(OdddOOOOd)", Py_False, tracking, control, min_margin,
+                           slipping ? Py_True : Py_False, joint_violation ? Py_True : Py_False,
+                           all_found ? Py_True : Py_False, dropped ? Py_True : Py_False,
+                           max_lost);
+  }
+done:
+  release(&bi);
+  release(&bf);
+  release(&br);
+  release(&bl);
+  release(&bo);
+  return result;
+}
+
+static PyMethodDef methods[] = {
+    {"apply_action", snapshot_apply_action, METH_VARARGS, apply_action_doc},
+    {"read", snapshot_read, METH_VARARGS, read_doc},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_snapshot",
+    "Compiled per-step snapshot of BlindGraspEnv (see blindgrasp_gym.sensing.snapshot).", -1,
+    methods};
+
+PyMODINIT_FUNC PyInit__snapshot(void) {
+  PyObject *mod = PyModule_Create(&module);
+  if (!mod) return NULL;
+  /* The mjData layout this module was compiled against; checked against mujoco.mj_version(). */
+  if (PyModule_AddIntConstant(mod, "MUJOCO_VERSION_HEADER", mjVERSION_HEADER) < 0) {
+    Py_DECREF(mod);
+    return NULL;
+  }
+  return mod;
+}

@@ -1,0 +1,200 @@
+"""The environment's per-step snapshot, compiled: one C call reads everything a step returns.
+
+``BlindGraspEnv.step`` needs, after each control period, the observation (q, q̇, the tactile
+rows of :mod:`.tactile`, the task-frame state x of (4.10)–(4.12), r, e), the termination and cost
+quantities (contact found, surface margins of §6.5.1, slip, joint limits, drop distance) and the
+privileged ``info`` (object state, contact points, forces, β = ‖f_t‖/f_n of (3.2)). In Python
+that is ~45 µs a step — as much as MuJoCo's own six substeps. The extension
+``blindgrasp_gym._snapshot`` (``blindgrasp_gym/_snapshot.c``) computes the same numbers in about
+a microsecond, reading ``mjData`` directly.
+
+The Python implementation stays the reference: the env uses it when the extension is not built
+(no C compiler at install time), was compiled against another MuJoCo version (the ``mjData``
+layout changes between versions), or ``BLINDGRASP_PURE_PYTHON=1`` is set.
+``env.unwrapped.snapshot_backend`` says which one runs; ``tests/test_snapshot.py`` checks that
+both give the same observations, rewards, terminations and infos.
+
+Array layouts (the C file's ``I_*`` / ``F_*`` enums mirror :data:`ILAYOUT_HEADER` and
+:data:`FPARAMS_HEADER`):
+
+* ``ilayout`` (int32): the header fields below, then per grasping finger the contact-sensor
+  address, the fingertip site id and the fingertip geom id.
+* ``fparams`` (float64): the header fields below (``R0`` row-major), then the fingertip radii
+  (n), q_lo, q_hi (joint-limit violation bounds, m each) and q_lo0, q_hi0 (the limits, m each).
+* ``out`` (float64): the regions of :class:`SnapshotOffsets`.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+
+__all__ = ["load_kernel", "SnapshotOffsets", "StepSnapshot", "ILAYOUT_HEADER", "FPARAMS_HEADER",
+           "TACTILE_ROW"]
+
+ILAYOUT_HEADER = ("n", "m", "tactile", "obj_body", "obj_qadr", "obj_dadr",
+                  "frame0", "frame1", "frame2", "warn_id0", "warn_id1", "warn_id2",
+                  "warn0_0", "warn0_1", "warn0_2",
+                  "off_obs", "off_rows", "off_point", "off_margin", "off_beta", "off_slip",
+                  "off_jmargin", "off_obj", "off_torque", "out_size")
+FPARAMS_HEADER = ("slip_speed", "length_scale", "u_max", "drop_distance",
+                  "rel0_x", "rel0_y", "rel0_z", *(f"R0_{i}{j}" for i in range(3) for j in range(3)),
+                  "contact_grace_s")
+TACTILE_ROW = 15
+_OBJ = 16  # pos 3, com 3, quat 4, linvel 3, angvel 3
+
+
+def load_kernel() -> tuple[Any, str]:
+    """(the compiled module or None, why not). The module is used only when it was compiled
+    against the running MuJoCo's headers."""
+    if os.environ.get("BLINDGRASP_PURE_PYTHON", "") not in ("", "0"):
+        return None, "BLINDGRASP_PURE_PYTHON is set"
+    try:
+        from .. import _snapshot
+    except ImportError:
+        return None, ("blindgrasp_gym._snapshot is not built (it needs a C compiler at install "
+                      "time: pip install -e . rebuilds it)")
+    if _snapshot.MUJOCO_VERSION_HEADER != mujoco.mj_version():
+        return None, (f"blindgrasp_gym._snapshot was compiled against MuJoCo "
+                      f"{_snapshot.MUJOCO_VERSION_HEADER}, running {mujoco.mj_version()}: "
+                      "reinstall blindgrasp-gym to rebuild it")
+    return _snapshot, ""
+
+
+@dataclass(frozen=True)
+class SnapshotOffsets:
+    """Start of each region of ``out`` for n fingers, m joints and an observation of size N."""
+
+    n: int
+    m: int
+    obs_size: int
+
+    @property
+    def obs(self) -> int:
+        return 0
+
+    @property
+    def rows(self) -> int:        # n × 15 tactile rows, slip as a speed (m/s)
+        return self.obs_size
+
+    @property
+    def point(self) -> int:       # n × 3 contact points in 𝒫 (m)
+        return self.rows + TACTILE_ROW * self.n
+
+    @property
+    def margin(self) -> int:      # n surface margins (rad), π without contact
+        return self.point + 3 * self.n
+
+    @property
+    def beta(self) -> int:        # n required friction ‖f_t‖/f_n (3.2)
+        return self.margin + self.n
+
+    @property
+    def slip(self) -> int:        # n slip flags (0/1)
+        return self.beta + self.n
+
+    @property
+    def jmargin(self) -> int:     # m joint-limit margins (rad)
+        return self.slip + self.n
+
+    @property
+    def obj(self) -> int:         # 16: object pos, COM, quat, linvel, angvel
+        return self.jmargin + self.m
+
+    @property
+    def torque(self) -> int:      # m applied torques (N·m)
+        return self.obj + _OBJ
+
+    @property
+    def size(self) -> int:
+        return self.torque + self.m
+
+
+class StepSnapshot:
+    """The compiled snapshot of one env model (rebuilt when the env switches models).
+
+    ``read`` fills :attr:`out` and returns (unstable, tracking, control, min_margin, slipping,
+    joint_violation, all_found, dropped, max_lost); :meth:`info` turns a copy of ``out`` into
+    the env's privileged ``info`` entries (views into that one copy).
+    """
+
+    def __init__(self, kernel, *, n: int, m: int, obs_size: int, tactile: bool,
+                 obj_body: int, obj_qadr: int, obj_dadr: int, frame_sites, warn_ids,
+                 sensor_adr, tip_sites, tip_geoms, slip_speed: float, length_scale: float,
+                 u_max: float, R0: np.ndarray, contact_grace_s: float, radii, q_lo, q_hi,
+                 q_lo0, q_hi0):
+        self.kernel = kernel
+        self.off = o = SnapshotOffsets(n, m, obs_size)
+        header = dict(n=n, m=m, tactile=int(tactile), obj_body=obj_body, obj_qadr=obj_qadr,
+                      obj_dadr=obj_dadr, frame0=frame_sites[0], frame1=frame_sites[1],
+                      frame2=frame_sites[2], warn_id0=warn_ids[0], warn_id1=warn_ids[1],
+                      warn_id2=warn_ids[2], warn0_0=0, warn0_1=0, warn0_2=0,
+                      off_obs=o.obs, off_rows=o.rows, off_point=o.point, off_margin=o.margin,
+                      off_beta=o.beta, off_slip=o.slip, off_jmargin=o.jmargin, off_obj=o.obj,
+                      off_torque=o.torque, out_size=o.size)
+        self.ilayout = np.array([header[k] for k in ILAYOUT_HEADER]
+                                + list(sensor_adr) + list(tip_sites) + list(tip_geoms),
+                                dtype=np.int32)
+        fh = dict(slip_speed=slip_speed, length_scale=length_scale, u_max=u_max,
+                  drop_distance=0.0, rel0_x=0.0, rel0_y=0.0, rel0_z=0.0,
+                  contact_grace_s=contact_grace_s)
+        R0 = np.asarray(R0, dtype=float)
+        fh.update({f"R0_{i}{j}": R0[i, j] for i in range(3) for j in range(3)})
+        self.fparams = np.concatenate([[fh[k] for k in FPARAMS_HEADER], radii, q_lo, q_hi,
+                                       q_lo0, q_hi0]).astype(np.float64)
+        self.out = np.zeros(o.size)
+        self.u_max = float(u_max)
+        self.m = m
+        n3 = 3 * n
+        self._slices = dict(
+            rows=slice(o.rows, o.rows + TACTILE_ROW * n), point=slice(o.point, o.point + n3),
+            margin=slice(o.margin, o.margin + n), beta=slice(o.beta, o.beta + n),
+            slip=slice(o.slip, o.slip + n), jmargin=slice(o.jmargin, o.jmargin + m),
+            torque=slice(o.torque, o.torque + m))
+        self._n = n
+
+    def start_episode(self, warn0: np.ndarray, rel0, drop_distance: float) -> None:
+        """Per-episode values: MuJoCo's warning counters at reset, the COM offset from the
+        fingertip centroid (m) and the drop distance (m)."""
+        i0 = ILAYOUT_HEADER.index("warn0_0")
+        self.ilayout[i0:i0 + 3] = warn0
+        self.fparams[FPARAMS_HEADER.index("drop_distance")] = drop_distance
+        r0 = FPARAMS_HEADER.index("rel0_x")
+        self.fparams[r0:r0 + 3] = rel0
+
+    def apply_action(self, data: mujoco.MjData, action) -> float:
+        """max|u| after writing the clipped torques to ``data.ctrl``; −1 or NaN when the action
+        needs the Python validator (not a 1-D float32/float64 array of length m, or non-finite)."""
+        return self.kernel.apply_action(data, action, self.u_max, self.m)
+
+    def read(self, data: mujoco.MjData, r: np.ndarray, lost: np.ndarray, dt: float) -> tuple:
+        return self.kernel.read(data, self.ilayout, self.fparams, r, lost, dt, self.out)
+
+    def info(self, out: np.ndarray) -> dict[str, np.ndarray]:
+        """Privileged arrays of ``info`` from ``out`` (a copy of :attr:`out`)."""
+        s, n, ob = self._slices, self._n, self.off.obj
+        rows = out[s["rows"]].reshape(n, TACTILE_ROW)
+        return {
+            "object_pos": out[ob:ob + 3],
+            "object_com": out[ob + 3:ob + 6],
+            "object_quat": out[ob + 6:ob + 10],
+            "object_linvel": out[ob + 10:ob + 13],
+            "object_angvel": out[ob + 13:ob + 16],
+            "contact_found": rows[:, 0] > 0.5,
+            "contact_points": out[s["point"]].reshape(n, 3),
+            "contact_normals": rows[:, 6:9],
+            "contact_forces": rows[:, 9:12],
+            "required_friction": out[s["beta"]],
+            "slip": out[s["slip"]] > 0.5,
+            "contact_margin": out[s["margin"]],
+            "joint_margin": out[s["jmargin"]],
+            "torque": out[s["torque"]],
+        }
+
+    def tactile_rows(self, out: np.ndarray) -> np.ndarray:
+        """(n, 15) tactile rows of ``out`` with slip as a speed (m/s)."""
+        return out[self._slices["rows"]].reshape(self._n, TACTILE_ROW)

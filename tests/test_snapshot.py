@@ -1,0 +1,137 @@
+"""The compiled step snapshot (blindgrasp_gym/_snapshot.c) against the Python reference path.
+
+Both paths must give the same observations, rewards, terminations, truncations and infos, step
+by step, over rollouts that clip, slip, lose contact, change models and add tactile noise.
+"""
+
+import mujoco
+import numpy as np
+import pytest
+
+import blindgrasp_gym.sensing.snapshot as snapshot
+from blindgrasp_gym.envs.blind_grasp import BlindGraspEnv
+
+
+def _pair(monkeypatch, **kwargs):
+    fast = BlindGraspEnv(**kwargs)
+    monkeypatch.setenv("BLINDGRASP_PURE_PYTHON", "1")
+    ref = BlindGraspEnv(**kwargs)
+    monkeypatch.delenv("BLINDGRASP_PURE_PYTHON")
+    assert fast.snapshot_backend == "compiled", fast.snapshot_backend_reason
+    assert ref.snapshot_backend == "python"
+    return fast, ref
+
+
+def _same(a, b, where):
+    assert a.keys() == b.keys(), where
+    for k in a:
+        x, y = a[k], b[k]
+        if isinstance(x, np.ndarray):
+            assert x.shape == np.shape(y) and x.dtype == np.asarray(y).dtype, (where, k)
+            np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-12, err_msg=f"{where}: {k}")
+        elif isinstance(x, float):
+            assert x == pytest.approx(y, rel=1e-6, abs=1e-9), (where, k, x, y)
+        else:
+            assert x == y, (where, k, x, y)
+
+
+def _rollout_compare(fast, ref, seed, actions):
+    o1, i1 = fast.reset(seed=seed)
+    o2, i2 = ref.reset(seed=seed)
+    np.testing.assert_allclose(o1, o2, rtol=1e-6, atol=1e-6)
+    _same(i1, i2, "reset")
+    for k, a in enumerate(actions(i1["hold_torque"], np.random.default_rng(seed))):
+        s1, s2 = fast.step(a), ref.step(a)
+        assert s1[0].dtype == s2[0].dtype == np.float32
+        np.testing.assert_allclose(s1[0], s2[0], rtol=1e-6, atol=1e-6, err_msg=f"step {k}")
+        assert s1[1] == pytest.approx(s2[1], rel=1e-6, abs=1e-9), k
+        assert s1[2:4] == s2[2:4], k
+        _same(s1[4], s2[4], f"step {k}")
+        if s1[2] or s1[3]:
+            return k, s1[4]["failure"]
+    return None, None
+
+
+def _noisy_hold(scale, n=400, dtype=np.float32):
+    def gen(hold, rng):
+        for _ in range(n):
+            yield (hold + scale * rng.standard_normal(hold.shape)).astype(dtype)
+    return gen
+
+
+@pytest.mark.parametrize("hand", ["HandModel1", "Allegro10x", "Allegro"])
+def test_compiled_matches_python_until_the_grasp_fails(monkeypatch, hand):
+    fast, ref = _pair(monkeypatch, hand=hand, horizon_s=1.5)
+    u_max = fast.u_max
+    # Growing random torques: slip, then a failure (contact lost / off the fingertip / drop).
+    def actions(hold, rng):
+        for k in range(500):
+            yield (hold + (k / 500) * 0.6 * u_max * rng.uniform(-1, 1, hold.shape)
+                   ).astype(np.float32)
+    step, failure = _rollout_compare(fast, ref, 3, actions)
+    assert step is not None  # the rollout ended (failure or the 1.5 s horizon)
+
+
+def test_compiled_matches_python_with_noise_clipping_and_other_tasks(monkeypatch):
+    fast, ref = _pair(monkeypatch, hand="HandModel1", tactile_noise=0.05, horizon_s=0.3)
+    _rollout_compare(fast, ref, 0, _noisy_hold(0.5))
+    fast, ref = _pair(monkeypatch, hand="HandModel1", task="disturbance", horizon_s=0.3,
+                      task_kwargs={"step_time": 0.1})
+    _rollout_compare(fast, ref, 1, _noisy_hold(0.2, dtype=np.float64))
+    fast, ref = _pair(monkeypatch, hand="Allegro10x", task="trajectory", tactile=False,
+                      horizon_s=0.3)
+
+    def clipped(hold, rng):
+        for k in range(100):
+            yield [float(v) for v in hold * (30.0 if k % 10 == 0 else 1.0)]  # lists, clipped
+    _rollout_compare(fast, ref, 2, clipped)
+
+
+def test_compiled_matches_python_across_randomised_models(monkeypatch):
+    fast, ref = _pair(monkeypatch, hand="HandModel1", randomize=True, horizon_s=0.06)
+    shapes = set()
+    for seed in range(6):
+        _rollout_compare(fast, ref, seed, _noisy_hold(0.3, n=30))
+        shapes.add(fast._obj_spec.shape)
+    assert len(shapes) >= 2  # the compiled path switched models with the env
+
+
+def test_compiled_path_reports_unstable_and_bad_actions():
+    env = BlindGraspEnv(hand="HandModel1")
+    assert env.snapshot_backend == "compiled", env.snapshot_backend_reason
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="NaN or inf"):
+        env.step(np.array([0.0] * 8 + [np.nan], np.float32))
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(10))
+    with pytest.raises(ValueError, match="dtype"):
+        env.step(np.zeros(9, np.int32))
+    env.data.warning[mujoco.mjtWarning.mjWARN_BADQVEL].number += 1
+    obs, r, term, trunc, info = env.step(np.zeros(9, np.float32))
+    assert term and info["failure"] == "unstable" and np.all(obs == 0)
+
+
+def test_kernel_refused_when_built_for_another_mujoco(monkeypatch):
+    kernel, why = snapshot.load_kernel()
+    assert kernel is not None, why
+    monkeypatch.setattr(kernel, "MUJOCO_VERSION_HEADER", mujoco.mj_version() + 1)
+    kernel2, why2 = snapshot.load_kernel()
+    assert kernel2 is None and "compiled against MuJoCo" in why2
+    env = BlindGraspEnv(hand="HandModel1")
+    assert env.snapshot_backend == "python" and "reinstall" in env.snapshot_backend_reason
+    env.reset(seed=0)
+    env.step(np.zeros(9, np.float32))
+
+
+def test_kernel_rejects_mismatched_layouts():
+    env = BlindGraspEnv(hand="HandModel1")
+    env.reset(seed=0)
+    snap = env._snap
+    r, lost = np.zeros(6), np.zeros(3)
+    with pytest.raises(ValueError, match="out"):
+        snap.kernel.read(env.data, snap.ilayout, snap.fparams, r, lost, 0.0, np.zeros(5))
+    with pytest.raises(ValueError, match="fparams"):
+        snap.kernel.read(env.data, snap.ilayout, snap.fparams[:10], r, lost, 0.0, snap.out)
+    with pytest.raises(ValueError, match="ilayout"):
+        snap.kernel.read(env.data, snap.ilayout.astype(np.int64), snap.fparams, r, lost, 0.0,
+                         snap.out)
