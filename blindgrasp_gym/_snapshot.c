@@ -31,7 +31,7 @@ enum {
   I_N, I_M, I_TACTILE, I_OBJ_BODY, I_OBJ_QADR, I_OBJ_DADR,
   I_FRAME0, I_FRAME1, I_FRAME2, I_WARN_ID0, I_WARN_ID1, I_WARN_ID2,
   I_WARN0_0, I_WARN0_1, I_WARN0_2,
-  I_OFF_OBS, I_OFF_ROWS, I_OFF_POINT, I_OFF_MARGIN, I_OFF_BETA, I_OFF_SLIP,
+  I_OFF_OBS, I_OFF_ROWS, I_OFF_POINT, I_OFF_MARGIN, I_OFF_BETA, I_OFF_FOUND, I_OFF_SLIP,
   I_OFF_JMARGIN, I_OFF_OBJ, I_OFF_TORQUE, I_OUT_SIZE,
   I_FINGERS /* then sensor_adr[n], tip_site[n], tip_geom[n] */
 };
@@ -181,8 +181,8 @@ static PyObject *snapshot_apply_action(PyObject *self, PyObject *args) {
 PyDoc_STRVAR(read_doc,
 "read(data, ilayout, fparams, r, lost, dt, out) -> tuple\n\n"
 "One coherent snapshot of the simulator after a control period, written into ``out``\n"
-"(observation, raw tactile rows, contact points, surface margins, required friction, slip\n"
-"flags, joint margins, object state, torques; offsets in ``ilayout``). Updates the per-finger\n"
+"(observation, raw tactile rows, contact points, surface margins, required friction, found\n"
+"and slip flags (exactly 0.0 / 1.0, adjacent), joint margins, object state, torques; offsets in ``ilayout``). Updates the per-finger\n"
 "contact-loss timers ``lost`` by ``dt`` (s). Returns (unstable, tracking, control, min_margin,\n"
 "slipping, joint_violation, all_found, dropped, max_lost); when unstable is True nothing else\n"
 "is computed.");
@@ -230,7 +230,7 @@ static PyObject *snapshot_read(PyObject *self, PyObject *args) {
     slip_speeds(d, n, tip_geom, slip);
     double *rows = out + I[I_OFF_ROWS], *point = out + I[I_OFF_POINT];
     double *margin = out + I[I_OFF_MARGIN], *beta = out + I[I_OFF_BETA];
-    double *slipf = out + I[I_OFF_SLIP];
+    double *slipf = out + I[I_OFF_SLIP], *found = out + I[I_OFF_FOUND];
     int all_found = 1, slipping = 0;
     double min_margin = INFINITY, max_lost = 0.0;
     for (int i = 0; i < n; i++) {
@@ -269,6 +269,7 @@ static PyObject *snapshot_read(PyObject *self, PyObject *args) {
         margin[i] = fmin(HALF_PI - fabs(xa), fmin(-xb, xb + PI));
         beta[i] = fn > 0 ? ft / fn : (ft > 0 ? INFINITY : 0.0); /* (3.2) */
       }
+      found[i] = S[0] < 0.5 ? 0.0 : 1.0;
       slipf[i] = slip[i] > thr ? 1.0 : 0.0;
       if (slip[i] > thr) slipping = 1;
       if (margin[i] < min_margin) min_margin = margin[i];

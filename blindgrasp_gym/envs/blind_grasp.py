@@ -560,7 +560,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
         self._snap = self._snapshot_for_model(obj.shape)
         if self._snap is not None:
             self._snap.start_episode(self._warn0, self._rel0, self._drop_distance)
-            self._snap.read(self.data, self.task.reference(self.time)[0], self._lost, 0.0)
+            self._snap.read(self.data, self.task.reference_point(self.time), self._lost, 0.0)
             obs, out = self._compiled_obs()
             info = self._compiled_info(out, failure=None, cost=0.0)
         else:
@@ -647,7 +647,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
     def _step_compiled(self, snap: StepSnapshot, clipped: bool):
         """The rest of :meth:`step` on the compiled snapshot (same logic as the Python path)."""
         (unstable, tracking, control, min_margin, slipping, joint_violation, all_found, dropped,
-         max_lost) = snap.read(self.data, self.task.reference(self.time)[0], self._lost,
+         max_lost) = snap.read(self.data, self.task.reference_point(self.time), self._lost,
                                self.control_dt)
         if unstable:
             return self._unstable_step(clipped)
@@ -683,13 +683,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
         return obs, out
 
     def _compiled_info(self, out: np.ndarray, failure: str | None, cost: float) -> dict:
-        obj = self._obj_spec
-        info = {"time": self.time, "failure": failure, "cost": cost}
-        info.update(self._snap.info(out))
-        info["object_mass"] = obj.mass
-        info["object_name"] = obj.name
-        info["friction"] = obj.friction
-        return info
+        return self._snap.info(out, self.time, failure, cost, self._obj_spec)
 
     def _snapshot_for_model(self, shape: str) -> StepSnapshot | None:
         """The compiled snapshot of the current model (built once per model), or None."""

@@ -30,6 +30,11 @@ class Task:
     def reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self.x0.copy(), np.zeros(6), np.zeros(6)
 
+    def reference_point(self, t: float) -> np.ndarray:
+        """r(t) alone, for the env's step (m, rad). May return an internal array: read it, do
+        not modify it."""
+        return self.reference(t)[0]
+
     def wrench(self, t: float) -> np.ndarray | None:
         return None
 
@@ -60,6 +65,9 @@ class SetPoint(Task):
 
     def reference(self, t):
         return self.x0 + self.delta_r, np.zeros(6), np.zeros(6)
+
+    def reference_point(self, t):
+        return self.x0 + self.delta_r
 
 
 @dataclass
@@ -98,6 +106,9 @@ class Disturbance(Task):
     def wrench(self, t):
         return self.wrench_step if t >= self.step_time else None
 
+    def reference_point(self, t):
+        return self.x0
+
 
 @dataclass
 class TwistAndPull(Task):
@@ -132,6 +143,9 @@ class Reorient(Task):
 
     def reference(self, t):
         return self.target.copy(), np.zeros(6), np.zeros(6)
+
+    def reference_point(self, t):
+        return self.target
 
 
 TASKS = {

@@ -39,7 +39,7 @@ __all__ = ["load_kernel", "SnapshotOffsets", "StepSnapshot", "ILAYOUT_HEADER", "
 ILAYOUT_HEADER = ("n", "m", "tactile", "obj_body", "obj_qadr", "obj_dadr",
                   "frame0", "frame1", "frame2", "warn_id0", "warn_id1", "warn_id2",
                   "warn0_0", "warn0_1", "warn0_2",
-                  "off_obs", "off_rows", "off_point", "off_margin", "off_beta", "off_slip",
+                  "off_obs", "off_rows", "off_point", "off_margin", "off_beta", "off_found", "off_slip",
                   "off_jmargin", "off_obj", "off_torque", "out_size")
 FPARAMS_HEADER = ("slip_speed", "length_scale", "u_max", "drop_distance",
                   "rel0_x", "rel0_y", "rel0_z", *(f"R0_{i}{j}" for i in range(3) for j in range(3)),
@@ -94,8 +94,12 @@ class SnapshotOffsets:
         return self.margin + self.n
 
     @property
-    def slip(self) -> int:        # n slip flags (0/1)
+    def found(self) -> int:       # n contact flags (0/1), followed by the slip flags
         return self.beta + self.n
+
+    @property
+    def slip(self) -> int:        # n slip flags (0/1)
+        return self.found + self.n
 
     @property
     def jmargin(self) -> int:     # m joint-limit margins (rad)
@@ -134,8 +138,9 @@ class StepSnapshot:
                       frame2=frame_sites[2], warn_id0=warn_ids[0], warn_id1=warn_ids[1],
                       warn_id2=warn_ids[2], warn0_0=0, warn0_1=0, warn0_2=0,
                       off_obs=o.obs, off_rows=o.rows, off_point=o.point, off_margin=o.margin,
-                      off_beta=o.beta, off_slip=o.slip, off_jmargin=o.jmargin, off_obj=o.obj,
-                      off_torque=o.torque, out_size=o.size)
+                      off_beta=o.beta, off_found=o.found, off_slip=o.slip,
+                      off_jmargin=o.jmargin, off_obj=o.obj, off_torque=o.torque,
+                      out_size=o.size)
         self.ilayout = np.array([header[k] for k in ILAYOUT_HEADER]
                                 + list(sensor_adr) + list(tip_sites) + list(tip_geoms),
                                 dtype=np.int32)
@@ -153,7 +158,7 @@ class StepSnapshot:
         self._slices = dict(
             rows=slice(o.rows, o.rows + TACTILE_ROW * n), point=slice(o.point, o.point + n3),
             margin=slice(o.margin, o.margin + n), beta=slice(o.beta, o.beta + n),
-            slip=slice(o.slip, o.slip + n), jmargin=slice(o.jmargin, o.jmargin + m),
+            flags=slice(o.found, o.found + 2 * n), jmargin=slice(o.jmargin, o.jmargin + m),
             torque=slice(o.torque, o.torque + m))
         self._n = n
 
@@ -174,22 +179,31 @@ class StepSnapshot:
     def read(self, data: mujoco.MjData, r: np.ndarray, lost: np.ndarray, dt: float) -> tuple:
         return self.kernel.read(data, self.ilayout, self.fparams, r, lost, dt, self.out)
 
-    def info(self, out: np.ndarray) -> dict[str, np.ndarray]:
-        """Privileged arrays of ``info`` from ``out`` (a copy of :attr:`out`)."""
+    def info(self, out: np.ndarray, time: float, failure: str | None, cost: float,
+             obj) -> dict[str, Any]:
+        """The env's ``info`` from ``out`` (a copy of :attr:`out`; the arrays are views into it),
+        the episode time (s), failure reason, cost and the object spec (privileged)."""
         s, n, ob = self._slices, self._n, self.off.obj
         rows = out[s["rows"]].reshape(n, TACTILE_ROW)
+        flags = out[s["flags"]].astype(bool)  # found, slip: exactly 0.0 / 1.0
         return {
+            "time": time,
+            "failure": failure,
+            "cost": cost,
             "object_pos": out[ob:ob + 3],
             "object_com": out[ob + 3:ob + 6],
             "object_quat": out[ob + 6:ob + 10],
             "object_linvel": out[ob + 10:ob + 13],
             "object_angvel": out[ob + 13:ob + 16],
-            "contact_found": rows[:, 0] > 0.5,
+            "object_mass": obj.mass,
+            "object_name": obj.name,
+            "friction": obj.friction,
+            "contact_found": flags[:n],
             "contact_points": out[s["point"]].reshape(n, 3),
             "contact_normals": rows[:, 6:9],
             "contact_forces": rows[:, 9:12],
             "required_friction": out[s["beta"]],
-            "slip": out[s["slip"]] > 0.5,
+            "slip": flags[n:],
             "contact_margin": out[s["margin"]],
             "joint_margin": out[s["jmargin"]],
             "torque": out[s["torque"]],
