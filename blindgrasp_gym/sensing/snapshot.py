@@ -58,6 +58,8 @@ def load_kernel() -> tuple[Any, str]:
     except ImportError:
         return None, ("blindgrasp_gym._snapshot is not built (it needs a C compiler at install "
                       "time: pip install -e . rebuilds it)")
+    if not hasattr(mujoco.MjData, "_address"):
+        return None, "this MuJoCo's Python bindings do not expose MjData._address"
     if _snapshot.MUJOCO_VERSION_HEADER != mujoco.mj_version():
         return None, (f"blindgrasp_gym._snapshot was compiled against MuJoCo "
                       f"{_snapshot.MUJOCO_VERSION_HEADER}, running {mujoco.mj_version()}: "
