@@ -1,7 +1,11 @@
-"""Build the optional compiled step kernel ``blindgrasp_gym._snapshot`` (everything else is in
-pyproject.toml). It reads MuJoCo's mjData directly, so it compiles against the headers shipped in
-the ``mujoco`` wheel; without a C compiler the install still succeeds and the environment uses
-its pure-Python path (``BlindGraspEnv.unwrapped.snapshot_backend`` says which one runs)."""
+"""Build the two optional C extensions (everything else is in pyproject.toml):
+
+* ``blindgrasp_gym._snapshot``, the env's per-step readout. It reads MuJoCo's mjData directly, so
+  it compiles against the headers shipped in the ``mujoco`` wheel.
+* ``blindgrasp_gym._cbf_rows``, the safety filter's constraint rows (pure math on arrays).
+
+Without a C compiler the install still succeeds and both fall back to their Python reference
+paths (``env.unwrapped.snapshot_backend`` and ``GraspConstraintFilter.backend`` say which runs)."""
 
 import importlib.util
 import os
@@ -18,7 +22,10 @@ def _mujoco_include() -> list[str]:
 
 
 include = _mujoco_include()
-ext = [Extension("blindgrasp_gym._snapshot", ["blindgrasp_gym/_snapshot.c"],
-                 include_dirs=include, extra_compile_args=["-O2", "-std=c11"],
-                 optional=True)] if include else []
+flags = ["-O2", "-std=c11"]
+ext = [Extension("blindgrasp_gym._cbf_rows", ["blindgrasp_gym/_cbf_rows.c"],
+                 extra_compile_args=flags, optional=True)]
+if include:
+    ext.append(Extension("blindgrasp_gym._snapshot", ["blindgrasp_gym/_snapshot.c"],
+                         include_dirs=include, extra_compile_args=flags, optional=True))
 setup(ext_modules=ext)

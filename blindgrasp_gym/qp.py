@@ -30,10 +30,12 @@ class QPResult:
 
 
 class DenseQP:
-    """A QP of fixed sizes (n variables, p equalities, q inequalities) solved repeatedly."""
+    """A QP of fixed sizes (n variables, p equalities, q inequalities) solved repeatedly.
+    ``duals=False`` skips copying PIQP's multipliers into the result (``y``/``z`` are None)."""
 
     def __init__(self, n: int, p: int, q: int, solver: str = "piqp", max_iter: int = 200,
-                 constant: tuple[str, ...] = ()):
+                 constant: tuple[str, ...] = (), duals: bool = True):
+        self.duals = duals
         self.n, self.p, self.q = n, p, q
         unknown = set(constant) - {"P", "c", "A", "b", "G", "h_l", "h_u", "x_l", "x_u"}
         if unknown:
@@ -89,6 +91,8 @@ class DenseQP:
         if status != piqp.PIQP_SOLVED:
             return QPResult(None, str(status).split(".")[-1])
         r = self._piqp.result
+        if not self.duals:
+            return QPResult(np.array(r.x), "solved")
         return QPResult(np.array(r.x), "solved", np.array(r.y), np.array(r.z_u) - np.array(r.z_l))
 
     def _solve_qpsolvers(self, P, c, A, b, G, h_l, h_u) -> QPResult:

@@ -305,3 +305,78 @@ def test_report_has_a_barrier_value_for_every_row(wrapped):
     for name in flt.names[flt.n_slip:]:
         h, B = rep["barriers"][name]
         assert np.isfinite(h) and np.isfinite(B)
+
+
+def _compare_rows(flt, obs):
+    """Compiled rows (blindgrasp_gym/_cbf_rows.c) against the NumPy reference at one obs."""
+    A, b, bar = flt.constraints(obs)
+    H, B, touch = flt._H.copy(), flt._B.copy(), flt._touch.copy()
+    A2, b2, bar2 = flt.constraints_reference(obs)
+    scale = 1.0 + np.abs(A2).max()
+    np.testing.assert_allclose(A, A2, rtol=1e-9, atol=1e-9 * scale)
+    np.testing.assert_allclose(b, b2, rtol=1e-9, atol=1e-9 * (1.0 + np.abs(b2).max()))
+    np.testing.assert_allclose(H, flt._H, rtol=1e-9, atol=1e-12)   # NaN where the reference has
+    np.testing.assert_allclose(B, flt._B, rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(touch, flt._touch)
+    assert bar.keys() == bar2.keys()
+
+
+@pytest.mark.parametrize("hand", ["HandModel1", "Allegro10x", "Allegro"])
+def test_compiled_rows_match_the_numpy_reference(hand):
+    """Over a rollout of the filtered robust PID with a turning set point, and with fingers taken
+    out of contact (the rows without touch), both paths give the same Â, b̂, h and B."""
+    env = BlindGraspEnv(hand=hand, delta_r=[0, 0, 0, 0, 0, 0.3])
+    f = GraspSafetyFilter(env)
+    flt = f.filter
+    assert flt.backend == "compiled", flt.backend_reason
+    obs, _ = f.reset(seed=0)
+    pol = make_agent("robust-pid", env)
+    rng = np.random.default_rng(0)
+    c0 = env.obs_layout[f"{env.fingers[0]}/contact"].start
+    for k in range(40):
+        o = obs.astype(float)
+        _compare_rows(flt, o)
+        lifted = o.copy()
+        lifted[c0] = 0.0                              # finger 0 lost touch
+        _compare_rows(flt, lifted)
+        moving = o.copy()                             # faster joints: the velocity terms
+        moving[env.obs_layout["qdot"]] += rng.normal(0, 0.5, env.n_joints)
+        _compare_rows(flt, moving)
+        u, _ = pol.predict(obs)
+        obs, _, term, trunc, _ = f.step(u)
+        if term or trunc:
+            break
+    assert k > 10
+
+
+def test_compiled_rows_apply_only_where_they_are_exact():
+    from blindgrasp_gym.wrappers.safety_filter import GraspConstraintFilter, linear
+    env = BlindGraspEnv(hand="HandModel1")
+    assert GraspConstraintFilter(env).backend == "compiled"
+    exact = GraspConstraintFilter(env, exact=True)
+    assert exact.backend == "python" and "exact" in exact.backend_reason
+    custom = GraspConstraintFilter(env, alpha2=lambda h: 0.5 * h)
+    assert custom.backend == "python" and "custom" in custom.backend_reason
+    assert GraspConstraintFilter(env, alpha2=linear(3.0)).backend == "compiled"
+
+
+def test_singular_blind_model_falls_back():
+    """All fingertips at one point: B̂ of (6.78) is singular, the kernel says so and the filter
+    falls back to the GFO law (both paths)."""
+    env = BlindGraspEnv(hand="HandModel1")
+    f = GraspSafetyFilter(env)
+    obs, info = f.reset(seed=0)
+    flt = f.filter
+    nom = flt.nominal
+    from blindgrasp_gym.wrappers.cbf_rows import CompiledRows
+    rows = flt._rows
+    assert isinstance(rows, CompiledRows)
+    z = np.zeros((3, 3, 9))
+    out = rows.build(np.zeros(9), np.zeros(9), np.ones(3), np.zeros(9), np.tile([0, 0, 1.0], 3),
+                     np.zeros(6), np.tile([0.1, 0.0, 0.0], (3, 1)),
+                     np.tile(np.eye(3), (3, 1, 1)), z, z, z, z, np.eye(9), np.zeros(9))
+    assert out is None                # zero Jacobians, coincident contacts: B̂ is singular
+    flt._rows.build = lambda *a: None
+    u, rep = flt.solve(obs, info["hold_torque"])
+    assert rep["fallback"] and "singular" in rep["reason"]
+    assert nom is flt.nominal

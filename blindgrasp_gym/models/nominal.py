@@ -93,6 +93,23 @@ class NominalHand:
         qd = d.qvel
         return jp.reshape(3 * n, self.nv), jr, (djp @ qd).reshape(3 * n), djr @ qd
 
+    def site_jacobians_and_rates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(J_p, J_r, J̇_p, J̇_r) of every fingertip site, each (n, 3, m), at the last
+        :meth:`update` (which must have set q̇): translational and rotational Jacobians and their
+        time derivatives. The arrays are reused by the next call: copy them to keep them."""
+        if not hasattr(self, "_site_jac"):
+            n = len(self.fingers)
+            self._site_jac = tuple(np.zeros((n, 3, self.nv)) for _ in range(4))
+            self._site_body = [int(self.model.site_bodyid[s]) for s in self.site_ids]
+        jp, jr, djp, djr = self._site_jac
+        m, d = self.model, self.data
+        mujoco.mj_comVel(m, d)
+        xpos = d.site_xpos
+        for i, sid in enumerate(self.site_ids.tolist()):
+            mujoco.mj_jacSite(m, d, jp[i], jr[i], sid)
+            mujoco.mj_jacDot(m, d, djp[i], djr[i], xpos[sid], self._site_body[i])
+        return jp, jr, djp, djr
+
     def mass_matrix(self) -> np.ndarray:
         """M_h(q), (m, m) kg·m², at the last :meth:`update`."""
         mujoco.mj_crb(self.model, self.data)
@@ -121,11 +138,11 @@ class NominalHand:
 
     def tip_positions(self) -> np.ndarray:
         """p_t,i: fingertip-centre positions in 𝒫, (n, 3) m."""
-        return self.data.site_xpos[self.site_ids].copy()
+        return self.data.site_xpos[self.site_ids]          # fancy indexing: a new array
 
     def tip_rotations(self) -> np.ndarray:
         """R_pf,i: fingertip frame ℱ_i → 𝒫 rotations, (n, 3, 3)."""
-        return self.data.site_xmat[self.site_ids].reshape(-1, 3, 3).copy()
+        return self.data.site_xmat[self.site_ids].reshape(-1, 3, 3)    # a new array
 
     def tip_jacobians(self) -> np.ndarray:
         """Ĵ_h of (4.18) with p_ft at the fingertip centre, per finger: (n, 3, m)."""

@@ -37,6 +37,7 @@ from ..grasp.friction import contact_frames, friction_pyramid, inscribed_pyramid
 from ..models.nominal import NominalHand
 from ..models.objects import object_spec
 from ..qp import DenseQP
+from .cbf_rows import CompiledRows, alpha_code, load_rows_kernel
 from .grasp_model import BlindObjectModel, ObjectState, grasp_dynamics
 
 __all__ = ["linear", "cubic", "FilterSettings", "GraspConstraintFilter", "GraspSafetyFilter"]
@@ -47,6 +48,7 @@ def linear(k: float) -> Callable[[float], float]:
     f = lambda h: k * h  # noqa: E731
     f.derivative = lambda h: k
     f.label = f"linear({k:g})"
+    f.kind, f.k = "linear", k
     return f
 
 
@@ -55,6 +57,7 @@ def cubic(k: float) -> Callable[[float], float]:
     f = lambda h: k * h ** 3  # noqa: E731
     f.derivative = lambda h: 3 * k * h * h
     f.label = f"cubic({k:g})"
+    f.kind, f.k = "cubic", k
     return f
 
 
@@ -104,7 +107,12 @@ class FilterSettings:
 
 class GraspConstraintFilter:
     """``solve(obs, u_nom) -> (u, report)`` for one BlindGrasp environment (no Gymnasium needed
-    at run time: the env only provides the layout and the hand description)."""
+    at run time: the env only provides the layout and the hand description).
+
+    The settings are read at construction. The rows are built by the compiled kernel
+    (:mod:`.cbf_rows`) when it is built and applies (blind model, built-in α); otherwise by the
+    NumPy reference :meth:`constraints_reference`. :attr:`backend` says which.
+    """
 
     def __init__(self, env, settings: FilterSettings | None = None, **overrides: Any):
         s = settings or FilterSettings()
@@ -140,7 +148,7 @@ class GraspConstraintFilter:
         self.rows = self.n_slip + 2 * self.m + 4 * self.n
         # min ‖u − u_nom‖² = ½ uᵀ(2I)u − 2 u_nomᵀ u; rows Â u ≥ b̂; torque bounds as PIQP's box.
         self.qp = DenseQP(self.m, 0, self.rows, solver=s.solver,
-                          constant=("P", "A", "b", "h_u", "x_l", "x_u"))
+                          constant=("P", "A", "b", "h_u", "x_l", "x_u"), duals=False)
         self._qp_P, self._qp_A, self._qp_b = 2.0 * np.eye(self.m), np.zeros((0, self.m)), np.zeros(0)
         self._qp_hu = np.full(self.rows, np.inf)
         self._qp_xl, self._qp_xu = np.full(self.m, -self.u_max), np.full(self.m, self.u_max)
@@ -168,7 +176,26 @@ class GraspConstraintFilter:
         self._xi_sign = np.array([1.0, -1.0, 1.0, -1.0])
         self._xi_offset = np.array([math.pi / 2, math.pi / 2, math.pi, 0.0])
         self._cbf_names = self.names[self.n_slip:]
+        kernel, self.backend_reason = load_rows_kernel()
+        self._rows = None
+        if kernel is not None:
+            if s.exact:
+                self.backend_reason = "exact=True uses the NumPy reference rows"
+            elif alpha_code(s.alpha1) is None or alpha_code(s.alpha2) is None:
+                self.backend_reason = "a custom α uses the NumPy reference rows"
+            else:
+                self._rows = CompiledRows(
+                    kernel, n=self.n, m=self.m, l_s=s.l_s, order=self.order,
+                    mass=self.object.mass, size=self.object.size, gravity=self.gravity,
+                    damping=self.damping, settings=s, Lambda=self.Lambda, q_min=self.q_min,
+                    q_max=self.q_max)
         self.reset()
+
+    @property
+    def backend(self) -> str:
+        """``"compiled"`` (blindgrasp_gym._cbf_rows) or ``"python"`` (see
+        :attr:`backend_reason`)."""
+        return "compiled" if self._rows is not None else "python"
 
     def reset(self) -> None:
         self.prev_u = None
@@ -188,7 +215,33 @@ class GraspConstraintFilter:
         """Â (rows, m), b̂ (rows,) with Â u ≥ b̂ meaning (6.81), (6.88), (6.98) with ν̂, and the
         barrier values {name: (h, B)} of the CBF rows (6.82)–(6.84), (6.89)–(6.91) (rad, rad/s).
         The no-slip rows (6.81) are not CBFs of the state: :meth:`solve` reports for them the
-        predicted pyramid margin h = Λ_j R_cp f̂_c(u) − ε (N) at the returned torque, B = NaN."""
+        predicted pyramid margin h = Λ_j R_cp f̂_c(u) − ε (N) at the returned torque, B = NaN.
+        Raises ``np.linalg.LinAlgError`` when the blind model is singular."""
+        if self._rows is None:
+            return self.constraints_reference(obs)
+        rows = self._rows
+        q, qd = obs[self._iq], obs[self._iqd]
+        nom = self.nominal
+        nom.update(q, qd)
+        Jp, Jr, dJp, dJr = nom.site_jacobians_and_rates()
+        coriolis = nom.coriolis_torque()
+        Minv = nom.mass_matrix_inverse()
+        touch = obs[self._icontact]
+        self._touch = touch > 0.5
+        out = rows.build(q, qd, touch, obs[self._ilocation], obs[self._inormal], obs[self._ixi],
+                         nom.tip_positions(), nom.tip_rotations(), Jp, Jr, dJp, dJr, Minv,
+                         coriolis)
+        if out is None:
+            raise np.linalg.LinAlgError("Singular matrix (blind model B̂ of (6.78))")
+        A, b, H, Bv = out
+        self._H, self._B = H, Bv
+        ns = self.n_slip
+        barriers = dict(zip(self._cbf_names, zip(H[ns:].tolist(), Bv[ns:].tolist())))
+        return A, b, barriers
+
+    def constraints_reference(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+        """:meth:`constraints` in NumPy: the reference the compiled rows are tested against,
+        and the path of the exact-model mode and of custom α functions."""
         s = self.settings
         n, m, ls = self.n, self.m, s.l_s
         q, qd = obs[self._iq], obs[self._iqd]
@@ -280,13 +333,15 @@ class GraspConstraintFilter:
     def solve(self, obs, u_nom) -> tuple[np.ndarray, dict]:
         t0 = time.perf_counter()
         obs = np.asarray(obs, dtype=float)
-        u_nom = np.asarray(u_nom, dtype=float).reshape(-1)
-        report: dict[str, Any] = {"u_nom": u_nom.copy(), "fallback": False, "status": "solved",
+        u_nom = np.array(u_nom, dtype=float).reshape(-1)   # a copy: the report keeps it
+        report: dict[str, Any] = {"u_nom": u_nom, "fallback": False, "status": "solved",
                                   "active": [], "barriers": {}}
         reason = None
-        if u_nom.shape != (self.m,) or not np.all(np.isfinite(u_nom)):
+        # A sum is finite only if every entry is (one reduction instead of isfinite + all).
+        nom_ok = u_nom.shape == (self.m,) and math.isfinite(u_nom.sum())
+        if not nom_ok:
             reason = "non-finite or mis-shaped u_nom"
-        elif not np.all(np.isfinite(obs)):
+        elif not math.isfinite(obs.sum()):
             reason = "non-finite observation"
         u = None
         if reason is None:
@@ -296,24 +351,28 @@ class GraspConstraintFilter:
                 reason = f"singular model ({exc})"
             else:
                 report["barriers"] = barriers
-                if not (np.all(np.isfinite(A)) and np.all(np.isfinite(b))):
+                if not math.isfinite(A.sum() + b.sum()):
                     reason = "non-finite constraints"
                 else:
                     res = self.qp.solve(self._qp_P, -2.0 * u_nom, self._qp_A, self._qp_b, A, b,
                                         self._qp_hu, self._qp_xl, self._qp_xu)
                     report["status"] = res.status
                     if res.solved:
-                        u = np.clip(res.x, -self.u_max, self.u_max)
+                        u = np.minimum(np.maximum(res.x, -self.u_max), self.u_max)
                         slack = A @ u - b
                         tol = 1e-6 * (1.0 + np.abs(b))
-                        report["active"] = [self.names[k] for k in np.flatnonzero(slack < tol)]
+                        names = self.names
+                        report["active"] = [names[k]
+                                            for k in np.flatnonzero(slack < tol).tolist()]
                         self.last_A, self.last_b = A, b
                     else:
                         reason = f"QP {res.status}"
-        state = np.concatenate([obs[self.layout["q"]], obs[self.layout["qdot"]]])
         a = self.settings.lipschitz
-        if u is not None and a is not None and self.prev_u is not None:
-            if np.linalg.norm(u - self.prev_u) > a * np.linalg.norm(state - self.prev_state):
+        state = None
+        if a is not None:
+            state = np.concatenate([obs[self._iq], obs[self._iqd]])
+            if u is not None and self.prev_u is not None and np.linalg.norm(
+                    u - self.prev_u) > a * np.linalg.norm(state - self.prev_state):
                 reason = "Lipschitz check failed"
                 u = None
         if u is None:
@@ -321,22 +380,29 @@ class GraspConstraintFilter:
             report["fallback"] = True
             report["reason"] = reason
             self.stats["fallbacks"] += 1
+            if report["barriers"]:
+                slack = A @ u - b
         else:
             self.last_x = obs[self.layout["x"]].copy()
-        self.prev_u, self.prev_state = u.copy(), state
+        self.prev_u, self.prev_state = u, state
         if report["barriers"]:           # no-slip rows: predicted pyramid margin at u (N)
-            slip = np.where(np.repeat(self._touch, self.settings.l_s),
-                            A[:self.n_slip] @ u - b[:self.n_slip], math.nan).tolist()
-            report["barriers"].update(zip(self.names[:self.n_slip], ((h, math.nan) for h in slip)))
+            ns = self.n_slip
+            margin = np.where(np.repeat(self._touch, self.settings.l_s), slack[:ns], math.nan)
+            report["barriers"].update(zip(self.names[:ns],
+                                          ((h, math.nan) for h in margin.tolist())))
         report["u"] = u.copy()
-        report["correction"] = float(np.linalg.norm(u - u_nom)) if np.all(
-            np.isfinite(u_nom)) and u_nom.shape == u.shape else math.inf
+        if nom_ok:
+            d = u - u_nom
+            report["correction"] = math.sqrt(float(d @ d))
+        else:
+            report["correction"] = math.inf
         # Counted when the change exceeds the QP tolerance by far (0.1 % of the torque limit).
-        report["intervened"] = bool(report["correction"] > 1e-3 * self.u_max)
+        report["intervened"] = report["correction"] > 1e-3 * self.u_max
         report["solve_time_s"] = time.perf_counter() - t0
-        self.stats["steps"] += 1
-        self.stats["interventions"] += int(report["intervened"])
-        self.stats["time_s"] += report["solve_time_s"]
+        st = self.stats
+        st["steps"] += 1
+        st["interventions"] += int(report["intervened"])
+        st["time_s"] += report["solve_time_s"]
         return u, report
 
     def _fallback(self, obs: np.ndarray) -> np.ndarray:

@@ -1,0 +1,545 @@
+/* Compiled constraint rows of the chapter-6 safety filter (blind model), pure math on arrays.
+ *
+ * The same computation as the Python reference GraspConstraintFilter.constraints with
+ * grasp_dynamics (blindgrasp_gym/wrappers/safety_filter.py, grasp_model.py): the blind object
+ * model of section 6.4.2, the affine maps f_c = F u + f0 (6.79), qdd = Q u + q0 (6.86),
+ * object accelerations X u + x0 (3.5), and the rows of (6.101): no slip (6.81), joint limits
+ * (6.82)-(6.88), contact location on the fingertip (6.89)-(6.98) for a locally flat object
+ * (6.106). MuJoCo is not touched here: the caller passes the nominal hand's Jacobians, mass
+ * matrix inverse and Coriolis torque. blindgrasp_gym/wrappers/cbf_rows.py documents the
+ * arguments; tests/test_safety_filter.py checks both paths agree.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+#define MAXN 4   /* grasping fingers */
+#define MAXM 16  /* joints */
+#define MAXLS 8  /* friction-pyramid faces */
+#define MAXC (3 * MAXN)
+#define PI 3.14159265358979323846
+
+typedef struct {
+  Py_buffer b;
+  int held;
+} Buf;
+
+static int get_buf(PyObject *obj, Buf *buf, Py_ssize_t len, const char *name, int writable) {
+  buf->held = 0;
+  if (PyObject_GetBuffer(obj, &buf->b,
+                         PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
+    return -1;
+  buf->held = 1;
+  if (buf->b.format == NULL || strcmp(buf->b.format, "d") != 0 || buf->b.len != 8 * len) {
+    PyErr_Format(PyExc_ValueError, "%s: expected a C-contiguous float64 array of %zd items "
+                 "(got %zd bytes)", name, len, buf->b.len);
+    return -1;
+  }
+  return 0;
+}
+
+static void cross(const double *a, const double *b, double *c) {
+  double x = a[1] * b[2] - a[2] * b[1], y = a[2] * b[0] - a[0] * b[2],
+         z = a[0] * b[1] - a[1] * b[0];
+  c[0] = x;
+  c[1] = y;
+  c[2] = z;
+}
+
+static double dot3(const double *a, const double *b) {
+  return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
+
+/* (4.11) virtual-frame axes and omega_a = 1/2 sum_k rho_k x rho_k' of the frame. */
+static void unit_rate(const double *u, const double *du, double *r, double *dr) {
+  double n = sqrt(dot3(u, u));
+  for (int k = 0; k < 3; k++) r[k] = u[k] / n;
+  double s = dot3(r, du);
+  for (int k = 0; k < 3; k++) dr[k] = (du[k] - r[k] * s) / n;
+}
+
+static void virtual_frame(const double *p1, const double *p2, const double *p3, const double *v1,
+                          const double *v2, const double *v3, double R[9], double w[3]) {
+  double u[3], du[3], ry[3], dry[3], rz[3], drz[3], ea[3], eb[3], dea[3], deb[3], p[3], q[3];
+  for (int k = 0; k < 3; k++) {
+    u[k] = p1[k] - p2[k];
+    du[k] = v1[k] - v2[k];
+    ea[k] = p3[k] - p1[k];
+    eb[k] = p2[k] - p1[k];
+    dea[k] = v3[k] - v1[k];
+    deb[k] = v2[k] - v1[k];
+  }
+  unit_rate(u, du, ry, dry);
+  cross(dea, eb, p);
+  cross(ea, deb, q);
+  double uz[3], duz[3] = {p[0] + q[0], p[1] + q[1], p[2] + q[2]};
+  cross(ea, eb, uz);
+  unit_rate(uz, duz, rz, drz);
+  double rx[3], a[3], b[3], drx[3], wx[3], wy[3], wz[3];
+  cross(ry, rz, rx);
+  cross(dry, rz, a);
+  cross(ry, drz, b);
+  for (int k = 0; k < 3; k++) drx[k] = a[k] + b[k];
+  cross(rx, drx, wx);
+  cross(ry, dry, wy);
+  cross(rz, drz, wz);
+  for (int k = 0; k < 3; k++) w[k] = 0.5 * (wx[k] + wy[k] + wz[k]);
+  /* R_po = [rho_x, rho_y, rho_z] as columns; for the rotation the Python reference normalises
+   * with 1/|u| (the same vectors). */
+  for (int k = 0; k < 3; k++) {
+    R[3 * k] = rx[k];
+    R[3 * k + 1] = ry[k];
+    R[3 * k + 2] = rz[k];
+  }
+}
+
+/* Solve B X = Y in place (B n x n, Y n x k, row-major) by Gaussian elimination with partial
+ * pivoting; returns -1 when B is singular. */
+static int solve_dense(double *B, int n, double *Y, int k) {
+  for (int c = 0; c < n; c++) {
+    int piv = c;
+    for (int r = c + 1; r < n; r++)
+      if (fabs(B[r * n + c]) > fabs(B[piv * n + c])) piv = r;
+    if (!(fabs(B[piv * n + c]) > 0.0) || !isfinite(B[piv * n + c])) return -1;
+    if (piv != c) {
+      for (int j = 0; j < n; j++) {
+        double t = B[c * n + j];
+        B[c * n + j] = B[piv * n + j];
+        B[piv * n + j] = t;
+      }
+      for (int j = 0; j < k; j++) {
+        double t = Y[c * k + j];
+        Y[c * k + j] = Y[piv * k + j];
+        Y[piv * k + j] = t;
+      }
+    }
+    for (int r = c + 1; r < n; r++) {
+      double f = B[r * n + c] / B[c * n + c];
+      if (f == 0.0) continue;
+      for (int j = c; j < n; j++) B[r * n + j] -= f * B[c * n + j];
+      for (int j = 0; j < k; j++) Y[r * k + j] -= f * Y[c * k + j];
+    }
+  }
+  for (int c = n - 1; c >= 0; c--) {
+    for (int j = 0; j < k; j++) {
+      double s = Y[c * k + j];
+      for (int i = c + 1; i < n; i++) s -= B[c * n + i] * Y[i * k + j];
+      Y[c * k + j] = s / B[c * n + c];
+    }
+  }
+  return 0;
+}
+
+/* phi(v): section 6.5.1 coordinates where a plane with outward normal v meets the hemisphere. */
+static void phi(double x, double y, double z, double *a, double *b) {
+  double n = sqrt(x * x + y * y + z * z);
+  *a = asin(fmax(-1.0, fmin(1.0, -y / n)));
+  *b = atan2(z, x);
+}
+
+/* Flat-object contact-coordinate rates, the flat case of (6.93)-(6.96): xi' (2), D (2x3), c (2)
+ * with xi'' = D (w_o' - w_f') + c; R row-major R_pf, n_o the object's outward normal. */
+static void flat_contact_rates(const double *R, const double *n, const double *wo,
+                               const double *wf, double xid[2], double D[6], double c[2]) {
+  double wr[3] = {wo[0] - wf[0], wo[1] - wf[1], wo[2] - wf[2]};
+#define RT(a, out)                                                   \
+  do {                                                               \
+    for (int k_ = 0; k_ < 3; k_++)                                   \
+      (out)[k_] = R[k_] * (a)[0] + R[3 + k_] * (a)[1] + R[6 + k_] * (a)[2]; \
+  } while (0)
+  double v[3], t[3], dv[3], t2[3], a1[3], a2[3], dd[3], drift[3];
+  RT(n, v);
+  cross(wr, n, t);
+  RT(t, dv);
+  cross(wo, n, t2);
+  cross(wr, t2, a1);
+  cross(wf, t, a2);
+  for (int k = 0; k < 3; k++) dd[k] = a1[k] - a2[k];
+  RT(dd, drift);
+#undef RT
+  double x = v[0], y = v[1], z = v[2];
+  double nv = sqrt(x * x + y * y + z * z);
+  double uy = y / nv;
+  double cc = sqrt(fmax(1e-12, 1.0 - uy * uy));
+  double k = -1.0 / (cc * nv);
+  double ja[3] = {-uy * x / nv * k, (1.0 - uy * uy) * k, -uy * z / nv * k};
+  double rxz = x * x + z * z;
+  double jb[3] = {-z / rxz, 0.0, x / rxz};
+  const double *jr[2] = {ja, jb};
+  for (int row = 0; row < 2; row++) {
+    const double *j = jr[row];
+    double r[3];
+    for (int a = 0; a < 3; a++) r[a] = R[3 * a] * j[0] + R[3 * a + 1] * j[1] + R[3 * a + 2] * j[2];
+    cross(n, r, D + 3 * row);
+  }
+  double dn = sqrt(dot3(dv, dv)), sa = 0.0, sb = 0.0;
+  if (!(dn < 1e-12)) {
+    double h = 1e-4 / dn, p0a, p0b, ppa, ppb, pma, pmb;
+    phi(x, y, z, &p0a, &p0b);
+    phi(x + h * dv[0], y + h * dv[1], z + h * dv[2], &ppa, &ppb);
+    phi(x - h * dv[0], y - h * dv[1], z - h * dv[2], &pma, &pmb);
+    sa = (ppa - 2 * p0a + pma) / (h * h);
+    sb = (ppb - 2 * p0b + pmb) / (h * h);
+  }
+  xid[0] = dot3(ja, dv);
+  xid[1] = dot3(jb, dv);
+  c[0] = dot3(ja, drift) + sa;
+  c[1] = dot3(jb, drift) + sb;
+}
+
+/* Extended class-K functions: kind 0 linear k h, kind 1 cubic k h^3. */
+static double alpha(int kind, double k, double h) { return kind ? k * h * h * h : k * h; }
+static double alpha_d(int kind, double k, double h) { return kind ? 3 * k * h * h : k; }
+
+PyDoc_STRVAR(cbf_rows_doc,
+"cbf_rows(n, m, ls, order, obs_q, obs_qd, touch, loc, normals, xi, p_t, R_pf, Jp, Jr, dJp, dJr,\n"
+"         Minv, coriolis, Lambda, params, q_min, q_max, At, b, H, Bv) -> bool\n\n"
+"Fill At (m x rows, the transpose of A), b, H, Bv (rows) of the safety filter's constraints\n"
+"A u >= b. Returns False when the blind model's B matrix (6.78) is singular (the caller then\n"
+"falls back). See blindgrasp_gym/wrappers/cbf_rows.py for the arguments.");
+
+static PyObject *cbf_rows(PyObject *self, PyObject *args) {
+  int n, m, ls, o0, o1, o2;
+  PyObject *objs[22];
+  if (!PyArg_ParseTuple(args, "iii(iii)OOOOOOOOOOOOOOOOOOOOOO", &n, &m, &ls, &o0, &o1, &o2,
+                        &objs[0], &objs[1], &objs[2], &objs[3], &objs[4], &objs[5], &objs[6],
+                        &objs[7], &objs[8], &objs[9], &objs[10], &objs[11], &objs[12],
+                        &objs[13], &objs[14], &objs[15], &objs[16], &objs[17], &objs[18],
+                        &objs[19], &objs[20], &objs[21]))
+    return NULL;
+  if (n < 3 || n > MAXN || m < 1 || m > MAXM || ls < 3 || ls > MAXLS || o0 < 0 || o0 >= n ||
+      o1 < 0 || o1 >= n || o2 < 0 || o2 >= n) {
+    PyErr_Format(PyExc_ValueError, "cbf_rows: n=%d (3..%d), m=%d (1..%d), ls=%d (3..%d) or the "
+                 "frame order is out of range", n, MAXN, m, MAXM, ls, MAXLS);
+    return NULL;
+  }
+  const int rows = ls * n + 2 * m + 4 * n, nc = 3 * n;
+  enum { Q_, QD, TOUCH, LOC, NRM, XI, PT, RPF, JP, JR, DJP, DJR, MINV, COR, LAM, PAR, QMIN, QMAX,
+         AT, BB, HH, BV };
+  const Py_ssize_t len[22] = {m, m, n, 3 * n, 3 * n, 2 * n, 3 * n, 9 * n, 3 * n * m, 3 * n * m,
+                              3 * n * m, 3 * n * m, m * m, m, 3 * ls, 18, m, m,
+                              (Py_ssize_t)m * rows, rows, rows, rows};
+  static const char *names[22] = {"q", "qd", "touch", "loc", "normals", "xi", "p_t", "R_pf",
+                                  "Jp", "Jr", "dJp", "dJr", "Minv", "coriolis", "Lambda",
+                                  "params", "q_min", "q_max", "At", "b", "H", "Bv"};
+  Buf buf[22];
+  memset(buf, 0, sizeof(buf));
+  PyObject *result = NULL;
+  const double *in[22];
+  for (int k = 0; k < 22; k++) {
+    if (get_buf(objs[k], &buf[k], len[k], names[k], k >= AT) < 0) goto done;
+    in[k] = (const double *)buf[k].b.buf;
+  }
+  {
+    const double *q = in[Q_], *qd = in[QD], *touchf = in[TOUCH], *loc = in[LOC],
+                 *nobs = in[NRM], *xi = in[XI], *p_t = in[PT], *Rpf = in[RPF], *Jp = in[JP],
+                 *Jr = in[JR], *dJp = in[DJP], *dJr = in[DJR], *Minv = in[MINV],
+                 *cor = in[COR], *Lam = in[LAM], *par = in[PAR], *qmin = in[QMIN],
+                 *qmax = in[QMAX];
+    double *At = (double *)buf[AT].b.buf, *b = (double *)buf[BB].b.buf,
+           *H = (double *)buf[HH].b.buf, *Bv = (double *)buf[BV].b.buf;
+    /* params: mass (kg), size h w d (m), gravity (3, m/s^2), joint damping, eps (N), delta_q,
+     * beta_q, delta_r, beta_r, nu, alpha1 kind (0 linear, 1 cubic), alpha1 k, alpha2 kind, k */
+    const double mass = par[0], sh = par[1], sw = par[2], sd = par[3], damping = par[7],
+                 eps = par[8], delta_q = par[9], beta_q = par[10], delta_r = par[11],
+                 beta_r = par[12], nu = par[13], a1k = par[15], a2k = par[17];
+    const double *grav = par + 4;
+    const int a1kind = (int)par[14], a2kind = (int)par[16];
+    const int order[3] = {o0, o1, o2};
+
+    /* Touched points p_c = p_t + R_pf l and normals; untouched fingers: towards the centroid. */
+    int touch[MAXN];
+    double pc[MAXN][3], nrm[MAXN][3], cen[3] = {0, 0, 0};
+    for (int i = 0; i < n; i++)
+      for (int a = 0; a < 3; a++) cen[a] += p_t[3 * i + a];
+    for (int a = 0; a < 3; a++) cen[a] /= n;
+    for (int i = 0; i < n; i++) {
+      touch[i] = touchf[i] > 0.5;
+      const double *R = Rpf + 9 * i, *l = loc + 3 * i;
+      double t = touch[i] ? 1.0 : 0.0;
+      for (int a = 0; a < 3; a++)
+        pc[i][a] = p_t[3 * i + a] + (R[3 * a] * l[0] + R[3 * a + 1] * l[1] + R[3 * a + 2] * l[2]) * t;
+      if (touch[i]) {
+        for (int a = 0; a < 3; a++) nrm[i][a] = nobs[3 * i + a];
+      } else {
+        double dd[3], nn;
+        for (int a = 0; a < 3; a++) dd[a] = cen[a] - p_t[3 * i + a];
+        nn = sqrt(dot3(dd, dd));
+        for (int a = 0; a < 3; a++) nrm[i][a] = dd[a] / nn;
+      }
+    }
+
+    /* Blind object state (6.104)-(6.105): the virtual frame of the fingertips and its motion;
+     * cuboid inertia (6.103). */
+    double vt[MAXN][3], po[3] = {0, 0, 0}, vo[3] = {0, 0, 0};
+    for (int i = 0; i < n; i++)
+      for (int a = 0; a < 3; a++) {
+        const double *row = Jp + (3 * i + a) * m;
+        double s = 0.0;
+        for (int j = 0; j < m; j++) s += row[j] * qd[j];
+        vt[i][a] = s;
+        po[a] += p_t[3 * i + a];
+        vo[a] += s;
+      }
+    for (int a = 0; a < 3; a++) {
+      po[a] /= n;
+      vo[a] /= n;
+    }
+    double Rpo[9], wo[3];
+    virtual_frame(p_t + 3 * order[0], p_t + 3 * order[1], p_t + 3 * order[2], vt[order[0]],
+                  vt[order[1]], vt[order[2]], Rpo, wo);
+    const double Ib[3] = {(sh * sh + sd * sd) * (mass / 12), (sw * sw + sd * sd) * (mass / 12),
+                          (sw * sw + sh * sh) * (mass / 12)};
+    double Iw[3][3], Minv_o[6][6];
+    memset(Minv_o, 0, sizeof(Minv_o));
+    for (int a = 0; a < 3; a++) {
+      Minv_o[a][a] = 1.0 / mass; /* (6.108) */
+      for (int c = 0; c < 3; c++) {
+        double s = 0.0, si = 0.0;
+        for (int k = 0; k < 3; k++) {
+          s += Rpo[3 * a + k] * Ib[k] * Rpo[3 * c + k];
+          si += Rpo[3 * a + k] / Ib[k] * Rpo[3 * c + k];
+        }
+        Iw[a][c] = s;
+        Minv_o[3 + a][3 + c] = si;
+      }
+    }
+    double Co[6] = {0, 0, 0, 0, 0, 0}, Iww[3], we[6] = {0, 0, 0, 0, 0, 0}; /* (6.109) */
+    for (int a = 0; a < 3; a++) Iww[a] = dot3(Iw[a], wo);
+    cross(wo, Iww, Co + 3);
+    for (int a = 0; a < 3; a++) we[a] = mass * grav[a];
+
+    /* Grasp map (6.110) about the blind COM, and the contact Jacobians at p_c (3.1): the
+     * fingertip body's site Jacobian shifted by r = p_c - p_t, J = J_s - [r]x J_r,
+     * Jdot qd = Jdot_s qd - (w x r) x w - r x (Jdot_r qd). */
+    double G[6][MAXC], J[MAXC][MAXM], dJqd[MAXC], GdT[MAXC], wf[MAXN][3], dJrqd[MAXN][3];
+    memset(G, 0, sizeof(G));
+    for (int i = 0; i < n; i++) {
+      const double *jr = Jr + 3 * i * m, *jp = Jp + 3 * i * m;
+      double r[3], x[3], ds[3];
+      for (int a = 0; a < 3; a++) {
+        r[a] = pc[i][a] - po[a];
+        G[a][3 * i + a] = 1.0;
+      }
+      G[3][3 * i + 1] = -r[2];
+      G[3][3 * i + 2] = r[1];
+      G[4][3 * i] = r[2];
+      G[4][3 * i + 2] = -r[0];
+      G[5][3 * i] = -r[1];
+      G[5][3 * i + 1] = r[0];
+      for (int a = 0; a < 3; a++) r[a] = pc[i][a] - p_t[3 * i + a];
+      for (int j = 0; j < m; j++) {
+        double c[3] = {jr[j], jr[m + j], jr[2 * m + j]}, rc[3];
+        cross(r, c, rc);
+        for (int a = 0; a < 3; a++) J[3 * i + a][j] = jp[a * m + j] - rc[a];
+      }
+      for (int a = 0; a < 3; a++) {
+        double s = 0.0, sr = 0.0, sp = 0.0;
+        for (int j = 0; j < m; j++) {
+          s += jr[a * m + j] * qd[j];
+          sr += dJr[(3 * i + a) * m + j] * qd[j];
+          sp += dJp[(3 * i + a) * m + j] * qd[j];
+        }
+        wf[i][a] = s;
+        dJrqd[i][a] = sr;
+        ds[a] = sp;
+      }
+      double wr[3], t1[3], t2[3];
+      cross(wf[i], r, wr);
+      cross(wr, wf[i], t1);
+      cross(r, dJrqd[i], t2);
+      for (int a = 0; a < 3; a++) dJqd[3 * i + a] = ds[a] - t1[a] - t2[a];
+      /* (6.111): Gdot_i^T xdot_o = w_o x (pdot_c,i - v_o) */
+      double rel[3];
+      for (int a = 0; a < 3; a++) {
+        double s = 0.0;
+        for (int j = 0; j < m; j++) s += J[3 * i + a][j] * qd[j];
+        rel[a] = s - vo[a];
+      }
+      cross(wo, rel, x);
+      for (int a = 0; a < 3; a++) GdT[3 * i + a] = x[a];
+    }
+
+    /* B f_c = J M^-1 (u + h) + Jdot qd - Gdot^T xdot_o + G^T M_o^-1 (C_o xdot_o - w_e) (6.78) */
+    double h[MAXM], JMinv[MAXC][MAXM], MoG[6][MAXC], Bm[MAXC * MAXC], Y[MAXC * (MAXM + 1)];
+    for (int j = 0; j < m; j++) h[j] = -cor[j] - damping * qd[j];
+    for (int r = 0; r < nc; r++)
+      for (int j = 0; j < m; j++) {
+        double s = 0.0;
+        for (int k = 0; k < m; k++) s += J[r][k] * Minv[k * m + j];
+        JMinv[r][j] = s;
+      }
+    for (int a = 0; a < 6; a++)
+      for (int c = 0; c < nc; c++) {
+        double s = 0.0;
+        for (int k = 0; k < 6; k++) s += Minv_o[a][k] * G[k][c];
+        MoG[a][c] = s;
+      }
+    double cw[6];
+    for (int a = 0; a < 6; a++) cw[a] = Co[a] - we[a];
+    const int ky = m + 1;
+    for (int r = 0; r < nc; r++) {
+      for (int c = 0; c < nc; c++) {
+        double s = 0.0;
+        for (int k = 0; k < m; k++) s += JMinv[r][k] * J[c][k];
+        for (int k = 0; k < 6; k++) s += G[k][r] * MoG[k][c];
+        Bm[r * nc + c] = s;
+      }
+      double s = 0.0;
+      for (int k = 0; k < m; k++) s += JMinv[r][k] * h[k];
+      s += dJqd[r] - GdT[r];
+      for (int k = 0; k < 6; k++) s += MoG[k][r] * cw[k];
+      for (int j = 0; j < m; j++) Y[r * ky + j] = JMinv[r][j];
+      Y[r * ky + m] = s;
+    }
+    if (solve_dense(Bm, nc, Y, ky) < 0) {
+      result = Py_False;
+      Py_INCREF(result);
+      goto done;
+    }
+    /* F = B^-1 J M^-1 (6.79) in Y[:, :m], f0 in Y[:, m]; Q, q0 (6.86); X, x0 (3.5). */
+    double Q[MAXM][MAXM], q0[MAXM], X[6][MAXM], x0[6];
+    for (int a = 0; a < m; a++) {
+      for (int c = 0; c < m; c++) {
+        double s = 0.0;
+        for (int k = 0; k < nc; k++) s += JMinv[k][a] * Y[k * ky + c];
+        Q[a][c] = Minv[a * m + c] - s;
+      }
+      double s = 0.0, s2 = 0.0;
+      for (int k = 0; k < m; k++) s += Minv[a * m + k] * h[k];
+      for (int k = 0; k < nc; k++) s2 += JMinv[k][a] * Y[k * ky + m];
+      q0[a] = s - s2;
+    }
+    for (int a = 0; a < 6; a++) {
+      for (int c = 0; c < m; c++) {
+        double s = 0.0;
+        for (int k = 0; k < nc; k++) s += MoG[a][k] * Y[k * ky + c];
+        X[a][c] = s;
+      }
+      double s = 0.0, s2 = 0.0;
+      for (int k = 0; k < 6; k++) s += Minv_o[a][k] * (we[k] - Co[k]);
+      for (int k = 0; k < nc; k++) s2 += MoG[a][k] * Y[k * ky + m];
+      x0[a] = s + s2;
+    }
+
+#define A_(r, j) At[(j) * rows + (r)]
+    /* No slip (6.81): Lambda R_cp^T (F u + f0) >= eps per touching finger. */
+    for (int i = 0; i < n; i++) {
+      double x = nrm[i][0], y = nrm[i][1], z = nrm[i][2];
+      double k = 1.0 / sqrt(x * x + y * y + z * z);
+      x *= k;
+      y *= k;
+      z *= k;
+      double t1[3];
+      if (fabs(x) < 0.9) {
+        t1[0] = 0.0; t1[1] = -z; t1[2] = y;
+      } else {
+        t1[0] = z; t1[1] = 0.0; t1[2] = -x;
+      }
+      k = 1.0 / sqrt(dot3(t1, t1));
+      for (int a = 0; a < 3; a++) t1[a] *= k;
+      double nn[3] = {x, y, z}, t2[3];
+      cross(nn, t1, t2);
+      for (int f = 0; f < ls; f++) {
+        const int r = i * ls + f;
+        H[r] = NAN;
+        Bv[r] = NAN;
+        if (!touch[i]) {
+          for (int j = 0; j < m; j++) A_(r, j) = 0.0;
+          b[r] = -1.0;
+          continue;
+        }
+        double L[3];
+        for (int a = 0; a < 3; a++)
+          L[a] = Lam[3 * f] * t1[a] + Lam[3 * f + 1] * t2[a] + Lam[3 * f + 2] * nn[a];
+        for (int j = 0; j < m; j++)
+          A_(r, j) = L[0] * Y[(3 * i) * ky + j] + L[1] * Y[(3 * i + 1) * ky + j] +
+                     L[2] * Y[(3 * i + 2) * ky + j];
+        b[r] = eps - (L[0] * Y[(3 * i) * ky + m] + L[1] * Y[(3 * i + 1) * ky + m] +
+                      L[2] * Y[(3 * i + 2) * ky + m]);
+      }
+    }
+    /* Joint limits (6.82)-(6.88): rows q_max then q_min, qdd = Q u + q0. */
+    const int r0 = ls * n;
+    for (int side = 0; side < 2; side++) {
+      const double sign = side ? 1.0 : -1.0;
+      for (int j = 0; j < m; j++) {
+        const int r = r0 + side * m + j;
+        double hv = sign * (q[j] - (side ? qmin[j] : qmax[j])) - delta_q;
+        double dh = sign * qd[j];
+        double Bq = dh + alpha(a1kind, a1k, hv) - beta_q;
+        for (int c = 0; c < m; c++) A_(r, c) = sign * Q[j][c];
+        b[r] = nu - sign * q0[j] - alpha_d(a1kind, a1k, hv) * dh - alpha(a2kind, a2k, Bq);
+        H[r] = hv;
+        Bv[r] = Bq;
+      }
+    }
+    /* Contact location (6.89)-(6.98), flat object: xi = phi(R_pf^T n_o), xi'' = D (w_o' - w_f')
+     * + c with the relative angular acceleration W u + w0. */
+    const int r1 = r0 + 2 * m;
+    static const int comp[4] = {0, 0, 1, 1};
+    static const double sg[4] = {1.0, -1.0, 1.0, -1.0};
+    const double off[4] = {PI / 2, PI / 2, PI, 0.0};
+    for (int i = 0; i < n; i++) {
+      double Xi[2][MAXM], xi0[2] = {0, 0}, dxi[2] = {0, 0};
+      memset(Xi, 0, sizeof(Xi));
+      if (touch[i]) {
+        const double *jr = Jr + 3 * i * m;
+        double W[3][MAXM], w0[3], D[6], cc[2], no[3] = {-nrm[i][0], -nrm[i][1], -nrm[i][2]};
+        for (int a = 0; a < 3; a++) {
+          for (int c = 0; c < m; c++) {
+            double s = 0.0;
+            for (int k = 0; k < m; k++) s += jr[a * m + k] * Q[k][c];
+            W[a][c] = X[3 + a][c] - s;
+          }
+          double s = 0.0;
+          for (int k = 0; k < m; k++) s += jr[a * m + k] * q0[k];
+          w0[a] = x0[3 + a] - s - dJrqd[i][a];
+        }
+        flat_contact_rates(Rpf + 9 * i, no, wo, wf[i], dxi, D, cc);
+        for (int row = 0; row < 2; row++) {
+          for (int c = 0; c < m; c++)
+            Xi[row][c] = D[3 * row] * W[0][c] + D[3 * row + 1] * W[1][c] + D[3 * row + 2] * W[2][c];
+          xi0[row] = D[3 * row] * w0[0] + D[3 * row + 1] * w0[1] + D[3 * row + 2] * w0[2] + cc[row];
+        }
+      }
+      for (int kk = 0; kk < 4; kk++) {
+        const int r = r1 + 4 * i + kk, cpt = comp[kk];
+        double hv = sg[kk] * xi[2 * i + cpt] + off[kk] - delta_r;
+        double dh = sg[kk] * dxi[cpt];
+        double Bq = dh + alpha(a1kind, a1k, hv) - beta_r;
+        if (!touch[i]) {
+          for (int c = 0; c < m; c++) A_(r, c) = 0.0;
+          b[r] = -1.0;
+          H[r] = NAN;
+          Bv[r] = NAN;
+          continue;
+        }
+        for (int c = 0; c < m; c++) A_(r, c) = sg[kk] * Xi[cpt][c];
+        b[r] = nu - sg[kk] * xi0[cpt] - alpha_d(a1kind, a1k, hv) * dh - alpha(a2kind, a2k, Bq);
+        H[r] = hv;
+        Bv[r] = Bq;
+      }
+    }
+#undef A_
+    result = Py_True;
+    Py_INCREF(result);
+  }
+done:
+  for (int k = 0; k < 22; k++)
+    if (buf[k].held) PyBuffer_Release(&buf[k].b);
+  return result;
+}
+
+static PyMethodDef methods[] = {
+    {"cbf_rows", cbf_rows, METH_VARARGS, cbf_rows_doc},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_cbf_rows",
+    "Compiled constraint rows of the safety filter (see blindgrasp_gym.wrappers.cbf_rows).", -1,
+    methods};
+
+PyMODINIT_FUNC PyInit__cbf_rows(void) { return PyModule_Create(&module); }

@@ -1,0 +1,87 @@
+"""The safety filter's constraint rows in compiled code (``blindgrasp_gym/_cbf_rows.c``).
+
+:meth:`GraspConstraintFilter.constraints <blindgrasp_gym.wrappers.safety_filter.
+GraspConstraintFilter.constraints>` builds, every control step, the blind model of §6.4.2
+(:func:`~blindgrasp_gym.wrappers.grasp_model.grasp_dynamics`) and the rows of (6.101): no slip
+(6.81), joint limits (6.82)–(6.88), contact location (6.89)–(6.98). In NumPy that is ~100 small
+array operations, ~0.4 ms — four times the QP solve. The C kernel does the same arithmetic in a
+few microseconds; the MuJoCo calls of the nominal hand (kinematics, site Jacobians and their
+rates, M⁻¹, C q̇) stay in Python (:meth:`NominalHand.site_jacobians_and_rates`).
+
+The kernel takes the Jacobians at the fingertip *site* and moves them to the touched point p_c
+on the same body: J(p_c) = J_s − [r]× J_r and J̇(p_c) q̇ = J̇_s q̇ − (ω × r) × ω − r × J̇_r q̇ with
+r = p_c − p_t, ω = J_r q̇ (a rigid body's point velocity v_p = v_s + ω × r, differentiated).
+
+It covers the blind model with the built-in class-K functions (:func:`linear`, :func:`cubic`);
+the exact-model mode (privileged object state) and custom α functions use the Python reference,
+which ``tests/test_safety_filter.py`` compares with this path row by row.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+
+__all__ = ["load_rows_kernel", "CompiledRows", "alpha_code"]
+
+
+def load_rows_kernel() -> tuple[Any, str]:
+    """(the compiled ``cbf_rows`` function or None, why not)."""
+    if os.environ.get("BLINDGRASP_PURE_PYTHON", "") not in ("", "0"):
+        return None, "BLINDGRASP_PURE_PYTHON is set"
+    try:
+        from .._cbf_rows import cbf_rows
+    except ImportError:
+        return None, ("blindgrasp_gym._cbf_rows is not built (it needs a C compiler at install "
+                      "time: pip install -e . rebuilds it)")
+    return cbf_rows, ""
+
+
+def alpha_code(alpha) -> tuple[int, float] | None:
+    """(kind, k) of a built-in class-K function (0: linear k h, 1: cubic k h³), else None."""
+    kind = getattr(alpha, "kind", None)
+    if kind in ("linear", "cubic"):
+        return (0 if kind == "linear" else 1), float(alpha.k)
+    return None
+
+
+class CompiledRows:
+    """Argument packing and output buffers of the kernel for one filter.
+
+    ``params`` holds, in this order: m̂_o (kg), the cuboid size ĥ, ŵ, d̂ (m), gravity (3, m/s²),
+    the joint damping β̂, ε (N), δ_q, β_q, δ_r, β_r, ν̂, then α₁ and α₂ as (kind, k).
+    """
+
+    def __init__(self, kernel, *, n: int, m: int, l_s: int, order, mass: float, size,
+                 gravity, damping: float, settings, Lambda: np.ndarray, q_min, q_max):
+        a1, a2 = alpha_code(settings.alpha1), alpha_code(settings.alpha2)
+        if a1 is None or a2 is None:
+            raise ValueError("the compiled rows support the built-in linear/cubic α only")
+        s = settings
+        self.kernel = kernel
+        self.n, self.m, self.l_s = n, m, l_s
+        self.order = tuple(int(k) for k in order)
+        self.rows = l_s * n + 2 * m + 4 * n
+        self.params = np.array([mass, *size, *gravity, damping, s.eps, s.delta_q, s.beta_q,
+                                s.delta_r, s.beta_r, s.nu, a1[0], a1[1], a2[0], a2[1]],
+                               dtype=float)
+        # Λ (l_s, 3): one contact's block of friction_pyramid.
+        self.Lambda = np.ascontiguousarray(Lambda[:l_s, :3], dtype=float)
+        self.q_min = np.ascontiguousarray(q_min, dtype=float)
+        self.q_max = np.ascontiguousarray(q_max, dtype=float)
+
+    def build(self, q, qd, touch, loc, normals, xi, p_t, R_pf, Jp, Jr, dJp, dJr, Minv,
+              coriolis) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """(A (rows, m), b, H, B) with A u ≥ b, or None when the blind model's B̂ (6.78) is
+        singular. Fresh arrays each call (A is the transpose view of a C-ordered (m, rows)
+        array, i.e. Fortran-ordered, which PIQP takes without a copy)."""
+        At = np.empty((self.m, self.rows))
+        b = np.empty(self.rows)
+        H = np.empty(self.rows)
+        B = np.empty(self.rows)
+        ok = self.kernel(self.n, self.m, self.l_s, self.order, q, qd, touch, loc, normals, xi,
+                         p_t, R_pf, Jp, Jr, dJp, dJr, Minv, coriolis, self.Lambda, self.params,
+                         self.q_min, self.q_max, At, b, H, B)
+        return (At.T, b, H, B) if ok else None
