@@ -70,24 +70,39 @@ class ExecutedActionRolloutBuffer(_rollout_buffer_base()):
     """PPO's rollout buffer, storing the executed action and its log-probability under the
     collecting policy. The training callback sets :attr:`pending` from the step's infos (SB3
     calls the callback between ``env.step`` and ``rollout_buffer.add``) and :attr:`policy` once
-    the model exists."""
+    the model exists; at the end of the rollout it calls :meth:`relabel_log_probs`, which
+    evaluates the log-probabilities of all relabelled entries in one batched forward pass (the
+    policy does not change while a rollout is collected; PPO uses them only in its update)."""
 
     policy = None
     pending: np.ndarray | None = None
     relabelled = 0
 
+    def reset(self) -> None:
+        super().reset()
+        self._relabel = np.zeros((self.buffer_size, self.n_envs), dtype=bool)
+
     def add(self, obs, action, reward, episode_start, value, log_prob) -> None:
         if self.pending is not None and self.policy is not None:
-            import torch as th
-
             action = self.pending.reshape(np.shape(action)).astype(np.float32)
-            with th.no_grad():
-                obs_t, _ = self.policy.obs_to_tensor(obs)
-                _, log_prob, _ = self.policy.evaluate_actions(
-                    obs_t, th.as_tensor(action, device=self.policy.device))
+            self._relabel[self.pos] = True
             self.relabelled += len(action)
         self.pending = None
         super().add(obs, action, reward, episode_start, value, log_prob)
+
+    def relabel_log_probs(self) -> None:
+        """log π(a* | o) of the collecting policy for every relabelled entry (batched)."""
+        mask = getattr(self, "_relabel", None)
+        if self.policy is None or mask is None or not mask.any():
+            return
+        import torch as th
+
+        with th.no_grad():
+            obs_t = th.as_tensor(self.observations[mask], device=self.policy.device)
+            act_t = th.as_tensor(self.actions[mask], device=self.policy.device)
+            logp = self.policy.get_distribution(obs_t).log_prob(act_t)
+        self.log_probs[mask] = logp.cpu().numpy().reshape(-1)
+        mask[:] = False
 
 
 def _base_callback():
@@ -111,3 +126,6 @@ class ExecutedActionCallback(_base_callback()):
         self.model.rollout_buffer.pending = executed_actions(self.locals["infos"],
                                                              self.locals["actions"])
         return True
+
+    def _on_rollout_end(self) -> None:
+        self.model.rollout_buffer.relabel_log_probs()
