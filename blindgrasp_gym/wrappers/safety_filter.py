@@ -83,6 +83,20 @@ def _derivative(alpha, h: float) -> float:
     return (alpha(h + eps) - alpha(h - eps)) / (2 * eps)
 
 
+class BarrierValues(dict):
+    """{row name: (h, B)} of one filter step. The values are tuples of floats (immutable), so a
+    deep copy is a plain copy — SB3's ``DummyVecEnv`` deep-copies every step's info, and copying
+    ~50 tuples one by one cost more than the filter step itself."""
+
+    __slots__ = ()
+
+    def __deepcopy__(self, memo):
+        return BarrierValues(self)
+
+    def __copy__(self):
+        return BarrierValues(self)
+
+
 @dataclass
 class FilterSettings:
     """Margins and gains; defaults are §6.5.2's (Hand Model 1, blind nominal)."""
@@ -236,7 +250,7 @@ class GraspConstraintFilter:
         A, b, H, Bv = out
         self._H, self._B = H, Bv
         ns = self.n_slip
-        barriers = dict(zip(self._cbf_names, zip(H[ns:].tolist(), Bv[ns:].tolist())))
+        barriers = BarrierValues(zip(self._cbf_names, zip(H[ns:].tolist(), Bv[ns:].tolist())))
         return A, b, barriers
 
     def constraints_reference(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
@@ -325,8 +339,8 @@ class GraspConstraintFilter:
             A[rows][~on] = 0.0
             b[rows][~on] = -1.0
         self._H, self._B = H, Bv
-        barriers = dict(zip(self._cbf_names, zip(H[self.n_slip:].tolist(),
-                                                 Bv[self.n_slip:].tolist())))
+        barriers = BarrierValues(zip(self._cbf_names, zip(H[self.n_slip:].tolist(),
+                                                          Bv[self.n_slip:].tolist())))
         return A, b, barriers
 
     # ------------------------------------------------------------------ solve
