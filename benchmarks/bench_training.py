@@ -1,13 +1,16 @@
 """Environment steps per second during training, 1 and 2 envs, with and without the filter.
 
     python benchmarks/bench_training.py [--steps 1000] [--algo ppo] [--residual-scale 0.02]
-                                        [--json PATH]
+                                        [--repeat 3] [--json PATH]
 
 Residual PPO on the robust PID, 2 s episodes. The residual range is small by default so that
 the grasp holds with and without the filter: both runs then step through the same number of
 resets (printed), and the throughput difference is the filter's per-step cost rather than the
 ~50 ms grasp settling of each reset after a dropped object. ``--residual-scale 0.2`` gives the
-exploratory setting where, without the filter, episodes end within a few steps.
+exploratory setting where, without the filter, episodes end within a few steps. Each
+configuration runs ``--repeat`` times, interleaved with the others (so that a slow spell of the
+shared machine hits all of them), and the fastest run is reported; every run's step time is in
+the JSON.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import argparse
 import tempfile
 
 from blindgrasp_gym.training import TrainConfig, train
-from _common import save_json  # benchmarks/_common.py (this folder is on sys.path)
+from _common import least_disturbed, save_json  # benchmarks/_common.py (on sys.path)
 
 
 def run(n_envs: int, filtered: bool, steps: int, algo: str, scale: float) -> dict:
@@ -29,6 +32,7 @@ def run(n_envs: int, filtered: bool, steps: int, algo: str, scale: float) -> dic
         final = train(cfg, progress=False)
     # steps per second of model.learn alone (collection + updates), without the evaluations
     return {"n_envs": n_envs, "filter": filtered, "steps_per_s": final["train_steps_per_s"],
+            "step_time_s": 1.0 / final["train_steps_per_s"],
             "episodes": final["train_episodes"], "violation_steps": final["train_cost"]}
 
 
@@ -37,10 +41,16 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=1000)
     ap.add_argument("--algo", default="ppo")
     ap.add_argument("--residual-scale", type=float, default=0.02)
+    ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
-    rows = [run(n, f, args.steps, args.algo, args.residual_scale) for n in (1, 2)
-            for f in (False, True)]
+    configs = [(n, f) for n in (1, 2) for f in (False, True)]
+    runs = {c: [] for c in configs}
+    for _ in range(max(1, args.repeat)):
+        for c in configs:
+            runs[c].append(run(*c, args.steps, args.algo, args.residual_scale))
+    rows = [least_disturbed(iter(runs[c]).__next__, len(runs[c]), "step_time_s")
+            for c in configs]
     print(f"{'n_envs':>6} {'filter':>6} {'steps/s':>8} {'episodes':>8} {'violations':>10}")
     for r in rows:
         print(f"{r['n_envs']:>6} {str(r['filter']):>6} {r['steps_per_s']:>8.0f} "
