@@ -1,7 +1,8 @@
 """Build the two optional C extensions (everything else is in pyproject.toml):
 
 * ``blindgrasp_gym._snapshot``, the env's per-step readout. It reads MuJoCo's mjData directly, so
-  it compiles against the headers shipped in the ``mujoco`` wheel.
+  it compiles against the headers shipped in the ``mujoco`` wheel (and NumPy's, for the arrays
+  it returns).
 * ``blindgrasp_gym._cbf_rows``, the safety filter's constraint rows (pure math on arrays).
 
 Without a C compiler the install still succeeds and both fall back to their Python reference
@@ -21,11 +22,21 @@ def _mujoco_include() -> list[str]:
     return [inc] if os.path.isdir(os.path.join(inc, "mujoco")) else []
 
 
+def _numpy_include() -> list[str]:
+    try:
+        import numpy
+    except ImportError:
+        return []
+    return [numpy.get_include()]
+
+
 include = _mujoco_include()
+np_include = _numpy_include()
 flags = ["-O2", "-std=c11"]
 ext = [Extension("blindgrasp_gym._cbf_rows", ["blindgrasp_gym/_cbf_rows.c"],
                  extra_compile_args=flags, optional=True)]
-if include:
+if include and np_include:
     ext.append(Extension("blindgrasp_gym._snapshot", ["blindgrasp_gym/_snapshot.c"],
-                         include_dirs=include, extra_compile_args=flags, optional=True))
+                         include_dirs=include + np_include, extra_compile_args=flags,
+                         optional=True))
 setup(ext_modules=ext)

@@ -4,7 +4,8 @@
 
 For each hand and step backend: env steps per second and ratio = (time of one ``env.step``) /
 (time of ``mj_step(model, data, nstep=frame_skip)`` on the same model and state). Both are timed
-in the same process, interleaved in blocks, median of the blocks. Backends: ``compiled`` (the
+in the same process in blocks; each block times the env and the bare physics back to back (in
+alternating order), and the ratio is the median of the blocks' ratios. Backends: ``compiled`` (the
 default env, blindgrasp_gym/_snapshot.c) and ``python`` (the reference path the env falls back
 to without the extension, ``BLINDGRASP_PURE_PYTHON=1``).
 """
@@ -40,13 +41,13 @@ def make_env(hand: str, backend: str) -> BlindGraspEnv:
     return env
 
 
-def bench(hand: str, backend: str, steps: int, blocks: int = 10) -> dict:
+def bench(hand: str, backend: str, steps: int, blocks: int = 20) -> dict:
     env = make_env(hand, backend)
     _, info = env.reset(seed=0)
     u = info["hold_torque"].astype(np.float32)
     per = max(1, steps // blocks)
-    t_env, t_mj = [], []
-    for _ in range(blocks):
+
+    def time_env() -> tuple[float, int]:
         env.reset(seed=0)
         t0 = time.perf_counter()
         n = 0
@@ -55,7 +56,9 @@ def bench(hand: str, backend: str, steps: int, blocks: int = 10) -> dict:
             n += 1
             if term or trunc:
                 break
-        t_env.append((time.perf_counter() - t0) / n)
+        return (time.perf_counter() - t0) / n, n
+
+    def time_bare(n: int) -> float:
         # Bare physics from the same reset state, same control, same substeps.
         env.reset(seed=0)
         m, d = env.model, env.data
@@ -63,11 +66,27 @@ def bench(hand: str, backend: str, steps: int, blocks: int = 10) -> dict:
         t0 = time.perf_counter()
         for _ in range(n):
             mujoco.mj_step(m, d, nstep=env.frame_skip)
-        t_mj.append((time.perf_counter() - t0) / n)
+        return (time.perf_counter() - t0) / n
+
+    t_env, t_mj = [], []
+    for k in range(blocks):
+        # Each block times both back to back, in alternating order, so that the machine's
+        # speed drifting between blocks cancels in the block's ratio.
+        if k % 2 == 0:
+            te, n = time_env()
+            tm = time_bare(n)
+        else:
+            tm = time_bare(per)
+            te, n = time_env()
+            if n < per:
+                tm = time_bare(n)
+        t_env.append(te)
+        t_mj.append(tm)
     s_env, s_mj = float(np.median(t_env)), float(np.median(t_mj))
-    return {"hand": hand, "backend": backend, "frame_skip": env.frame_skip, "env_step_us": s_env * 1e6,
-            "mj_step_us": s_mj * 1e6, "ratio": s_env / s_mj, "env_steps_per_s": 1.0 / s_env,
-            "realtime_factor": env.control_dt / s_env}
+    ratio = float(np.median(np.array(t_env) / np.array(t_mj)))
+    return {"hand": hand, "backend": backend, "frame_skip": env.frame_skip,
+            "env_step_us": s_env * 1e6, "mj_step_us": s_mj * 1e6, "ratio": ratio,
+            "env_steps_per_s": 1.0 / s_env, "realtime_factor": env.control_dt / s_env}
 
 
 def main() -> None:

@@ -16,6 +16,9 @@
 #include <math.h>
 #include <string.h>
 
+#define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
+#include <numpy/arrayobject.h>
+
 #include <mujoco/mjdata.h>
 #include <mujoco/mjmodel.h>
 #include <mujoco/mujoco.h>
@@ -70,6 +73,75 @@ static int get_buf(PyObject *obj, Buf *buf, const char *fmt, Py_ssize_t min_len,
 static void release(Buf *buf) {
   if (buf->held) PyBuffer_Release(&buf->b);
   buf->held = 0;
+}
+
+/* The privileged info entries built here, as fresh arrays (interned keys made at import). */
+enum { K_POS, K_COM, K_QUAT, K_LINVEL, K_ANGVEL, K_FOUND, K_POINTS, K_NORMALS, K_FORCES,
+       K_BETA, K_SLIP, K_MARGIN, K_JMARGIN, K_TORQUE, K_COUNT };
+static const char *info_keys[K_COUNT] = {
+    "object_pos", "object_com", "object_quat", "object_linvel", "object_angvel",
+    "contact_found", "contact_points", "contact_normals", "contact_forces", "required_friction",
+    "slip", "contact_margin", "joint_margin", "torque"};
+static PyObject *info_key_obj[K_COUNT];
+
+/* A new float64 array of shape (d0,) or (d0, d1) holding rows of `width` values taken every
+ * `stride` doubles from src. */
+static PyObject *new_f64(const double *src, npy_intp d0, npy_intp d1, int stride) {
+  npy_intp dims[2] = {d0, d1};
+  PyObject *a = PyArray_SimpleNew(d1 ? 2 : 1, dims, NPY_FLOAT64);
+  if (!a) return NULL;
+  double *dst = (double *)PyArray_DATA((PyArrayObject *)a);
+  if (!d1) {
+    memcpy(dst, src, d0 * sizeof(double));
+  } else {
+    for (npy_intp i = 0; i < d0; i++) memcpy(dst + i * d1, src + i * stride, d1 * sizeof(double));
+  }
+  return a;
+}
+
+static PyObject *new_bool(const double *src, npy_intp n) {
+  npy_intp dims[1] = {n};
+  PyObject *a = PyArray_SimpleNew(1, dims, NPY_BOOL);
+  if (!a) return NULL;
+  npy_bool *dst = (npy_bool *)PyArray_DATA((PyArrayObject *)a);
+  for (npy_intp i = 0; i < n; i++) dst[i] = src[i] > 0.5;
+  return a;
+}
+
+static int put(PyObject *dict, int key, PyObject *value) {
+  if (!value) return -1;
+  int rc = PyDict_SetItem(dict, info_key_obj[key], value);
+  Py_DECREF(value);
+  return rc;
+}
+
+/* The observation (float32) and the info dict of arrays from the regions of `out`. */
+static int make_objects(const int *IL, const double *out, PyObject **obs, PyObject **info) {
+  const int n = IL[I_N], m = IL[I_M];
+  npy_intp nobs = IL[I_OFF_ROWS] - IL[I_OFF_OBS];
+  *obs = PyArray_SimpleNew(1, &nobs, NPY_FLOAT32);
+  *info = PyDict_New();
+  if (!*obs || !*info) return -1;
+  float *o = (float *)PyArray_DATA((PyArrayObject *)*obs);
+  const double *src = out + IL[I_OFF_OBS];
+  for (npy_intp k = 0; k < nobs; k++) o[k] = (float)src[k];
+  const double *ob = out + IL[I_OFF_OBJ], *rows = out + IL[I_OFF_ROWS];
+  PyObject *D = *info;
+  if (put(D, K_POS, new_f64(ob, 3, 0, 0)) < 0 || put(D, K_COM, new_f64(ob + 3, 3, 0, 0)) < 0 ||
+      put(D, K_QUAT, new_f64(ob + 6, 4, 0, 0)) < 0 ||
+      put(D, K_LINVEL, new_f64(ob + 10, 3, 0, 0)) < 0 ||
+      put(D, K_ANGVEL, new_f64(ob + 13, 3, 0, 0)) < 0 ||
+      put(D, K_FOUND, new_bool(out + IL[I_OFF_FOUND], n)) < 0 ||
+      put(D, K_POINTS, new_f64(out + IL[I_OFF_POINT], n, 3, 3)) < 0 ||
+      put(D, K_NORMALS, new_f64(rows + 6, n, 3, ROW)) < 0 ||
+      put(D, K_FORCES, new_f64(rows + 9, n, 3, ROW)) < 0 ||
+      put(D, K_BETA, new_f64(out + IL[I_OFF_BETA], n, 0, 0)) < 0 ||
+      put(D, K_SLIP, new_bool(out + IL[I_OFF_SLIP], n)) < 0 ||
+      put(D, K_MARGIN, new_f64(out + IL[I_OFF_MARGIN], n, 0, 0)) < 0 ||
+      put(D, K_JMARGIN, new_f64(out + IL[I_OFF_JMARGIN], m, 0, 0)) < 0 ||
+      put(D, K_TORQUE, new_f64(out + IL[I_OFF_TORQUE], m, 0, 0)) < 0)
+    return -1;
+  return 0;
 }
 
 static mjData *data_from(PyObject *data) {
@@ -184,8 +256,9 @@ PyDoc_STRVAR(read_doc,
 "(observation, raw tactile rows, contact points, surface margins, required friction, found\n"
 "and slip flags (exactly 0.0 / 1.0, adjacent), joint margins, object state, torques; offsets in ``ilayout``). Updates the per-finger\n"
 "contact-loss timers ``lost`` by ``dt`` (s). Returns (unstable, tracking, control, min_margin,\n"
-"slipping, joint_violation, all_found, dropped, max_lost); when unstable is True nothing else\n"
-"is computed.");
+"slipping, joint_violation, all_found, dropped, max_lost, obs, info): obs the float32\n"
+"observation, info a new dict of the privileged arrays (fresh arrays each call). When\n"
+"unstable is True nothing else is computed and obs, info are None.");
 
 static PyObject *snapshot_read(PyObject *self, PyObject *args) {
   PyObject *data_obj, *io, *fo, *ro, *lo, *oo;
@@ -196,8 +269,8 @@ static PyObject *snapshot_read(PyObject *self, PyObject *args) {
   Buf bi = {0}, bf = {0}, br = {0}, bl = {0}, bo = {0};
   PyObject *result = NULL;
   if (get_buf(io, &bi, "i", I_FINGERS, "ilayout", 0) < 0) goto done;
-  const int *I = (const int *)bi.b.buf;
-  const int n = I[I_N], m = I[I_M];
+  const int *IL = (const int *)bi.b.buf;
+  const int n = IL[I_N], m = IL[I_M];
   if (n != 3 && n != 4) {
     PyErr_Format(PyExc_ValueError, "ilayout: %d grasping fingers; 3 or 4 expected", n);
     goto done;
@@ -209,28 +282,28 @@ static PyObject *snapshot_read(PyObject *self, PyObject *args) {
   if (get_buf(fo, &bf, "d", F_ARRAYS + n + 4 * m, "fparams", 0) < 0) goto done;
   if (get_buf(ro, &br, "d", 6, "r", 0) < 0) goto done;
   if (get_buf(lo, &bl, "d", n, "lost", 1) < 0) goto done;
-  if (get_buf(oo, &bo, "d", I[I_OUT_SIZE], "out", 1) < 0) goto done;
+  if (get_buf(oo, &bo, "d", IL[I_OUT_SIZE], "out", 1) < 0) goto done;
   {
     const double *F = (const double *)bf.b.buf, *r = (const double *)br.b.buf;
     double *lost = (double *)bl.b.buf, *out = (double *)bo.b.buf;
-    const int *sensor_adr = I + I_FINGERS, *tip_site = sensor_adr + n, *tip_geom = tip_site + n;
+    const int *sensor_adr = IL + I_FINGERS, *tip_site = sensor_adr + n, *tip_geom = tip_site + n;
     const double *radii = F + F_ARRAYS, *q_lo = radii + n, *q_hi = q_lo + m,
                  *q_lo0 = q_hi + m, *q_hi0 = q_lo0 + m;
     const double thr = F[F_SLIP_SPEED];
 
     /* MuJoCo flags non-finite or huge qpos/qvel/qacc with these warnings (and resets). */
     for (int w = 0; w < 3; w++)
-      if (d->warning[I[I_WARN_ID0 + w]].number > I[I_WARN0_0 + w]) {
-        result = Py_BuildValue("(OdddOOOOd)", Py_True, 0.0, 0.0, 0.0, Py_False, Py_False,
-                               Py_False, Py_False, 0.0);
+      if (d->warning[IL[I_WARN_ID0 + w]].number > IL[I_WARN0_0 + w]) {
+        result = Py_BuildValue("(OdddOOOOdOO)", Py_True, 0.0, 0.0, 0.0, Py_False, Py_False,
+                               Py_False, Py_False, 0.0, Py_None, Py_None);
         goto done;
       }
 
     double slip[4];
     slip_speeds(d, n, tip_geom, slip);
-    double *rows = out + I[I_OFF_ROWS], *point = out + I[I_OFF_POINT];
-    double *margin = out + I[I_OFF_MARGIN], *beta = out + I[I_OFF_BETA];
-    double *slipf = out + I[I_OFF_SLIP], *found = out + I[I_OFF_FOUND];
+    double *rows = out + IL[I_OFF_ROWS], *point = out + IL[I_OFF_POINT];
+    double *margin = out + IL[I_OFF_MARGIN], *beta = out + IL[I_OFF_BETA];
+    double *slipf = out + IL[I_OFF_SLIP], *found = out + IL[I_OFF_FOUND];
     int all_found = 1, slipping = 0;
     double min_margin = INFINITY, max_lost = 0.0;
     for (int i = 0; i < n; i++) {
@@ -278,10 +351,10 @@ static PyObject *snapshot_read(PyObject *self, PyObject *args) {
     }
 
     /* Observation: q, qdot, tactile rows (slip as a 0/1 flag), x, r, e = x - r. */
-    double *obs = out + I[I_OFF_OBS];
+    double *obs = out + IL[I_OFF_OBS];
     memcpy(obs, d->sensordata, 2 * m * sizeof(double));
     double *o = obs + 2 * m;
-    if (I[I_TACTILE]) {
+    if (IL[I_TACTILE]) {
       for (int i = 0; i < n; i++) {
         memcpy(o, rows + ROW * i, ROW * sizeof(double));
         o[ROW - 1] = slipf[i];
@@ -289,8 +362,8 @@ static PyObject *snapshot_read(PyObject *self, PyObject *args) {
       }
     }
     double x[6];
-    task_state(d->site_xpos + 3 * I[I_FRAME0], d->site_xpos + 3 * I[I_FRAME1],
-               d->site_xpos + 3 * I[I_FRAME2], F + F_R0, x);
+    task_state(d->site_xpos + 3 * IL[I_FRAME0], d->site_xpos + 3 * IL[I_FRAME1],
+               d->site_xpos + 3 * IL[I_FRAME2], F + F_R0, x);
     double e[6];
     for (int k = 0; k < 6; k++) {
       e[k] = x[k] - r[k];
@@ -301,7 +374,7 @@ static PyObject *snapshot_read(PyObject *self, PyObject *args) {
 
     /* Joint limits (violation beyond MuJoCo's soft-limit penetration) and margins. */
     int joint_violation = 0;
-    double *jm = out + I[I_OFF_JMARGIN];
+    double *jm = out + IL[I_OFF_JMARGIN];
     for (int j = 0; j < m; j++) {
       double q = d->sensordata[j];
       if (q < q_lo[j] || q > q_hi[j]) joint_violation = 1;
@@ -309,8 +382,8 @@ static PyObject *snapshot_read(PyObject *self, PyObject *args) {
     }
 
     /* Privileged object state; free joint: qvel angular part is in the body frame. */
-    const int b = I[I_OBJ_BODY], qa = I[I_OBJ_QADR], da = I[I_OBJ_DADR];
-    double *ob = out + I[I_OFF_OBJ];
+    const int b = IL[I_OBJ_BODY], qa = IL[I_OBJ_QADR], da = IL[I_OBJ_DADR];
+    double *ob = out + IL[I_OFF_OBJ];
     memcpy(ob, d->xpos + 3 * b, 3 * sizeof(double));
     memcpy(ob + 3, d->xipos + 3 * b, 3 * sizeof(double));
     memcpy(ob + 6, d->qpos + qa + 3, 4 * sizeof(double));
@@ -324,17 +397,23 @@ static PyObject *snapshot_read(PyObject *self, PyObject *args) {
     /* Reward terms: tracking -(|e_p| / L + 0.25 |e_gamma|), control -1e-3 |u / u_max|^2. */
     double tracking = -(sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]) / F[F_LENGTH] +
                         0.25 * sqrt(e[3] * e[3] + e[4] * e[4] + e[5] * e[5]));
-    double control = 0.0, *tq = out + I[I_OFF_TORQUE];
+    double control = 0.0, *tq = out + IL[I_OFF_TORQUE];
     for (int j = 0; j < m; j++) {
       tq[j] = d->ctrl[j];
       double un = d->ctrl[j] / F[F_UMAX];
       control += un * un;
     }
     control *= -1e-3;
-    result = Py_BuildValue("(OdddOOOOd)", Py_False, tracking, control, min_margin,
+    PyObject *obs_obj = NULL, *info = NULL;
+    if (make_objects(IL, out, &obs_obj, &info) < 0) {
+      Py_XDECREF(obs_obj);
+      Py_XDECREF(info);
+      goto done;
+    }
+    result = Py_BuildValue("(OdddOOOOdNN)", Py_False, tracking, control, min_margin,
                            slipping ? Py_True : Py_False, joint_violation ? Py_True : Py_False,
                            all_found ? Py_True : Py_False, dropped ? Py_True : Py_False,
-                           max_lost);
+                           max_lost, obs_obj, info);
   }
 done:
   release(&bi);
@@ -357,6 +436,11 @@ static struct PyModuleDef module = {
     methods};
 
 PyMODINIT_FUNC PyInit__snapshot(void) {
+  import_array();
+  for (int k = 0; k < K_COUNT; k++) {
+    info_key_obj[k] = PyUnicode_InternFromString(info_keys[k]);
+    if (!info_key_obj[k]) return NULL;
+  }
   PyObject *mod = PyModule_Create(&module);
   if (!mod) return NULL;
   /* The mjData layout this module was compiled against; checked against mujoco.mj_version(). */

@@ -10,8 +10,8 @@ def _observations_now(env):
     """The observation of the current simulator state by both paths: the Python reference and
     the compiled snapshot (blindgrasp_gym/_snapshot.c)."""
     assert env._snap is not None, env.snapshot_backend_reason
-    env._snap.read(env.data, env.task.reference(env.time)[0], env._lost.copy(), 0.0)
-    return env._observe()[0], env._compiled_obs()[0]
+    res = env._snap.read(env.data, env.task.reference(env.time)[0], env._lost.copy(), 0.0)
+    return env._observe()[0], res[9]
 
 
 def _reset_state(env):

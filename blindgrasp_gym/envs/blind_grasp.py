@@ -560,9 +560,8 @@ class BlindGraspEnv(gym.Env, EzPickle):
         self._snap = self._snapshot_for_model(obj.shape)
         if self._snap is not None:
             self._snap.start_episode(self._warn0, self._rel0, self._drop_distance)
-            self._snap.read(self.data, self.task.reference_point(self.time), self._lost, 0.0)
-            obs, out = self._compiled_obs()
-            info = self._compiled_info(out, failure=None, cost=0.0)
+            res = self._snap.read(self.data, self.task.reference_point(self.time), self._lost, 0.0)
+            obs, info = self._compiled_obs_info(res[9], res[10], failure=None, cost=0.0)
         else:
             obs, smp, _, _ = self._observe()
             info = self._get_info(smp, self._q_list(), failure=None, cost=0.0)
@@ -647,8 +646,8 @@ class BlindGraspEnv(gym.Env, EzPickle):
     def _step_compiled(self, snap: StepSnapshot, clipped: bool):
         """The rest of :meth:`step` on the compiled snapshot (same logic as the Python path)."""
         (unstable, tracking, control, min_margin, slipping, joint_violation, all_found, dropped,
-         max_lost) = snap.read(self.data, self.task.reference_point(self.time), self._lost,
-                               self.control_dt)
+         max_lost, obs, info) = snap.read(self.data, self.task.reference_point(self.time),
+                                          self._lost, self.control_dt)
         if unstable:
             return self._unstable_step(clipped)
         off = min_margin < 0.0
@@ -661,8 +660,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
             failure = "dropped"
         cost = 1.0 if (slipping or joint_violation or off or not all_found) else 0.0
         fail = -10.0 if failure is not None else 0.0
-        obs, out = self._compiled_obs()
-        info = self._compiled_info(out, failure, cost)
+        obs, info = self._compiled_obs_info(obs, info, failure, cost)
         info["reward_tracking"] = tracking
         info["reward_control"] = control
         info["reward_failure"] = fail
@@ -670,20 +668,22 @@ class BlindGraspEnv(gym.Env, EzPickle):
         truncated = failure is None and self.time >= self.horizon_s - 1e-9
         return obs, tracking + control + fail, failure is not None, truncated, info
 
-    def _compiled_obs(self) -> tuple[np.ndarray, np.ndarray]:
-        """(observation, a copy of the snapshot's ``out``) after :meth:`StepSnapshot.read`."""
-        snap = self._snap
-        out = snap.out.copy()
-        obs = out[:self.obs_size].astype(np.float32)
+    def _compiled_obs_info(self, obs: np.ndarray, info: dict, failure: str | None,
+                           cost: float) -> tuple[np.ndarray, dict]:
+        """Complete the kernel's observation (tactile noise) and info (the scalars)."""
         if self.tactile and self._noisy:
-            rows = self._noisy_rows(snap.tactile_rows(out))
+            rows = self._noisy_rows(self._snap.tactile_rows(self._snap.out))
             rows[:, -1] = rows[:, -1] > self.slip_speed
             t0 = self.obs_layout[f"{self.fingers[0]}/contact"].start
             obs[t0:t0 + rows.size] = rows.ravel()
-        return obs, out
-
-    def _compiled_info(self, out: np.ndarray, failure: str | None, cost: float) -> dict:
-        return self._snap.info(out, self.time, failure, cost, self._obj_spec)
+        obj = self._obj_spec
+        info["time"] = self.time
+        info["failure"] = failure
+        info["cost"] = cost
+        info["object_mass"] = obj.mass
+        info["object_name"] = obj.name
+        info["friction"] = obj.friction
+        return obs, info
 
     def _snapshot_for_model(self, shape: str) -> StepSnapshot | None:
         """The compiled snapshot of the current model (built once per model), or None."""

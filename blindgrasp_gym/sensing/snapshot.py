@@ -124,8 +124,8 @@ class StepSnapshot:
     """The compiled snapshot of one env model (rebuilt when the env switches models).
 
     ``read`` fills :attr:`out` and returns (unstable, tracking, control, min_margin, slipping,
-    joint_violation, all_found, dropped, max_lost); :meth:`info` turns a copy of ``out`` into
-    the env's privileged ``info`` entries (views into that one copy).
+    joint_violation, all_found, dropped, max_lost, obs, info): the float32 observation and a
+    new dict of the privileged arrays of ``info`` (fresh arrays, built in C).
     """
 
     def __init__(self, kernel, *, n: int, m: int, obs_size: int, tactile: bool,
@@ -156,12 +156,7 @@ class StepSnapshot:
         self.out = np.zeros(o.size)
         self.u_max = float(u_max)
         self.m = m
-        n3 = 3 * n
-        self._slices = dict(
-            rows=slice(o.rows, o.rows + TACTILE_ROW * n), point=slice(o.point, o.point + n3),
-            margin=slice(o.margin, o.margin + n), beta=slice(o.beta, o.beta + n),
-            flags=slice(o.found, o.found + 2 * n), jmargin=slice(o.jmargin, o.jmargin + m),
-            torque=slice(o.torque, o.torque + m))
+        self._rows = slice(o.rows, o.rows + TACTILE_ROW * n)
         self._n = n
 
     def start_episode(self, warn0: np.ndarray, rel0, drop_distance: float) -> None:
@@ -181,36 +176,6 @@ class StepSnapshot:
     def read(self, data: mujoco.MjData, r: np.ndarray, lost: np.ndarray, dt: float) -> tuple:
         return self.kernel.read(data, self.ilayout, self.fparams, r, lost, dt, self.out)
 
-    def info(self, out: np.ndarray, time: float, failure: str | None, cost: float,
-             obj) -> dict[str, Any]:
-        """The env's ``info`` from ``out`` (a copy of :attr:`out`; the arrays are views into it),
-        the episode time (s), failure reason, cost and the object spec (privileged)."""
-        s, n, ob = self._slices, self._n, self.off.obj
-        rows = out[s["rows"]].reshape(n, TACTILE_ROW)
-        flags = out[s["flags"]].astype(bool)  # found, slip: exactly 0.0 / 1.0
-        return {
-            "time": time,
-            "failure": failure,
-            "cost": cost,
-            "object_pos": out[ob:ob + 3],
-            "object_com": out[ob + 3:ob + 6],
-            "object_quat": out[ob + 6:ob + 10],
-            "object_linvel": out[ob + 10:ob + 13],
-            "object_angvel": out[ob + 13:ob + 16],
-            "object_mass": obj.mass,
-            "object_name": obj.name,
-            "friction": obj.friction,
-            "contact_found": flags[:n],
-            "contact_points": out[s["point"]].reshape(n, 3),
-            "contact_normals": rows[:, 6:9],
-            "contact_forces": rows[:, 9:12],
-            "required_friction": out[s["beta"]],
-            "slip": flags[n:],
-            "contact_margin": out[s["margin"]],
-            "joint_margin": out[s["jmargin"]],
-            "torque": out[s["torque"]],
-        }
-
     def tactile_rows(self, out: np.ndarray) -> np.ndarray:
         """(n, 15) tactile rows of ``out`` with slip as a speed (m/s)."""
-        return out[self._slices["rows"]].reshape(self._n, TACTILE_ROW)
+        return out[self._rows].reshape(self._n, TACTILE_ROW)
