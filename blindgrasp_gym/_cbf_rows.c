@@ -194,10 +194,11 @@ static double alpha_d(int kind, double k, double h) { return kind ? 3 * k * h * 
 
 PyDoc_STRVAR(cbf_rows_doc,
 "cbf_rows(n, m, ls, order, obs_q, obs_qd, touch, loc, normals, xi, p_t, R_pf, Jp, Jr, dJp, dJr,\n"
-"         Minv, coriolis, Lambda, params, q_min, q_max, At, b, H, Bv) -> bool\n\n"
+"         Minv, coriolis, Lambda, params, q_min, q_max, At, b, H, Bv) -> int\n\n"
 "Fill At (m x rows, the transpose of A), b, H, Bv (rows) of the safety filter's constraints\n"
-"A u >= b. Returns False when the blind model's B matrix (6.78) is singular (the caller then\n"
-"falls back). See blindgrasp_gym/wrappers/cbf_rows.py for the arguments.");
+"A u >= b. Returns 0, or 1 when the blind model's B matrix (6.78) is singular, 2 when A or b\n"
+"holds a non-finite value (the caller then falls back). See\n"
+"blindgrasp_gym/wrappers/cbf_rows.py for the arguments.");
 
 static PyObject *cbf_rows(PyObject *self, PyObject *args) {
   int n, m, ls, o0, o1, o2;
@@ -394,8 +395,7 @@ static PyObject *cbf_rows(PyObject *self, PyObject *args) {
       Y[r * ky + m] = s;
     }
     if (solve_dense(Bm, nc, Y, ky) < 0) {
-      result = Py_False;
-      Py_INCREF(result);
+      result = PyLong_FromLong(1);
       goto done;
     }
     /* F = B^-1 J M^-1 (6.79) in Y[:, :m], f0 in Y[:, m]; Q, q0 (6.86); X, x0 (3.5). */
@@ -523,8 +523,10 @@ static PyObject *cbf_rows(PyObject *self, PyObject *args) {
       }
     }
 #undef A_
-    result = Py_True;
-    Py_INCREF(result);
+    int finite = 1;
+    for (Py_ssize_t k = 0; k < (Py_ssize_t)m * rows && finite; k++) finite = isfinite(At[k]);
+    for (int r = 0; r < rows && finite; r++) finite = isfinite(b[r]);
+    result = PyLong_FromLong(finite ? 0 : 2);
   }
 done:
   for (int k = 0; k < 22; k++)

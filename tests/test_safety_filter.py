@@ -372,11 +372,18 @@ def test_singular_blind_model_falls_back():
     rows = flt._rows
     assert isinstance(rows, CompiledRows)
     z = np.zeros((3, 3, 9))
-    out = rows.build(np.zeros(9), np.zeros(9), np.ones(3), np.zeros(9), np.tile([0, 0, 1.0], 3),
-                     np.zeros(6), np.tile([0.1, 0.0, 0.0], (3, 1)),
-                     np.tile(np.eye(3), (3, 1, 1)), z, z, z, z, np.eye(9), np.zeros(9))
-    assert out is None                # zero Jacobians, coincident contacts: B̂ is singular
-    flt._rows.build = lambda *a: None
+    with pytest.raises(np.linalg.LinAlgError):   # zero Jacobians, coincident contacts
+        rows.build(np.zeros(9), np.zeros(9), np.ones(3), np.zeros(9), np.tile([0, 0, 1.0], 3),
+                   np.zeros(6), np.tile([0.1, 0.0, 0.0], (3, 1)),
+                   np.tile(np.eye(3), (3, 1, 1)), z, z, z, z, np.eye(9), np.zeros(9))
+    with pytest.raises(FloatingPointError):       # a non-finite Jacobian: the rows say so
+        rows.build(np.zeros(9), np.ones(9), np.ones(3), np.zeros(9), np.tile([0, 0, 1.0], 3),
+                   np.zeros(6), np.eye(3), np.tile(np.eye(3), (3, 1, 1)), z, z, z + np.inf,
+                   z, np.eye(9), np.zeros(9))
+
+    def singular(*args):
+        raise np.linalg.LinAlgError("Singular matrix")
+    flt._rows.build = singular
     u, rep = flt.solve(obs, info["hold_torque"])
     assert rep["fallback"] and "singular" in rep["reason"]
     assert nom is flt.nominal

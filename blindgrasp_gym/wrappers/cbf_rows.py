@@ -73,15 +73,21 @@ class CompiledRows:
         self.q_max = np.ascontiguousarray(q_max, dtype=float)
 
     def build(self, q, qd, touch, loc, normals, xi, p_t, R_pf, Jp, Jr, dJp, dJr, Minv,
-              coriolis) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
-        """(A (rows, m), b, H, B) with A u ≥ b, or None when the blind model's B̂ (6.78) is
-        singular. Fresh arrays each call (A is the transpose view of a C-ordered (m, rows)
-        array, i.e. Fortran-ordered, which PIQP takes without a copy)."""
+              coriolis) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(A (rows, m), b, H, B) with A u ≥ b, all entries of A and b finite. Fresh arrays
+        each call (A is the transpose view of a C-ordered (m, rows) array, i.e.
+        Fortran-ordered, which PIQP takes without a copy). Raises ``np.linalg.LinAlgError``
+        when the blind model's B̂ (6.78) is singular, ``FloatingPointError`` when a row is not
+        finite."""
         At = np.empty((self.m, self.rows))
         b = np.empty(self.rows)
         H = np.empty(self.rows)
         B = np.empty(self.rows)
-        ok = self.kernel(self.n, self.m, self.l_s, self.order, q, qd, touch, loc, normals, xi,
-                         p_t, R_pf, Jp, Jr, dJp, dJr, Minv, coriolis, self.Lambda, self.params,
-                         self.q_min, self.q_max, At, b, H, B)
-        return (At.T, b, H, B) if ok else None
+        code = self.kernel(self.n, self.m, self.l_s, self.order, q, qd, touch, loc, normals,
+                           xi, p_t, R_pf, Jp, Jr, dJp, dJr, Minv, coriolis, self.Lambda,
+                           self.params, self.q_min, self.q_max, At, b, H, B)
+        if code == 1:
+            raise np.linalg.LinAlgError("Singular matrix (blind model B̂ of (6.78))")
+        if code == 2:
+            raise FloatingPointError("non-finite constraint rows")
+        return At.T, b, H, B

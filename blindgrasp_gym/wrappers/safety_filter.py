@@ -190,6 +190,8 @@ class GraspConstraintFilter:
         self._xi_sign = np.array([1.0, -1.0, 1.0, -1.0])
         self._xi_offset = np.array([math.pi / 2, math.pi / 2, math.pi, 0.0])
         self._cbf_names = self.names[self.n_slip:]
+        self._slip_names = self.names[:self.n_slip]
+        self._slip_nan = (math.nan,) * self.n_slip
         kernel, self.backend_reason = load_rows_kernel()
         self._rows = None
         if kernel is not None:
@@ -230,7 +232,8 @@ class GraspConstraintFilter:
         barrier values {name: (h, B)} of the CBF rows (6.82)–(6.84), (6.89)–(6.91) (rad, rad/s).
         The no-slip rows (6.81) are not CBFs of the state: :meth:`solve` reports for them the
         predicted pyramid margin h = Λ_j R_cp f̂_c(u) − ε (N) at the returned torque, B = NaN.
-        Raises ``np.linalg.LinAlgError`` when the blind model is singular."""
+        Raises ``np.linalg.LinAlgError`` when the blind model is singular and
+        ``FloatingPointError`` when a row is not finite."""
         if self._rows is None:
             return self.constraints_reference(obs)
         rows = self._rows
@@ -242,12 +245,9 @@ class GraspConstraintFilter:
         Minv = nom.mass_matrix_inverse()
         touch = obs[self._icontact]
         self._touch = touch > 0.5
-        out = rows.build(q, qd, touch, obs[self._ilocation], obs[self._inormal], obs[self._ixi],
-                         nom.tip_positions(), nom.tip_rotations(), Jp, Jr, dJp, dJr, Minv,
-                         coriolis)
-        if out is None:
-            raise np.linalg.LinAlgError("Singular matrix (blind model B̂ of (6.78))")
-        A, b, H, Bv = out
+        A, b, H, Bv = rows.build(q, qd, touch, obs[self._ilocation], obs[self._inormal],
+                                 obs[self._ixi], nom.tip_positions(), nom.tip_rotations(), Jp,
+                                 Jr, dJp, dJr, Minv, coriolis)
         self._H, self._B = H, Bv
         ns = self.n_slip
         barriers = BarrierValues(zip(self._cbf_names, zip(H[ns:].tolist(), Bv[ns:].tolist())))
@@ -363,9 +363,12 @@ class GraspConstraintFilter:
                 A, b, barriers = self.constraints(obs)
             except np.linalg.LinAlgError as exc:
                 reason = f"singular model ({exc})"
+            except FloatingPointError:
+                reason = "non-finite constraints"
             else:
                 report["barriers"] = barriers
-                if not math.isfinite(A.sum() + b.sum()):
+                # (the compiled rows are checked in C)
+                if self._rows is None and not math.isfinite(A.sum() + b.sum()):
                     reason = "non-finite constraints"
                 else:
                     res = self.qp.solve(self._qp_P, -2.0 * u_nom, self._qp_A, self._qp_b, A, b,
@@ -402,8 +405,7 @@ class GraspConstraintFilter:
         if report["barriers"]:           # no-slip rows: predicted pyramid margin at u (N)
             ns = self.n_slip
             margin = np.where(np.repeat(self._touch, self.settings.l_s), slack[:ns], math.nan)
-            report["barriers"].update(zip(self.names[:ns],
-                                          ((h, math.nan) for h in margin.tolist())))
+            report["barriers"].update(zip(self._slip_names, zip(margin.tolist(), self._slip_nan)))
         report["u"] = u.copy()
         if nom_ok:
             d = u - u_nom
