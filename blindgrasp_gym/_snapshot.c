@@ -41,8 +41,8 @@ enum {
 
 /* Float layout (float64 array), fixed header; per-finger/per-joint arrays follow at F_ARRAYS. */
 enum {
-  F_SLIP_SPEED, F_LENGTH, F_UMAX, F_DROP, F_REL0, F_R0 = F_REL0 + 3, F_GRACE = F_R0 + 9,
-  F_ARRAYS /* then radii[n], q_lo[m], q_hi[m], q_lo0[m], q_hi0[m] */
+  F_SLIP_SPEED, F_LENGTH, F_UMAX, F_DROP, F_REL0, F_R0 = F_REL0 + 3,
+  F_ARRAYS = F_R0 + 9 /* then radii[n], q_lo[m], q_hi[m], q_lo0[m], q_hi0[m] */
 };
 
 static const char *layout_doc =

@@ -699,9 +699,8 @@ class BlindGraspEnv(gym.Env, EzPickle):
                 sensor_adr=rd.sensor_adr, tip_sites=rd.site,
                 tip_geoms=[m.geom(f"{f}_tip_geom").id for f in self.fingers],
                 slip_speed=self.slip_speed, length_scale=self.hand.length_scale,
-                u_max=self.u_max, R0=self.R0, contact_grace_s=self.contact_grace_s,
-                radii=rd.radii, q_lo=self._q_lo, q_hi=self._q_hi, q_lo0=self._q_lo0,
-                q_hi0=self._q_hi0)
+                u_max=self.u_max, R0=self.R0, radii=rd.radii, q_lo=self._q_lo,
+                q_hi=self._q_hi, q_lo0=self._q_lo0, q_hi0=self._q_hi0)
             self._snapshots[shape] = snap
         return snap
 

@@ -42,8 +42,7 @@ ILAYOUT_HEADER = ("n", "m", "tactile", "obj_body", "obj_qadr", "obj_dadr",
                   "off_obs", "off_rows", "off_point", "off_margin", "off_beta", "off_found", "off_slip",
                   "off_jmargin", "off_obj", "off_torque", "out_size")
 FPARAMS_HEADER = ("slip_speed", "length_scale", "u_max", "drop_distance",
-                  "rel0_x", "rel0_y", "rel0_z", *(f"R0_{i}{j}" for i in range(3) for j in range(3)),
-                  "contact_grace_s")
+                  "rel0_x", "rel0_y", "rel0_z", *(f"R0_{i}{j}" for i in range(3) for j in range(3)))
 TACTILE_ROW = 15
 _OBJ = 16  # pos 3, com 3, quat 4, linvel 3, angvel 3
 
@@ -131,7 +130,7 @@ class StepSnapshot:
     def __init__(self, kernel, *, n: int, m: int, obs_size: int, tactile: bool,
                  obj_body: int, obj_qadr: int, obj_dadr: int, frame_sites, warn_ids,
                  sensor_adr, tip_sites, tip_geoms, slip_speed: float, length_scale: float,
-                 u_max: float, R0: np.ndarray, contact_grace_s: float, radii, q_lo, q_hi,
+                 u_max: float, R0: np.ndarray, radii, q_lo, q_hi,
                  q_lo0, q_hi0):
         self.kernel = kernel
         self.off = o = SnapshotOffsets(n, m, obs_size)
@@ -147,8 +146,7 @@ class StepSnapshot:
                                 + list(sensor_adr) + list(tip_sites) + list(tip_geoms),
                                 dtype=np.int32)
         fh = dict(slip_speed=slip_speed, length_scale=length_scale, u_max=u_max,
-                  drop_distance=0.0, rel0_x=0.0, rel0_y=0.0, rel0_z=0.0,
-                  contact_grace_s=contact_grace_s)
+                  drop_distance=0.0, rel0_x=0.0, rel0_y=0.0, rel0_z=0.0)
         R0 = np.asarray(R0, dtype=float)
         fh.update({f"R0_{i}{j}": R0[i, j] for i in range(3) for j in range(3)})
         self.fparams = np.concatenate([[fh[k] for k in FPARAMS_HEADER], radii, q_lo, q_hi,
