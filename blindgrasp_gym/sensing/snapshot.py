@@ -26,12 +26,13 @@ Array layouts (the C file's ``I_*`` / ``F_*`` enums mirror :data:`ILAYOUT_HEADER
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from typing import Any
 
 import mujoco
 import numpy as np
+
+from ..compiled import import_extension
 
 __all__ = ["load_kernel", "SnapshotOffsets", "StepSnapshot", "ILAYOUT_HEADER", "FPARAMS_HEADER",
            "TACTILE_ROW"]
@@ -50,13 +51,9 @@ _OBJ = 16  # pos 3, com 3, quat 4, linvel 3, angvel 3
 def load_kernel() -> tuple[Any, str]:
     """(the compiled module or None, why not). The module is used only when it was compiled
     against the running MuJoCo's headers."""
-    if os.environ.get("BLINDGRASP_PURE_PYTHON", "") not in ("", "0"):
-        return None, "BLINDGRASP_PURE_PYTHON is set"
-    try:
-        from .. import _snapshot
-    except ImportError:
-        return None, ("blindgrasp_gym._snapshot is not built (it needs a C compiler at install "
-                      "time: pip install -e . rebuilds it)")
+    _snapshot, why = import_extension("_snapshot")
+    if _snapshot is None:
+        return None, why
     if not hasattr(mujoco.MjData, "_address"):
         return None, "this MuJoCo's Python bindings do not expose MjData._address"
     if _snapshot.MUJOCO_VERSION_HEADER != mujoco.mj_version():

@@ -19,24 +19,19 @@ which ``tests/test_safety_filter.py`` compares with this path row by row.
 
 from __future__ import annotations
 
-import os
 from typing import Any
 
 import numpy as np
+
+from ..compiled import import_extension
 
 __all__ = ["load_rows_kernel", "CompiledRows", "alpha_code"]
 
 
 def load_rows_kernel() -> tuple[Any, str]:
     """(the compiled ``cbf_rows`` function or None, why not)."""
-    if os.environ.get("BLINDGRASP_PURE_PYTHON", "") not in ("", "0"):
-        return None, "BLINDGRASP_PURE_PYTHON is set"
-    try:
-        from .._cbf_rows import cbf_rows
-    except ImportError:
-        return None, ("blindgrasp_gym._cbf_rows is not built (it needs a C compiler at install "
-                      "time: pip install -e . rebuilds it)")
-    return cbf_rows, ""
+    module, why = import_extension("_cbf_rows")
+    return (module.cbf_rows if module is not None else None), why
 
 
 def alpha_code(alpha) -> tuple[int, float] | None:

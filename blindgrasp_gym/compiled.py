@@ -1,0 +1,31 @@
+"""The package's optional C extensions: whether one may be used, and why not.
+
+Two hot paths have a compiled kernel beside their Python reference implementation:
+``blindgrasp_gym._snapshot`` (the env's per-step readout, :mod:`.sensing.snapshot`) and
+``blindgrasp_gym._cbf_rows`` (the safety filter's constraint rows, :mod:`.wrappers.cbf_rows`).
+``pip install`` builds them when a C compiler is there (setup.py); otherwise, or with the
+environment variable ``BLINDGRASP_PURE_PYTHON=1``, the Python paths run. The tests compare the
+two paths.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+from types import ModuleType
+
+__all__ = ["PURE_PYTHON_VARIABLE", "import_extension"]
+
+PURE_PYTHON_VARIABLE = "BLINDGRASP_PURE_PYTHON"
+
+
+def import_extension(name: str) -> tuple[ModuleType | None, str]:
+    """(``blindgrasp_gym.<name>`` or None, why not): None when ``BLINDGRASP_PURE_PYTHON`` is
+    set (to anything but 0) or the extension was not built."""
+    if os.environ.get(PURE_PYTHON_VARIABLE, "") not in ("", "0"):
+        return None, f"{PURE_PYTHON_VARIABLE} is set"
+    try:
+        return importlib.import_module(f"blindgrasp_gym.{name}"), ""
+    except ImportError:
+        return None, (f"blindgrasp_gym.{name} is not built (it needs a C compiler at install "
+                      "time: pip install -e . rebuilds it)")
