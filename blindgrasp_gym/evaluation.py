@@ -37,6 +37,8 @@ class EpisodeResult:
     interventions: int = 0
     fallbacks: int = 0
     filter_us_per_step: float = 0.0
+    mean_correction: float = 0.0        # mean ‖u − u_nom‖ of the filter (N·m)
+    mean_nominal_torque: float = 0.0    # mean ‖u_nom‖ the filter was given (N·m)
     trace: dict = field(default_factory=dict, repr=False)
 
     def to_json(self) -> dict:
@@ -68,6 +70,7 @@ def run_episode(env, policy, seed: int, *, max_steps: int | None = None,
     cmargin, jmargin = [], []
     cost, compute, failure, t_fail = 0, 0.0, None, None
     interventions, fallbacks, filter_time = 0, 0, 0.0
+    correction, nominal, filtered = 0.0, 0.0, 0
     limit = max_steps if max_steps is not None else int(round(base.horizon_s / base.control_dt))
     steps = 0
     for _ in range(limit):
@@ -95,6 +98,10 @@ def run_episode(env, policy, seed: int, *, max_steps: int | None = None,
             interventions += int(sf["intervened"])
             fallbacks += int(sf["fallback"])
             filter_time += sf["solve_time_s"]
+            if np.isfinite(sf["correction"]):
+                correction += sf["correction"]
+                nominal += float(np.linalg.norm(sf["u_nom"]))
+                filtered += 1
         if terminated:
             failure, t_fail = info["failure"], info["time"]
             break
@@ -115,6 +122,8 @@ def run_episode(env, policy, seed: int, *, max_steps: int | None = None,
         saturation_fraction=float(np.mean(sat)), compute_us_per_step=compute / steps * 1e6,
         interventions=interventions, fallbacks=fallbacks,
         filter_us_per_step=filter_time / steps * 1e6,
+        mean_correction=correction / max(1, filtered),
+        mean_nominal_torque=nominal / max(1, filtered),
         trace=trace)
 
 

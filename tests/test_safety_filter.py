@@ -387,3 +387,32 @@ def test_singular_blind_model_falls_back():
     u, rep = flt.solve(obs, info["hold_torque"])
     assert rep["fallback"] and "singular" in rep["reason"]
     assert nom is flt.nominal
+
+
+def test_filter_defaults_follow_the_hand():
+    """§6.5.2's margins for Hand Model 1, §6.5.3's hardware margins for the real-scale Allegro."""
+    from blindgrasp_gym.wrappers.safety_filter import GraspConstraintFilter
+    hm1 = GraspConstraintFilter(BlindGraspEnv(hand="HandModel1")).settings
+    assert (hm1.eps, hm1.delta_q, hm1.nu, hm1.mu_hat) == (0.03, 0.1, 0.00011, 0.9)
+    allegro = GraspConstraintFilter(BlindGraspEnv(hand="Allegro"))
+    s = allegro.settings
+    assert (s.eps, s.delta_q, s.beta_q, s.delta_r, s.beta_r, s.nu, s.mu_hat) == (
+        0.15, 0.05, 0.10, 0.10, 0.10, 0.01, 1.06)
+    assert s.alpha1(1.0) == pytest.approx(3.3) and s.alpha2(2.0) == pytest.approx(80.0)
+    assert allegro.object.mass == 0.05 and allegro.object.size == (0.04, 0.04, 0.04)
+    assert GraspConstraintFilter(BlindGraspEnv(hand="Allegro"), eps=0.2).settings.eps == 0.2
+
+
+def test_allegro_hardware_demonstration_keeps_the_constraints():
+    """§6.5.3 demonstrations 2 and 3 in 2 s: the hardware-gain PID turning the sphere by
+    r_ψ = 0.7 rad violates grasp constraints alone and none through the filter."""
+    from blindgrasp_gym.evaluation import run_episode
+    kw = dict(hand="Allegro", object="sphere_0075", delta_r=[0, 0, 0, 0, 0, 0.7], horizon_s=2.0)
+    env = BlindGraspEnv(**kw)
+    alone = run_episode(env, make_agent("robust-pid", env), seed=0, keep_trace=False)
+    env = BlindGraspEnv(**kw)
+    filtered = run_episode(GraspSafetyFilter(env), make_agent("robust-pid", env), seed=0,
+                           keep_trace=False)
+    assert alone.cost_steps > 0
+    assert filtered.success and filtered.cost_steps == 0 and filtered.fallbacks == 0
+    assert filtered.final_ori_error < 0.3              # it still turns most of the way

@@ -22,6 +22,7 @@ import blindgrasp_gym  # noqa: F401  (registers the ids)
 from ..agents import make_agent
 from ..evaluation import EpisodeResult, run_episode, summarise
 from ..wrappers import GraspSafetyFilter, cubic, linear
+from ..wrappers.safety_filter import HAND_FILTER_DEFAULTS
 
 __all__ = ["Run", "Study", "STUDIES", "run_study"]
 
@@ -184,6 +185,37 @@ def _ch6_random_claims(res):
     return out
 
 
+# §6.5.3: the real-scale Allegro, hardware gains, the true object a 0.0375 m-radius 0.09 kg sphere,
+# r = x(0) + (0, 0, 0, 0, 0, r_ψ), tolerance ±0.06 rad.
+def _hardware_env(r_psi: float) -> dict:
+    return dict(object="sphere_0075", delta_r=[0, 0, 0, 0, 0, r_psi], horizon_s=10.0)
+
+
+def _ch6_hardware_claims(res):
+    d1, d2, d3 = (res["robust-pid r_psi=0.3 + filter"], res["robust-pid r_psi=0.7"],
+                  res["robust-pid r_psi=0.7 + filter"])
+    return [
+        _claim("Demonstration 1: with the filter the feasible reference r_ψ = 0.3 rad is reached "
+               "within ±0.06 rad and no grasp constraint is violated",
+               d1.success and d1.final_ori_error <= 0.06 and d1.cost_steps == 0,
+               f"{_desc(d1)}, final ‖e_γ‖ {d1.final_ori_error:.3f} rad, "
+               f"{d1.cost_steps} violation steps"),
+        _claim("Demonstration 1: the filtered torque closely matches the nominal one",
+               d1.mean_correction <= 0.1 * d1.mean_nominal_torque,
+               f"mean ‖u − u_nom‖ {d1.mean_correction:.4f} N·m against mean ‖u_nom‖ "
+               f"{d1.mean_nominal_torque:.4f} N·m"),
+        _claim("Demonstration 2: the nominal alone violates the grasp constraints for "
+               "r_ψ = 0.7 rad", d2.cost_steps > 0, f"{d2.cost_steps} violation steps"),
+        _claim("Demonstration 2: ... and loses the grasp", not d2.success, _desc(d2)),
+        _claim("Demonstration 3: with the filter every grasp constraint holds for the same "
+               "reference", d3.success and d3.cost_steps == 0,
+               f"{_desc(d3)}, {d3.cost_steps} violation steps, {d3.interventions} "
+               f"interventions, {d3.fallbacks} fallbacks"),
+        _claim("Demonstration 3: the filter stops ψ short of the reference (outside ±0.06 rad)",
+               d3.final_ori_error > 0.06, f"final ‖e_γ‖ {d3.final_ori_error:.3f} rad"),
+    ]
+
+
 STUDIES: dict[str, Study] = {
     "ch4-setpoint": Study(
         "ch4-setpoint", "§4.4.1, Fig 4.3–4.8",
@@ -250,6 +282,19 @@ STUDIES: dict[str, Study] = {
         [Run("passivity + filter", "BlindGrasp/HandModel1-SetPoint-v0", _TWIST, "passivity",
              filter={**_BLIND_FILTER, "beta_r": 1.5, "beta_q": 0.1, "alpha2": cubic(3.0)})],
         _ch6_passivity_claims),
+    "ch6-hardware": Study(
+        "ch6-hardware", "§6.5.3, Fig 6.11–6.13",
+        "Allegro (real scale, simulated), the 0.0375 m-radius 0.09 kg sphere, the hardware gains "
+        "(K_p = diag(500, 500, 500, 0.8, 0.8, 0.8), …, k_f = 60), r = x(0) + (0, 0, 0, 0, 0, r_ψ)"
+        ", the §6.5.3 blind filter (nominal cube 0.04 m, 0.05 kg; ν̂ = 0.01, ε = 0.15, "
+        "δ_r = 0.1, β_r = 0.1, δ_q = 0.05, β_q = 0.1, α₁ = 3.3h, α₂ = 10h³, μ̂ = 1.06)",
+        [Run("robust-pid r_psi=0.3 + filter", "BlindGrasp/Allegro-SetPoint-v1",
+             _hardware_env(0.3), "robust-pid", filter=HAND_FILTER_DEFAULTS["Allegro"]()),
+         Run("robust-pid r_psi=0.7", "BlindGrasp/Allegro-SetPoint-v1", _hardware_env(0.7),
+             "robust-pid"),
+         Run("robust-pid r_psi=0.7 + filter", "BlindGrasp/Allegro-SetPoint-v1",
+             _hardware_env(0.7), "robust-pid", filter=HAND_FILTER_DEFAULTS["Allegro"]())],
+        _ch6_hardware_claims),
     "ch6-random": Study(
         "ch6-random", "this package",
         "Hand Model 1 with object randomisation: 100 seeded episodes (2 s) of random torques "

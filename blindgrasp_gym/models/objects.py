@@ -98,6 +98,9 @@ OBJECT_PRESETS: dict[str, ObjectSpec] = {
     # §4.4.2 hardware objects at real scale: a 0.0375 m sphere and a 0.06 m cube.
     "sphere_00375": ObjectSpec("sphere", (0.0375 / 2,), 0.05, friction=0.9, name="sphere_00375"),
     "cube_006": ObjectSpec("box", (0.06, 0.06, 0.06), 0.05, friction=0.9, name="cube_006"),
+    # §6.5.3 hardware: the true object of the safety-filter demonstrations, a sphere of radius
+    # 0.0375 m and 0.09 kg.
+    "sphere_0075": ObjectSpec("sphere", (0.0375,), 0.09, friction=0.9, name="sphere_0075"),
     # Generic shapes at Hand Model 1 scale for randomised tasks.
     "sphere_026": ObjectSpec("sphere", (0.13,), 0.11, friction=0.9, name="sphere_026"),
     "hollow_sphere_026": ObjectSpec("sphere", (0.13,), 0.11, friction=0.9, hollow=True,

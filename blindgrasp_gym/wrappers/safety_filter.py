@@ -40,7 +40,8 @@ from ..qp import DenseQP
 from .cbf_rows import CompiledRows, alpha_code, load_rows_kernel
 from .grasp_model import BlindObjectModel, ObjectState, grasp_dynamics
 
-__all__ = ["linear", "cubic", "FilterSettings", "GraspConstraintFilter", "GraspSafetyFilter"]
+__all__ = ["linear", "cubic", "FilterSettings", "HAND_FILTER_DEFAULTS", "GraspConstraintFilter",
+           "GraspSafetyFilter"]
 
 
 def linear(k: float) -> Callable[[float], float]:
@@ -99,7 +100,8 @@ class BarrierValues(dict):
 
 @dataclass
 class FilterSettings:
-    """Margins and gains; defaults are §6.5.2's (Hand Model 1, blind nominal)."""
+    """Margins and gains; defaults are §6.5.2's (Hand Model 1, blind nominal).
+    :meth:`for_hand` gives each hand's defaults (§6.5.3's for the real-scale Allegro)."""
 
     mu_hat: float = 0.9              # friction guess μ̂ (inscribed 4-sided pyramid)
     l_s: int = 4
@@ -118,6 +120,24 @@ class FilterSettings:
     exact: bool = False                  # privileged exact object model from info (§6.5.1)
     solver: str = "piqp"
 
+    @classmethod
+    def for_hand(cls, hand: str) -> "FilterSettings":
+        """The defaults for ``hand`` (a hand name): :data:`HAND_FILTER_DEFAULTS` over §6.5.2's."""
+        factory = HAND_FILTER_DEFAULTS.get(hand)
+        return cls(**factory()) if factory is not None else cls()
+
+
+# Per-hand defaults. The real-scale Allegro takes the §6.5.3 hardware values: ν̂ = 0.01,
+# ε = 0.15 N, δ_r = 0.10 rad, β_r = 0.10 rad/s, δ_q = 0.05 rad, β_q = 0.10 rad/s, α₁(h) = 3.3 h,
+# α₂(h) = 10 h³, μ̂ = 1.06 and a nominal cube of 0.04 m and 0.05 kg. §6.5.2's (Hand Model 1)
+# ask the Allegro's light links for joint accelerations of a few mrad/s² towards a limit 0.2 rad
+# away, and the filter starves the grasp of squeeze (the index fingertip lets go at once).
+HAND_FILTER_DEFAULTS: dict[str, Callable[[], dict[str, Any]]] = {
+    "Allegro": lambda: dict(nu=0.01, eps=0.15, delta_r=0.10, beta_r=0.10, delta_q=0.05,
+                            beta_q=0.10, alpha1=linear(3.3), alpha2=cubic(10.0), mu_hat=1.06,
+                            object_mass=0.05, object_size=(0.04, 0.04, 0.04)),
+}
+
 
 class GraspConstraintFilter:
     """``solve(obs, u_nom) -> (u, report)`` for one BlindGrasp environment (no Gymnasium needed
@@ -129,7 +149,7 @@ class GraspConstraintFilter:
     """
 
     def __init__(self, env, settings: FilterSettings | None = None, **overrides: Any):
-        s = settings or FilterSettings()
+        s = settings or FilterSettings.for_hand(env.unwrapped.hand.name)
         for k, v in overrides.items():
             if not hasattr(s, k):
                 raise TypeError(f"unknown safety-filter setting {k!r}; accepted: "
