@@ -32,6 +32,35 @@ def _cmd_list(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_info(args: argparse.Namespace) -> int:
+    """Versions and the compiled kernels in use: what a bug report needs."""
+    import platform
+    from importlib import metadata
+
+    import mujoco
+    import numpy
+
+    from .sensing.snapshot import load_kernel
+    from .wrappers.cbf_rows import load_rows_kernel
+
+    def version(dist: str) -> str:
+        try:
+            return metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            return "not installed"
+
+    print(f"blindgrasp-gym {version('blindgrasp-gym')}")
+    print(f"python {platform.python_version()} ({platform.machine()}, {platform.system()})")
+    print(f"mujoco {mujoco.__version__}, numpy {numpy.__version__}, "
+          f"gymnasium {version('gymnasium')}, piqp {version('piqp')}")
+    ok = True
+    for label, (kernel, why) in (("env step snapshot (_snapshot)", load_kernel()),
+                                 ("safety-filter rows (_cbf_rows)", load_rows_kernel())):
+        ok &= kernel is not None
+        print(f"{label}: " + ("compiled" if kernel is not None else f"Python path — {why}"))
+    return 0 if ok or not args.require_compiled else 1
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     import gymnasium as gym
     from tqdm import tqdm
@@ -454,6 +483,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     s = sub.add_parser("list", help="list the registered environment ids")
     s.set_defaults(func=_cmd_list)
+    s = sub.add_parser("info", help="print versions and whether the compiled kernels are in use")
+    s.add_argument("--require-compiled", action="store_true",
+                   help="exit 1 unless both C kernels are in use")
+    s.set_defaults(func=_cmd_info)
     s = sub.add_parser("demo", help="hold an object with the centroid squeeze (4.21), print a "
                                     "per-step summary and save a plot/CSV")
     s.add_argument("--env", default="BlindGrasp/HandModel1-SetPoint-v0",

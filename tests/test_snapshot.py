@@ -135,3 +135,14 @@ def test_kernel_rejects_mismatched_layouts():
     with pytest.raises(ValueError, match="ilayout"):
         snap.kernel.read(env.data, snap.ilayout.astype(np.int64), snap.fparams, r, lost, 0.0,
                          snap.out)
+
+
+def test_cli_info_reports_the_kernels(monkeypatch, capsys):
+    from blindgrasp_gym.cli import main
+    assert main(["info", "--require-compiled"]) == 0
+    out = capsys.readouterr().out
+    assert "mujoco" in out and out.count(": compiled") == 2
+    monkeypatch.setenv("BLINDGRASP_PURE_PYTHON", "1")
+    assert main(["info"]) == 0
+    assert main(["info", "--require-compiled"]) == 1
+    assert "Python path — BLINDGRASP_PURE_PYTHON is set" in capsys.readouterr().out
