@@ -98,3 +98,14 @@ def test_render_rgb_array():
     assert img.shape == (64, 96, 3)
     assert img.std() > 0  # something was drawn
     env.close()
+
+
+def test_gymnasium_vector_env_stacks_observations_and_infos():
+    env = gym.make_vec("BlindGrasp/HandModel1-SetPoint-v0", num_envs=2,
+                       vectorization_mode="sync")
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (2, env.single_observation_space.shape[0])
+    obs, reward, term, trunc, info = env.step(np.zeros((2, 9), np.float32))
+    assert reward.shape == (2,) and info["contact_found"].shape == (2, 3)
+    assert info["contact_found"].dtype == bool and info["object_pos"].shape == (2, 3)
+    env.close()
