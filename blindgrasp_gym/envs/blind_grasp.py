@@ -478,17 +478,28 @@ class BlindGraspEnv(gym.Env, EzPickle):
         G = np.zeros((6, 3 * n))
         for i in range(n):
             G[:3, 3 * i:3 * i + 3] = np.eye(3)
+        snap = self._snapshot_for_model(obj.shape)
+        r0, lost = np.zeros(6), np.zeros(n)
         for k in range(steps):
-            rd = self._reader.read(d)
+            # Contacts found, normals and points (the compiled snapshot copies the same sensor
+            # values the reader returns; it declines when MuJoCo has flagged a warning).
+            res = snap.read(d, r0, lost, 0.0) if snap is not None else None
+            if res is not None and not res[0]:
+                touch = res[10]
+                found, normal, point = (touch["contact_found"], touch["contact_normals"],
+                                        touch["contact_points"])
+            else:
+                rd = self._reader.read(d)
+                found, normal, point = rd.found, rd.normal, rd.point
             p_t = d.site_xpos[self._reader.site]
-            normals = np.where(rd.found[:, None], rd.normal, 0.0)
+            normals = np.where(found[:, None], normal, 0.0)
             # Fingertips not yet touching move towards the fingertip centroid.
             towards = p_t.mean(axis=0) - p_t
             towards /= np.linalg.norm(towards, axis=1, keepdims=True)
-            dirs = np.where(rd.found[:, None], normals, towards)
+            dirs = np.where(found[:, None], normals, towards)
             f = lam * dirs
             com = d.xipos[self._obj_body]
-            pc = np.where(rd.found[:, None], rd.point, p_t)
+            pc = np.where(found[:, None], point, p_t)
             for i in range(n):
                 r_ = pc[i] - com
                 G[3:, 3 * i:3 * i + 3] = np.array([[0, -r_[2], r_[1]], [r_[2], 0, -r_[0]],
@@ -506,9 +517,9 @@ class BlindGraspEnv(gym.Env, EzPickle):
             nj = self.n_joints
             u[:nj] -= m_diag / 0.02 * d.qvel[:nj]
             u[:nj] += d.qfrc_bias[:nj] - d.qfrc_gravcomp[:nj]
-            d.ctrl[:] = np.clip(u, -self.u_max, self.u_max)
+            d.ctrl[:] = np.minimum(np.maximum(u, -self.u_max), self.u_max)
             mujoco.mj_step(m, d, nstep=self.frame_skip)
-            if not np.all(np.isfinite(d.qacc)):
+            if not math.isfinite(d.qacc.sum()):
                 return "unstable"
             if k >= 0.3 / self.control_dt and k % check_every == 0 and self._at_rest(L):
                 break
