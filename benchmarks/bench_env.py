@@ -84,9 +84,15 @@ def bench(hand: str, backend: str, steps: int, blocks: int = 20) -> dict:
         t_mj.append(tm)
     s_env, s_mj = float(np.median(t_env)), float(np.median(t_mj))
     ratio = float(np.median(np.array(t_env) / np.array(t_mj)))
+    t_reset = []
+    for seed in range(5):           # a settled grasp from scratch (IK, placement, settling)
+        t0 = time.perf_counter()
+        env.reset(seed=seed)
+        t_reset.append(time.perf_counter() - t0)
     return {"hand": hand, "backend": backend, "frame_skip": env.frame_skip,
             "env_step_us": s_env * 1e6, "mj_step_us": s_mj * 1e6, "ratio": ratio,
-            "env_steps_per_s": 1.0 / s_env, "realtime_factor": env.control_dt / s_env}
+            "env_steps_per_s": 1.0 / s_env, "realtime_factor": env.control_dt / s_env,
+            "reset_ms": float(np.median(t_reset)) * 1e3}
 
 
 def main() -> None:
@@ -102,11 +108,12 @@ def main() -> None:
         p.error(f"unknown backend(s) {sorted(bad)}; use compiled and/or python")
     rows = [bench(h, b, args.steps) for b in backends for h in HANDS]
     print(f"{'hand':<11} {'backend':<9} {'substeps':>8} {'env.step [us]':>14} "
-          f"{'mj_step x N [us]':>17} {'ratio':>6} {'steps/s':>8} {'x realtime':>10}")
+          f"{'mj_step x N [us]':>17} {'ratio':>6} {'steps/s':>8} {'x realtime':>10} "
+          f"{'reset [ms]':>10}")
     for r in rows:
         print(f"{r['hand']:<11} {r['backend']:<9} {r['frame_skip']:>8} {r['env_step_us']:>14.1f} "
               f"{r['mj_step_us']:>17.1f} {r['ratio']:>6.2f} {r['env_steps_per_s']:>8.0f} "
-              f"{r['realtime_factor']:>10.1f}")
+              f"{r['realtime_factor']:>10.1f} {r['reset_ms']:>10.1f}")
     if args.json:
         meta = {"python": platform.python_version(), "mujoco": mujoco.__version__,
                 "machine": platform.machine()}
