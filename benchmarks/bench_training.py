@@ -6,7 +6,7 @@
 Residual PPO on the robust PID, 2 s episodes. The residual range is small by default so that
 the grasp holds with and without the filter: both runs then step through the same number of
 resets (printed), and the throughput difference is the filter's per-step cost rather than the
-~50 ms grasp settling of each reset after a dropped object. ``--residual-scale 0.2`` gives the
+~25 ms grasp settling of each reset after a dropped object. ``--residual-scale 0.2`` gives the
 exploratory setting where, without the filter, episodes end within a few steps. Each
 configuration runs ``--repeat`` times, interleaved with the others (so that a slow spell of the
 shared machine hits all of them), and the fastest run is reported; every run's step time is in
