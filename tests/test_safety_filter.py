@@ -416,3 +416,26 @@ def test_allegro_hardware_demonstration_keeps_the_constraints():
     assert alone.cost_steps > 0
     assert filtered.success and filtered.cost_steps == 0 and filtered.fallbacks == 0
     assert filtered.final_ori_error < 0.3              # it still turns most of the way
+
+
+@pytest.mark.parametrize("env_kw,flt_kw", [
+    (dict(joint_damping=0.1), dict(object_mass=0.3, object_size=(0.2, 0.3, 0.25))),
+    (dict(), dict(l_s=6, mu_hat=0.6, eps=0.2, alpha1=None, alpha2=None)),
+    (dict(hand_gravity=True), dict(delta_q=0.3, beta_q=0.2, delta_r=0.3, beta_r=0.4,
+                                   nu=0.01)),
+])
+def test_compiled_rows_match_with_other_settings(env_kw, flt_kw):
+    from blindgrasp_gym.wrappers.safety_filter import cubic, linear
+    if "alpha1" in flt_kw:
+        flt_kw = {**flt_kw, "alpha1": cubic(0.7), "alpha2": linear(4.0)}
+    env = BlindGraspEnv(hand="HandModel1", delta_r=[0, 0, 0.02, 0, 0, 0.4], **env_kw)
+    f = GraspSafetyFilter(env, **flt_kw)
+    assert f.filter.backend == "compiled"
+    obs, _ = f.reset(seed=1)
+    pol = make_agent("robust-pid", env)
+    for _ in range(15):
+        _compare_rows(f.filter, obs.astype(float))
+        u, _ = pol.predict(obs)
+        obs, _, term, trunc, _ = f.step(u)
+        if term or trunc:
+            break
