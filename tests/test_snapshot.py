@@ -146,3 +146,14 @@ def test_cli_info_reports_the_kernels(monkeypatch, capsys):
     assert main(["info"]) == 0
     assert main(["info", "--require-compiled"]) == 1
     assert "Python path — BLINDGRASP_PURE_PYTHON is set" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("kwargs", [
+    dict(slip_speed=1e-4, contact_grace_s=0.0),        # slip flags and contact loss at once
+    dict(tactile_noise={"location": 0.002, "normal": 0.02, "force": 0.05,
+                        "force_quantum": 0.1}, control_dt=0.006),
+    dict(hand_gravity=True, joint_damping=0.05, task="twist_and_pull"),
+])
+def test_compiled_matches_python_for_other_env_options(monkeypatch, kwargs):
+    fast, ref = _pair(monkeypatch, hand="HandModel1", horizon_s=0.4, **kwargs)
+    _rollout_compare(fast, ref, 4, _noisy_hold(1.0, n=200))
