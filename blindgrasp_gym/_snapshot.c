@@ -76,12 +76,17 @@ static void release(Buf *buf) {
 }
 
 /* The privileged info entries built here, as fresh arrays (interned keys made at import). */
-enum { K_POS, K_COM, K_QUAT, K_LINVEL, K_ANGVEL, K_FOUND, K_POINTS, K_NORMALS, K_FORCES,
-       K_BETA, K_SLIP, K_MARGIN, K_JMARGIN, K_TORQUE, K_COUNT };
+/* In the order of the Python path's info; the scalars the caller fills in (time, failure, cost,
+ * object mass, name, friction) are inserted as None so that the key order is the same. */
+enum { K_TIME, K_FAILURE, K_COST, K_POS, K_COM, K_QUAT, K_LINVEL, K_ANGVEL, K_MASS, K_NAME,
+       K_FRICTION, K_FOUND, K_POINTS, K_NORMALS, K_FORCES, K_BETA, K_SLIP, K_MARGIN, K_JMARGIN,
+       K_TORQUE, K_COUNT };
 static const char *info_keys[K_COUNT] = {
-    "object_pos", "object_com", "object_quat", "object_linvel", "object_angvel",
-    "contact_found", "contact_points", "contact_normals", "contact_forces", "required_friction",
-    "slip", "contact_margin", "joint_margin", "torque"};
+    "time", "failure", "cost", "object_pos", "object_com", "object_quat", "object_linvel",
+    "object_angvel", "object_mass", "object_name", "friction", "contact_found",
+    "contact_points", "contact_normals", "contact_forces", "required_friction", "slip",
+    "contact_margin", "joint_margin", "torque"};
+static PyTypeObject *mjdata_type; /* mujoco.MjData, checked before its address is used */
 static PyObject *info_key_obj[K_COUNT];
 
 /* A new float64 array of shape (d0,) or (d0, d1) holding rows of `width` values taken every
@@ -108,6 +113,10 @@ static PyObject *new_bool(const double *src, npy_intp n) {
   return a;
 }
 
+static int put_none(PyObject *dict, int key) {
+  return PyDict_SetItem(dict, info_key_obj[key], Py_None);
+}
+
 static int put(PyObject *dict, int key, PyObject *value) {
   if (!value) return -1;
   int rc = PyDict_SetItem(dict, info_key_obj[key], value);
@@ -127,10 +136,12 @@ static int make_objects(const int *IL, const double *out, PyObject **obs, PyObje
   for (npy_intp k = 0; k < nobs; k++) o[k] = (float)src[k];
   const double *ob = out + IL[I_OFF_OBJ], *rows = out + IL[I_OFF_ROWS];
   PyObject *D = *info;
-  if (put(D, K_POS, new_f64(ob, 3, 0, 0)) < 0 || put(D, K_COM, new_f64(ob + 3, 3, 0, 0)) < 0 ||
+  if (put_none(D, K_TIME) < 0 || put_none(D, K_FAILURE) < 0 || put_none(D, K_COST) < 0 ||
+      put(D, K_POS, new_f64(ob, 3, 0, 0)) < 0 || put(D, K_COM, new_f64(ob + 3, 3, 0, 0)) < 0 ||
       put(D, K_QUAT, new_f64(ob + 6, 4, 0, 0)) < 0 ||
       put(D, K_LINVEL, new_f64(ob + 10, 3, 0, 0)) < 0 ||
-      put(D, K_ANGVEL, new_f64(ob + 13, 3, 0, 0)) < 0 ||
+      put(D, K_ANGVEL, new_f64(ob + 13, 3, 0, 0)) < 0 || put_none(D, K_MASS) < 0 ||
+      put_none(D, K_NAME) < 0 || put_none(D, K_FRICTION) < 0 ||
       put(D, K_FOUND, new_bool(out + IL[I_OFF_FOUND], n)) < 0 ||
       put(D, K_POINTS, new_f64(out + IL[I_OFF_POINT], n, 3, 3)) < 0 ||
       put(D, K_NORMALS, new_f64(rows + 6, n, 3, ROW)) < 0 ||
@@ -144,7 +155,26 @@ static int make_objects(const int *IL, const double *out, PyObject **obs, PyObje
   return 0;
 }
 
+/* The regions of `out` fit in it and the observation has its documented size. */
+static int layout_ok(const int *IL, int n, int m) {
+  const int size = IL[I_OUT_SIZE];
+  const int region[][2] = {{I_OFF_ROWS, ROW * n}, {I_OFF_POINT, 3 * n}, {I_OFF_MARGIN, n},
+                           {I_OFF_BETA, n},       {I_OFF_FOUND, n},     {I_OFF_SLIP, n},
+                           {I_OFF_JMARGIN, m},    {I_OFF_OBJ, OBJ},     {I_OFF_TORQUE, m}};
+  if (m < 1 || m > 64 || IL[I_OFF_OBS] < 0) return 0;
+  if (IL[I_OFF_ROWS] - IL[I_OFF_OBS] != 2 * m + (IL[I_TACTILE] ? ROW * n : 0) + 18) return 0;
+  for (size_t k = 0; k < sizeof(region) / sizeof(region[0]); k++) {
+    const int off = IL[region[k][0]];
+    if (off < 0 || off + region[k][1] > size) return 0;
+  }
+  return 1;
+}
+
 static mjData *data_from(PyObject *data) {
+  if (!PyObject_TypeCheck(data, mjdata_type)) {
+    PyErr_Format(PyExc_TypeError, "expected a mujoco.MjData, got %s", Py_TYPE(data)->tp_name);
+    return NULL;
+  }
   PyObject *addr = PyObject_GetAttrString(data, "_address");
   if (!addr) return NULL;
   void *p = PyLong_AsVoidPtr(addr);
@@ -246,7 +276,9 @@ static PyObject *snapshot_apply_action(PyObject *self, PyObject *args) {
     if (ax > peak) peak = ax;
   }
   PyBuffer_Release(&b);
-  for (Py_ssize_t j = 0; j < nu; j++) d->ctrl[j] = fmin(umax, fmax(-umax, v[j]));
+  /* NumPy clips a float32 array in float32 (the limit rounded to float32): do the same. */
+  const double lim = is_f ? (double)(float)umax : umax;
+  for (Py_ssize_t j = 0; j < nu; j++) d->ctrl[j] = fmin(lim, fmax(-lim, v[j]));
   return PyFloat_FromDouble(peak);
 }
 
@@ -277,6 +309,10 @@ static PyObject *snapshot_read(PyObject *self, PyObject *args) {
   }
   if (bi.b.len / 4 < I_FINGERS + 3 * n) {
     PyErr_Format(PyExc_ValueError, "ilayout: too short for %d fingers; %s", n, layout_doc);
+    goto done;
+  }
+  if (!layout_ok(IL, n, m)) {
+    PyErr_Format(PyExc_ValueError, "ilayout: regions do not fit the output; %s", layout_doc);
     goto done;
   }
   if (get_buf(fo, &bf, "d", F_ARRAYS + n + 4 * m, "fparams", 0) < 0) goto done;
@@ -437,6 +473,15 @@ static struct PyModuleDef module = {
 
 PyMODINIT_FUNC PyInit__snapshot(void) {
   import_array();
+  PyObject *mj = PyImport_ImportModule("mujoco");
+  if (!mj) return NULL;
+  mjdata_type = (PyTypeObject *)PyObject_GetAttrString(mj, "MjData");
+  Py_DECREF(mj);
+  if (!mjdata_type) return NULL;
+  if (!PyType_Check(mjdata_type)) {
+    PyErr_SetString(PyExc_ImportError, "mujoco.MjData is not a type");
+    return NULL;
+  }
   for (int k = 0; k < K_COUNT; k++) {
     info_key_obj[k] = PyUnicode_InternFromString(info_keys[k]);
     if (!info_key_obj[k]) return NULL;

@@ -439,3 +439,20 @@ def test_compiled_rows_match_with_other_settings(env_kw, flt_kw):
         obs, _, term, trunc, _ = f.step(u)
         if term or trunc:
             break
+
+
+def test_compiled_rows_limits_float32_and_live_settings():
+    from blindgrasp_gym.wrappers.safety_filter import GraspConstraintFilter
+    env = BlindGraspEnv(hand="HandModel1")
+    obs, info = env.reset(seed=0)
+    nine = GraspConstraintFilter(env, l_s=9)            # beyond the kernel's 8 faces
+    assert nine.backend == "python" and "9-sided" in nine.backend_reason
+    u, rep = nine.solve(obs, info["hold_torque"])
+    assert rep["status"] == "solved" and not rep["fallback"]
+    flt = GraspConstraintFilter(env)
+    A32, b32, _ = flt.constraints(obs)                  # the env's float32 observation
+    A64, b64, _ = flt.constraints(obs.astype(float))
+    np.testing.assert_array_equal(A32, A64)
+    flt.settings.eps, flt.object.mass = 0.5, 0.4        # changed after construction
+    _compare_rows(flt, obs.astype(float))
+    assert flt.constraints(obs)[1][0] != b64[0]

@@ -23,7 +23,7 @@ def _pair(monkeypatch, **kwargs):
 
 
 def _same(a, b, where):
-    assert a.keys() == b.keys(), where
+    assert list(a) == list(b), where              # the same keys in the same order
     for k in a:
         x, y = a[k], b[k]
         if isinstance(x, np.ndarray):
@@ -157,3 +157,31 @@ def test_cli_info_reports_the_kernels(monkeypatch, capsys):
 def test_compiled_matches_python_for_other_env_options(monkeypatch, kwargs):
     fast, ref = _pair(monkeypatch, hand="HandModel1", horizon_s=0.4, **kwargs)
     _rollout_compare(fast, ref, 4, _noisy_hold(1.0, n=200))
+
+
+def test_compiled_matches_python_when_float32_actions_are_clipped_on_the_allegro(monkeypatch):
+    """u_max = 0.7 N·m is not a float32: both paths clip a float32 action to float32(0.7)."""
+    fast, ref = _pair(monkeypatch, hand="Allegro", horizon_s=0.1)
+
+    def clipped(hold, rng):
+        for k in range(30):
+            yield (hold + (2.0 if k % 3 == 0 else 0.0) * rng.uniform(-1, 1, hold.shape)
+                   ).astype(np.float32)
+    _rollout_compare(fast, ref, 0, clipped)
+    _, _, _, _, info = fast.step(np.full(16, 5.0, np.float32))
+    assert info["action_clipped"] and info["torque"][0] == np.float32(0.7)
+
+
+def test_kernel_checks_its_arguments():
+    env = BlindGraspEnv(hand="HandModel1")
+    env.reset(seed=0)
+    snap = env._snap
+    r, lost = np.zeros(6), np.zeros(3)
+    with pytest.raises(TypeError, match="MjData"):
+        snap.kernel.read(env.model, snap.ilayout, snap.fparams, r, lost, 0.0, snap.out)
+    with pytest.raises(TypeError, match="MjData"):
+        snap.kernel.apply_action(env.model, np.zeros(9), 1.0, 9)
+    bad = snap.ilayout.copy()
+    bad[snapshot.ILAYOUT_HEADER.index("off_torque")] = snap.out.size   # past the end
+    with pytest.raises(ValueError, match="regions"):
+        snap.kernel.read(env.data, bad, snap.fparams, r, lost, 0.0, snap.out)

@@ -545,6 +545,9 @@ class BlindGraspEnv(gym.Env, EzPickle):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         rng = self.np_random
+        # The compiled snapshots copy thresholds and limits (slip speed, u_max, joint limits):
+        # rebuild them each episode, so that changed attributes apply from the next reset.
+        self._snapshots.clear()
         reason = "no attempt"
         for attempt in range(20):
             obj = self._sample_object(rng)

@@ -17,8 +17,8 @@ both give the same observations, rewards, terminations and infos.
 Array layouts (the C file's ``I_*`` / ``F_*`` enums mirror :data:`ILAYOUT_HEADER` and
 :data:`FPARAMS_HEADER`):
 
-* ``ilayout`` (int32): the header fields below, then per grasping finger the contact-sensor
-  address, the fingertip site id and the fingertip geom id.
+* ``ilayout`` (C int, ``np.intc``): the header fields below, then per grasping finger the
+  contact-sensor address, the fingertip site id and the fingertip geom id.
 * ``fparams`` (float64): the header fields below (``R0`` row-major), then the fingertip radii
   (n), q_lo, q_hi (joint-limit violation bounds, m each) and q_lo0, q_hi0 (the limits, m each).
 * ``out`` (float64): the regions of :class:`SnapshotOffsets`.
@@ -141,7 +141,7 @@ class StepSnapshot:
                       out_size=o.size)
         self.ilayout = np.array([header[k] for k in ILAYOUT_HEADER]
                                 + list(sensor_adr) + list(tip_sites) + list(tip_geoms),
-                                dtype=np.int32)
+                                dtype=np.intc)   # C int: buffer format 'i' everywhere
         fh = dict(slip_speed=slip_speed, length_scale=length_scale, u_max=u_max,
                   drop_distance=0.0, rel0_x=0.0, rel0_y=0.0, rel0_z=0.0)
         R0 = np.asarray(R0, dtype=float)

@@ -25,7 +25,12 @@ import numpy as np
 
 from ..compiled import import_extension
 
-__all__ = ["load_rows_kernel", "CompiledRows", "alpha_code"]
+__all__ = ["load_rows_kernel", "CompiledRows", "alpha_code", "MAX_FINGERS", "MAX_JOINTS",
+           "MAX_PYRAMID_FACES"]
+
+# The kernel's fixed array sizes (MAXN, MAXM, MAXLS in _cbf_rows.c); larger problems use the
+# NumPy reference.
+MAX_FINGERS, MAX_JOINTS, MAX_PYRAMID_FACES = 4, 16, 8
 
 
 def load_rows_kernel() -> tuple[Any, str]:
@@ -42,30 +47,50 @@ def alpha_code(alpha) -> tuple[int, float] | None:
     return None
 
 
+def unsupported(n: int, m: int, l_s: int, settings) -> str:
+    """Why the kernel cannot build these rows ('' when it can)."""
+    if settings.exact:
+        return "exact=True uses the NumPy reference rows"
+    if alpha_code(settings.alpha1) is None or alpha_code(settings.alpha2) is None:
+        return "a custom α uses the NumPy reference rows"
+    if not (3 <= n <= MAX_FINGERS and 1 <= m <= MAX_JOINTS and 3 <= l_s <= MAX_PYRAMID_FACES):
+        return (f"{n} fingers, {m} joints, a {l_s}-sided pyramid: beyond the compiled rows' "
+                f"{MAX_FINGERS} / {MAX_JOINTS} / {MAX_PYRAMID_FACES}, so the NumPy reference runs")
+    return ""
+
+
 class CompiledRows:
     """Argument packing and output buffers of the kernel for one filter.
 
     ``params`` holds, in this order: m̂_o (kg), the cuboid size ĥ, ŵ, d̂ (m), gravity (3, m/s²),
-    the joint damping β̂, ε (N), δ_q, β_q, δ_r, β_r, ν̂, then α₁ and α₂ as (kind, k).
+    the joint damping β̂, ε (N), δ_q, β_q, δ_r, β_r, ν̂, then α₁ and α₂ as (kind, k). They are
+    packed from ``settings`` and ``obj`` (the filter's, read on every call, as the reference
+    does), Λ and the joint limits once.
     """
 
-    def __init__(self, kernel, *, n: int, m: int, l_s: int, order, mass: float, size,
-                 gravity, damping: float, settings, Lambda: np.ndarray, q_min, q_max):
-        a1, a2 = alpha_code(settings.alpha1), alpha_code(settings.alpha2)
-        if a1 is None or a2 is None:
-            raise ValueError("the compiled rows support the built-in linear/cubic α only")
-        s = settings
+    def __init__(self, kernel, *, n: int, m: int, l_s: int, order, gravity, settings, obj,
+                 damping: float, Lambda: np.ndarray, q_min, q_max):
+        why = unsupported(n, m, l_s, settings)
+        if why:
+            raise ValueError(why)
         self.kernel = kernel
         self.n, self.m, self.l_s = n, m, l_s
         self.order = tuple(int(k) for k in order)
         self.rows = l_s * n + 2 * m + 4 * n
-        self.params = np.array([mass, *size, *gravity, damping, s.eps, s.delta_q, s.beta_q,
-                                s.delta_r, s.beta_r, s.nu, a1[0], a1[1], a2[0], a2[1]],
-                               dtype=float)
+        self.settings, self.obj, self.damping = settings, obj, float(damping)
+        self.gravity = tuple(float(g) for g in gravity)
         # Λ (l_s, 3): one contact's block of friction_pyramid.
         self.Lambda = np.ascontiguousarray(Lambda[:l_s, :3], dtype=float)
         self.q_min = np.ascontiguousarray(q_min, dtype=float)
         self.q_max = np.ascontiguousarray(q_max, dtype=float)
+
+    def params(self) -> np.ndarray:
+        s, o = self.settings, self.obj
+        a1, a2 = alpha_code(s.alpha1), alpha_code(s.alpha2)
+        if a1 is None or a2 is None:
+            raise ValueError("the compiled rows support the built-in linear/cubic α only")
+        return np.array([o.mass, *o.size, *self.gravity, self.damping, s.eps, s.delta_q,
+                         s.beta_q, s.delta_r, s.beta_r, s.nu, *a1, *a2], dtype=float)
 
     def build(self, q, qd, touch, loc, normals, xi, p_t, R_pf, Jp, Jr, dJp, dJr, Minv,
               coriolis) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -80,7 +105,7 @@ class CompiledRows:
         B = np.empty(self.rows)
         code = self.kernel(self.n, self.m, self.l_s, self.order, q, qd, touch, loc, normals,
                            xi, p_t, R_pf, Jp, Jr, dJp, dJr, Minv, coriolis, self.Lambda,
-                           self.params, self.q_min, self.q_max, At, b, H, B)
+                           self.params(), self.q_min, self.q_max, At, b, H, B)
         if code == 1:
             raise np.linalg.LinAlgError("Singular matrix (blind model B̂ of (6.78))")
         if code == 2:

@@ -37,7 +37,7 @@ from ..grasp.friction import contact_frames, friction_pyramid, inscribed_pyramid
 from ..models.nominal import NominalHand
 from ..models.objects import object_spec
 from ..qp import DenseQP
-from .cbf_rows import CompiledRows, alpha_code, load_rows_kernel
+from .cbf_rows import CompiledRows, load_rows_kernel, unsupported
 from .grasp_model import BlindObjectModel, ObjectState, grasp_dynamics
 
 __all__ = ["linear", "cubic", "FilterSettings", "HAND_FILTER_DEFAULTS", "GraspConstraintFilter",
@@ -143,7 +143,7 @@ class GraspConstraintFilter:
     """``solve(obs, u_nom) -> (u, report)`` for one BlindGrasp environment (no Gymnasium needed
     at run time: the env only provides the layout and the hand description).
 
-    The settings are read at construction. The rows are built by the compiled kernel
+    The rows are built by the compiled kernel
     (:mod:`.cbf_rows`) when it is built and applies (blind model, built-in α); otherwise by the
     NumPy reference :meth:`constraints_reference`. :attr:`backend` says which.
     """
@@ -215,16 +215,12 @@ class GraspConstraintFilter:
         kernel, self.backend_reason = load_rows_kernel()
         self._rows = None
         if kernel is not None:
-            if s.exact:
-                self.backend_reason = "exact=True uses the NumPy reference rows"
-            elif alpha_code(s.alpha1) is None or alpha_code(s.alpha2) is None:
-                self.backend_reason = "a custom α uses the NumPy reference rows"
-            else:
+            self.backend_reason = unsupported(self.n, self.m, s.l_s, s)
+            if not self.backend_reason:
                 self._rows = CompiledRows(
                     kernel, n=self.n, m=self.m, l_s=s.l_s, order=self.order,
-                    mass=self.object.mass, size=self.object.size, gravity=self.gravity,
-                    damping=self.damping, settings=s, Lambda=self.Lambda, q_min=self.q_min,
-                    q_max=self.q_max)
+                    gravity=self.gravity, settings=s, obj=self.object, damping=self.damping,
+                    Lambda=self.Lambda, q_min=self.q_min, q_max=self.q_max)
         self.reset()
 
     @property
@@ -252,10 +248,12 @@ class GraspConstraintFilter:
         barrier values {name: (h, B)} of the CBF rows (6.82)–(6.84), (6.89)–(6.91) (rad, rad/s).
         The no-slip rows (6.81) are not CBFs of the state: :meth:`solve` reports for them the
         predicted pyramid margin h = Λ_j R_cp f̂_c(u) − ε (N) at the returned torque, B = NaN.
-        Raises ``np.linalg.LinAlgError`` when the blind model is singular and
-        ``FloatingPointError`` when a row is not finite."""
+        Raises ``np.linalg.LinAlgError`` when the blind model is singular; the compiled rows
+        also raise ``FloatingPointError`` when a row is not finite (the reference returns it,
+        and :meth:`solve` checks)."""
         if self._rows is None:
             return self.constraints_reference(obs)
+        obs = np.asarray(obs, dtype=float)
         rows = self._rows
         q, qd = obs[self._iq], obs[self._iqd]
         nom = self.nominal
