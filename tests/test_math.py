@@ -108,3 +108,24 @@ def test_grasp_map_and_gains():
     np.testing.assert_allclose(np.diag(Kd), 40.05)
     Kp, Ki, Kd = pid_gains(0.02, 1.0, 2.5, 0.005)   # table 5.1
     np.testing.assert_allclose([Kp[0, 0], Ki[0, 0], Kd[0, 0]], [10.02, 4.0, 4.05])
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 10_000))
+def test_axis_jacobians_give_the_axis_rates(seed):
+    """The closed-form J_ρx, J_ρy of (6.121) times the point velocities equal the axis rates of
+    (4.11) (which are linear in the velocities), and a finite difference of the axes."""
+    from blindgrasp_gym.grasp.task_frame import (virtual_frame_axis_jacobians,
+                                                 virtual_frame_axis_rates,
+                                                 virtual_frame_rotation)
+    rng = np.random.default_rng(seed)
+    p = rng.normal(0, 0.1, (3, 3))
+    v = rng.normal(0, 1.0, (3, 3))
+    Jx, Jy = virtual_frame_axis_jacobians(p)
+    drx, dry, _ = virtual_frame_axis_rates(p, v)
+    scale = 1.0 + np.abs(drx).max() + np.abs(dry).max()
+    np.testing.assert_allclose(sum(Jx[i] @ v[i] for i in range(3)), drx, atol=1e-10 * scale)
+    np.testing.assert_allclose(sum(Jy[i] @ v[i] for i in range(3)), dry, atol=1e-10 * scale)
+    h = 1e-7
+    R1, R0 = virtual_frame_rotation(*(p + h * v)), virtual_frame_rotation(*(p - h * v))
+    np.testing.assert_allclose((R1[:, 0] - R0[:, 0]) / (2 * h), drx, atol=1e-5 * scale)

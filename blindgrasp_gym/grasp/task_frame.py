@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from .grasp_map import skew
 from .vec3 import cross3
 
 __all__ = ["centroid", "virtual_frame_rotation", "euler_xyz", "rotation_from_euler_xyz",
@@ -146,14 +147,25 @@ def virtual_frame_axis_rates(p_t: np.ndarray, v_t: np.ndarray
 
 def virtual_frame_axis_jacobians(p_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """J_ρx, J_ρy: ∂ρ_x/∂p_t and ∂ρ_y/∂p_t of (4.11) as (3, 3, 3) arrays [finger i] (3 × 3 each),
-    the Jacobians of (6.121). Exact: the axis rates are linear in the point velocities."""
-    Jx, Jy = np.zeros((3, 3, 3)), np.zeros((3, 3, 3))
-    for i in range(3):
-        for k in range(3):
-            v = np.zeros((3, 3))
-            v[i, k] = 1.0
-            drx, dry, _ = virtual_frame_axis_rates(p_t, v)
-            Jx[i][:, k], Jy[i][:, k] = drx, dry
+    the Jacobians of (6.121). Exact, in closed form: with P = I − ρρᵀ,
+    ∂ρ_y/∂p_1 = P_y/‖u_y‖ = −∂ρ_y/∂p_2; u_z = a × b (a = p_3 − p_1, b = p_2 − p_1) gives
+    ∂ρ_z/∂p = P_z ∂u_z/∂p /‖u_z‖ with ∂u_z/∂(p_1, p_2, p_3) = ([b]× − [a]×, [a]×, −[b]×); and
+    ρ_x = ρ_y × ρ_z gives ∂ρ_x = −[ρ_z]× ∂ρ_y + [ρ_y]× ∂ρ_z."""
+    p1, p2, p3 = np.asarray(p_t, dtype=float)
+    uy = p1 - p2
+    ny = math.sqrt(float(uy @ uy))
+    ry = uy / ny
+    a, b = p3 - p1, p2 - p1
+    uz = cross3(a, b)
+    nz = math.sqrt(float(uz @ uz))
+    rz = uz / nz
+    eye = np.eye(3)
+    Py = (eye - np.outer(ry, ry)) / ny
+    Pz = (eye - np.outer(rz, rz)) / nz
+    A, B = skew(a), skew(b)
+    Jy = np.stack([Py, -Py, np.zeros((3, 3))])
+    Jz = np.stack([Pz @ (B - A), Pz @ A, -(Pz @ B)])
+    Jx = -skew(rz) @ Jy + skew(ry) @ Jz
     return Jx, Jy
 
 
