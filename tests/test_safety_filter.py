@@ -373,11 +373,11 @@ def test_singular_blind_model_falls_back():
     assert isinstance(rows, CompiledRows)
     z = np.zeros((3, 3, 9))
     with pytest.raises(np.linalg.LinAlgError):   # zero Jacobians, coincident contacts
-        rows.build(np.zeros(9), np.zeros(9), np.ones(3), np.zeros(9), np.tile([0, 0, 1.0], 3),
+        rows.build(rows.params(), np.zeros(9), np.zeros(9), np.ones(3), np.zeros(9), np.tile([0, 0, 1.0], 3),
                    np.zeros(6), np.tile([0.1, 0.0, 0.0], (3, 1)),
                    np.tile(np.eye(3), (3, 1, 1)), z, z, z, z, np.eye(9), np.zeros(9))
     with pytest.raises(FloatingPointError):       # a non-finite Jacobian: the rows say so
-        rows.build(np.zeros(9), np.ones(9), np.ones(3), np.zeros(9), np.tile([0, 0, 1.0], 3),
+        rows.build(rows.params(), np.zeros(9), np.ones(9), np.ones(3), np.zeros(9), np.tile([0, 0, 1.0], 3),
                    np.zeros(6), np.eye(3), np.tile(np.eye(3), (3, 1, 1)), z, z, z + np.inf,
                    z, np.eye(9), np.zeros(9))
 
@@ -456,3 +456,7 @@ def test_compiled_rows_limits_float32_and_live_settings():
     flt.settings.eps, flt.object.mass = 0.5, 0.4        # changed after construction
     _compare_rows(flt, obs.astype(float))
     assert flt.constraints(obs)[1][0] != b64[0]
+    flt.settings.alpha2 = lambda h: 2.0 * h             # a custom α later: the reference runs
+    A2, b2, _ = flt.constraints(obs)
+    A3, b3, _ = flt.constraints_reference(obs.astype(float))
+    np.testing.assert_array_equal(b2, b3)

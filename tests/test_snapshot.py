@@ -123,20 +123,6 @@ def test_kernel_refused_when_built_for_another_mujoco(monkeypatch):
     env.step(np.zeros(9, np.float32))
 
 
-def test_kernel_rejects_mismatched_layouts():
-    env = BlindGraspEnv(hand="HandModel1")
-    env.reset(seed=0)
-    snap = env._snap
-    r, lost = np.zeros(6), np.zeros(3)
-    with pytest.raises(ValueError, match="out"):
-        snap.kernel.read(env.data, snap.ilayout, snap.fparams, r, lost, 0.0, np.zeros(5))
-    with pytest.raises(ValueError, match="fparams"):
-        snap.kernel.read(env.data, snap.ilayout, snap.fparams[:10], r, lost, 0.0, snap.out)
-    with pytest.raises(ValueError, match="ilayout"):
-        snap.kernel.read(env.data, snap.ilayout.astype(np.int64), snap.fparams, r, lost, 0.0,
-                         snap.out)
-
-
 def test_cli_info_reports_the_kernels(monkeypatch, capsys):
     from blindgrasp_gym.cli import main
     assert main(["info", "--require-compiled"]) == 0
@@ -185,3 +171,10 @@ def test_kernel_checks_its_arguments():
     bad[snapshot.ILAYOUT_HEADER.index("off_torque")] = snap.out.size   # past the end
     with pytest.raises(ValueError, match="regions"):
         snap.kernel.read(env.data, bad, snap.fparams, r, lost, 0.0, snap.out)
+    with pytest.raises(ValueError, match="out"):
+        snap.kernel.read(env.data, snap.ilayout, snap.fparams, r, lost, 0.0, np.zeros(5))
+    with pytest.raises(ValueError, match="fparams"):
+        snap.kernel.read(env.data, snap.ilayout, snap.fparams[:10], r, lost, 0.0, snap.out)
+    with pytest.raises(ValueError, match="ilayout"):
+        snap.kernel.read(env.data, snap.ilayout.astype(np.int64), snap.fparams, r, lost, 0.0,
+                         snap.out)

@@ -633,13 +633,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
         for i in range(n):
             lost[i] = 0.0 if smp.found[i] else lost[i] + dt
         off = min(smp.margin) < 0.0
-        failure = None
-        if lost.max() > self.contact_grace_s:
-            failure = "contact_lost"
-        elif off:
-            failure = "off_fingertip"
-        elif self._dropped(x):
-            failure = "dropped"
+        failure = self._failure(float(lost.max()), off, lambda: self._dropped(x))
         slipping = max(smp.slip_speed) > self.slip_speed
         q = self._q_list()
         joint_violation = any(v < lo or v > hi for v, lo, hi in zip(q, self._q_lo, self._q_hi))
@@ -650,6 +644,18 @@ class BlindGraspEnv(gym.Env, EzPickle):
         info["action_clipped"] = clipped
         truncated = failure is None and self.time >= self.horizon_s - 1e-9
         return obs, reward, failure is not None, truncated, info
+
+    def _failure(self, max_lost: float, off: bool, dropped) -> str | None:
+        """The terminating failure, in order of precedence: a fingertip out of contact longer
+        than ``contact_grace_s``, a contact off the fingertip hemisphere, the object dropped
+        (``dropped``: a bool, or a callable evaluated only when needed)."""
+        if max_lost > self.contact_grace_s:
+            return "contact_lost"
+        if off:
+            return "off_fingertip"
+        if dropped() if callable(dropped) else dropped:
+            return "dropped"
+        return None
 
     def _unstable_step(self, clipped: bool):
         info = {"failure": "unstable", "cost": 1.0, "time": self.time,
@@ -665,13 +671,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
         if unstable:
             return self._unstable_step(clipped)
         off = min_margin < 0.0
-        failure = None
-        if max_lost > self.contact_grace_s:
-            failure = "contact_lost"
-        elif off:
-            failure = "off_fingertip"
-        elif dropped:
-            failure = "dropped"
+        failure = self._failure(max_lost, off, dropped)
         cost = 1.0 if (slipping or joint_violation or off or not all_found) else 0.0
         fail = -10.0 if failure is not None else 0.0
         obs, info = self._compiled_obs_info(obs, info, failure, cost)

@@ -84,15 +84,17 @@ class CompiledRows:
         self.q_min = np.ascontiguousarray(q_min, dtype=float)
         self.q_max = np.ascontiguousarray(q_max, dtype=float)
 
-    def params(self) -> np.ndarray:
+    def params(self) -> np.ndarray | None:
+        """The packed parameters, or None when α₁ or α₂ has since been set to a custom
+        function (the caller then uses the reference)."""
         s, o = self.settings, self.obj
         a1, a2 = alpha_code(s.alpha1), alpha_code(s.alpha2)
         if a1 is None or a2 is None:
-            raise ValueError("the compiled rows support the built-in linear/cubic α only")
+            return None
         return np.array([o.mass, *o.size, *self.gravity, self.damping, s.eps, s.delta_q,
                          s.beta_q, s.delta_r, s.beta_r, s.nu, *a1, *a2], dtype=float)
 
-    def build(self, q, qd, touch, loc, normals, xi, p_t, R_pf, Jp, Jr, dJp, dJr, Minv,
+    def build(self, params, q, qd, touch, loc, normals, xi, p_t, R_pf, Jp, Jr, dJp, dJr, Minv,
               coriolis) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(A (rows, m), b, H, B) with A u ≥ b, all entries of A and b finite. Fresh arrays
         each call (A is the transpose view of a C-ordered (m, rows) array, i.e.
@@ -105,7 +107,7 @@ class CompiledRows:
         B = np.empty(self.rows)
         code = self.kernel(self.n, self.m, self.l_s, self.order, q, qd, touch, loc, normals,
                            xi, p_t, R_pf, Jp, Jr, dJp, dJr, Minv, coriolis, self.Lambda,
-                           self.params(), self.q_min, self.q_max, At, b, H, B)
+                           params, self.q_min, self.q_max, At, b, H, B)
         if code == 1:
             raise np.linalg.LinAlgError("Singular matrix (blind model B̂ of (6.78))")
         if code == 2:

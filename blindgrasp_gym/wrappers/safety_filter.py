@@ -143,9 +143,9 @@ class GraspConstraintFilter:
     """``solve(obs, u_nom) -> (u, report)`` for one BlindGrasp environment (no Gymnasium needed
     at run time: the env only provides the layout and the hand description).
 
-    The rows are built by the compiled kernel
-    (:mod:`.cbf_rows`) when it is built and applies (blind model, built-in α); otherwise by the
-    NumPy reference :meth:`constraints_reference`. :attr:`backend` says which.
+    The rows are built by the compiled kernel (:mod:`.cbf_rows`) when it is built and applies
+    (blind model, built-in α); otherwise by the NumPy reference :meth:`constraints_reference`.
+    :attr:`backend` says which.
     """
 
     def __init__(self, env, settings: FilterSettings | None = None, **overrides: Any):
@@ -251,10 +251,11 @@ class GraspConstraintFilter:
         Raises ``np.linalg.LinAlgError`` when the blind model is singular; the compiled rows
         also raise ``FloatingPointError`` when a row is not finite (the reference returns it,
         and :meth:`solve` checks)."""
-        if self._rows is None:
+        rows = self._rows
+        params = rows.params() if rows is not None else None
+        if params is None:
             return self.constraints_reference(obs)
         obs = np.asarray(obs, dtype=float)
-        rows = self._rows
         q, qd = obs[self._iq], obs[self._iqd]
         nom = self.nominal
         nom.update(q, qd)
@@ -263,7 +264,7 @@ class GraspConstraintFilter:
         Minv = nom.mass_matrix_inverse()
         touch = obs[self._icontact]
         self._touch = touch > 0.5
-        A, b, H, Bv = rows.build(q, qd, touch, obs[self._ilocation], obs[self._inormal],
+        A, b, H, Bv = rows.build(params, q, qd, touch, obs[self._ilocation], obs[self._inormal],
                                  obs[self._ixi], nom.tip_positions(), nom.tip_rotations(), Jp,
                                  Jr, dJp, dJr, Minv, coriolis)
         self._H, self._B = H, Bv
