@@ -119,12 +119,57 @@ class FilterSettings:
     lipschitz: float | None = None       # a of Remark 6.8; None: no check
     exact: bool = False                  # privileged exact object model from info (§6.5.1)
     solver: str = "piqp"
+    # --- robustness ingredients beyond the thesis (all off in the thesis configuration) ---
+    margin_gain: float = 0.0             # κ: no-slip margin grows by κ × measured prediction error
+    margin_decay_s: float = 0.3          # time constant of that error's envelope (s)
+    touch_hold_s: float = 0.0            # keep a fingertip's rows through a loss of touch (s)
+    rate_limit: float | None = None      # max |u_k − u_{k−1}| per control step, × u_max
+    config: str = "thesis"               # the name of the configuration these came from
+
+    def validate(self) -> "FilterSettings":
+        """Raise ``ValueError`` naming the first bad setting (and what it accepts)."""
+        def bad(name, what):
+            raise ValueError(f"safety-filter setting {name}={getattr(self, name)!r}: must be "
+                             f"{what}")
+        for name in ("mu_hat", "margin_decay_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                bad(name, "a finite number > 0")
+        for name in ("eps", "delta_q", "beta_q", "delta_r", "beta_r", "nu", "margin_gain",
+                     "touch_hold_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                bad(name, "a finite number ≥ 0")
+        if not (isinstance(self.l_s, int) and self.l_s >= 3):
+            bad("l_s", "an integer ≥ 3 (pyramid faces)")
+        if self.rate_limit is not None and not (
+                isinstance(self.rate_limit, (int, float)) and 0 < self.rate_limit <= 2):
+            bad("rate_limit", "None (off) or a fraction of u_max per step in (0, 2]")
+        if self.lipschitz is not None and not (
+                isinstance(self.lipschitz, (int, float)) and self.lipschitz > 0):
+            bad("lipschitz", "None (off) or a number > 0")
+        if self.object_mass is not None and not self.object_mass > 0:
+            bad("object_mass", "None (the hand's default object) or a mass > 0 kg")
+        return self
 
     @classmethod
-    def for_hand(cls, hand: str) -> "FilterSettings":
-        """The defaults for ``hand`` (a hand name): :data:`HAND_FILTER_DEFAULTS` over §6.5.2's."""
+    def for_hand(cls, hand: str, config: str = "robust") -> "FilterSettings":
+        """The settings of configuration ``config`` for ``hand`` (a hand name):
+
+        * ``"thesis"`` — §6.5.2's values, and §6.5.3's hardware values on the real-scale
+          Allegro (:data:`HAND_FILTER_DEFAULTS`); what the ``ch6-*`` studies use;
+        * ``"robust"`` (the product default) — the thesis rows plus the ingredients of
+          :data:`ROBUST_SETTINGS` (``docs/safety_filter.md`` has the evidence for each).
+        """
+        if config not in FILTER_CONFIGS:
+            raise ValueError(f"unknown safety-filter configuration {config!r}; choose one of "
+                             f"{sorted(FILTER_CONFIGS)}")
         factory = HAND_FILTER_DEFAULTS.get(hand)
-        return cls(**factory()) if factory is not None else cls()
+        s = cls(**factory()) if factory is not None else cls()
+        for k, v in FILTER_CONFIGS[config](hand).items():
+            setattr(s, k, v)
+        s.config = config
+        return s
 
 
 # Per-hand defaults. The real-scale Allegro takes the §6.5.3 hardware values: ν̂ = 0.01,
@@ -139,6 +184,24 @@ HAND_FILTER_DEFAULTS: dict[str, Callable[[], dict[str, Any]]] = {
 }
 
 
+def _robust(hand: str) -> dict[str, Any]:
+    """The product default's additions to the thesis rows (docs/safety_filter.md)."""
+    return dict(ROBUST_SETTINGS)
+
+
+#: The robustness ingredients of the product default, each a named setting of
+#: :class:`FilterSettings`; ``benchmarks/bench_filter_robustness.py --ablation`` turns each off.
+ROBUST_SETTINGS: dict[str, Any] = dict(margin_gain=1.0, margin_decay_s=0.3, touch_hold_s=0.1,
+                                       rate_limit=0.02)
+
+#: Named filter configurations: ``thesis`` (the §6.5.2 / §6.5.3 values) and ``robust``.
+FILTER_CONFIGS: dict[str, Callable[[str], dict[str, Any]]] = {
+    "thesis": lambda hand: {},
+    "robust": _robust,
+}
+DEFAULT_CONFIG = "robust"
+
+
 class GraspConstraintFilter:
     """``solve(obs, u_nom) -> (u, report)`` for one BlindGrasp environment (no Gymnasium needed
     at run time: the env only provides the layout and the hand description).
@@ -149,13 +212,15 @@ class GraspConstraintFilter:
     """
 
     def __init__(self, env, settings: FilterSettings | None = None, **overrides: Any):
-        s = settings or FilterSettings.for_hand(env.unwrapped.hand.name)
+        config = overrides.pop("config", DEFAULT_CONFIG)
+        s = settings or FilterSettings.for_hand(env.unwrapped.hand.name, config)
         for k, v in overrides.items():
-            if not hasattr(s, k):
+            if k not in FilterSettings.__dataclass_fields__:
                 raise TypeError(f"unknown safety-filter setting {k!r}; accepted: "
                                 f"{sorted(FilterSettings.__dataclass_fields__)}")
             setattr(s, k, v)
-        self.settings = s
+        self.settings = s.validate()
+        self.control_dt = float(env.unwrapped.control_dt)
         base = env.unwrapped
         if not base.tactile:
             raise ValueError("the safety filter needs touch (contact points and normals): make "
@@ -181,8 +246,9 @@ class GraspConstraintFilter:
         self.n_slip = s.l_s * self.n
         self.rows = self.n_slip + 2 * self.m + 4 * self.n
         # min ‖u − u_nom‖² = ½ uᵀ(2I)u − 2 u_nomᵀ u; rows Â u ≥ b̂; torque bounds as PIQP's box.
+        # The torque bounds change each step under the rate limit, so they are sent each solve.
         self.qp = DenseQP(self.m, 0, self.rows, solver=s.solver,
-                          constant=("P", "A", "b", "h_u", "x_l", "x_u"), duals=False)
+                          constant=("P", "A", "b", "h_u"), duals=False)
         self._qp_P, self._qp_A, self._qp_b = 2.0 * np.eye(self.m), np.zeros((0, self.m)), np.zeros(0)
         self._qp_hu = np.full(self.rows, np.inf)
         self._qp_xl, self._qp_xu = np.full(self.m, -self.u_max), np.full(self.m, self.u_max)
@@ -203,6 +269,10 @@ class GraspConstraintFilter:
         self._ilocation = np.stack([idx(f"{f}/location") for f in self.fingers])
         self._inormal = np.stack([idx(f"{f}/normal") for f in self.fingers])
         self._ixi = np.stack([idx(f"{f}/xi") for f in self.fingers])
+        self._iforce = np.stack([idx(f"{f}/force") for f in self.fingers])
+        # what touch memory restores: the contact flag, location, ξ and normal of each finger
+        self._itouchrow = np.concatenate([self._icontact[:, None], self._ilocation, self._ixi,
+                                          self._inormal], axis=1)
         self._joint_sign = np.concatenate([np.full(self.m, -1.0), np.full(self.m, 1.0)])
         self._joint_bound = np.concatenate([self.q_max, self.q_min])
         # the fingertip workspace −π/2 < a < π/2, −π < b < 0 of §6.5.1 as ±ξ_k + offset > 0
@@ -229,12 +299,56 @@ class GraspConstraintFilter:
         :attr:`backend_reason`)."""
         return "compiled" if self._rows is not None else "python"
 
-    def reset(self) -> None:
+    def reset(self, initial_torque: np.ndarray | None = None) -> None:
+        """Start an episode. ``initial_torque`` is the torque the hand is applying now (the
+        command that holds the grasp: the env's ``info["hold_torque"]`` at reset, the last
+        command on hardware); the rate limit starts from it. Without it the first step is not
+        rate limited."""
         self.prev_u = None
         self.prev_state = None
         self.last_x = None
+        self._u_applied = (None if initial_torque is None
+                           else np.clip(np.asarray(initial_torque, dtype=float).reshape(-1),
+                                        -self.u_max, self.u_max))
         self.fallback_policy.reset()
         self.stats = {"steps": 0, "interventions": 0, "fallbacks": 0, "time_s": 0.0}
+        n = self.n
+        self.error_envelope = np.zeros(n)        # E_i (N): measured no-slip prediction error
+        self._pred_rows = None                   # (n, l_s) L f̂(u) predicted last step
+        self._pred_L = None                      # (n, l_s, 3) the rows' L = Λ R_cpᵀ then
+        self._pred_on = np.zeros(n, dtype=bool)
+        self._touch_rows = np.zeros((n, self._itouchrow.shape[1]))
+        self._lost_s = np.full(n, math.inf)      # time since each finger last touched
+
+    # ------------------------------------------------------------------ robustness
+    def _remember_touch(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(the observation the rows are built from, which fingers are only remembered).
+        Touch memory (``touch_hold_s``): a fingertip that lost touch less than
+        ``touch_hold_s`` ago keeps its last contact location, ξ and normal, so its no-slip
+        rows keep asking for a squeeze and draw it back (the thesis drops the rows)."""
+        touch = obs[self._icontact] > 0.5
+        self._touch_rows[touch] = obs[self._itouchrow[touch]]
+        self._lost_s = np.where(touch, 0.0, self._lost_s + self.control_dt)
+        hold = self.settings.touch_hold_s
+        remembered = ~touch & (self._lost_s <= hold + 1e-12) & (hold > 0)
+        if not remembered.any():
+            return obs, remembered
+        o = obs.copy()
+        o[self._itouchrow[remembered]] = self._touch_rows[remembered]
+        return o, remembered
+
+    def _update_error_envelope(self, obs: np.ndarray) -> None:
+        """E_i ← max(e_i, E_i e^{−T_s/τ}) with e_i the largest amount by which last step's
+        predicted pyramid rows L f̂(u) exceeded the rows of the force touch measures now (N);
+        a finger that lost touch measures zero force."""
+        decay = math.exp(-self.control_dt / self.settings.margin_decay_s)
+        E = self.error_envelope * decay
+        if self._pred_rows is not None:
+            f = obs[self._iforce] * (obs[self._icontact] > 0.5)[:, None]
+            measured = np.einsum("nkj,nj->nk", self._pred_L, f)
+            e = np.max(self._pred_rows - measured, axis=1)
+            E = np.where(self._pred_on, np.maximum(E, e), E)
+        self.error_envelope = np.maximum(E, 0.0)
 
     # ------------------------------------------------------------------ constraints
     def observe_info(self, info: dict) -> None:
@@ -377,21 +491,43 @@ class GraspConstraintFilter:
         elif not math.isfinite(obs.sum()):
             reason = "non-finite observation"
         u = None
+        s = self.settings
+        ns = self.n_slip
+        b_model = None
         if reason is None:
+            o_rows, remembered = self._remember_touch(obs)
+            if s.margin_gain > 0:
+                self._update_error_envelope(obs)
             try:
-                A, b, barriers = self.constraints(obs)
+                A, b, barriers = self.constraints(o_rows)
             except np.linalg.LinAlgError as exc:
                 reason = f"singular model ({exc})"
             except FloatingPointError:
                 reason = "non-finite constraints"
             else:
                 report["barriers"] = barriers
+                if remembered.any():
+                    report["remembered"] = [f for f, r in zip(self.fingers, remembered) if r]
+                b_model = b[:ns].copy()
+                if s.margin_gain > 0:       # robust margin: ε + κ E_i on finger i's rows
+                    b[:ns] += np.repeat(s.margin_gain * self.error_envelope * self._touch,
+                                        s.l_s)
+                xl, xu = self._qp_xl, self._qp_xu
+                if s.rate_limit is not None and self._u_applied is not None:
+                    du = s.rate_limit * self.u_max
+                    xl = np.maximum(xl, self._u_applied - du)
+                    xu = np.minimum(xu, self._u_applied + du)
                 # (the compiled rows are checked in C)
                 if self._rows is None and not math.isfinite(A.sum() + b.sum()):
                     reason = "non-finite constraints"
                 else:
                     res = self.qp.solve(self._qp_P, -2.0 * u_nom, self._qp_A, self._qp_b, A, b,
-                                        self._qp_hu, self._qp_xl, self._qp_xu)
+                                        self._qp_hu, xl, xu)
+                    if not res.solved and xl is not self._qp_xl:
+                        # infeasible within the rate limit: the full torque range next
+                        res = self.qp.solve(self._qp_P, -2.0 * u_nom, self._qp_A, self._qp_b,
+                                            A, b, self._qp_hu, self._qp_xl, self._qp_xu)
+                        report["rate_limit_released"] = True
                     report["status"] = res.status
                     if res.solved:
                         u = np.minimum(np.maximum(res.x, -self.u_max), self.u_max)
@@ -421,10 +557,18 @@ class GraspConstraintFilter:
         else:
             self.last_x = obs[self.layout["x"]].copy()
         self.prev_u, self.prev_state = u, state
+        self._u_applied = u
         if report["barriers"]:           # no-slip rows: predicted pyramid margin at u (N)
-            ns = self.n_slip
-            margin = np.where(np.repeat(self._touch, self.settings.l_s), slack[:ns], math.nan)
+            margin = np.where(np.repeat(self._touch, s.l_s), slack[:ns], math.nan)
             report["barriers"].update(zip(self._slip_names, zip(margin.tolist(), self._slip_nan)))
+            if s.margin_gain > 0:        # L f̂(u) per row, for next step's measured error
+                self._pred_rows = (A[:ns] @ u - b_model + s.eps).reshape(self.n, s.l_s)
+                self._pred_L = self.Lambda @ contact_frames(
+                    o_rows[self._inormal]).transpose(0, 2, 1)
+                self._pred_on = self._touch.copy()
+                report["error_envelope"] = self.error_envelope.copy()
+        else:
+            self._pred_rows = None
         report["u"] = u.copy()
         if nom_ok:
             d = u - u_nom
@@ -475,7 +619,7 @@ class GraspSafetyFilter(gym.Wrapper):
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
-        self.filter.reset()
+        self.filter.reset(initial_torque=info.get("hold_torque"))
         self.filter.observe_info(info)
         self._obs = obs
         return obs, info
