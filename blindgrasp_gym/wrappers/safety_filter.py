@@ -124,6 +124,7 @@ class FilterSettings:
     margin_decay_s: float = 0.3          # time constant of that error's envelope (s)
     touch_hold_s: float = 0.0            # keep a fingertip's rows through a loss of touch (s)
     rate_limit: float | None = None      # max |u_k − u_{k−1}| per control step, × u_max
+    measured_rates: bool = False         # contact-location rows also with touch's measured ξ̇
     config: str = "thesis"               # the name of the configuration these came from
 
     def validate(self) -> "FilterSettings":
@@ -185,14 +186,16 @@ HAND_FILTER_DEFAULTS: dict[str, Callable[[], dict[str, Any]]] = {
 
 
 def _robust(hand: str) -> dict[str, Any]:
-    """The product default's additions to the thesis rows (docs/safety_filter.md)."""
-    return dict(ROBUST_SETTINGS)
+    """The product default's additions to the thesis rows (docs/safety_filter.md). The object
+    guess is the hand's default object on every hand (the thesis's §6.5.3 hardware guess,
+    a 0.05 kg, 0.04 m cube, is 2.5× the mass of the real-scale Allegro's objects)."""
+    return {**ROBUST_SETTINGS, "object_mass": None, "object_size": None}
 
 
 #: The robustness ingredients of the product default, each a named setting of
 #: :class:`FilterSettings`; ``benchmarks/bench_filter_robustness.py --ablation`` turns each off.
 ROBUST_SETTINGS: dict[str, Any] = dict(margin_gain=1.0, margin_decay_s=0.3, touch_hold_s=0.1,
-                                       rate_limit=0.02)
+                                       rate_limit=0.02, measured_rates=True)
 
 #: Named filter configurations: ``thesis`` (the §6.5.2 / §6.5.3 values) and ``robust``.
 FILTER_CONFIGS: dict[str, Callable[[str], dict[str, Any]]] = {
@@ -319,6 +322,8 @@ class GraspConstraintFilter:
         self._pred_on = np.zeros(n, dtype=bool)
         self._touch_rows = np.zeros((n, self._itouchrow.shape[1]))
         self._lost_s = np.full(n, math.inf)      # time since each finger last touched
+        self._xi_prev = None                     # (n, 2) ξ touch measured last step
+        self._xi_rate = np.zeros((n, 2))         # its low-passed rate (rad/s)
 
     # ------------------------------------------------------------------ robustness
     def _remember_touch(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -336,6 +341,37 @@ class GraspConstraintFilter:
         o = obs.copy()
         o[self._itouchrow[remembered]] = self._touch_rows[remembered]
         return o, remembered
+
+    def _measured_location_rows(self, obs: np.ndarray, b: np.ndarray) -> None:
+        """``measured_rates``: the contact-location rows (6.89)–(6.98) once more with the rate
+        ξ̇ that touch measures (a finite difference of ξ, low-passed over ~3 steps) in place
+        of the blind model's, keeping for each row the more demanding of the two. The model's
+        ξ̇ assumes a flat object moving with the virtual frame (6.104)–(6.106); a curved or
+        rolling object drifts over the fingertip with a ξ̇ the model does not see."""
+        xi = obs[self._ixi]
+        touch = obs[self._icontact] > 0.5
+        prev = self._xi_prev
+        if prev is not None:
+            rate = (xi - prev) / self.control_dt
+            self._xi_rate = np.where(touch[:, None] & self._xi_prev_touch[:, None],
+                                     self._xi_rate + 0.35 * (rate - self._xi_rate), 0.0)
+        self._xi_prev, self._xi_prev_touch = xi.copy(), touch
+        if prev is None:
+            return
+        s = self.settings
+        r0 = self.n_slip + 2 * self.m
+        rows = slice(r0, r0 + 4 * self.n)
+        h, B = self._H[rows], self._B[rows]
+        on = np.repeat(touch, 4) & np.isfinite(h)
+        if not on.any():
+            return
+        sgn = np.tile(self._xi_sign, self.n)
+        dh_model = B - _vec(s.alpha1, h) + s.beta_r
+        dh_meas = sgn * self._xi_rate[:, self._xi_component].ravel()
+        B_meas = dh_meas + _vec(s.alpha1, h) - s.beta_r
+        b_meas = (b[rows] + _vec_derivative(s.alpha1, h) * (dh_model - dh_meas)
+                  + _vec(s.alpha2, B) - _vec(s.alpha2, B_meas))
+        b[rows] = np.where(on, np.maximum(b[rows], b_meas), b[rows])
 
     def _update_error_envelope(self, obs: np.ndarray) -> None:
         """E_i ← max(e_i, E_i e^{−T_s/τ}) with e_i the largest amount by which last step's
@@ -509,6 +545,8 @@ class GraspConstraintFilter:
                 if remembered.any():
                     report["remembered"] = [f for f, r in zip(self.fingers, remembered) if r]
                 b_model = b[:ns].copy()
+                if s.measured_rates:
+                    self._measured_location_rows(o_rows, b)
                 if s.margin_gain > 0:       # robust margin: ε + κ E_i on finger i's rows
                     b[:ns] += np.repeat(s.margin_gain * self.error_envelope * self._touch,
                                         s.l_s)
