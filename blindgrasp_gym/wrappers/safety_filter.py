@@ -125,6 +125,7 @@ class FilterSettings:
     touch_hold_s: float = 0.0            # keep a fingertip's rows through a loss of touch (s)
     rate_limit: float | None = None      # max |u_k − u_{k−1}| per control step, × u_max
     measured_rates: bool = False         # contact-location rows also with touch's measured ξ̇
+    joint_observer: float = 0.0          # gain (0–1) of the joint-acceleration bias observer
     config: str = "thesis"               # the name of the configuration these came from
 
     def validate(self) -> "FilterSettings":
@@ -136,6 +137,8 @@ class FilterSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 bad(name, "a finite number > 0")
+        if not (isinstance(self.joint_observer, (int, float)) and 0 <= self.joint_observer <= 1):
+            bad("joint_observer", "a gain in [0, 1] (0: off)")
         for name in ("eps", "delta_q", "beta_q", "delta_r", "beta_r", "nu", "margin_gain",
                      "touch_hold_s"):
             v = getattr(self, name)
@@ -195,7 +198,8 @@ def _robust(hand: str) -> dict[str, Any]:
 #: The robustness ingredients of the product default, each a named setting of
 #: :class:`FilterSettings`; ``benchmarks/bench_filter_robustness.py --ablation`` turns each off.
 ROBUST_SETTINGS: dict[str, Any] = dict(margin_gain=1.0, margin_decay_s=0.3, touch_hold_s=0.1,
-                                       rate_limit=0.02, measured_rates=True)
+                                       rate_limit=0.02, measured_rates=True,
+                                       joint_observer=0.2)
 
 #: Named filter configurations: ``thesis`` (the §6.5.2 / §6.5.3 values) and ``robust``.
 FILTER_CONFIGS: dict[str, Callable[[str], dict[str, Any]]] = {
@@ -324,6 +328,9 @@ class GraspConstraintFilter:
         self._lost_s = np.full(n, math.inf)      # time since each finger last touched
         self._xi_prev = None                     # (n, 2) ξ touch measured last step
         self._xi_rate = np.zeros((n, 2))         # its low-passed rate (rad/s)
+        self.joint_bias = np.zeros(self.m)       # d̂: measured − predicted q̈ (rad/s²)
+        self._qdd_pred = None                    # q̈ = Q u + q0 predicted last step
+        self._qd_prev = None
 
     # ------------------------------------------------------------------ robustness
     def _remember_touch(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -372,6 +379,23 @@ class GraspConstraintFilter:
         b_meas = (b[rows] + _vec_derivative(s.alpha1, h) * (dh_model - dh_meas)
                   + _vec(s.alpha2, B) - _vec(s.alpha2, B_meas))
         b[rows] = np.where(on, np.maximum(b[rows], b_meas), b[rows])
+
+    def _joint_rows_with_bias(self, obs: np.ndarray, b: np.ndarray) -> None:
+        """``joint_observer`` γ: d̂ ← d̂ + γ (q̈_measured − q̈_predicted − d̂), with q̈_measured
+        the finite difference of q̇ over the last hold and q̈_predicted = Q u + q0 (6.86) of
+        the last step at the torque it sent; the joint-limit rows (6.88) then use
+        Q u + q0 + d̂. The blind model's q̈ misses what it cannot see (the object's true mass
+        and shape, contacts that roll or slip); on the light real-scale Allegro links that
+        bias alone walks a joint into its limit with the row active."""
+        qd = obs[self._iqd]
+        if self._qdd_pred is not None and self._qd_prev is not None:
+            meas = (qd - self._qd_prev) / self.control_dt
+            g = self.settings.joint_observer
+            self.joint_bias += g * (meas - self._qdd_pred - self.joint_bias)
+        self._qd_prev = qd.copy()
+        r, m = self.n_slip, self.m
+        b[r:r + m] += self.joint_bias          # q_max rows: −q̈ ≥ …
+        b[r + m:r + 2 * m] -= self.joint_bias  # q_min rows:  q̈ ≥ …
 
     def _update_error_envelope(self, obs: np.ndarray) -> None:
         """E_i ← max(e_i, E_i e^{−T_s/τ}) with e_i the largest amount by which last step's
@@ -547,6 +571,9 @@ class GraspConstraintFilter:
                 b_model = b[:ns].copy()
                 if s.measured_rates:
                     self._measured_location_rows(o_rows, b)
+                if s.joint_observer > 0:
+                    b_joint = b[ns:ns + self.m].copy()   # the model's own q_max rows
+                    self._joint_rows_with_bias(obs, b)
                 if s.margin_gain > 0:       # robust margin: ε + κ E_i on finger i's rows
                     b[:ns] += np.repeat(s.margin_gain * self.error_envelope * self._touch,
                                         s.l_s)
@@ -607,6 +634,14 @@ class GraspConstraintFilter:
                 report["error_envelope"] = self.error_envelope.copy()
         else:
             self._pred_rows = None
+        if s.joint_observer > 0:
+            self._qdd_pred = None
+            if report["barriers"]:       # q̈ = Q u + q0 from the q_max rows: A = −Q, b = ν + q0 − c
+                r, m = ns, self.m
+                h, Bv = self._H[r:r + m], self._B[r:r + m]
+                dh = -obs[self._iqd]
+                q0 = b_joint - s.nu + _vec_derivative(s.alpha1, h) * dh + _vec(s.alpha2, Bv)
+                self._qdd_pred = -(A[r:r + m] @ u) + q0
         report["u"] = u.copy()
         if nom_ok:
             d = u - u_nom
