@@ -61,6 +61,9 @@ def run_episode(env, policy, seed: int, *, max_steps: int | None = None,
     base = env.unwrapped
     obs, info = env.reset(seed=seed)
     policy.reset()
+    seed_episode = getattr(policy, "seed_episode", None)
+    if seed_episode is not None:
+        seed_episode(seed)
     privileged = getattr(policy, "privileged", False)
     lay = base.obs_layout
     mu = float(info["friction"])

@@ -1,5 +1,6 @@
 """Baseline policies (the thesis controllers) with the Stable-Baselines3 ``predict`` contract."""
 
+from .adversarial import PushAwayPolicy
 from .base import Policy
 from .computed_torque import ComputedTorquePolicy
 from .passivity import PassivityPolicy
@@ -9,5 +10,5 @@ from .robust_tracking import RobustTrackingPolicy
 from .squeeze_hold import SqueezeHoldPolicy
 from .trivial import RandomPolicy, ZeroPolicy
 
-__all__ = ["Policy", "ComputedTorquePolicy", "PassivityPolicy", "RobustPIDPolicy", "RobustTrackingPolicy", "SqueezeHoldPolicy", "RandomPolicy",
+__all__ = ["Policy", "PushAwayPolicy", "ComputedTorquePolicy", "PassivityPolicy", "RobustPIDPolicy", "RobustTrackingPolicy", "SqueezeHoldPolicy", "RandomPolicy",
            "ZeroPolicy", "AGENTS", "agent_names", "make_agent"]

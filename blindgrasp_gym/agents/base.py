@@ -35,6 +35,12 @@ class Policy(ABC):
     def reset(self) -> None:
         """Clear controller state at the start of an episode."""
 
+    def seed_episode(self, seed: int | None) -> None:
+        """Called by the runners (``evaluate``, the benchmarks) at each episode's start with the
+        episode's seed, after :meth:`reset`. Stochastic policies draw that episode's actions
+        from it, so N seeded episodes are N different trajectories; deterministic ones ignore
+        it."""
+
     @abstractmethod
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Joint torques (m,) in N·m for one observation."""

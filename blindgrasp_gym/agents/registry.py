@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
+from .adversarial import PushAwayPolicy
 from .base import Policy
 from .computed_torque import ComputedTorquePolicy
 from .gfo import GraspForcePolicy
@@ -48,7 +49,9 @@ def _conventional_centroid(env, **kw):
 
 AGENTS: dict[str, tuple[Callable[..., Policy], str]] = {
     "zero": (ZeroPolicy, "zero torque"),
-    "random": (RandomPolicy, "uniform random torques within the limits (seeded)"),
+    "random": (RandomPolicy, "uniform random torques within the limits (seeded per episode)"),
+    "push-away": (PushAwayPolicy, "adversarial: full torque pushing fingertips off the object or "
+                                  "joints into their limits, a new attack every 0.1 s"),
     "squeeze": (SqueezeHoldPolicy, "centroid squeeze (4.21) only"),
     "robust-pid": (_robust_pid, "chapter-4 robust PID (4.16), (4.17), (4.21)"),
     "robust-tracking": (RobustTrackingPolicy,

@@ -17,7 +17,11 @@ class ZeroPolicy(Policy):
 
 
 class RandomPolicy(Policy):
-    """u ~ U(−scale·u_max, scale·u_max) per joint, from a seeded generator."""
+    """u ~ U(−scale·u_max, scale·u_max) per joint, from a seeded generator.
+
+    ``reset()`` does not re-seed: episodes continue one stream. The runners call
+    :meth:`seed_episode` with each episode's seed, so an episode's torques depend on its seed
+    alone (``seed`` is the stream's seed before any episode seed is given)."""
 
     def __init__(self, env, *, seed: int | None = 0, scale: float = 1.0):
         super().__init__(env)
@@ -26,8 +30,8 @@ class RandomPolicy(Policy):
         self.seed, self.scale = seed, float(scale)
         self.rng = np.random.default_rng(seed)
 
-    def reset(self):
-        self.rng = np.random.default_rng(self.seed)
+    def seed_episode(self, seed: int | None) -> None:
+        self.rng = np.random.default_rng(self.seed if seed is None else seed)
 
     def act(self, obs):
         return self.rng.uniform(-1, 1, self.n_joints) * self.scale * self.u_max

@@ -58,6 +58,11 @@ _KWARGS: dict[str, tuple[tuple[type, ...], str]] = {
 }
 
 
+#: μ drawn by ``randomize=True`` (uniform). Its lower end is the friction guess of the robust
+#: safety filter (Assumption 5.10: μ̂ is a lower bound on μ).
+RANDOM_FRICTION = (0.7, 1.0)
+
+
 def _check_kwargs(kwargs: dict[str, Any]) -> None:
     unknown = sorted(set(kwargs) - set(_KWARGS))
     if unknown:
@@ -395,7 +400,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
         inertia = None if base.inertia is None else tuple(np.asarray(base.inertia) * mass / base.mass)
         he = base.half_extent()
         com = tuple(rng.uniform(-0.1, 0.1, 3) * he) if base.shape == "box" else (0.0, 0.0, 0.0)
-        return replace(base, mass=mass, inertia=inertia, friction=rng.uniform(0.7, 1.0),
+        return replace(base, mass=mass, inertia=inertia, friction=rng.uniform(*RANDOM_FRICTION),
                        com_offset=com)
 
     def _apply_object(self, obj: ObjectSpec) -> None:

@@ -126,6 +126,7 @@ class FilterSettings:
     rate_limit: float | None = None      # max |u_k − u_{k−1}| per control step, × u_max
     measured_rates: bool = False         # contact-location rows also with touch's measured ξ̇
     joint_observer: float = 0.0          # gain (0–1) of the joint-acceleration bias observer
+    relax: float | None = None           # ρ: an infeasible QP is softened, not the GFO fallback
     config: str = "thesis"               # the name of the configuration these came from
 
     def validate(self) -> "FilterSettings":
@@ -149,6 +150,9 @@ class FilterSettings:
         if self.rate_limit is not None and not (
                 isinstance(self.rate_limit, (int, float)) and 0 < self.rate_limit <= 2):
             bad("rate_limit", "None (off) or a fraction of u_max per step in (0, 2]")
+        if self.relax is not None and not (isinstance(self.relax, (int, float))
+                                           and math.isfinite(self.relax) and self.relax > 0):
+            bad("relax", "None (off: the GFO fallback) or a slack weight > 0")
         if self.lipschitz is not None and not (
                 isinstance(self.lipschitz, (int, float)) and self.lipschitz > 0):
             bad("lipschitz", "None (off) or a number > 0")
@@ -191,15 +195,20 @@ HAND_FILTER_DEFAULTS: dict[str, Callable[[], dict[str, Any]]] = {
 def _robust(hand: str) -> dict[str, Any]:
     """The product default's additions to the thesis rows (docs/safety_filter.md). The object
     guess is the hand's default object on every hand (the thesis's §6.5.3 hardware guess,
-    a 0.05 kg, 0.04 m cube, is 2.5× the mass of the real-scale Allegro's objects)."""
-    return {**ROBUST_SETTINGS, "object_mass": None, "object_size": None}
+    a 0.05 kg, 0.04 m cube, is 2.5× the mass of the real-scale Allegro's objects). The friction
+    guess is the lower end of the friction ``randomize=True`` draws: Assumption 5.10 asks for
+    μ̂ ≤ μ, which the thesis's μ̂ = 0.9 (1.06 on the Allegro) breaks for a third of them."""
+    from ..envs.blind_grasp import RANDOM_FRICTION
+
+    return {**ROBUST_SETTINGS, "object_mass": None, "object_size": None,
+            "mu_hat": RANDOM_FRICTION[0]}
 
 
 #: The robustness ingredients of the product default, each a named setting of
 #: :class:`FilterSettings`; ``benchmarks/bench_filter_robustness.py --ablation`` turns each off.
 ROBUST_SETTINGS: dict[str, Any] = dict(margin_gain=1.0, margin_decay_s=0.3, touch_hold_s=0.1,
                                        rate_limit=0.02, measured_rates=True,
-                                       joint_observer=0.2)
+                                       joint_observer=0.2, relax=1e4)
 
 #: Named filter configurations: ``thesis`` (the §6.5.2 / §6.5.3 values) and ``robust``.
 FILTER_CONFIGS: dict[str, Callable[[str], dict[str, Any]]] = {
@@ -318,7 +327,8 @@ class GraspConstraintFilter:
                            else np.clip(np.asarray(initial_torque, dtype=float).reshape(-1),
                                         -self.u_max, self.u_max))
         self.fallback_policy.reset()
-        self.stats = {"steps": 0, "interventions": 0, "fallbacks": 0, "time_s": 0.0}
+        self.stats = {"steps": 0, "interventions": 0, "fallbacks": 0, "relaxed": 0,
+                      "time_s": 0.0}
         n = self.n
         self.error_envelope = np.zeros(n)        # E_i (N): measured no-slip prediction error
         self._pred_rows = None                   # (n, l_s) L f̂(u) predicted last step
@@ -588,7 +598,11 @@ class GraspConstraintFilter:
                 else:
                     res = self.qp.solve(self._qp_P, -2.0 * u_nom, self._qp_A, self._qp_b, A, b,
                                         self._qp_hu, xl, xu)
-                    if not res.solved and xl is not self._qp_xl:
+                    if not res.solved and s.relax is not None:
+                        res = self._solve_relaxed(A, b, u_nom, xl, xu)
+                        report["relaxed"] = True
+                        self.stats["relaxed"] += int(res.solved)
+                    elif not res.solved and xl is not self._qp_xl:
                         # infeasible within the rate limit: the full torque range next
                         res = self.qp.solve(self._qp_P, -2.0 * u_nom, self._qp_A, self._qp_b,
                                             A, b, self._qp_hu, self._qp_xl, self._qp_xu)
@@ -656,6 +670,40 @@ class GraspConstraintFilter:
         st["interventions"] += int(report["intervened"])
         st["time_s"] += report["solve_time_s"]
         return u, report
+
+    def _solve_relaxed(self, A, b, u_nom, xl, xu):
+        """``relax`` ρ: the QP of (6.101) when it is infeasible, with every row softened,
+        min ‖u − u_nom‖² + ρ Σ_j w_j s_j²  s.t.  Â_j u / ‖Â_j‖ + s_j ≥ b̂_j / ‖Â_j‖, s ≥ 0,
+        the slack s_j a torque (N·m, each row scaled by its norm), w_j = 10 on the no-slip rows
+        and 1 on the CBF rows: the torque that violates the grasp constraints least, slip
+        first. Always feasible, so the GFO fallback is left for non-finite or singular
+        inputs. The thesis switches to the GFO (Remark 6.8), which on randomised objects
+        loses grasps the relaxed QP keeps (docs/safety_filter.md)."""
+        m, rows = self.m, self.rows
+        if getattr(self, "_relaxed_qp", None) is None:
+            w = np.ones(rows)
+            w[:self.n_slip] = 10.0
+            self._relaxed_w = w
+            self._relaxed_qp = DenseQP(m + rows, 0, rows, solver=self.settings.solver,
+                                       constant=("A", "b", "h_u"), duals=False)
+            self._relaxed_G = np.zeros((rows, m + rows))
+            self._relaxed_G[:, m:] = np.eye(rows)
+        rho = float(self.settings.relax)
+        P = np.diag(np.concatenate([np.full(m, 2.0), 2.0 * rho * self._relaxed_w]))
+        norms = np.sqrt(np.einsum("ij,ij->i", A, A))
+        norms[norms < 1e-12] = 1.0
+        G = self._relaxed_G
+        G[:, :m] = A / norms[:, None]
+        c = np.concatenate([-2.0 * u_nom, np.zeros(rows)])
+        lo = np.concatenate([xl, np.zeros(rows)])
+        hi = np.concatenate([xu, np.full(rows, np.inf)])
+        if getattr(self, "_relaxed_Aeq", None) is None:
+            self._relaxed_Aeq, self._relaxed_hu = np.zeros((0, m + rows)), np.full(rows, np.inf)
+        res = self._relaxed_qp.solve(P, c, self._relaxed_Aeq, self._qp_b, G, b / norms,
+                                     self._relaxed_hu, lo, hi)
+        if res.solved:
+            res.x = res.x[:m]
+        return res
 
     def _fallback(self, obs: np.ndarray) -> np.ndarray:
         """Chapter-5 GFO holding r = x_{k−1} (Remark 6.8); zero torque if even that is not

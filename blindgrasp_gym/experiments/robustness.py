@@ -1,0 +1,252 @@
+"""Does the safety filter keep the grasp under policies that are not thesis controllers?
+
+One grid: hands × policies × filter configurations × seeded episodes on randomised objects
+(``randomize=True``), each episode run by :func:`blindgrasp_gym.evaluation.run_episode`. The
+policies are the hostile ones a filter exists for — ``zero``, ``random`` at ±u_max and at
+±0.3 u_max, the adversarial ``push-away``, and a freshly initialised SAC actor sampling
+stochastic actions (network seed = episode seed) — plus the thesis controllers that hold
+(``robust-pid``, and ``gfo``, the filter's fallback) as baselines. The filter column is
+``none`` (unfiltered), a named configuration (``thesis``, ``robust``) or an ablation of the
+robust configuration (``robust-no-<setting>``: that one ingredient off).
+
+Per cell: the grasp-failure rate, the fraction of steps with a grasp constraint violated
+(``info["cost"]``), the filter's mean correction ‖u − u_nom‖ against the mean ‖u_nom‖, its
+fallbacks. ``benchmarks/bench_filter_robustness.py`` and ``blindgrasp robustness`` run it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from typing import Any, Iterable
+
+import numpy as np
+
+__all__ = ["POLICIES", "ABLATIONS", "Cell", "run_cell_episode", "run_grid", "summarise",
+           "plot_survival", "format_table"]
+
+#: name → (agent, agent kwargs, env kwargs). ``hold`` policies keep Δr = 0 (a pure hold).
+POLICIES: dict[str, tuple[str, dict, dict]] = {
+    "zero": ("zero", {}, {}),
+    "random": ("random", {"scale": 1.0}, {}),
+    "random-0.3": ("random", {"scale": 0.3}, {}),
+    "push-away": ("push-away", {}, {}),
+    "sac-init": ("sac-init", {}, {}),
+    "robust-pid": ("robust-pid", {}, {}),
+    "robust-pid-hold": ("robust-pid", {}, {"delta_r": [0.0] * 6}),
+    "gfo-hold": ("gfo", {}, {"delta_r": [0.0] * 6}),
+}
+
+#: Ablations: robust configuration with one ingredient switched off.
+ABLATIONS: dict[str, dict[str, Any]] = {
+    "robust-no-margin_gain": {"margin_gain": 0.0},
+    "robust-no-touch_hold_s": {"touch_hold_s": 0.0},
+    "robust-no-rate_limit": {"rate_limit": None},
+    "robust-no-measured_rates": {"measured_rates": False},
+    "robust-no-joint_observer": {"joint_observer": 0.0},
+    "robust-thesis_object": {"object_mass": "thesis", "object_size": "thesis"},
+}
+
+
+@dataclass(frozen=True)
+class Cell:
+    hand: str
+    policy: str
+    filter: str          # "none", "thesis", "robust" or an ABLATIONS key
+    seed: int
+    horizon_s: float
+
+
+class _UntrainedSAC:
+    """A freshly initialised SB3 SAC actor (network seed = episode seed) sampling stochastic
+    actions: what RL "with the filter" starts from."""
+
+    privileged = False
+
+    def __init__(self, env):
+        self.env = env
+        self.model = None
+
+    def reset(self):
+        pass
+
+    def seed_episode(self, seed):
+        from stable_baselines3 import SAC
+
+        self.model = SAC("MlpPolicy", self.env, seed=seed, learning_starts=10 ** 9, device="cpu",
+                         buffer_size=1)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=False):
+        a, _ = self.model.predict(obs, deterministic=False)
+        return a, state
+
+
+def _filter_kwargs(name: str, hand: str) -> dict[str, Any] | None:
+    if name == "none":
+        return None
+    if name in ("thesis", "robust"):
+        return {"config": name}
+    if name in ABLATIONS:
+        kw = dict(ABLATIONS[name])
+        if kw.get("object_mass") == "thesis":
+            from ..wrappers.safety_filter import FilterSettings
+
+            t = FilterSettings.for_hand(hand, "thesis")
+            kw = {"object_mass": t.object_mass, "object_size": t.object_size}
+        return {"config": "robust", **kw}
+    raise ValueError(f"unknown filter configuration {name!r}; choose none, thesis, robust or "
+                     f"one of {sorted(ABLATIONS)}")
+
+
+def run_cell_episode(cell: Cell) -> dict[str, Any]:
+    """One episode of ``cell``: a JSON-able record (with the failure time for survival plots)."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import gymnasium as gym
+
+    import blindgrasp_gym  # noqa: F401  (registers the ids)
+
+    from ..agents import make_agent
+    from ..evaluation import run_episode
+    from ..wrappers import GraspSafetyFilter
+
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+    agent, agent_kw, env_kw = POLICIES[cell.policy]
+    env = gym.make(f"BlindGrasp/{cell.hand}-SetPoint-v0", randomize=True,
+                   horizon_s=cell.horizon_s, **env_kw)
+    if agent == "sac-init":
+        policy = _UntrainedSAC(env)
+    else:
+        policy = make_agent(agent, env, **agent_kw)
+    fkw = _filter_kwargs(cell.filter, cell.hand)
+    wrapped = GraspSafetyFilter(env, **fkw) if fkw is not None else env
+    r = run_episode(wrapped, policy, seed=cell.seed, keep_trace=False)
+    env.close()
+    return {"hand": cell.hand, "policy": cell.policy, "filter": cell.filter, "seed": cell.seed,
+            "horizon_s": cell.horizon_s, "success": r.success, "failure": r.failure,
+            "failure_time": r.failure_time, "steps": r.steps, "cost_steps": r.cost_steps,
+            "violation_fraction": r.cost_steps / max(1, r.steps),
+            "final_pos_error": r.final_pos_error, "final_ori_error": r.final_ori_error,
+            "mean_correction": r.mean_correction, "mean_nominal_torque": r.mean_nominal_torque,
+            "interventions": r.interventions, "fallbacks": r.fallbacks,
+            "filter_us_per_step": r.filter_us_per_step}
+
+
+def run_grid(hands: Iterable[str], policies: Iterable[str], filters: Iterable[str],
+             episodes: int, horizon_s: float, seed0: int, workers: int = 1,
+             progress: bool = True) -> list[dict[str, Any]]:
+    """Every (hand, policy, filter) cell for seeds ``seed0 … seed0 + episodes − 1``."""
+    for p in policies:
+        if p not in POLICIES:
+            raise ValueError(f"unknown policy {p!r}; choose from {sorted(POLICIES)}")
+    cells = [Cell(h, p, f, seed0 + k, float(horizon_s))
+             for h in hands for p in policies for f in filters for k in range(episodes)]
+    for f in set(filters):
+        _filter_kwargs(f, "HandModel1")          # validate the names before any work
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(cells), desc="episodes", disable=not progress, unit="ep")
+    out = []
+    if workers > 1:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(workers) as pool:
+            for rec in pool.imap_unordered(run_cell_episode, cells):
+                out.append(rec)
+                bar.update()
+    else:
+        for c in cells:
+            out.append(run_cell_episode(c))
+            bar.update()
+    bar.close()
+    key = {c: i for i, c in enumerate(cells)}
+    out.sort(key=lambda r: key[Cell(r["hand"], r["policy"], r["filter"], r["seed"],
+                                    r["horizon_s"])])
+    return out
+
+
+def summarise(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per (hand, policy, filter): failure rate, violation fraction, corrections."""
+    groups: dict[tuple, list] = {}
+    for r in records:
+        groups.setdefault((r["hand"], r["policy"], r["filter"]), []).append(r)
+    rows = []
+    for (hand, policy, flt), rs in groups.items():
+        steps = sum(r["steps"] for r in rs)
+        reasons: dict[str, int] = {}
+        for r in rs:
+            if r["failure"]:
+                reasons[r["failure"]] = reasons.get(r["failure"], 0) + 1
+        nom = np.mean([r["mean_nominal_torque"] for r in rs])
+        corr = np.mean([r["mean_correction"] for r in rs])
+        rows.append({
+            "hand": hand, "policy": policy, "filter": flt, "episodes": len(rs),
+            "failure_rate": float(np.mean([not r["success"] for r in rs])),
+            "violation_fraction": sum(r["cost_steps"] for r in rs) / max(1, steps),
+            "mean_correction": float(corr), "mean_nominal_torque": float(nom),
+            "correction_ratio": float(corr / nom) if nom > 0 else math.nan,
+            "fallbacks": float(np.mean([r["fallbacks"] for r in rs])),
+            "final_pos_error": float(np.mean([r["final_pos_error"] for r in rs])),
+            "final_ori_error": float(np.mean([r["final_ori_error"] for r in rs])),
+            "failures": reasons,
+        })
+    return rows
+
+
+def format_table(rows: list[dict[str, Any]]) -> str:
+    lines = [f"{'hand':11s} {'policy':16s} {'filter':26s} {'fail':>6s} {'viol':>7s} "
+             f"{'corr/|u_nom|':>12s} {'fallbk':>7s}  failures"]
+    for r in rows:
+        ratio = "-" if r["filter"] == "none" or not math.isfinite(r["correction_ratio"]) \
+            else f"{r['correction_ratio']:.3f}"
+        fails = ", ".join(f"{k}×{v}" for k, v in sorted(r["failures"].items())) or "-"
+        lines.append(f"{r['hand']:11s} {r['policy']:16s} {r['filter']:26s} "
+                     f"{r['failure_rate']:6.0%} {r['violation_fraction']:7.2%} {ratio:>12s} "
+                     f"{r['fallbacks']:7.1f}  {fails}")
+    return "\n".join(lines)
+
+
+def plot_survival(records: list[dict[str, Any]], path: str, filters=("none", "robust")) -> None:
+    """Grasps kept over time: the fraction of episodes still holding at each time, one panel
+    per hand, one colour per policy, solid with the filter and dashed without."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    hands = list(dict.fromkeys(r["hand"] for r in records))
+    policies = list(dict.fromkeys(r["policy"] for r in records))
+    fig, axes = plt.subplots(1, len(hands), figsize=(4.6 * len(hands), 3.8), squeeze=False,
+                             sharey=True)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    styles = {"none": "--", "thesis": ":", "robust": "-"}
+    for ax, hand in zip(axes[0], hands):
+        for k, pol in enumerate(policies):
+            for flt in filters:
+                rs = [r for r in records if r["hand"] == hand and r["policy"] == pol
+                      and r["filter"] == flt]
+                if not rs:
+                    continue
+                T = rs[0]["horizon_s"]
+                t = np.linspace(0, T, 301)
+                ft = np.array([r["failure_time"] if r["failure_time"] is not None else np.inf
+                               for r in rs])
+                kept = (ft[None, :] > t[:, None]).mean(axis=1)
+                ax.plot(t, 100 * kept, styles.get(flt, "-."), color=colours[k % len(colours)],
+                        label=f"{pol} ({'no filter' if flt == 'none' else flt + ' filter'})")
+        ax.set_title(hand)
+        ax.set_xlabel("time (s)")
+        ax.set_ylim(-3, 103)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("grasps kept (%)")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), fontsize=8,
+               frameon=False)
+    fig.tight_layout(rect=(0, 0.06 + 0.035 * math.ceil(len(labels) / 4), 1, 1))
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
