@@ -16,7 +16,7 @@ BLIND_NOMINAL = dict(K_p=0.26, K_i=0.1, K_d=0.125, k_f=1.0, integral_limit=3.0, 
 @pytest.fixture(scope="module")
 def wrapped():
     env = BlindGraspEnv(hand="HandModel1")
-    f = GraspSafetyFilter(env)
+    f = GraspSafetyFilter(env, config="thesis")   # the QP of (6.101) alone
     obs, info = f.reset(seed=0)
     return f, obs, info
 

@@ -142,8 +142,10 @@ def _ch5_slip_claims(res):
 # -------------------------------------------------------------------------------- chapter 6
 _BLIND_PID = dict(K_p=0.26, K_i=0.1, K_d=0.125, k_f=1.0, integral_limit=3.0, tactile=True)
 _TWIST = dict(delta_r=[0, 0, 0, 0, 0, float(np.pi / 2)], horizon_s=15.0)
-_BLIND_FILTER = dict(object_mass=0.21, eps=0.03, delta_r=0.1, beta_r=1.0, delta_q=0.1,
-                     beta_q=0.05, nu=0.00011)
+# The chapter-6 studies run the thesis configuration of the filter (its §6.5.2 / §6.5.3 values,
+# none of the robustness ingredients); ch6-random runs the product default beside it.
+_BLIND_FILTER = dict(config="thesis", object_mass=0.21, eps=0.03, delta_r=0.1, beta_r=1.0,
+                     delta_q=0.1, beta_q=0.05, nu=0.00011)
 
 
 def _ch6_pair_claims(nominal: str, filtered: str, first: str, within: float | None):
@@ -173,15 +175,21 @@ def _ch6_passivity_claims(res):
 def _ch6_random_claims(res):
     out = []
     stats = {}
-    for label in ("random", "random + filter"):
+    for label in ("random", "random + filter", "random + thesis filter"):
         eps = res[label]
         stats[label] = (np.mean([not e.success for e in eps]),
                         np.sum([e.cost_steps for e in eps]) / max(1, np.sum([e.steps for e in eps])))
-    (f0, v0), (f1, v1) = stats["random"], stats["random + filter"]
-    out.append(_claim("The filter cuts grasp failures of random torques", f1 < f0,
-                      f"failure rate {f0:.2f} without, {f1:.2f} with the filter"))
+    (f0, v0), (f1, v1), (f2, v2) = (stats["random"], stats["random + filter"],
+                                    stats["random + thesis filter"])
+    out.append(_claim("The filter (product default) keeps at least 90 % of the grasps random "
+                      "torques lose", f1 <= 0.1 and f1 < f0,
+                      f"failure rate {f0:.2f} without, {f1:.2f} with the filter "
+                      f"(thesis configuration: {f2:.2f})"))
     out.append(_claim("The filter cuts the share of steps with a violated constraint", v1 < v0,
-                      f"violation fraction {v0:.3f} without, {v1:.3f} with the filter"))
+                      f"violation fraction {v0:.3f} without, {v1:.3f} with the filter "
+                      f"(thesis configuration: {v2:.3f})"))
+    out.append(_claim("The thesis configuration cuts grasp failures of random torques too",
+                      f2 < f0, f"failure rate {f0:.2f} without, {f2:.2f} with it"))
     return out
 
 
@@ -260,8 +268,8 @@ STUDIES: dict[str, Study] = {
              "computed-torque"),
          Run("computed-torque + filter", "BlindGrasp/HandModel1-TwistAndPull-v0",
              {"horizon_s": 15.0}, "computed-torque",
-             filter=dict(exact=True, eps=0.0001, nu=0.00011, alpha1=linear(2.0),
-                         alpha2=cubic(1.0)))],
+             filter=dict(config="thesis", exact=True, eps=0.0001, nu=0.00011,
+                         alpha1=linear(2.0), alpha2=cubic(1.0)))],
         _ch6_pair_claims("computed-torque", "computed-torque + filter",
                          "The nominal alone fails (joint limits, rolling off, slip)", None)),
     "ch6-blind": Study(
@@ -289,21 +297,25 @@ STUDIES: dict[str, Study] = {
         ", the §6.5.3 blind filter (nominal cube 0.04 m, 0.05 kg; ν̂ = 0.01, ε = 0.15, "
         "δ_r = 0.1, β_r = 0.1, δ_q = 0.05, β_q = 0.1, α₁ = 3.3h, α₂ = 10h³, μ̂ = 1.06)",
         [Run("robust-pid r_psi=0.3 + filter", "BlindGrasp/Allegro-SetPoint-v1",
-             _hardware_env(0.3), "robust-pid", filter=HAND_FILTER_DEFAULTS["Allegro"]()),
+             _hardware_env(0.3), "robust-pid", filter={"config": "thesis", **HAND_FILTER_DEFAULTS["Allegro"]()}),
          Run("robust-pid r_psi=0.7", "BlindGrasp/Allegro-SetPoint-v1", _hardware_env(0.7),
              "robust-pid"),
          Run("robust-pid r_psi=0.7 + filter", "BlindGrasp/Allegro-SetPoint-v1",
-             _hardware_env(0.7), "robust-pid", filter=HAND_FILTER_DEFAULTS["Allegro"]())],
+             _hardware_env(0.7), "robust-pid", filter={"config": "thesis", **HAND_FILTER_DEFAULTS["Allegro"]()})],
         _ch6_hardware_claims),
     "ch6-random": Study(
         "ch6-random", "this package",
         "Hand Model 1 with object randomisation: 100 seeded episodes (2 s) of random torques "
-        "(±0.3 u_max) with and without the blind filter",
+        "(±0.3 u_max, a new sequence per episode) without the filter, with the product default "
+        "(the robust configuration) and with the thesis configuration (§6.5.2, m̂_o = 0.21 kg)",
         [Run("random", "BlindGrasp/HandModel1-SetPoint-v0", {"randomize": True, "horizon_s": 2.0},
              "random", {"scale": 0.3}, episodes=100),
          Run("random + filter", "BlindGrasp/HandModel1-SetPoint-v0",
              {"randomize": True, "horizon_s": 2.0}, "random", {"scale": 0.3},
-             filter={"object_mass": 0.21}, episodes=100)],
+             filter={}, episodes=100),
+         Run("random + thesis filter", "BlindGrasp/HandModel1-SetPoint-v0",
+             {"randomize": True, "horizon_s": 2.0}, "random", {"scale": 0.3},
+             filter={"config": "thesis", "object_mass": 0.21}, episodes=100)],
         _ch6_random_claims),
 }
 
