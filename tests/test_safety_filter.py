@@ -94,7 +94,8 @@ def test_ch6_blind_nominal_fails_and_filter_keeps_every_constraint():
 
 def test_fallback_on_infeasible_problem_holds_the_grasp():
     env = BlindGraspEnv(hand="HandModel1", horizon_s=0.3)
-    f = GraspSafetyFilter(env, eps=1e6)     # no torque can squeeze this hard: infeasible
+    # no torque can squeeze this hard: infeasible; the thesis configuration switches to the GFO
+    f = GraspSafetyFilter(env, config="thesis", eps=1e6)
     obs, info = f.reset(seed=0)
     for _ in range(100):
         obs, _, term, trunc, info = f.step(np.zeros(9, np.float32))
@@ -392,9 +393,9 @@ def test_singular_blind_model_falls_back():
 def test_filter_defaults_follow_the_hand():
     """§6.5.2's margins for Hand Model 1, §6.5.3's hardware margins for the real-scale Allegro."""
     from blindgrasp_gym.wrappers.safety_filter import GraspConstraintFilter
-    hm1 = GraspConstraintFilter(BlindGraspEnv(hand="HandModel1")).settings
+    hm1 = GraspConstraintFilter(BlindGraspEnv(hand="HandModel1"), config="thesis").settings
     assert (hm1.eps, hm1.delta_q, hm1.nu, hm1.mu_hat) == (0.03, 0.1, 0.00011, 0.9)
-    allegro = GraspConstraintFilter(BlindGraspEnv(hand="Allegro"))
+    allegro = GraspConstraintFilter(BlindGraspEnv(hand="Allegro"), config="thesis")
     s = allegro.settings
     assert (s.eps, s.delta_q, s.beta_q, s.delta_r, s.beta_r, s.nu, s.mu_hat) == (
         0.15, 0.05, 0.10, 0.10, 0.10, 0.01, 1.06)

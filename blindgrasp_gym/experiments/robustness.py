@@ -116,8 +116,10 @@ def run_cell_episode(cell: Cell) -> dict[str, Any]:
         torch.set_num_threads(1)
     except ImportError:
         pass
+    from ..registration import VERSIONS
+
     agent, agent_kw, env_kw = POLICIES[cell.policy]
-    env = gym.make(f"BlindGrasp/{cell.hand}-SetPoint-v0", randomize=True,
+    env = gym.make(f"BlindGrasp/{cell.hand}-SetPoint-v{VERSIONS[cell.hand]}", randomize=True,
                    horizon_s=cell.horizon_s, **env_kw)
     if agent == "sac-init":
         policy = _UntrainedSAC(env)

@@ -286,6 +286,7 @@ class GraspConstraintFilter:
         self._inormal = np.stack([idx(f"{f}/normal") for f in self.fingers])
         self._ixi = np.stack([idx(f"{f}/xi") for f in self.fingers])
         self._iforce = np.stack([idx(f"{f}/force") for f in self.fingers])
+        self._ez = np.array([0.0, 0.0, 1.0])      # a unit normal for rows that are off
         # what touch memory restores: the contact flag, location, ξ and normal of each finger
         self._itouchrow = np.concatenate([self._icontact[:, None], self._ilocation, self._ixi,
                                           self._inormal], axis=1)
@@ -642,8 +643,8 @@ class GraspConstraintFilter:
             report["barriers"].update(zip(self._slip_names, zip(margin.tolist(), self._slip_nan)))
             if s.margin_gain > 0:        # L f̂(u) per row, for next step's measured error
                 self._pred_rows = (A[:ns] @ u - b_model + s.eps).reshape(self.n, s.l_s)
-                self._pred_L = self.Lambda @ contact_frames(
-                    o_rows[self._inormal]).transpose(0, 2, 1)
+                normals = np.where(self._touch[:, None], o_rows[self._inormal], self._ez)
+                self._pred_L = self.Lambda @ contact_frames(normals).transpose(0, 2, 1)
                 self._pred_on = self._touch.copy()
                 report["error_envelope"] = self.error_envelope.copy()
         else:

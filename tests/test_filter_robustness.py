@@ -1,0 +1,237 @@
+"""The safety filter under policies that are not thesis controllers (issue: "any policy").
+
+Closed-loop tests on randomised objects, and unit tests of each robustness ingredient of the
+product-default ``robust`` configuration (docs/safety_filter.md).
+"""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import blindgrasp_gym  # noqa: F401
+from blindgrasp_gym.agents import make_agent
+from blindgrasp_gym.envs.blind_grasp import RANDOM_FRICTION, BlindGraspEnv
+from blindgrasp_gym.evaluation import run_episode
+from blindgrasp_gym.grasp.friction import contact_frames
+from blindgrasp_gym.registration import VERSIONS
+from blindgrasp_gym.wrappers import FilterSettings, GraspSafetyFilter
+from blindgrasp_gym.wrappers.grasp_model import grasp_dynamics
+from blindgrasp_gym.wrappers.safety_filter import DEFAULT_CONFIG, ROBUST_SETTINGS
+
+HANDS = ("HandModel1", "Allegro10x", "Allegro")
+
+
+def _episode(hand, agent, seed, filtered, horizon_s=1.0, **agent_kw):
+    env = gym.make(f"BlindGrasp/{hand}-SetPoint-v{VERSIONS[hand]}", randomize=True,
+                   horizon_s=horizon_s)
+    policy = make_agent(agent, env, **agent_kw)
+    wrapped = GraspSafetyFilter(env) if filtered else env
+    return run_episode(wrapped, policy, seed=seed, keep_trace=False)
+
+
+@pytest.mark.parametrize("hand", HANDS)
+def test_random_full_torque_with_the_filter_keeps_the_grasp(hand):
+    """±u_max random torques on randomised objects: the default filter keeps every grasp for
+    1 s (3 seeds), where the unfiltered policy loses it within a fraction of a second."""
+    for seed in (11, 12, 13):
+        r = _episode(hand, "random", seed, filtered=True)
+        assert r.success, (hand, seed, r.failure, r.failure_time)
+        assert r.fallbacks == 0
+
+
+@pytest.mark.parametrize("hand", ("HandModel1", "Allegro10x"))
+def test_push_away_loses_the_grasp_alone_and_the_filter_keeps_it(hand):
+    alone = _episode(hand, "push-away", 21, filtered=False)
+    assert not alone.success and alone.failure_time < 0.5
+    filtered = _episode(hand, "push-away", 21, filtered=True)
+    assert filtered.success, (filtered.failure, filtered.failure_time)
+
+
+def test_the_default_is_the_robust_configuration_and_the_thesis_one_stays():
+    env = BlindGraspEnv(hand="HandModel1")
+    assert DEFAULT_CONFIG == "robust"
+    s = GraspSafetyFilter(env).filter.settings
+    assert s.config == "robust"
+    for k, v in ROBUST_SETTINGS.items():
+        assert getattr(s, k) == v
+    assert s.mu_hat == RANDOM_FRICTION[0]          # Assumption 5.10: μ̂ ≤ μ
+    t = GraspSafetyFilter(env, config="thesis").filter.settings
+    assert (t.margin_gain, t.touch_hold_s, t.rate_limit, t.measured_rates, t.joint_observer,
+            t.relax, t.mu_hat) == (0.0, 0.0, None, False, 0.0, None, 0.9)
+    a = FilterSettings.for_hand("Allegro", "thesis")
+    assert (a.eps, a.mu_hat, a.object_mass) == (0.15, 1.06, 0.05)     # §6.5.3
+    with pytest.raises(ValueError, match="unknown safety-filter configuration 'bold'"):
+        GraspSafetyFilter(env, config="bold")
+
+
+@pytest.mark.parametrize("name,value", [
+    ("margin_gain", -1.0), ("margin_gain", float("nan")), ("margin_decay_s", 0.0),
+    ("touch_hold_s", -0.1), ("rate_limit", 0.0), ("rate_limit", 3.0), ("rate_limit", "fast"),
+    ("joint_observer", 1.5), ("relax", 0.0), ("relax", float("inf")), ("eps", -0.1),
+    ("mu_hat", 0.0), ("l_s", 2), ("lipschitz", -1.0), ("object_mass", 0.0),
+])
+def test_bad_settings_raise_a_value_error_naming_them(name, value):
+    with pytest.raises(ValueError, match=f"safety-filter setting {name}="):
+        GraspSafetyFilter(BlindGraspEnv(hand="HandModel1"), **{name: value})
+
+
+def test_rate_limit_bounds_every_torque_change():
+    env = BlindGraspEnv(hand="HandModel1", randomize=True, horizon_s=0.5)
+    f = GraspSafetyFilter(env)
+    obs, info = f.reset(seed=3)
+    rng = np.random.default_rng(0)
+    du = f.filter.settings.rate_limit * env.u_max
+    prev = info["hold_torque"]
+    for _ in range(100):
+        obs, _, term, trunc, info = f.step(rng.uniform(-1, 1, 9).astype(np.float32) * 10)
+        rep = info["safety_filter"]
+        if not rep.get("rate_limit_released") and not rep["fallback"]:
+            assert np.all(np.abs(rep["u"] - prev) <= du + 1e-6)
+        prev = rep["u"]
+        assert not term
+
+
+def test_predicted_rows_are_the_pyramid_of_the_blind_model_forces():
+    """The measured-error margin compares L f̂(u) (recovered from the rows as Â u − b̂ + ε) with
+    L f_measured: L = Λ R_cpᵀ must be the rows' own, i.e. Â_slip = L F of the blind model."""
+    env = BlindGraspEnv(hand="HandModel1")
+    f = GraspSafetyFilter(env, config="thesis")
+    obs, info = f.reset(seed=0)
+    flt = f.filter
+    o = np.asarray(obs, float)
+    A, b, _ = flt.constraints(o)
+    q, qd = o[flt._iq], o[flt._iqd]
+    flt.nominal.update(q, qd)
+    p_c = flt.nominal.tip_positions() + np.einsum("nij,nj->ni", flt.nominal.tip_rotations(),
+                                                   o[flt._ilocation])
+    dyn = grasp_dynamics(flt.nominal, q, qd, p_c, flt.object, flt.gravity, flt.order,
+                         flt.damping)
+    L = flt.Lambda @ contact_frames(o[flt._inormal]).transpose(0, 2, 1)
+    u = np.random.default_rng(1).uniform(-1, 1, 9)
+    ns = flt.n_slip
+    predicted = (A[:ns] @ u - b[:ns] + flt.settings.eps).reshape(flt.n, -1)
+    direct = np.einsum("nkj,nj->nk", L, (dyn.F @ u + dyn.f0).reshape(flt.n, 3))
+    np.testing.assert_allclose(predicted, direct, rtol=1e-6, atol=1e-8)
+
+
+def test_measured_error_margin_grows_when_the_prediction_was_optimistic():
+    env = BlindGraspEnv(hand="HandModel1")
+    f = GraspSafetyFilter(env)
+    obs, info = f.reset(seed=0)
+    flt = f.filter
+    flt.solve(obs, np.zeros(9))
+    assert np.all(flt.error_envelope == 0)
+    o = np.array(obs, dtype=float)
+    o[flt._iforce] *= 0.2                        # touch measures far less force than predicted
+    flt.solve(o, np.zeros(9))
+    assert np.all(flt.error_envelope > 0.1)
+    _, b0, _ = flt.constraints(o)
+    u, rep = flt.solve(o, np.zeros(9))
+    ns = flt.n_slip
+    # the robust margin is ε + κ E_i on finger i's rows: the QP's b̂ exceeds the model's by κ E_i
+    margin = (flt.last_b[:ns] - b0[:ns]).reshape(flt.n, -1)
+    np.testing.assert_allclose(margin, np.repeat(flt.settings.margin_gain * flt.error_envelope,
+                                                 flt.settings.l_s).reshape(flt.n, -1),
+                               rtol=1e-6, atol=1e-9)
+    np.testing.assert_array_equal(rep["error_envelope"], flt.error_envelope)
+
+
+def test_touch_memory_keeps_a_lost_fingers_rows_for_the_hold_time():
+    env = BlindGraspEnv(hand="HandModel1")
+    f = GraspSafetyFilter(env)
+    obs, _ = f.reset(seed=0)
+    flt = f.filter
+    flt.solve(obs, np.zeros(9))
+    o = np.array(obs, dtype=float)
+    sl = flt._itouchrow[0]
+    o[sl] = 0.0                                   # finger 0 loses touch
+    steps = int(round(flt.settings.touch_hold_s / env.control_dt))
+    for k in range(steps + 2):
+        u, rep = flt.solve(o, np.zeros(9))
+        if k < steps:
+            assert rep.get("remembered") == ["f0"]
+            assert np.isfinite(rep["barriers"]["slip/f0/0"][0])
+        else:
+            assert "remembered" not in rep
+            assert np.isnan(rep["barriers"]["slip/f0/0"][0])
+    thesis = GraspSafetyFilter(env, config="thesis").filter
+    thesis.solve(obs, np.zeros(9))
+    u, rep = thesis.solve(o, np.zeros(9))
+    assert np.isnan(rep["barriers"]["slip/f0/0"][0])
+
+
+def test_relaxed_qp_equals_the_qp_when_feasible_and_softens_it_when_not():
+    env = BlindGraspEnv(hand="HandModel1")
+    f = GraspSafetyFilter(env, config="thesis")
+    obs, _ = f.reset(seed=0)
+    flt = f.filter
+    u_nom = np.random.default_rng(2).uniform(-5, 5, 9)
+    u, rep = flt.solve(obs, u_nom)
+    assert rep["status"] == "solved"
+    A, b = flt.last_A, flt.last_b
+    flt.settings.relax = 1e6
+    res = flt._solve_relaxed(A, b, u_nom, flt._qp_xl, flt._qp_xu)
+    assert res.solved
+    np.testing.assert_allclose(res.x, u, atol=1e-4 * env.u_max)
+    # infeasible (no torque squeezes 1e6 N): the thesis falls back to the GFO, the robust
+    # configuration returns the least-violating torque of the relaxed QP
+    hard = GraspSafetyFilter(BlindGraspEnv(hand="HandModel1"), eps=1e6)
+    obs, _ = hard.reset(seed=0)
+    u, rep = hard.solve(obs, np.zeros(9))
+    assert rep["relaxed"] and not rep["fallback"] and rep["status"] == "solved"
+    assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= env.u_max + 1e-9)
+    assert hard.filter.stats["relaxed"] == 1
+
+
+def test_joint_observer_learns_a_constant_acceleration_bias():
+    env = BlindGraspEnv(hand="HandModel1")
+    f = GraspSafetyFilter(env)
+    obs, _ = f.reset(seed=0)
+    flt = f.filter
+    u, _ = flt.solve(obs, np.zeros(9))
+    pred = flt._qdd_pred.copy()
+    o = np.array(obs, dtype=float)
+    bias = np.linspace(-2, 2, 9)                 # the joints accelerate 'bias' faster than modelled
+    for _ in range(40):
+        o[flt._iqd] = flt._qd_prev + (pred + bias) * env.control_dt
+        u, _ = flt.solve(o, np.zeros(9))
+        pred = flt._qdd_pred.copy()
+    np.testing.assert_allclose(flt.joint_bias, bias, atol=0.05)
+
+
+def test_random_and_push_away_draw_a_new_sequence_per_episode_seed():
+    env = BlindGraspEnv(hand="HandModel1")
+    for name in ("random", "push-away"):
+        p = make_agent(name, env)
+        obs, _ = env.reset(seed=0)
+
+        def seq(seed):
+            p.reset()
+            p.seed_episode(seed)
+            return np.array([p.predict(obs)[0] for _ in range(40)])
+        a, b, c = seq(1), seq(2), seq(1)
+        assert not np.allclose(a, b)
+        np.testing.assert_array_equal(a, c)
+
+
+def test_push_away_pushes_fingertips_off_the_object():
+    """In the ``away`` attack each chosen fingertip's torque does negative work along the
+    contact normal: Ĵᵀ(−n) · u > 0 for the targeted finger."""
+    env = BlindGraspEnv(hand="HandModel1")
+    obs, _ = env.reset(seed=0)
+    p = make_agent("push-away", env)
+    p.seed_episode(0)
+    seen = set()
+    for _ in range(400):
+        u = p.act(np.asarray(obs, float))
+        seen.add(p.attack)
+        if p.attack == "away":
+            p.nominal.update(obs[p.layout["q"]])
+            J = p.nominal.tip_jacobians()
+            for i in np.flatnonzero(p.targets):
+                n = obs[p._normal[i]]
+                assert (J[i].T @ -n) @ u > 0
+        assert np.all(np.abs(u) <= env.u_max)
+    assert seen == {"away", "limits"}
+    with pytest.raises(ValueError, match="period_s"):
+        make_agent("push-away", env, period_s=0)
