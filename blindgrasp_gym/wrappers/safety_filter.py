@@ -127,6 +127,7 @@ class FilterSettings:
     measured_rates: bool = False         # contact-location rows also with touch's measured ξ̇
     joint_observer: float = 0.0          # gain (0–1) of the joint-acceleration bias observer
     relax: float | None = None           # ρ: an infeasible QP is softened, not the GFO fallback
+    mass_observer_s: float = 0.0         # τ of the object-mass estimate from touch (0: off)
     config: str = "thesis"               # the name of the configuration these came from
 
     def validate(self) -> "FilterSettings":
@@ -141,7 +142,7 @@ class FilterSettings:
         if not (isinstance(self.joint_observer, (int, float)) and 0 <= self.joint_observer <= 1):
             bad("joint_observer", "a gain in [0, 1] (0: off)")
         for name in ("eps", "delta_q", "beta_q", "delta_r", "beta_r", "nu", "margin_gain",
-                     "touch_hold_s"):
+                     "touch_hold_s", "mass_observer_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 bad(name, "a finite number ≥ 0")
@@ -208,7 +209,7 @@ def _robust(hand: str) -> dict[str, Any]:
 #: :class:`FilterSettings`; ``benchmarks/bench_filter_robustness.py --ablation`` turns each off.
 ROBUST_SETTINGS: dict[str, Any] = dict(margin_gain=1.0, margin_decay_s=0.3, touch_hold_s=0.1,
                                        rate_limit=0.02, measured_rates=True,
-                                       joint_observer=0.2, relax=1e4)
+                                       joint_observer=0.2, relax=1e4, mass_observer_s=0.2)
 
 #: Named filter configurations: ``thesis`` (the §6.5.2 / §6.5.3 values) and ``robust``.
 FILTER_CONFIGS: dict[str, Callable[[str], dict[str, Any]]] = {
@@ -254,6 +255,7 @@ class GraspConstraintFilter:
         self.object = BlindObjectModel(
             mass=float(s.object_mass if s.object_mass is not None else default.mass),
             size=tuple(s.object_size if s.object_size is not None else 2 * default.half_extent()))
+        self.mass_guess = self.object.mass
         self.damping = float(base.options.joint_damping if s.joint_damping is None
                              else s.joint_damping)
         self.nominal = NominalHand(self.hand, options=base.options)
@@ -340,6 +342,7 @@ class GraspConstraintFilter:
         self._xi_prev = None                     # (n, 2) ξ touch measured last step
         self._xi_rate = np.zeros((n, 2))         # its low-passed rate (rad/s)
         self.joint_bias = np.zeros(self.m)       # d̂: measured − predicted q̈ (rad/s²)
+        self.object.mass = self.mass_guess       # m̂_o (the mass observer moves it)
         self._qdd_pred = None                    # q̈ = Q u + q0 predicted last step
         self._qd_prev = None
 
@@ -390,6 +393,23 @@ class GraspConstraintFilter:
         b_meas = (b[rows] + _vec_derivative(s.alpha1, h) * (dh_model - dh_meas)
                   + _vec(s.alpha2, B) - _vec(s.alpha2, B_meas))
         b[rows] = np.where(on, np.maximum(b[rows], b_meas), b[rows])
+
+    def _observe_mass(self, obs: np.ndarray) -> None:
+        """``mass_observer_s`` τ: the blind model's object mass from touch. With every
+        fingertip touching, the object's weight is what the measured contact forces hold up
+        on average, m = −(Σ_i f_i)·g / ‖g‖² (3.5) with the object's acceleration averaged
+        out: m̂ ← m̂ + (T_s/τ)(m − m̂), kept within [0.2, 5] × the guess. Every row of the
+        model — contact forces (6.79), joint and object accelerations (6.86), (3.5) — then
+        uses m̂ (and the cuboid inertia (6.103) of m̂). A wrong mass is the blind model's
+        largest error on randomised objects: a 0.11 kg guess for a 0.77 kg box."""
+        g = self.gravity
+        gg = float(g @ g)
+        if gg == 0.0 or not bool(np.all(obs[self._icontact] > 0.5)):
+            return
+        m = -float(obs[self._iforce].sum(axis=0) @ g) / gg
+        m = min(max(m, 0.2 * self.mass_guess), 5.0 * self.mass_guess)
+        k = min(1.0, self.control_dt / self.settings.mass_observer_s)
+        self.object.mass += k * (m - self.object.mass)
 
     def _joint_rows_with_bias(self, obs: np.ndarray, b: np.ndarray) -> None:
         """``joint_observer`` γ: d̂ ← d̂ + γ (q̈_measured − q̈_predicted − d̂), with q̈_measured
@@ -567,6 +587,8 @@ class GraspConstraintFilter:
         b_model = None
         if reason is None:
             o_rows, remembered = self._remember_touch(obs)
+            if s.mass_observer_s > 0:
+                self._observe_mass(obs)
             if s.margin_gain > 0:
                 self._update_error_envelope(obs)
             try:
@@ -599,15 +621,15 @@ class GraspConstraintFilter:
                 else:
                     res = self.qp.solve(self._qp_P, -2.0 * u_nom, self._qp_A, self._qp_b, A, b,
                                         self._qp_hu, xl, xu)
-                    if not res.solved and s.relax is not None:
-                        res = self._solve_relaxed(A, b, u_nom, xl, xu)
-                        report["relaxed"] = True
-                        self.stats["relaxed"] += int(res.solved)
-                    elif not res.solved and xl is not self._qp_xl:
+                    if not res.solved and xl is not self._qp_xl:
                         # infeasible within the rate limit: the full torque range next
                         res = self.qp.solve(self._qp_P, -2.0 * u_nom, self._qp_A, self._qp_b,
                                             A, b, self._qp_hu, self._qp_xl, self._qp_xu)
                         report["rate_limit_released"] = True
+                    if not res.solved and s.relax is not None:
+                        res = self._solve_relaxed(A, b, u_nom, self._qp_xl, self._qp_xu)
+                        report["relaxed"] = True
+                        self.stats["relaxed"] += int(res.solved)
                     report["status"] = res.status
                     if res.solved:
                         u = np.minimum(np.maximum(res.x, -self.u_max), self.u_max)
