@@ -116,7 +116,7 @@ def test_predicted_rows_are_the_pyramid_of_the_blind_model_forces():
 
 def test_measured_error_margin_grows_when_the_prediction_was_optimistic():
     env = BlindGraspEnv(hand="HandModel1")
-    f = GraspSafetyFilter(env)
+    f = GraspSafetyFilter(env, mass_observer_s=0.0)     # the margin alone (fixed m̂_o)
     obs, info = f.reset(seed=0)
     flt = f.filter
     flt.solve(obs, np.zeros(9))
@@ -181,6 +181,33 @@ def test_relaxed_qp_equals_the_qp_when_feasible_and_softens_it_when_not():
     assert rep["relaxed"] and not rep["fallback"] and rep["status"] == "solved"
     assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= env.u_max + 1e-9)
     assert hard.filter.stats["relaxed"] == 1
+
+
+def test_mass_observer_converges_to_the_weight_touch_holds_up():
+    env = BlindGraspEnv(hand="HandModel1", object_mass=0.3)     # the guess is 0.11 kg
+    f = GraspSafetyFilter(env)
+    obs, _ = f.reset(seed=0)
+    flt = f.filter
+    assert flt.object.mass == pytest.approx(0.11)
+    for _ in range(300):                                       # 0.9 s = 4.5 τ
+        obs, _, term, _, info = f.step(info_hold(f, obs))
+        assert not term
+    assert flt.object.mass == pytest.approx(0.3, rel=0.1)
+    f.reset(seed=0)
+    assert flt.object.mass == pytest.approx(0.11)              # each episode starts from the guess
+    thesis = GraspSafetyFilter(BlindGraspEnv(hand="HandModel1", object_mass=0.3),
+                               config="thesis")
+    obs, _ = thesis.reset(seed=0)
+    for _ in range(20):
+        obs, *_ = thesis.step(np.zeros(9, np.float32))
+    assert thesis.filter.object.mass == pytest.approx(0.11)
+
+
+def info_hold(f, obs):
+    """The robust PID's torque (a policy that holds)."""
+    if not hasattr(f, "_pid"):
+        f._pid = make_agent("robust-pid", f)
+    return f._pid.predict(obs)[0]
 
 
 def test_joint_observer_learns_a_constant_acceleration_bias():
