@@ -199,11 +199,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         from .wrappers import GraspSafetyFilter
 
         try:
-            env = GraspSafetyFilter(env, **filter_kwargs)
+            env = GraspSafetyFilter(env, **{"config": args.filter_config, **filter_kwargs})
         except (TypeError, ValueError) as exc:
             return _fail(f"cannot build the safety filter: {exc}")
-    out = {"env": args.env, "env_kwargs": env_kwargs, "filter": filter_kwargs if args.filter
-           else None, "agents": {}}
+    out = {"env": args.env, "env_kwargs": env_kwargs,
+           "filter": {"config": args.filter_config, **filter_kwargs} if args.filter else None,
+           "agents": {}}
     rows = []
     for name in agents:
         try:
@@ -362,7 +363,15 @@ def _cmd_hardware(args: argparse.Namespace) -> int:
     env = AllegroHardwareEnv(interface=args.interface, channel=args.channel,
                              device_id=args.device_id, wait_for_object=wait,
                              horizon_s=args.duration)
-    wrapped = GraspSafetyFilter(env) if args.filter else env
+    try:
+        filter_kwargs = _parse_json(args.filter_kwargs, "--filter-kwargs")
+        wrapped = (GraspSafetyFilter(env, **{"config": args.filter_config, **filter_kwargs})
+                   if args.filter else env)
+    except (TypeError, ValueError) as exc:
+        env.close()
+        if device is not None:
+            device.stop()
+        return _fail(f"cannot build the safety filter: {exc}")
     rows = []                  # log rows, built only with --log (off the 3 ms path otherwise)
     periods = 0
     try:
@@ -396,6 +405,61 @@ def _cmd_hardware(args: argparse.Namespace) -> int:
         print(f"saved {args.log}")
     print(f"{periods} periods, failure: {info.get('failure')}, timing: {info.get('timing')}")
     return 0 if info.get("failure") is None else 1
+
+
+def _add_filter_arguments(s, flag: bool = True) -> None:
+    """--filter-config and --filter-kwargs (and --filter unless ``flag`` is False)."""
+    from .wrappers.safety_filter import DEFAULT_CONFIG, FILTER_CONFIGS
+
+    if flag:
+        s.add_argument("--filter", action="store_true",
+                       help="pass every action through the chapter-6 safety filter")
+    s.add_argument("--filter-config", default=DEFAULT_CONFIG, choices=sorted(FILTER_CONFIGS),
+                   help=f"named filter configuration (default {DEFAULT_CONFIG!r}: the thesis "
+                        "rows with the robustness ingredients; 'thesis': §6.5.2 / §6.5.3 as "
+                        "published)")
+    s.add_argument("--filter-kwargs", default="{}",
+                   help="JSON settings over the configuration (eps, delta_q, beta_q, delta_r, "
+                        "beta_r, nu, mu_hat, object_mass, object_size, margin_gain, "
+                        "touch_hold_s, rate_limit, measured_rates, joint_observer, relax, "
+                        "mass_observer_s, lipschitz, solver)")
+
+
+def _cmd_robustness(args: argparse.Namespace) -> int:
+    """Hostile and thesis policies with and without the filter on randomised objects."""
+    from .experiments.robustness import (POLICIES, format_table, plot_survival, run_grid,
+                                         summarise)
+    from .registration import HANDS
+
+    hands = [h.strip() for h in args.hand.split(",") if h.strip()]
+    policies = [x.strip() for x in args.policies.split(",") if x.strip()]
+    filters = [x.strip() for x in args.filters.split(",") if x.strip()]
+    bad = [h for h in hands if h not in HANDS]
+    if bad:
+        return _fail(f"unknown hand(s) {bad}; choose from {list(HANDS)}")
+    bad = [x for x in policies if x not in POLICIES]
+    if bad:
+        return _fail(f"unknown policy(ies) {bad}; choose from {sorted(POLICIES)}")
+    try:
+        records = run_grid(hands, policies, filters, args.episodes, args.horizon_s, args.seed,
+                           workers=args.workers, progress=args.progress)
+    except ValueError as exc:
+        return _fail(str(exc))
+    rows = summarise(records)
+    print(format_table(rows))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "robustness.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(records[0]))
+        w.writeheader()
+        w.writerows(records)
+    (out / "robustness.json").write_text(json.dumps({"summary": rows, "episodes": records},
+                                                    indent=2))
+    plot_survival(records, str(out / "survival.png"),
+                  filters=[f for f in filters if f != "none"] + (["none"] if "none" in filters
+                                                                 else []))
+    print(f"saved {out}/robustness.csv, robustness.json and survival.png (grasps kept over time)")
+    return 0
 
 
 def _hardware_log_row(env, u_policy, info: dict) -> dict:
@@ -507,21 +571,37 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--env", default="BlindGrasp/HandModel1-SetPoint-v0")
     s.add_argument("--env-kwargs", default="{}", help="JSON keyword arguments for gymnasium.make")
     s.add_argument("--agent", default="robust-pid",
-                   help="agent name or comma-separated names: zero, random, squeeze, "
-                        "robust-pid, robust-tracking, conventional-centroid, passivity")
+                   help="agent name or comma-separated names: zero, random, push-away, squeeze, "
+                        "robust-pid, robust-tracking, conventional-centroid, gfo, passivity, "
+                        "computed-torque, or sb3:DIR for a trained model")
     s.add_argument("--agent-kwargs", default="{}", help="JSON keyword arguments for the agent")
     s.add_argument("--episodes", type=int, default=1)
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--max-steps", type=int, default=None, help="cap on steps per episode")
-    s.add_argument("--filter", action="store_true",
-                   help="pass every action through the chapter-6 safety filter")
-    s.add_argument("--filter-kwargs", default="{}",
-                   help="JSON settings for the filter (eps, delta_q, beta_q, delta_r, beta_r, nu, "
-                        "mu_hat, object_mass, object_size, lipschitz, solver)")
+    _add_filter_arguments(s)
     s.add_argument("--out", default=None, help="folder for error/torque/β plots (PNG)")
     s.add_argument("--json", default=None, help="write per-episode results here")
     s.add_argument("--no-progress", dest="progress", action="store_false")
     s.set_defaults(func=_cmd_evaluate)
+    s = sub.add_parser("robustness", help="hostile policies with and without the safety filter",
+                       description="Run policies (default: the robust PID, random torques and "
+                                   "the adversarial push-away) on randomised objects with and "
+                                   "without the safety filter; print grasp failures and "
+                                   "violation steps per cell, save robustness.{csv,json} and a "
+                                   "plot of grasps kept over time.")
+    s.add_argument("--hand", default="HandModel1", help="hand or comma-separated hands")
+    s.add_argument("--policies", default="robust-pid,random,push-away",
+                   help="comma-separated: zero, random, random-0.3, push-away, sac-init, "
+                        "robust-pid, robust-pid-hold, gfo-hold")
+    s.add_argument("--filters", default="none,robust",
+                   help="comma-separated: none, thesis, robust (or robust-no-<setting>)")
+    s.add_argument("--episodes", type=int, default=4)
+    s.add_argument("--horizon-s", type=float, default=3.0)
+    s.add_argument("--seed", type=int, default=1000, help="first episode seed")
+    s.add_argument("--workers", type=int, default=1, help="processes")
+    s.add_argument("--out", default="runs/robustness")
+    s.add_argument("--no-progress", dest="progress", action="store_false")
+    s.set_defaults(func=_cmd_robustness)
     s = sub.add_parser("reproduce", help="run a thesis simulation study and check its claims",
                        description="Run a thesis study, print its claims with holds/FAILS and "
                                    "the evidence, save STUDY.json and STUDY.png in --out.")
@@ -545,6 +625,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--device-id", type=int, default=0)
     s.add_argument("--agent", default="robust-pid")
     s.add_argument("--filter", action="store_true", help="run through the safety filter")
+    _add_filter_arguments(s, flag=False)
     s.add_argument("--duration", type=float, default=10.0, help="seconds (run)")
     s.add_argument("--wait", default="key",
                    help="before running: 'key' (Enter), or seconds to wait for the object")
