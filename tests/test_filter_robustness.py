@@ -262,3 +262,23 @@ def test_push_away_pushes_fingertips_off_the_object():
     assert seen == {"away", "limits"}
     with pytest.raises(ValueError, match="period_s"):
         make_agent("push-away", env, period_s=0)
+
+
+def test_robustness_command_writes_table_csv_json_and_plot(tmp_path, capsys):
+    from blindgrasp_gym.cli import main
+
+    out = tmp_path / "rb"
+    assert main(["robustness", "--policies", "zero,push-away", "--filters", "none,robust",
+                 "--episodes", "1", "--horizon-s", "0.3", "--out", str(out),
+                 "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "push-away" in text and "robust" in text
+    import json
+    data = json.loads((out / "robustness.json").read_text())
+    assert {(r["policy"], r["filter"]) for r in data["summary"]} == {
+        ("zero", "none"), ("zero", "robust"), ("push-away", "none"), ("push-away", "robust")}
+    assert (out / "survival.png").stat().st_size > 1000
+    assert (out / "robustness.csv").read_text().count("\n") == 5
+    assert main(["robustness", "--policies", "dance"]) == 2
+    assert main(["robustness", "--filters", "bold", "--episodes", "1"]) == 2
+    assert "unknown filter configuration" in capsys.readouterr().err

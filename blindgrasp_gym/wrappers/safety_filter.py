@@ -198,11 +198,16 @@ def _robust(hand: str) -> dict[str, Any]:
     guess is the hand's default object on every hand (the thesis's §6.5.3 hardware guess,
     a 0.05 kg, 0.04 m cube, is 2.5× the mass of the real-scale Allegro's objects). The friction
     guess is the lower end of the friction ``randomize=True`` draws: Assumption 5.10 asks for
-    μ̂ ≤ μ, which the thesis's μ̂ = 0.9 (1.06 on the Allegro) breaks for a third of them."""
+    μ̂ ≤ μ, which the thesis's μ̂ = 0.9 (1.06 on the Allegro) breaks for a third of them. The
+    class-K functions are α₁(h) = 2 h (§6.5.2) and α₂(h) = 10 h³ (§6.5.3) on every hand:
+    §6.5.2's α₂ = h³ with β_r = 1 rad/s allows a contact ~1 rad/s² of rolling acceleration
+    even 1 rad from the edge, and the filter rewrites 80–90 % of the robust PID's torque;
+    §6.5.3's α₁ = 3.3 h lets hostile policies approach the limits faster (more grasps lost on
+    Allegro10x, docs/safety_filter.md)."""
     from ..envs.blind_grasp import RANDOM_FRICTION
 
     return {**ROBUST_SETTINGS, "object_mass": None, "object_size": None,
-            "mu_hat": RANDOM_FRICTION[0]}
+            "mu_hat": RANDOM_FRICTION[0], "alpha1": linear(2.0), "alpha2": cubic(10.0)}
 
 
 #: The robustness ingredients of the product default, each a named setting of
