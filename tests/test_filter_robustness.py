@@ -282,3 +282,19 @@ def test_robustness_command_writes_table_csv_json_and_plot(tmp_path, capsys):
     assert main(["robustness", "--policies", "dance"]) == 2
     assert main(["robustness", "--filters", "bold", "--episodes", "1"]) == 2
     assert "unknown filter configuration" in capsys.readouterr().err
+
+
+def test_force_based_ingredients_are_off_where_touch_measures_no_force():
+    """The hardware env's emulated touch (Algorithms 3.1–3.3) has zero force channels: the
+    measured-error margin and the mass observer would read them as 'no force at all'."""
+    pytest.importorskip("can")
+    from blindgrasp_gym.envs.allegro_hardware import AllegroHardwareEnv
+    from blindgrasp_gym.wrappers import GraspConstraintFilter
+
+    env = AllegroHardwareEnv(interface="virtual", channel="force-sensing-test")
+    flt = GraspConstraintFilter(env)
+    assert flt.settings.margin_gain == 0 and flt.settings.mass_observer_s == 0
+    assert set(flt.disabled) == {"margin_gain", "mass_observer_s"}
+    assert flt.settings.touch_hold_s > 0 and flt.settings.rate_limit is not None
+    sim = GraspConstraintFilter(BlindGraspEnv(hand="Allegro"))
+    assert sim.disabled == {} and sim.settings.margin_gain > 0

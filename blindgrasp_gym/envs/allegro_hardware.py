@@ -77,6 +77,7 @@ class AllegroHardwareEnv(gym.Env):
         self.u_max, self.q_min, self.q_max = self.sim.u_max, self.sim.q_min, self.sim.q_max
         self.task, self.R0, self.control_dt = self.sim.task, self.sim.R0, control_dt
         self.horizon_s, self.radii, self.tactile = self.sim.horizon_s, self.sim.radii, True
+        self.force_sensing = False     # emulated touch: location and normal only, force zero
         self.options = self.sim.options
         self.nominal = NominalHand(self.hand)
         self.grasp_idx = [self.nominal.fingers.index(f) for f in self.fingers]

@@ -224,6 +224,9 @@ class BlindGraspEnv(gym.Env, EzPickle):
         L = self.hand.length_scale
         self.slip_speed = float(kwargs.get("slip_speed") or 0.005 * L)
         self.tactile = bool(kwargs.get("tactile", True))
+        #: whether the tactile force channels measure force (the hardware env's emulated touch
+        #: has none); the safety filter's force-based observers need it
+        self.force_sensing = self.tactile
         self.randomize = bool(kwargs.get("randomize", False))
         self._noise = self._parse_noise(kwargs.get("tactile_noise", 0.0))
         for k in ("joint_damping", "joint_friction", "joint_armature"):

@@ -243,6 +243,14 @@ class GraspConstraintFilter:
             setattr(s, k, v)
         self.settings = s.validate()
         self.control_dt = float(env.unwrapped.control_dt)
+        #: robustness ingredients switched off for this env, with the reason
+        self.disabled: dict[str, str] = {}
+        if not getattr(env.unwrapped, "force_sensing", True):
+            for name, off in (("margin_gain", 0.0), ("mass_observer_s", 0.0)):
+                if getattr(s, name):
+                    setattr(s, name, off)
+                    self.disabled[name] = ("the environment's touch measures no force (emulated "
+                                           "tactile sensing): off")
         base = env.unwrapped
         if not base.tactile:
             raise ValueError("the safety filter needs touch (contact points and normals): make "
