@@ -7,8 +7,9 @@ For HandModel1, Allegro10x and Allegro with ``randomize=True`` (objects, masses,
 centre-of-mass offsets and grasp placements drawn from each episode's seed): the hostile
 policies ``zero``, ``random`` (±u_max), ``random-0.3`` (±0.3 u_max), ``push-away`` and an
 untrained SAC actor (``sac-init``), each without the filter and with each named filter
-configuration; then the baselines — the fallback (``gfo``) and ``robust-pid`` holding Δr = 0 on
-the same objects, and ``robust-pid`` on the set point with and without the filter (its final
+configuration; then the baselines — ``gfo`` (the thesis's fallback) and ``robust-pid`` holding
+Δr = 0 on the same objects, each configuration's fallback alone (a policy that returns NaN
+every step, so every step falls back), and ``robust-pid`` on the set point with and without the filter (its final
 errors and its mean correction against its mean torque). ``--ablation`` adds the robust
 configuration with each ingredient off, one at a time, on the hostile policies.
 
@@ -56,6 +57,8 @@ def main(argv=None) -> int:
     records = run_grid(hands, policies, filters, a.episodes, a.horizon, a.seed, a.workers)
     if not a.no_baselines:
         records += run_grid(hands, BASELINES, ["none"], a.episodes, a.horizon, a.seed, a.workers)
+        records += run_grid(hands, ["nan"], ["thesis", "robust"], a.episodes, a.horizon, a.seed,
+                            a.workers)
         records += run_grid(hands, ["robust-pid"], ["none", "robust"], a.episodes, a.horizon,
                             a.seed, a.workers)
     if a.ablation:

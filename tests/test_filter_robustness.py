@@ -298,3 +298,24 @@ def test_force_based_ingredients_are_off_where_touch_measures_no_force():
     assert flt.settings.touch_hold_s > 0 and flt.settings.rate_limit is not None
     sim = GraspConstraintFilter(BlindGraspEnv(hand="Allegro"))
     assert sim.disabled == {} and sim.settings.margin_gain > 0
+
+
+def test_robust_fallback_holds_the_last_torque_through_the_rows():
+    """NaN from the policy: the thesis switches to the GFO; the robust configuration solves the
+    same rows around the torque being applied, so the held torque is still filtered."""
+    env = BlindGraspEnv(hand="Allegro", randomize=True, horizon_s=1.0)
+    f = GraspSafetyFilter(env)
+    obs, info = f.reset(seed=4)
+    for k in range(333):
+        obs, _, term, trunc, info = f.step(np.full(16, np.nan, np.float32))
+        rep = info["safety_filter"]
+        assert rep["fallback"] and rep["status"] == "solved" and "held" in rep["reason"]
+        assert np.all(np.isfinite(rep["u"]))
+        assert not term, info["failure"]
+    assert trunc
+    thesis = GraspSafetyFilter(BlindGraspEnv(hand="HandModel1"), config="thesis")
+    obs, _ = thesis.reset(seed=0)
+    u, rep = thesis.solve(obs, np.full(9, np.nan))
+    assert rep["fallback"] and rep["reason"] == "non-finite or mis-shaped u_nom"
+    with pytest.raises(ValueError, match="fallback="):
+        GraspSafetyFilter(BlindGraspEnv(hand="HandModel1"), fallback="pray")

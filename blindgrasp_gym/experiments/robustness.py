@@ -36,6 +36,8 @@ POLICIES: dict[str, tuple[str, dict, dict]] = {
     "robust-pid": ("robust-pid", {}, {}),
     "robust-pid-hold": ("robust-pid", {}, {"delta_r": [0.0] * 6}),
     "gfo-hold": ("gfo", {}, {"delta_r": [0.0] * 6}),
+    # NaN every step: the filter's fallback alone (only with a filter)
+    "nan": ("nan", {}, {"delta_r": [0.0] * 6}),
 }
 
 #: Ablations: robust configuration with one ingredient switched off.
@@ -56,6 +58,21 @@ class Cell:
     filter: str          # "none", "thesis", "robust" or an ABLATIONS key
     seed: int
     horizon_s: float
+
+
+class _NaNPolicy:
+    """NaN torques every step: with the filter on, each step is the filter's fallback."""
+
+    privileged = False
+
+    def __init__(self, env):
+        self.m = env.action_space.shape[0]
+
+    def reset(self):
+        pass
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return np.full(self.m, np.nan, dtype=np.float32), state
 
 
 class _UntrainedSAC:
@@ -123,6 +140,10 @@ def run_cell_episode(cell: Cell) -> dict[str, Any]:
                    horizon_s=cell.horizon_s, **env_kw)
     if agent == "sac-init":
         policy = _UntrainedSAC(env)
+    elif agent == "nan":
+        if cell.filter == "none":
+            raise ValueError("the 'nan' policy runs only with a filter (it tests the fallback)")
+        policy = _NaNPolicy(env)
     else:
         policy = make_agent(agent, env, **agent_kw)
     fkw = _filter_kwargs(cell.filter, cell.hand)

@@ -128,6 +128,7 @@ class FilterSettings:
     joint_observer: float = 0.0          # gain (0–1) of the joint-acceleration bias observer
     relax: float | None = None           # ρ: an infeasible QP is softened, not the GFO fallback
     mass_observer_s: float = 0.0         # τ of the object-mass estimate from touch (0: off)
+    fallback: str = "gfo"                # "gfo" (Remark 6.8) or "hold" (the last torque)
     config: str = "thesis"               # the name of the configuration these came from
 
     def validate(self) -> "FilterSettings":
@@ -151,6 +152,8 @@ class FilterSettings:
         if self.rate_limit is not None and not (
                 isinstance(self.rate_limit, (int, float)) and 0 < self.rate_limit <= 2):
             bad("rate_limit", "None (off) or a fraction of u_max per step in (0, 2]")
+        if self.fallback not in ("gfo", "hold"):
+            bad("fallback", "'gfo' (the chapter-5 GFO, Remark 6.8) or 'hold' (the last torque)")
         if self.relax is not None and not (isinstance(self.relax, (int, float))
                                            and math.isfinite(self.relax) and self.relax > 0):
             bad("relax", "None (off: the GFO fallback) or a slack weight > 0")
@@ -214,7 +217,8 @@ def _robust(hand: str) -> dict[str, Any]:
 #: :class:`FilterSettings`; ``benchmarks/bench_filter_robustness.py --ablation`` turns each off.
 ROBUST_SETTINGS: dict[str, Any] = dict(margin_gain=1.0, margin_decay_s=0.3, touch_hold_s=0.1,
                                        rate_limit=0.02, measured_rates=True,
-                                       joint_observer=0.2, relax=1e4, mass_observer_s=0.2)
+                                       joint_observer=0.2, relax=1e4, mass_observer_s=0.2,
+                                       fallback="hold")
 
 #: Named filter configurations: ``thesis`` (the §6.5.2 / §6.5.3 values) and ``robust``.
 FILTER_CONFIGS: dict[str, Callable[[str], dict[str, Any]]] = {
@@ -588,14 +592,21 @@ class GraspConstraintFilter:
         report: dict[str, Any] = {"u_nom": u_nom, "fallback": False, "status": "solved",
                                   "active": [], "barriers": {}}
         reason = None
+        s = self.settings
         # A sum is finite only if every entry is (one reduction instead of isfinite + all).
         nom_ok = u_nom.shape == (self.m,) and math.isfinite(u_nom.sum())
-        if not nom_ok:
-            reason = "non-finite or mis-shaped u_nom"
-        elif not math.isfinite(obs.sum()):
+        held = None
+        if not math.isfinite(obs.sum()):
             reason = "non-finite observation"
+        elif not nom_ok:
+            if s.fallback == "hold":
+                # hold the torque being applied, through the same rows
+                held = "non-finite or mis-shaped u_nom: the last torque held through the rows"
+                u_nom = (self._u_applied.copy() if self._u_applied is not None
+                         else np.zeros(self.m))
+            else:
+                reason = "non-finite or mis-shaped u_nom"
         u = None
-        s = self.settings
         ns = self.n_slip
         b_model = None
         if reason is None:
@@ -662,6 +673,10 @@ class GraspConstraintFilter:
                     u - self.prev_u) > a * np.linalg.norm(state - self.prev_state):
                 reason = "Lipschitz check failed"
                 u = None
+        if held is not None and u is not None:
+            report["fallback"] = True
+            report["reason"] = held
+            self.stats["fallbacks"] += 1
         if u is None:
             u = self._fallback(obs)
             report["fallback"] = True
@@ -742,8 +757,12 @@ class GraspConstraintFilter:
         return res
 
     def _fallback(self, obs: np.ndarray) -> np.ndarray:
-        """Chapter-5 GFO holding r = x_{k−1} (Remark 6.8); zero torque if even that is not
-        finite."""
+        """``fallback="gfo"`` (the thesis): the chapter-5 GFO holding r = x_{k−1} (Remark 6.8);
+        zero torque if even that is not finite. ``"hold"``: the torque being applied (the last
+        one sent; at the first step the hold torque of the reset; zero without either)."""
+        if self.settings.fallback == "hold":
+            return (np.zeros(self.m) if self._u_applied is None
+                    else np.clip(self._u_applied, -self.u_max, self.u_max))
         o = np.where(np.isfinite(obs), obs, 0.0)
         if self.last_x is not None:
             o = o.copy()
