@@ -306,13 +306,14 @@ def test_robust_fallback_holds_the_last_torque_through_the_rows():
     env = BlindGraspEnv(hand="Allegro", randomize=True, horizon_s=1.0)
     f = GraspSafetyFilter(env)
     obs, info = f.reset(seed=4)
-    for k in range(333):
+    trunc = False
+    while not trunc:
         obs, _, term, trunc, info = f.step(np.full(16, np.nan, np.float32))
         rep = info["safety_filter"]
         assert rep["fallback"] and rep["status"] == "solved" and "held" in rep["reason"]
         assert np.all(np.isfinite(rep["u"]))
         assert not term, info["failure"]
-    assert trunc
+    assert info["time"] >= 1.0 - 1e-9
     thesis = GraspSafetyFilter(BlindGraspEnv(hand="HandModel1"), config="thesis")
     obs, _ = thesis.reset(seed=0)
     u, rep = thesis.solve(obs, np.full(9, np.nan))
