@@ -47,7 +47,11 @@ ABLATIONS: dict[str, dict[str, Any]] = {
     "robust-no-rate_limit": {"rate_limit": None},
     "robust-no-measured_rates": {"measured_rates": False},
     "robust-no-joint_observer": {"joint_observer": 0.0},
+    "robust-no-mass_observer_s": {"mass_observer_s": 0.0},
+    "robust-no-relax": {"relax": None, "fallback": "gfo"},
     "robust-thesis_object": {"object_mass": "thesis", "object_size": "thesis"},
+    "robust-thesis_mu_hat": {"mu_hat": "thesis"},
+    "robust-thesis_alpha": {"alpha1": "thesis", "alpha2": "thesis"},
 }
 
 
@@ -105,12 +109,11 @@ def _filter_kwargs(name: str, hand: str) -> dict[str, Any] | None:
     if name in ("thesis", "robust"):
         return {"config": name}
     if name in ABLATIONS:
-        kw = dict(ABLATIONS[name])
-        if kw.get("object_mass") == "thesis":
-            from ..wrappers.safety_filter import FilterSettings
+        from ..wrappers.safety_filter import FilterSettings
 
-            t = FilterSettings.for_hand(hand, "thesis")
-            kw = {"object_mass": t.object_mass, "object_size": t.object_size}
+        thesis = FilterSettings.for_hand(hand, "thesis")
+        # "thesis": that setting at its thesis value for this hand
+        kw = {k: getattr(thesis, k) if v == "thesis" else v for k, v in ABLATIONS[name].items()}
         return {"config": "robust", **kw}
     raise ValueError(f"unknown filter configuration {name!r}; choose none, thesis, robust or "
                      f"one of {sorted(ABLATIONS)}")
