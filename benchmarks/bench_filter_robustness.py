@@ -72,7 +72,9 @@ def main(argv=None) -> int:
               f"unfiltered: final |e_p| {t['e_p_none']:.2e} -> {t['e_p_filter']:.2e} m "
               f"({t['e_p_change']:+.1%}), |e_g| {t['e_g_none']:.2e} -> {t['e_g_filter']:.2e} rad "
               f"({t['e_g_change']:+.1%}); mean correction {t['correction_ratio']:.2%} of mean "
-              f"torque")
+              f"torque; per episode: median |e_p| change {t['median_e_p_change']:+.1%}, "
+              f"{t['episodes_within_10pct']} within 10 %, median correction "
+              f"{t['median_correction_ratio']:.2%}")
     wall = time.perf_counter() - t0
     print(f"{len(records)} episodes in {wall:.0f} s")
     os.makedirs(a.out, exist_ok=True)
@@ -108,10 +110,18 @@ def _tracking_effect(records):
         eg1 = float(np.mean([filt[s]["final_ori_error"] for s in seeds]))
         corr = float(np.mean([filt[s]["mean_correction"] for s in seeds]))
         nom = float(np.mean([filt[s]["mean_nominal_torque"] for s in seeds]))
+        # per episode: relative change of the final position error, correction / torque
+        rel = [filt[s]["final_pos_error"] / base[s]["final_pos_error"] - 1 for s in seeds
+               if base[s]["final_pos_error"] > 0]
+        ratio = [filt[s]["mean_correction"] / filt[s]["mean_nominal_torque"] for s in seeds
+                 if filt[s]["mean_nominal_torque"] > 0]
         out.append({"hand": hand, "held": len(seeds), "e_p_none": ep0, "e_p_filter": ep1,
                     "e_p_change": ep1 / ep0 - 1 if ep0 > 0 else 0.0, "e_g_none": eg0,
                     "e_g_filter": eg1, "e_g_change": eg1 / eg0 - 1 if eg0 > 0 else 0.0,
                     "correction_ratio": corr / nom if nom > 0 else 0.0,
+                    "median_e_p_change": float(np.median(rel)) if rel else 0.0,
+                    "median_correction_ratio": float(np.median(ratio)) if ratio else 0.0,
+                    "episodes_within_10pct": int(sum(abs(x) < 0.1 for x in rel)),
                     "filter_still_holds": sum(filt[s]["success"] for s in seeds)})
     return out
 
