@@ -126,6 +126,7 @@ class FilterSettings:
     rate_limit: float | None = None      # max |u_k − u_{k−1}| per control step, × u_max
     measured_rates: bool = False         # contact-location rows also with touch's measured ξ̇
     joint_observer: float = 0.0          # gain (0–1) of the joint-acceleration bias observer
+    location_observer: float = 0.0       # gain (0–1) of the contact-location ḧ bias observer
     relax: float | None = None           # ρ: an infeasible QP is softened, not the GFO fallback
     mass_observer_s: float = 0.0         # τ of the object-mass estimate from touch (0: off)
     fallback: str = "gfo"                # "gfo" (Remark 6.8) or "hold" (the last torque)
@@ -140,8 +141,10 @@ class FilterSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 bad(name, "a finite number > 0")
-        if not (isinstance(self.joint_observer, (int, float)) and 0 <= self.joint_observer <= 1):
-            bad("joint_observer", "a gain in [0, 1] (0: off)")
+        for name in ("joint_observer", "location_observer"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0 <= v <= 1):
+                bad(name, "a gain in [0, 1] (0: off)")
         for name in ("eps", "delta_q", "beta_q", "delta_r", "beta_r", "nu", "margin_gain",
                      "touch_hold_s", "mass_observer_s"):
             v = getattr(self, name)
@@ -358,6 +361,9 @@ class GraspConstraintFilter:
         self._lost_s = np.full(n, math.inf)      # time since each finger last touched
         self._xi_prev = None                     # (n, 2) ξ touch measured last step
         self._xi_rate = np.zeros((n, 2))         # its low-passed rate (rad/s)
+        self.location_bias = np.zeros(4 * n)     # ḧ bias of the contact-location rows
+        self._loc_pred = None
+        self._loc_c0 = None
         self.joint_bias = np.zeros(self.m)       # d̂: measured − predicted q̈ (rad/s²)
         self.object.mass = self.mass_guess       # m̂_o (the mass observer moves it)
         self._qdd_pred = None                    # q̈ = Q u + q0 predicted last step
@@ -407,9 +413,21 @@ class GraspConstraintFilter:
         dh_model = B - _vec(s.alpha1, h) + s.beta_r
         dh_meas = sgn * self._xi_rate[:, self._xi_component].ravel()
         B_meas = dh_meas + _vec(s.alpha1, h) - s.beta_r
+        if s.location_observer > 0:
+            # ḧ = Â u + c0 of the model (6.98); d̂ ← d̂ + γ (ḧ_measured − ḧ_predicted − d̂)
+            c0 = -b[rows] + s.nu - _vec_derivative(s.alpha1, h) * dh_model - _vec(s.alpha2, B)
+            if self._loc_pred is not None:
+                ddh = (dh_meas - self._loc_dh_prev) / self.control_dt
+                ok = on & self._loc_on
+                self.location_bias = np.where(
+                    ok, self.location_bias + s.location_observer * (
+                        ddh - self._loc_pred - self.location_bias), 0.0)
+            self._loc_c0, self._loc_dh_prev, self._loc_on = c0, dh_meas, on
         b_meas = (b[rows] + _vec_derivative(s.alpha1, h) * (dh_model - dh_meas)
                   + _vec(s.alpha2, B) - _vec(s.alpha2, B_meas))
         b[rows] = np.where(on, np.maximum(b[rows], b_meas), b[rows])
+        if s.location_observer > 0:
+            b[rows] -= np.where(on, self.location_bias, 0.0)
 
     def _observe_mass(self, obs: np.ndarray) -> None:
         """``mass_observer_s`` τ: the blind model's object mass from touch. With every
@@ -699,6 +717,11 @@ class GraspConstraintFilter:
                 report["error_envelope"] = self.error_envelope.copy()
         else:
             self._pred_rows = None
+        if s.location_observer > 0 and s.measured_rates:
+            self._loc_pred = None
+            if report["barriers"] and self._loc_c0 is not None:
+                r0 = ns + 2 * self.m
+                self._loc_pred = A[r0:r0 + 4 * self.n] @ u + self._loc_c0
         if s.joint_observer > 0:
             self._qdd_pred = None
             if report["barriers"]:       # q̈ = Q u + q0 from the q_max rows: A = −Q, b = ν + q0 − c
