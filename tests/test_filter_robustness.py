@@ -67,7 +67,7 @@ def test_the_default_is_the_robust_configuration_and_the_thesis_one_stays():
 @pytest.mark.parametrize("name,value", [
     ("margin_gain", -1.0), ("margin_gain", float("nan")), ("margin_decay_s", 0.0),
     ("touch_hold_s", -0.1), ("rate_limit", 0.0), ("rate_limit", 3.0), ("rate_limit", "fast"),
-    ("joint_observer", 1.5), ("relax", 0.0), ("relax", float("inf")), ("eps", -0.1),
+    ("joint_observer", 1.5), ("location_observer", -0.1), ("fallback", 3), ("relax", 0.0), ("relax", float("inf")), ("eps", -0.1),
     ("mu_hat", 0.0), ("l_s", 2), ("lipschitz", -1.0), ("object_mass", 0.0),
 ])
 def test_bad_settings_raise_a_value_error_naming_them(name, value):

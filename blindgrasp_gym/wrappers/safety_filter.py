@@ -19,6 +19,13 @@ The hand terms come from the nominal hand model, the object terms from the blind
 PIQP is called directly (setup once, update each step). When the QP is not solved, the inputs
 are not finite, or the optional Lipschitz check ‖u_k − u_{k−1}‖ ≤ a‖x_k − x_{k−1}‖ fails, the
 filter falls back to the chapter-5 GFO law holding r = x_{k−1} (Remark 6.8) and says so.
+
+Two named configurations (:data:`FILTER_CONFIGS`, ``config=``): ``"thesis"`` is the above with
+§6.5.2's / §6.5.3's values; ``"robust"``, the default (:data:`DEFAULT_CONFIG`), adds measured
+robustness — a no-slip margin from the measured force error, touch memory, an object-mass
+observer, q̈ and ξ̇ corrections from the encoders and touch, a torque-rate bound, a relaxed QP
+when infeasible and a fallback that holds the applied torque through the rows
+(:data:`ROBUST_SETTINGS`; docs/safety_filter.md has the diagnosis and the ablation).
 """
 
 from __future__ import annotations
@@ -40,8 +47,8 @@ from ..qp import DenseQP
 from .cbf_rows import CompiledRows, load_rows_kernel, unsupported
 from .grasp_model import BlindObjectModel, ObjectState, grasp_dynamics
 
-__all__ = ["linear", "cubic", "FilterSettings", "HAND_FILTER_DEFAULTS", "GraspConstraintFilter",
-           "GraspSafetyFilter"]
+__all__ = ["linear", "cubic", "FilterSettings", "HAND_FILTER_DEFAULTS", "ROBUST_SETTINGS",
+           "FILTER_CONFIGS", "DEFAULT_CONFIG", "GraspConstraintFilter", "GraspSafetyFilter"]
 
 
 def linear(k: float) -> Callable[[float], float]:
@@ -100,8 +107,10 @@ class BarrierValues(dict):
 
 @dataclass
 class FilterSettings:
-    """Margins and gains; defaults are §6.5.2's (Hand Model 1, blind nominal).
-    :meth:`for_hand` gives each hand's defaults (§6.5.3's for the real-scale Allegro)."""
+    """Margins and gains. The dataclass defaults are §6.5.2's (Hand Model 1, blind nominal) with
+    every robustness ingredient off; :meth:`for_hand` gives a named configuration for a hand
+    (``"thesis"``: §6.5.3's values on the real-scale Allegro; ``"robust"``: the default).
+    :meth:`validate` checks every value."""
 
     mu_hat: float = 0.9              # friction guess μ̂ (inscribed 4-sided pyramid)
     l_s: int = 4
