@@ -39,8 +39,10 @@ def test_random_full_torque_with_the_filter_keeps_the_grasp(hand):
         assert r.fallbacks == 0
 
 
-@pytest.mark.parametrize("hand", ("HandModel1", "Allegro10x"))
+@pytest.mark.parametrize("hand", HANDS)
 def test_push_away_loses_the_grasp_alone_and_the_filter_keeps_it(hand):
+    """1 s; over 15 s the real-scale Allegro still loses half of these grasps with the filter
+    (docs/safety_filter.md §5)."""
     alone = _episode(hand, "push-away", 21, filtered=False)
     assert not alone.success and alone.failure_time < 0.5
     filtered = _episode(hand, "push-away", 21, filtered=True)
