@@ -302,9 +302,9 @@ def test_force_based_ingredients_are_off_where_touch_measures_no_force():
     assert sim.disabled == {} and sim.settings.margin_gain > 0
 
 
-def test_robust_fallback_holds_the_last_torque_through_the_rows():
+def test_robust_fallback_keeps_the_rows():
     """NaN from the policy: the thesis switches to the GFO; the robust configuration solves the
-    same rows around the torque being applied, so the held torque is still filtered."""
+    same rows around zero torque (the least torque they allow), so the grasp is still kept."""
     env = BlindGraspEnv(hand="Allegro", randomize=True, horizon_s=1.0)
     f = GraspSafetyFilter(env)
     obs, info = f.reset(seed=4)
@@ -312,7 +312,7 @@ def test_robust_fallback_holds_the_last_torque_through_the_rows():
     while not trunc:
         obs, _, term, trunc, info = f.step(np.full(16, np.nan, np.float32))
         rep = info["safety_filter"]
-        assert rep["fallback"] and rep["status"] == "solved" and "held" in rep["reason"]
+        assert rep["fallback"] and rep["status"] == "solved" and "rows" in rep["reason"]
         assert np.all(np.isfinite(rep["u"]))
         assert not term, info["failure"]
     assert info["time"] >= 1.0 - 1e-9

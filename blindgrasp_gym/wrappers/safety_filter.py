@@ -24,7 +24,7 @@ Two named configurations (:data:`FILTER_CONFIGS`, ``config=``): ``"thesis"`` is 
 §6.5.2's / §6.5.3's values; ``"robust"``, the default (:data:`DEFAULT_CONFIG`), adds measured
 robustness — a no-slip margin from the measured force error, touch memory, an object-mass
 observer, q̈ and ξ̇ corrections from the encoders and touch, a torque-rate bound, a relaxed QP
-when infeasible and a fallback that holds the applied torque through the rows
+when infeasible and a fallback that keeps the rows (the least torque they allow)
 (:data:`ROBUST_SETTINGS`; docs/safety_filter.md has the diagnosis and the ablation).
 """
 
@@ -138,7 +138,7 @@ class FilterSettings:
     location_observer: float = 0.0       # gain (0–1) of the contact-location ḧ bias observer
     relax: float | None = None           # ρ: an infeasible QP is softened, not the GFO fallback
     mass_observer_s: float = 0.0         # τ of the object-mass estimate from touch (0: off)
-    fallback: str = "gfo"                # "gfo" (Remark 6.8) or "hold" (the last torque)
+    fallback: str = "gfo"                # "gfo" (Remark 6.8) or "rows" (the rows around u = 0)
     config: str = "thesis"               # the name of the configuration these came from
 
     def validate(self) -> "FilterSettings":
@@ -164,8 +164,9 @@ class FilterSettings:
         if self.rate_limit is not None and not (
                 isinstance(self.rate_limit, (int, float)) and 0 < self.rate_limit <= 2):
             bad("rate_limit", "None (off) or a fraction of u_max per step in (0, 2]")
-        if self.fallback not in ("gfo", "hold"):
-            bad("fallback", "'gfo' (the chapter-5 GFO, Remark 6.8) or 'hold' (the last torque)")
+        if self.fallback not in ("gfo", "rows"):
+            bad("fallback", "'gfo' (the chapter-5 GFO, Remark 6.8) or 'rows' (the filter's own "
+                            "rows around zero torque)")
         if self.relax is not None and not (isinstance(self.relax, (int, float))
                                            and math.isfinite(self.relax) and self.relax > 0):
             bad("relax", "None (off: the GFO fallback) or a slack weight > 0")
@@ -230,7 +231,7 @@ def _robust(hand: str) -> dict[str, Any]:
 ROBUST_SETTINGS: dict[str, Any] = dict(margin_gain=1.0, margin_decay_s=0.3, touch_hold_s=0.1,
                                        rate_limit=0.02, measured_rates=True,
                                        joint_observer=0.2, relax=1e4, mass_observer_s=0.2,
-                                       fallback="hold")
+                                       fallback="rows")
 
 #: Named filter configurations: ``thesis`` (the §6.5.2 / §6.5.3 values) and ``robust``.
 FILTER_CONFIGS: dict[str, Callable[[str], dict[str, Any]]] = {
@@ -626,11 +627,10 @@ class GraspConstraintFilter:
         if not math.isfinite(obs.sum()):
             reason = "non-finite observation"
         elif not nom_ok:
-            if s.fallback == "hold":
-                # hold the torque being applied, through the same rows
-                held = "non-finite or mis-shaped u_nom: the last torque held through the rows"
-                u_nom = (self._u_applied.copy() if self._u_applied is not None
-                         else np.zeros(self.m))
+            if s.fallback == "rows":
+                # the least torque the rows allow: the same QP around u_nom = 0
+                held = "non-finite or mis-shaped u_nom: the rows around zero torque"
+                u_nom = np.zeros(self.m)
             else:
                 reason = "non-finite or mis-shaped u_nom"
         u = None
@@ -790,9 +790,12 @@ class GraspConstraintFilter:
 
     def _fallback(self, obs: np.ndarray) -> np.ndarray:
         """``fallback="gfo"`` (the thesis): the chapter-5 GFO holding r = x_{k−1} (Remark 6.8);
-        zero torque if even that is not finite. ``"hold"``: the torque being applied (the last
-        one sent; at the first step the hold torque of the reset; zero without either)."""
-        if self.settings.fallback == "hold":
+        zero torque if even that is not finite. ``"rows"``: a non-finite action is replaced by
+        zero torque *before* the QP (:meth:`solve`), so the rows still apply; here, where the
+        rows themselves cannot be built (non-finite observation, singular model), the torque
+        being applied is held (the last one sent; at the first step the hold torque of the
+        reset; zero without either)."""
+        if self.settings.fallback == "rows":
             return (np.zeros(self.m) if self._u_applied is None
                     else np.clip(self._u_applied, -self.u_max, self.u_max))
         o = np.where(np.isfinite(obs), obs, 0.0)
