@@ -1,6 +1,7 @@
 """Safety-filter step time against the bare QP solve it makes, per hand, in one run.
 
-    python benchmarks/bench_filter.py [--steps 300] [--repeat 3] [--json PATH]
+    python benchmarks/bench_filter.py [--steps 300] [--repeat 3] [--configs thesis,robust]
+        [--json PATH]
 
 For each hand: median and p99 of one filter step (build the constraints of (6.101) and solve),
 the bare PIQP solve of the same QP (DenseSolver update + solve, torque bounds as PIQP's box), their ratio, and the same QP
@@ -25,9 +26,9 @@ from _common import least_disturbed, save_json  # benchmarks/_common.py (this fo
 HANDS = ("HandModel1", "Allegro10x", "Allegro")
 
 
-def bench(hand: str, steps: int) -> dict:
+def bench(hand: str, steps: int, config: str = "robust") -> dict:
     env = BlindGraspEnv(hand=hand)
-    f = GraspSafetyFilter(env)
+    f = GraspSafetyFilter(env, config=config)
     obs, info = f.reset(seed=0)
     u_nom = info["hold_torque"].astype(np.float32)
     flt = f.filter
@@ -63,7 +64,7 @@ def bench(hand: str, steps: int) -> dict:
         t_qps.append(time.perf_counter() - t0)
         obs = _advance(env, flt, u, seed)
     tf, tb, tq = (np.array(x) * 1e6 for x in (t_filter, t_bare, t_qps))
-    return {"hand": hand, "joints": m, "rows": flt.rows,
+    return {"hand": hand, "config": config, "joints": m, "rows": flt.rows,
             "filter_median_us": float(np.median(tf)), "filter_p99_us": float(np.percentile(tf, 99)),
             "piqp_median_us": float(np.median(tb)), "ratio": float(np.median(tf) / np.median(tb)),
             "qpsolvers_median_us": float(np.median(tq)), "fallback_steps": fallbacks,
@@ -77,7 +78,7 @@ def _advance(env, flt, u, seed: list) -> np.ndarray:
     if term or trunc:
         seed[0] += 1
         obs, _ = env.reset(seed=seed[0])
-        flt.reset()
+        flt.reset(initial_torque=env._u_hold if hasattr(env, "_u_hold") else None)
     return obs
 
 
@@ -86,15 +87,21 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=300)
     p.add_argument("--repeat", type=int, default=3,
                    help="runs per hand; the one with the lowest filter median is reported")
+    p.add_argument("--configs", default="thesis,robust",
+                   help="filter configurations to time (comma-separated)")
     p.add_argument("--json", default=None)
     args = p.parse_args()
     rows = []
     for h in HANDS:
-        rows.append(least_disturbed(lambda: bench(h, args.steps), args.repeat, "filter_median_us"))
-    print(f"{'hand':<11} {'joints':>6} {'rows':>5} {'filter med [us]':>15} {'p99 [us]':>9} "
-          f"{'PIQP med [us]':>13} {'ratio':>6} {'qpsolvers [us]':>14} {'fallbacks':>9}")
+        for config in args.configs.split(","):
+            rows.append(least_disturbed(lambda: bench(h, args.steps, config), args.repeat,
+                                        "filter_median_us"))
+    print(f"{'hand':<11} {'config':<7} {'joints':>6} {'rows':>5} {'filter med [us]':>15} "
+          f"{'p99 [us]':>9} {'PIQP med [us]':>13} {'ratio':>6} {'qpsolvers [us]':>14} "
+          f"{'fallbacks':>9}")
     for r in rows:
-        print(f"{r['hand']:<11} {r['joints']:>6} {r['rows']:>5} {r['filter_median_us']:>15.0f} "
+        print(f"{r['hand']:<11} {r['config']:<7} {r['joints']:>6} {r['rows']:>5} "
+              f"{r['filter_median_us']:>15.0f} "
               f"{r['filter_p99_us']:>9.0f} {r['piqp_median_us']:>13.0f} {r['ratio']:>6.1f} "
               f"{r['qpsolvers_median_us']:>14.0f} {r['fallback_steps']:>9}")
     save_json(args.json, rows)
