@@ -84,7 +84,7 @@ def main(argv=None) -> int:
         w.writerows(records)
     plot_survival([r for r in records if r["policy"] in HOSTILE], os.path.join(a.out,
                                                                                 "survival.png"),
-                  filters=[f for f in filters if f != "none"] + ["none"])
+                  filters=filters)
     print(f"saved {a.out}/robustness.csv, {a.out}/survival.png")
     save_json(a.json, {"args": vars(a), "summary": rows, "tracking": tracking,
                        "episodes": records, "wall_s": wall})

@@ -455,9 +455,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
         w.writerows(records)
     (out / "robustness.json").write_text(json.dumps({"summary": rows, "episodes": records},
                                                     indent=2))
-    plot_survival(records, str(out / "survival.png"),
-                  filters=[f for f in filters if f != "none"] + (["none"] if "none" in filters
-                                                                 else []))
+    plot_survival(records, str(out / "survival.png"), filters=filters)
     print(f"saved {out}/robustness.csv, robustness.json and survival.png (grasps kept over time)")
     return 0
 

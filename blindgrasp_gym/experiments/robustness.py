@@ -238,8 +238,10 @@ def format_table(rows: list[dict[str, Any]]) -> str:
 
 
 def plot_survival(records: list[dict[str, Any]], path: str, filters=("none", "robust")) -> None:
-    """Grasps kept over time: the fraction of episodes still holding at each time, one panel
-    per hand, one colour per policy, solid with the filter and dashed without."""
+    """Grasps kept over time: the share of episodes still holding at each time. One column per
+    hand, one row per filter configuration (``filters``, in that order), one colour per policy.
+    Earlier policies are drawn wider, so lines that lie on top of one another (a filter that
+    keeps every grasp of several policies) stay visible as nested stripes."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -247,13 +249,15 @@ def plot_survival(records: list[dict[str, Any]], path: str, filters=("none", "ro
 
     hands = list(dict.fromkeys(r["hand"] for r in records))
     policies = list(dict.fromkeys(r["policy"] for r in records))
-    fig, axes = plt.subplots(1, len(hands), figsize=(4.6 * len(hands), 3.8), squeeze=False,
-                             sharey=True)
+    filters = [f for f in filters if any(r["filter"] == f for r in records)]
+    fig, axes = plt.subplots(len(filters), len(hands), figsize=(4.6 * len(hands),
+                                                                  2.6 * len(filters) + 0.8),
+                             squeeze=False, sharex=True, sharey=True)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    styles = {"none": "--", "thesis": ":", "robust": "-"}
-    for ax, hand in zip(axes[0], hands):
-        for k, pol in enumerate(policies):
-            for flt in filters:
+    for row, flt in enumerate(filters):
+        for col, hand in enumerate(hands):
+            ax = axes[row][col]
+            for k, pol in enumerate(policies):
                 rs = [r for r in records if r["hand"] == hand and r["policy"] == pol
                       and r["filter"] == flt]
                 if not rs:
@@ -263,16 +267,21 @@ def plot_survival(records: list[dict[str, Any]], path: str, filters=("none", "ro
                 ft = np.array([r["failure_time"] if r["failure_time"] is not None else np.inf
                                for r in rs])
                 kept = (ft[None, :] > t[:, None]).mean(axis=1)
-                ax.plot(t, 100 * kept, styles.get(flt, "-."), color=colours[k % len(colours)],
-                        label=f"{pol} ({'no filter' if flt == 'none' else flt + ' filter'})")
-        ax.set_title(hand)
-        ax.set_xlabel("time (s)")
-        ax.set_ylim(-3, 103)
-        ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("grasps kept (%)")
+                ax.plot(t, 100 * kept, color=colours[k % len(colours)], alpha=0.9,
+                        lw=1.2 + 1.1 * (len(policies) - 1 - k),
+                        label=pol if row == 0 and col == 0 else None)
+            if row == 0:
+                ax.set_title(hand)
+            if col == 0:
+                label = "no filter" if flt == "none" else f"{flt} filter"
+                ax.set_ylabel(f"{label}\ngrasps kept (%)")
+            if row == len(filters) - 1:
+                ax.set_xlabel("time (s)")
+            ax.set_ylim(-4, 104)
+            ax.grid(alpha=0.3)
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), fontsize=8,
+    fig.legend(handles, labels, loc="lower center", ncol=min(6, len(labels)), fontsize=9,
                frameon=False)
-    fig.tight_layout(rect=(0, 0.06 + 0.035 * math.ceil(len(labels) / 4), 1, 1))
-    fig.savefig(path, dpi=120)
+    fig.tight_layout(rect=(0, 0.07 if len(filters) > 1 else 0.12, 1, 1))
+    fig.savefig(path, dpi=110)
     plt.close(fig)
