@@ -183,6 +183,14 @@ def test_hardware_cli(tmp_path, capsys):
         assert key in rows[0], key
     assert rows[-1]["filter_status"] == "solved"
     assert int(rows[-1]["periods"]) == len(rows)
+    # the thesis configuration and settings over it; a bad setting is refused before any motion
+    assert main(["hardware", "run", "--interface", "virtual", "--channel", next(_channels),
+                 "--sim-device", "--agent", "robust-pid", "--filter", "--filter-config",
+                 "thesis", "--filter-kwargs", '{"eps": 0.2}', "--duration", "0.1",
+                 "--wait", "0"]) == 0
+    assert main(["hardware", "run", "--interface", "virtual", "--channel", next(_channels),
+                 "--sim-device", "--agent", "robust-pid", "--filter", "--filter-kwargs",
+                 '{"rate_limit": -1}', "--duration", "0.1", "--wait", "0"]) == 2
 
 
 def test_reset_drives_to_the_pregrasp_posture_and_waits_for_the_object():
