@@ -144,6 +144,7 @@ _BLIND_PID = dict(K_p=0.26, K_i=0.1, K_d=0.125, k_f=1.0, integral_limit=3.0, tac
 _TWIST = dict(delta_r=[0, 0, 0, 0, 0, float(np.pi / 2)], horizon_s=15.0)
 # The chapter-6 studies run the thesis configuration of the filter (its §6.5.2 / §6.5.3 values,
 # none of the robustness ingredients); ch6-random runs the product default beside it.
+_THESIS_ALLEGRO = {"config": "thesis", **HAND_FILTER_DEFAULTS["Allegro"]()}    # §6.5.3
 _BLIND_FILTER = dict(config="thesis", object_mass=0.21, eps=0.03, delta_r=0.1, beta_r=1.0,
                      delta_q=0.1, beta_q=0.05, nu=0.00011)
 
@@ -297,11 +298,11 @@ STUDIES: dict[str, Study] = {
         ", the §6.5.3 blind filter (nominal cube 0.04 m, 0.05 kg; ν̂ = 0.01, ε = 0.15, "
         "δ_r = 0.1, β_r = 0.1, δ_q = 0.05, β_q = 0.1, α₁ = 3.3h, α₂ = 10h³, μ̂ = 1.06)",
         [Run("robust-pid r_psi=0.3 + filter", "BlindGrasp/Allegro-SetPoint-v1",
-             _hardware_env(0.3), "robust-pid", filter={"config": "thesis", **HAND_FILTER_DEFAULTS["Allegro"]()}),
+             _hardware_env(0.3), "robust-pid", filter=_THESIS_ALLEGRO),
          Run("robust-pid r_psi=0.7", "BlindGrasp/Allegro-SetPoint-v1", _hardware_env(0.7),
              "robust-pid"),
          Run("robust-pid r_psi=0.7 + filter", "BlindGrasp/Allegro-SetPoint-v1",
-             _hardware_env(0.7), "robust-pid", filter={"config": "thesis", **HAND_FILTER_DEFAULTS["Allegro"]()})],
+             _hardware_env(0.7), "robust-pid", filter=_THESIS_ALLEGRO)],
         _ch6_hardware_claims),
     "ch6-random": Study(
         "ch6-random", "this package",
