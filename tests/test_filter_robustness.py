@@ -71,6 +71,7 @@ def test_the_default_is_the_robust_configuration_and_the_thesis_one_stays():
     ("touch_hold_s", -0.1), ("rate_limit", 0.0), ("rate_limit", 3.0), ("rate_limit", "fast"),
     ("joint_observer", 1.5), ("location_observer", -0.1), ("fallback", 3), ("relax", 0.0), ("relax", float("inf")), ("eps", -0.1),
     ("mu_hat", 0.0), ("l_s", 2), ("lipschitz", -1.0), ("object_mass", 0.0),
+    ("mass_observer_s", -0.2), ("measured_rates", "yes"), ("exact", 1),
 ])
 def test_bad_settings_raise_a_value_error_naming_them(name, value):
     with pytest.raises(ValueError, match=f"safety-filter setting {name}="):

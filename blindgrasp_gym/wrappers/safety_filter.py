@@ -164,6 +164,9 @@ class FilterSettings:
         if self.rate_limit is not None and not (
                 isinstance(self.rate_limit, (int, float)) and 0 < self.rate_limit <= 2):
             bad("rate_limit", "None (off) or a fraction of u_max per step in (0, 2]")
+        for name in ("measured_rates", "exact"):
+            if not isinstance(getattr(self, name), bool):
+                bad(name, "True or False")
         if self.fallback not in ("gfo", "rows"):
             bad("fallback", "'gfo' (the chapter-5 GFO, Remark 6.8) or 'rows' (the filter's own "
                             "rows around zero torque)")
