@@ -227,6 +227,32 @@ def test_joint_observer_learns_a_constant_acceleration_bias():
         u, _ = flt.solve(o, np.zeros(9))
         pred = flt._qdd_pred.copy()
     np.testing.assert_allclose(flt.joint_bias, bias, atol=0.05)
+    # and the joint-limit rows (6.88) use it: q_max rows b̂ + d̂, q_min rows b̂ − d̂
+    _, b_model, _ = flt.constraints(o)
+    r, m = flt.n_slip, flt.m
+    np.testing.assert_allclose(flt.last_b[r:r + m] - b_model[r:r + m], flt.joint_bias,
+                               atol=1e-9)
+    np.testing.assert_allclose(flt.last_b[r + m:r + 2 * m] - b_model[r + m:r + 2 * m],
+                               -flt.joint_bias, atol=1e-9)
+
+
+def test_measured_rates_tighten_a_location_row_the_model_thinks_is_still():
+    """Touch says finger 0's contact drifts towards a_max at 3 rad/s; the flat-object model
+    does not see it. The a_max row then demands more than the model's own row."""
+    env = BlindGraspEnv(hand="HandModel1")
+    f = GraspSafetyFilter(env, mass_observer_s=0.0)
+    obs, _ = f.reset(seed=0)
+    flt = f.filter
+    o = np.array(obs, dtype=float)
+    ia = flt._ixi[0][0]
+    for _ in range(10):
+        o[ia] += 3.0 * env.control_dt
+        flt.solve(o, np.zeros(9))
+    _, b_model, _ = flt.constraints(o)
+    row = flt.names.index("a_max/f0")
+    assert flt.last_b[row] > b_model[row] + 1.0
+    other = flt.names.index("a_min/f0")       # drifting away from a_min: the model's row stays
+    assert flt.last_b[other] == pytest.approx(b_model[other])
 
 
 def test_random_and_push_away_draw_a_new_sequence_per_episode_seed():
