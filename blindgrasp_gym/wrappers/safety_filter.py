@@ -330,6 +330,7 @@ class GraspConstraintFilter:
         # the fingertip workspace −π/2 < a < π/2, −π < b < 0 of §6.5.1 as ±ξ_k + offset > 0
         self._xi_component = np.array([0, 0, 1, 1])
         self._xi_sign = np.array([1.0, -1.0, 1.0, -1.0])
+        self._loc_sign = np.tile(self._xi_sign, self.n)     # per location row
         self._xi_offset = np.array([math.pi / 2, math.pi / 2, math.pi, 0.0])
         self._cbf_names = self.names[self.n_slip:]
         self._slip_names = self.names[:self.n_slip]
@@ -391,8 +392,7 @@ class GraspConstraintFilter:
         touch = obs[self._icontact] > 0.5
         self._touch_rows[touch] = obs[self._itouchrow[touch]]
         self._lost_s = np.where(touch, 0.0, self._lost_s + self.control_dt)
-        hold = self.settings.touch_hold_s
-        remembered = ~touch & (self._lost_s <= hold + 1e-12) & (hold > 0)
+        remembered = ~touch & (self._lost_s <= self.settings.touch_hold_s + 1e-12)
         if not remembered.any():
             return obs, remembered
         o = obs.copy()
@@ -422,13 +422,13 @@ class GraspConstraintFilter:
         on = np.repeat(touch, 4) & np.isfinite(h)
         if not on.any():
             return
-        sgn = np.tile(self._xi_sign, self.n)
-        dh_model = B - _vec(s.alpha1, h) + s.beta_r
-        dh_meas = sgn * self._xi_rate[:, self._xi_component].ravel()
-        B_meas = dh_meas + _vec(s.alpha1, h) - s.beta_r
+        a1h = _vec(s.alpha1, h)
+        dh_model = B - a1h + s.beta_r
+        dh_meas = self._loc_sign * self._xi_rate[:, self._xi_component].ravel()
+        B_meas = dh_meas + a1h - s.beta_r
         if s.location_observer > 0:
             # ḧ = Â u + c0 of the model (6.98); d̂ ← d̂ + γ (ḧ_measured − ḧ_predicted − d̂)
-            c0 = -b[rows] + s.nu - _vec_derivative(s.alpha1, h) * dh_model - _vec(s.alpha2, B)
+            c0 = -self._row_drift(b[rows], h, dh_model, B)
             if self._loc_pred is not None:
                 ddh = (dh_meas - self._loc_dh_prev) / self.control_dt
                 ok = on & self._loc_on
@@ -475,6 +475,14 @@ class GraspConstraintFilter:
         r, m = self.n_slip, self.m
         b[r:r + m] += self.joint_bias          # q_max rows: −q̈ ≥ …
         b[r + m:r + 2 * m] -= self.joint_bias  # q_min rows:  q̈ ≥ …
+
+    def _row_drift(self, b: np.ndarray, h: np.ndarray, dh: np.ndarray, B: np.ndarray
+                   ) -> np.ndarray:
+        """For CBF rows (6.88), (6.98) built as Â u ≥ b̂ = ν̂ − s ḧ₀ − α₁′(h) ḣ − α₂(B): the
+        model's own s ḧ₀ = −(b̂ − ν̂ + α₁′(h) ḣ + α₂(B)), the part of sḧ that no torque makes
+        (s the row's sign), so that s ḧ(u) = Â u + s ḧ₀ = Â u − this."""
+        s = self.settings
+        return b - s.nu + _vec_derivative(s.alpha1, h) * dh + _vec(s.alpha2, B)
 
     def _update_error_envelope(self, obs: np.ndarray) -> None:
         """E_i ← max(e_i, E_i e^{−T_s/τ}) with e_i the largest amount by which last step's
@@ -626,13 +634,13 @@ class GraspConstraintFilter:
         s = self.settings
         # A sum is finite only if every entry is (one reduction instead of isfinite + all).
         nom_ok = u_nom.shape == (self.m,) and math.isfinite(u_nom.sum())
-        held = None
+        rows_fallback = None      # why u_nom was replaced by zero torque ("rows" fallback)
         if not math.isfinite(obs.sum()):
             reason = "non-finite observation"
         elif not nom_ok:
             if s.fallback == "rows":
                 # the least torque the rows allow: the same QP around u_nom = 0
-                held = "non-finite or mis-shaped u_nom: the rows around zero torque"
+                rows_fallback = "non-finite or mis-shaped u_nom: the rows around zero torque"
                 u_nom = np.zeros(self.m)
             else:
                 reason = "non-finite or mis-shaped u_nom"
@@ -640,7 +648,8 @@ class GraspConstraintFilter:
         ns = self.n_slip
         b_model = None
         if reason is None:
-            o_rows, remembered = self._remember_touch(obs)
+            o_rows, remembered = (self._remember_touch(obs) if s.touch_hold_s > 0
+                                  else (obs, None))
             if s.mass_observer_s > 0:
                 self._observe_mass(obs)
             if s.margin_gain > 0:
@@ -653,7 +662,7 @@ class GraspConstraintFilter:
                 reason = "non-finite constraints"
             else:
                 report["barriers"] = barriers
-                if remembered.any():
+                if remembered is not None and remembered.any():
                     report["remembered"] = [f for f, r in zip(self.fingers, remembered) if r]
                 b_model = b[:ns].copy()
                 if s.measured_rates:
@@ -703,9 +712,9 @@ class GraspConstraintFilter:
                     u - self.prev_u) > a * np.linalg.norm(state - self.prev_state):
                 reason = "Lipschitz check failed"
                 u = None
-        if held is not None and u is not None:
+        if rows_fallback is not None and u is not None:
             report["fallback"] = True
-            report["reason"] = held
+            report["reason"] = rows_fallback
             self.stats["fallbacks"] += 1
         if u is None:
             u = self._fallback(obs)
@@ -739,8 +748,8 @@ class GraspConstraintFilter:
             if report["barriers"]:       # q̈ = Q u + q0 from the q_max rows: A = −Q, b = ν + q0 − c
                 r, m = ns, self.m
                 h, Bv = self._H[r:r + m], self._B[r:r + m]
-                dh = -obs[self._iqd]
-                q0 = b_joint - s.nu + _vec_derivative(s.alpha1, h) * dh + _vec(s.alpha2, Bv)
+                # q_max rows: s = −1, so q0 = −s q̈₀ = the drift term itself
+                q0 = self._row_drift(b_joint, h, -obs[self._iqd], Bv)
                 self._qdd_pred = -(A[r:r + m] @ u) + q0
         report["u"] = u.copy()
         if nom_ok:
@@ -774,6 +783,7 @@ class GraspConstraintFilter:
                                        constant=("A", "b", "h_u"), duals=False)
             self._relaxed_G = np.zeros((rows, m + rows))
             self._relaxed_G[:, m:] = np.eye(rows)
+            self._relaxed_Aeq, self._relaxed_hu = np.zeros((0, m + rows)), np.full(rows, np.inf)
         rho = float(self.settings.relax)
         P = np.diag(np.concatenate([np.full(m, 2.0), 2.0 * rho * self._relaxed_w]))
         norms = np.sqrt(np.einsum("ij,ij->i", A, A))
@@ -783,8 +793,6 @@ class GraspConstraintFilter:
         c = np.concatenate([-2.0 * u_nom, np.zeros(rows)])
         lo = np.concatenate([xl, np.zeros(rows)])
         hi = np.concatenate([xu, np.full(rows, np.inf)])
-        if getattr(self, "_relaxed_Aeq", None) is None:
-            self._relaxed_Aeq, self._relaxed_hu = np.zeros((0, m + rows)), np.full(rows, np.inf)
         res = self._relaxed_qp.solve(P, c, self._relaxed_Aeq, self._qp_b, G, b / norms,
                                      self._relaxed_hu, lo, hi)
         if res.solved:
