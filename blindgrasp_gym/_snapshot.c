@@ -2,10 +2,12 @@
  *
  * This is the same computation as the Python reference path of
  * blindgrasp_gym/envs/blind_grasp.py (TactileReader.sample, task_state_floats, the termination,
- * cost, reward and privileged-info quantities), reading MuJoCo's mjData directly. A test checks
- * both paths agree over rollouts; the env falls back to the Python path when this module is not
- * built or was built against another MuJoCo version (see blindgrasp_gym/sensing/snapshot.py,
- * which also documents the layout of the parameter and output arrays).
+ * cost, reward and privileged-info quantities). It takes plain arrays: the MuJoCo bindings'
+ * public NumPy views of the simulator state (sensordata, site_xpos, ..., contact.geom, efc_vel),
+ * never the mjData struct, so it needs no MuJoCo headers and works with any MuJoCo version whose
+ * bindings expose those arrays. Every index is checked against the arrays' lengths. A test
+ * checks both paths agree over rollouts (blindgrasp_gym/sensing/snapshot.py documents the layout
+ * of the parameter and output arrays).
  *
  * Thesis references: contact force/normal conventions (3.1)-(3.2); fingertip surface
  * coordinates xi = (asin(y/R), atan2(-z, -x)) and the workspace -pi/2 < a < pi/2, -pi < b < 0 of
@@ -18,10 +20,6 @@
 
 #define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
 #include <numpy/arrayobject.h>
-
-#include <mujoco/mjdata.h>
-#include <mujoco/mjmodel.h>
-#include <mujoco/mujoco.h>
 
 #define CONTACT_DIM 17 /* found, force(3), torque(3), dist, pos(3), normal(3), tangent(3) */
 #define ROW 15         /* tactile channels per finger (TACTILE_FIELDS) */
@@ -86,7 +84,6 @@ static const char *info_keys[K_COUNT] = {
     "object_angvel", "object_mass", "object_name", "friction", "contact_found",
     "contact_points", "contact_normals", "contact_forces", "required_friction", "slip",
     "contact_margin", "joint_margin", "torque"};
-static PyTypeObject *mjdata_type; /* mujoco.MjData, checked before its address is used */
 static PyObject *info_key_obj[K_COUNT];
 
 /* A new float64 array of shape (d0,) or (d0, d1) holding rows of `width` values taken every
@@ -170,20 +167,6 @@ static int layout_ok(const int *IL, int n, int m) {
   return 1;
 }
 
-static mjData *data_from(PyObject *data) {
-  if (!PyObject_TypeCheck(data, mjdata_type)) {
-    PyErr_Format(PyExc_TypeError, "expected a mujoco.MjData, got %s", Py_TYPE(data)->tp_name);
-    return NULL;
-  }
-  PyObject *addr = PyObject_GetAttrString(data, "_address");
-  if (!addr) return NULL;
-  void *p = PyLong_AsVoidPtr(addr);
-  Py_DECREF(addr);
-  if (!p && !PyErr_Occurred())
-    PyErr_SetString(PyExc_ValueError, "MjData has a null address");
-  return (mjData *)p;
-}
-
 /* (4.11) axes rho_x, rho_y, rho_z of the virtual frame from three fingertip points. */
 static void frame_axes(const double *p1, const double *p2, const double *p3, double *rx,
                        double *ry, double *rz) {
@@ -221,47 +204,153 @@ static void task_state(const double *p1, const double *p2, const double *p3, con
   x[5] = atan2(-m01, m00);
 }
 
+/* The simulator arrays of one step, from the bindings' public views (read(arrays, ...)). */
+enum { A_SENSORDATA, A_SITE_XPOS, A_SITE_XMAT, A_XPOS, A_XIPOS, A_XMAT, A_QPOS, A_QVEL, A_CTRL,
+       A_WARNING, A_CONTACT_GEOM, A_CONTACT_EFC, A_EFC_VEL, A_COUNT };
+static const char *array_names[A_COUNT] = {
+    "sensordata", "site_xpos", "site_xmat", "xpos", "xipos", "xmat", "qpos", "qvel", "ctrl",
+    "warning.number", "contact.geom", "contact.efc_address", "efc_vel"};
+
+typedef struct {
+  Py_buffer b[A_COUNT];
+  int held[A_COUNT];
+  const double *f[A_COUNT]; /* float64 arrays (C-contiguous) */
+  Py_ssize_t len[A_COUNT];  /* items (float arrays) or rows (int arrays) */
+} Sim;
+
+static void sim_release(Sim *S) {
+  for (int k = 0; k < A_COUNT; k++)
+    if (S->held[k]) PyBuffer_Release(&S->b[k]);
+  memset(S->held, 0, sizeof(S->held));
+}
+
+/* The int32 item (row, col) of a strided 1-D or 2-D view. */
+static int ival(const Sim *S, int k, Py_ssize_t row, Py_ssize_t col) {
+  const Py_buffer *b = &S->b[k];
+  const char *p = (const char *)b->buf + row * b->strides[0];
+  if (b->ndim == 2) p += col * b->strides[1];
+  return *(const int *)p;
+}
+
+/* Fill S from the tuple `arrays` (float64 C-contiguous views for the state arrays; int32 views,
+ * possibly strided, for warning.number, contact.geom and contact.efc_address). */
+static int sim_from(PyObject *arrays, Sim *S) {
+  memset(S, 0, sizeof(*S));
+  if (!PyTuple_Check(arrays) || PyTuple_GET_SIZE(arrays) != A_COUNT) {
+    PyErr_Format(PyExc_TypeError, "arrays: expected a tuple of the %d simulator arrays built by "
+                 "blindgrasp_gym.sensing.snapshot.StepSnapshot", A_COUNT);
+    return -1;
+  }
+  for (int k = 0; k < A_COUNT; k++) {
+    const int is_int = k == A_WARNING || k == A_CONTACT_GEOM || k == A_CONTACT_EFC;
+    const int flags = is_int ? PyBUF_STRIDES | PyBUF_FORMAT
+                             : PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (k == A_CTRL ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(PyTuple_GET_ITEM(arrays, k), &S->b[k], flags) < 0) {
+      PyErr_Clear();
+      PyErr_Format(PyExc_ValueError, "simulator array %s: not a %s buffer", array_names[k],
+                   is_int ? "int32" : (k == A_CTRL ? "writable C-contiguous float64"
+                                                   : "C-contiguous float64"));
+      return -1;
+    }
+    S->held[k] = 1;
+    Py_buffer *b = &S->b[k];
+    const char *fmt = b->format ? b->format : "B";
+    if (is_int) {
+      int ok = (strcmp(fmt, "i") == 0 || strcmp(fmt, "=i") == 0 || strcmp(fmt, "<i") == 0) &&
+               b->itemsize == 4 && (b->ndim == 1 || (b->ndim == 2 && k == A_CONTACT_GEOM &&
+                                                    b->shape[1] == 2));
+      if (!ok) {
+        PyErr_Format(PyExc_ValueError, "simulator array %s: expected int32%s, got format '%s' "
+                     "with %d dimensions", array_names[k], k == A_CONTACT_GEOM ? " (ncon, 2)" : "",
+                     fmt, b->ndim);
+        return -1;
+      }
+      S->len[k] = b->shape[0];
+    } else {
+      if (strcmp(fmt, "d") != 0 || b->itemsize != 8) {
+        PyErr_Format(PyExc_ValueError, "simulator array %s: expected float64, got format '%s'",
+                     array_names[k], fmt);
+        return -1;
+      }
+      S->f[k] = (const double *)b->buf;
+      S->len[k] = b->len / 8;
+    }
+  }
+  if (S->len[A_CONTACT_EFC] != S->len[A_CONTACT_GEOM]) {
+    PyErr_SetString(PyExc_ValueError, "simulator arrays contact.geom and contact.efc_address "
+                    "have different lengths (take both from the same data.contact)");
+    return -1;
+  }
+  return 0;
+}
+
+/* Every index the layout uses lies inside the simulator arrays. */
+static int indices_ok(const Sim *S, const int *IL, int n, int m) {
+  const int *sensor_adr = IL + I_FINGERS, *tip_site = sensor_adr + n;
+  const Py_ssize_t nsite = S->len[A_SITE_XPOS] / 3, nbody = S->len[A_XPOS] / 3;
+  if (S->len[A_SITE_XMAT] != 9 * nsite || S->len[A_XIPOS] != 3 * nbody ||
+      S->len[A_XMAT] != 9 * nbody)
+    return 0;
+  if (2 * m > S->len[A_SENSORDATA] || m > S->len[A_CTRL]) return 0;
+  for (int i = 0; i < n; i++)
+    if (sensor_adr[i] < 0 || sensor_adr[i] + CONTACT_DIM > S->len[A_SENSORDATA] ||
+        tip_site[i] < 0 || tip_site[i] >= nsite)
+      return 0;
+  for (int k = 0; k < 3; k++) {
+    if (IL[I_FRAME0 + k] < 0 || IL[I_FRAME0 + k] >= nsite) return 0;
+    if (IL[I_WARN_ID0 + k] < 0 || IL[I_WARN_ID0 + k] >= S->len[A_WARNING]) return 0;
+  }
+  const int b = IL[I_OBJ_BODY], qa = IL[I_OBJ_QADR], da = IL[I_OBJ_DADR];
+  return b >= 0 && b < nbody && qa >= 0 && qa + 7 <= S->len[A_QPOS] && da >= 0 &&
+         da + 6 <= S->len[A_QVEL];
+}
+
 /* Tangential sliding speed per fingertip from the contact-constraint velocity efc_vel (normal
  * row first for elliptic cones); the last contact of each fingertip geom wins. */
-static void slip_speeds(const mjData *d, int n, const int *tip_geom, double *slip) {
+static void slip_speeds(const Sim *S, int n, const int *tip_geom, double *slip) {
+  const double *efc_vel = S->f[A_EFC_VEL];
+  const Py_ssize_t nefc = S->len[A_EFC_VEL];
   for (int i = 0; i < n; i++) slip[i] = 0.0;
-  for (int k = 0; k < d->ncon; k++) {
-    const mjContact *con = d->contact + k;
+  for (Py_ssize_t k = 0; k < S->len[A_CONTACT_GEOM]; k++) {
+    const int g0 = ival(S, A_CONTACT_GEOM, k, 0), g1 = ival(S, A_CONTACT_GEOM, k, 1);
     int finger = -1;
     for (int i = 0; i < n && finger < 0; i++)
-      if (con->geom[0] == tip_geom[i]) finger = i;
+      if (g0 == tip_geom[i]) finger = i;
     for (int i = 0; i < n && finger < 0; i++)
-      if (con->geom[1] == tip_geom[i]) finger = i;
-    int a = con->efc_address;
-    if (finger >= 0 && a >= 0)
-      slip[finger] = hypot(d->efc_vel[a + 1], d->efc_vel[a + 2]);
+      if (g1 == tip_geom[i]) finger = i;
+    const int a = ival(S, A_CONTACT_EFC, k, 0);
+    if (finger >= 0 && a >= 0 && a + 2 < nefc)
+      slip[finger] = hypot(efc_vel[a + 1], efc_vel[a + 2]);
   }
 }
 
 PyDoc_STRVAR(apply_action_doc,
-"apply_action(data, action, u_max, nu) -> float\n\n"
+"apply_action(ctrl, action, u_max, nu) -> float\n\n"
 "Write the torques ``action`` (1-D float32/float64 buffer of length nu) clipped to +-u_max into\n"
-"data.ctrl and return max|action_j|. Returns -1.0 without touching ctrl when the action is\n"
+"``ctrl`` (data.ctrl: a writable float64 array of at least nu items) and return max|action_j|. Returns -1.0 without touching ctrl when the action is\n"
 "not such a buffer, and NaN when it holds a non-finite value: the caller then validates it\n"
 "in Python, which raises the descriptive error.");
 
 static PyObject *snapshot_apply_action(PyObject *self, PyObject *args) {
-  PyObject *data_obj, *act_obj;
+  PyObject *ctrl_obj, *act_obj;
   double umax;
   Py_ssize_t nu;
-  if (!PyArg_ParseTuple(args, "OOdn", &data_obj, &act_obj, &umax, &nu)) return NULL;
-  mjData *d = data_from(data_obj);
-  if (!d) return NULL;
+  if (!PyArg_ParseTuple(args, "OOdn", &ctrl_obj, &act_obj, &umax, &nu)) return NULL;
+  Buf ctrl = {0};
+  if (get_buf(ctrl_obj, &ctrl, "d", nu, "ctrl", 1) < 0) return NULL;
+  double *dctrl = (double *)ctrl.b.buf;
   Py_buffer b;
   if (PyObject_GetBuffer(act_obj, &b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
     PyErr_Clear();
+    release(&ctrl);
     return PyFloat_FromDouble(-1.0);
   }
   int is_f = b.format && strcmp(b.format, "f") == 0 && b.itemsize == 4;
   int is_d = b.format && strcmp(b.format, "d") == 0 && b.itemsize == 8;
-  /* mjData does not know nu (the model does): the caller passes it. */
+  /* The caller passes nu (the model knows it; ctrl may be longer). */
   if (!(is_f || is_d) || b.ndim != 1 || b.shape[0] != nu || nu > 64) {
     PyBuffer_Release(&b);
+    release(&ctrl);
     return PyFloat_FromDouble(-1.0);
   }
   double peak = 0.0, v[64];
@@ -269,6 +358,7 @@ static PyObject *snapshot_apply_action(PyObject *self, PyObject *args) {
     double x = is_f ? (double)((const float *)b.buf)[j] : ((const double *)b.buf)[j];
     if (!isfinite(x)) {
       PyBuffer_Release(&b);
+      release(&ctrl);
       return PyFloat_FromDouble(NAN);
     }
     v[j] = x;
@@ -278,13 +368,17 @@ static PyObject *snapshot_apply_action(PyObject *self, PyObject *args) {
   PyBuffer_Release(&b);
   /* NumPy clips a float32 array in float32 (the limit rounded to float32): do the same. */
   const double lim = is_f ? (double)(float)umax : umax;
-  for (Py_ssize_t j = 0; j < nu; j++) d->ctrl[j] = fmin(lim, fmax(-lim, v[j]));
+  for (Py_ssize_t j = 0; j < nu; j++) dctrl[j] = fmin(lim, fmax(-lim, v[j]));
+  release(&ctrl);
   return PyFloat_FromDouble(peak);
 }
 
 PyDoc_STRVAR(read_doc,
-"read(data, ilayout, fparams, r, lost, dt, out) -> tuple\n\n"
-"One coherent snapshot of the simulator after a control period, written into ``out``\n"
+"read(arrays, ilayout, fparams, r, lost, dt, out) -> tuple\n\n"
+"One coherent snapshot of the simulator after a control period, written into ``out``.\n"
+"``arrays`` is the tuple (sensordata, site_xpos, site_xmat, xpos, xipos, xmat, qpos, qvel, ctrl,\n"
+"warning.number, contact.geom, contact.efc_address, efc_vel) of the MuJoCo bindings' views\n"
+"(StepSnapshot builds it)\n"
 "(observation, raw tactile rows, contact points, surface margins, required friction, found\n"
 "and slip flags (exactly 0.0 / 1.0, adjacent), joint margins, object state, torques; offsets in ``ilayout``). Updates the per-finger\n"
 "contact-loss timers ``lost`` by ``dt`` (s). Returns (unstable, tracking, control, min_margin,\n"
@@ -293,13 +387,13 @@ PyDoc_STRVAR(read_doc,
 "unstable is True nothing else is computed and obs, info are None.");
 
 static PyObject *snapshot_read(PyObject *self, PyObject *args) {
-  PyObject *data_obj, *io, *fo, *ro, *lo, *oo;
+  PyObject *arrays, *io, *fo, *ro, *lo, *oo;
   double dt;
-  if (!PyArg_ParseTuple(args, "OOOOOdO", &data_obj, &io, &fo, &ro, &lo, &dt, &oo)) return NULL;
-  mjData *d = data_from(data_obj);
-  if (!d) return NULL;
+  if (!PyArg_ParseTuple(args, "OOOOOdO", &arrays, &io, &fo, &ro, &lo, &dt, &oo)) return NULL;
+  Sim sim;
   Buf bi = {0}, bf = {0}, br = {0}, bl = {0}, bo = {0};
   PyObject *result = NULL;
+  if (sim_from(arrays, &sim) < 0) goto done;
   if (get_buf(io, &bi, "i", I_FINGERS, "ilayout", 0) < 0) goto done;
   const int *IL = (const int *)bi.b.buf;
   const int n = IL[I_N], m = IL[I_M];
@@ -319,7 +413,14 @@ static PyObject *snapshot_read(PyObject *self, PyObject *args) {
   if (get_buf(ro, &br, "d", 6, "r", 0) < 0) goto done;
   if (get_buf(lo, &bl, "d", n, "lost", 1) < 0) goto done;
   if (get_buf(oo, &bo, "d", IL[I_OUT_SIZE], "out", 1) < 0) goto done;
+  if (!indices_ok(&sim, IL, n, m)) {
+    PyErr_Format(PyExc_ValueError, "ilayout: an index lies outside the simulator arrays (another "
+                 "model's layout?); %s", layout_doc);
+    goto done;
+  }
   {
+    const double *sensordata = sim.f[A_SENSORDATA], *site_xpos = sim.f[A_SITE_XPOS],
+                 *site_xmat = sim.f[A_SITE_XMAT], *ctrl = sim.f[A_CTRL];
     const double *F = (const double *)bf.b.buf, *r = (const double *)br.b.buf;
     double *lost = (double *)bl.b.buf, *out = (double *)bo.b.buf;
     const int *sensor_adr = IL + I_FINGERS, *tip_site = sensor_adr + n, *tip_geom = tip_site + n;
@@ -329,21 +430,21 @@ static PyObject *snapshot_read(PyObject *self, PyObject *args) {
 
     /* MuJoCo flags non-finite or huge qpos/qvel/qacc with these warnings (and resets). */
     for (int w = 0; w < 3; w++)
-      if (d->warning[IL[I_WARN_ID0 + w]].number > IL[I_WARN0_0 + w]) {
+      if (ival(&sim, A_WARNING, IL[I_WARN_ID0 + w], 0) > IL[I_WARN0_0 + w]) {
         result = Py_BuildValue("(OdddOOOOdOO)", Py_True, 0.0, 0.0, 0.0, Py_False, Py_False,
                                Py_False, Py_False, 0.0, Py_None, Py_None);
         goto done;
       }
 
     double slip[4];
-    slip_speeds(d, n, tip_geom, slip);
+    slip_speeds(&sim, n, tip_geom, slip);
     double *rows = out + IL[I_OFF_ROWS], *point = out + IL[I_OFF_POINT];
     double *margin = out + IL[I_OFF_MARGIN], *beta = out + IL[I_OFF_BETA];
     double *slipf = out + IL[I_OFF_SLIP], *found = out + IL[I_OFF_FOUND];
     int all_found = 1, slipping = 0;
     double min_margin = INFINITY, max_lost = 0.0;
     for (int i = 0; i < n; i++) {
-      const double *S = d->sensordata + sensor_adr[i];
+      const double *S = sensordata + sensor_adr[i];
       double *row = rows + ROW * i;
       if (S[0] < 0.5) {
         memset(row, 0, ROW * sizeof(double));
@@ -361,7 +462,7 @@ static PyObject *snapshot_read(PyObject *self, PyObject *args) {
         double f[3];
         for (int k = 0; k < 3; k++) f[k] = fn * nrm[k] + f1 * t1[k] + f2 * t2[k];
         /* Contact point in F_i, R_pf^T (p - p_f), projected radially onto the sphere. */
-        const double *R = d->site_xmat + 9 * tip_site[i], *pf = d->site_xpos + 3 * tip_site[i];
+        const double *R = site_xmat + 9 * tip_site[i], *pf = site_xpos + 3 * tip_site[i];
         double dp[3] = {p[0] - pf[0], p[1] - pf[1], p[2] - pf[2]};
         double v[3];
         for (int k = 0; k < 3; k++) v[k] = R[k] * dp[0] + R[3 + k] * dp[1] + R[6 + k] * dp[2];
@@ -388,7 +489,7 @@ static PyObject *snapshot_read(PyObject *self, PyObject *args) {
 
     /* Observation: q, qdot, tactile rows (slip as a 0/1 flag), x, r, e = x - r. */
     double *obs = out + IL[I_OFF_OBS];
-    memcpy(obs, d->sensordata, 2 * m * sizeof(double));
+    memcpy(obs, sensordata, 2 * m * sizeof(double));
     double *o = obs + 2 * m;
     if (IL[I_TACTILE]) {
       for (int i = 0; i < n; i++) {
@@ -398,8 +499,8 @@ static PyObject *snapshot_read(PyObject *self, PyObject *args) {
       }
     }
     double x[6];
-    task_state(d->site_xpos + 3 * IL[I_FRAME0], d->site_xpos + 3 * IL[I_FRAME1],
-               d->site_xpos + 3 * IL[I_FRAME2], F + F_R0, x);
+    task_state(site_xpos + 3 * IL[I_FRAME0], site_xpos + 3 * IL[I_FRAME1],
+               site_xpos + 3 * IL[I_FRAME2], F + F_R0, x);
     double e[6];
     for (int k = 0; k < 6; k++) {
       e[k] = x[k] - r[k];
@@ -412,7 +513,7 @@ static PyObject *snapshot_read(PyObject *self, PyObject *args) {
     int joint_violation = 0;
     double *jm = out + IL[I_OFF_JMARGIN];
     for (int j = 0; j < m; j++) {
-      double q = d->sensordata[j];
+      double q = sensordata[j];
       if (q < q_lo[j] || q > q_hi[j]) joint_violation = 1;
       jm[j] = fmin(q - q_lo0[j], q_hi0[j] - q);
     }
@@ -420,13 +521,14 @@ static PyObject *snapshot_read(PyObject *self, PyObject *args) {
     /* Privileged object state; free joint: qvel angular part is in the body frame. */
     const int b = IL[I_OBJ_BODY], qa = IL[I_OBJ_QADR], da = IL[I_OBJ_DADR];
     double *ob = out + IL[I_OFF_OBJ];
-    memcpy(ob, d->xpos + 3 * b, 3 * sizeof(double));
-    memcpy(ob + 3, d->xipos + 3 * b, 3 * sizeof(double));
-    memcpy(ob + 6, d->qpos + qa + 3, 4 * sizeof(double));
-    memcpy(ob + 10, d->qvel + da, 3 * sizeof(double));
-    const double *Rb = d->xmat + 9 * b, *w = d->qvel + da + 3;
+    const double *xipos = sim.f[A_XIPOS], *qvel = sim.f[A_QVEL];
+    memcpy(ob, sim.f[A_XPOS] + 3 * b, 3 * sizeof(double));
+    memcpy(ob + 3, xipos + 3 * b, 3 * sizeof(double));
+    memcpy(ob + 6, sim.f[A_QPOS] + qa + 3, 4 * sizeof(double));
+    memcpy(ob + 10, qvel + da, 3 * sizeof(double));
+    const double *Rb = sim.f[A_XMAT] + 9 * b, *w = qvel + da + 3;
     for (int k = 0; k < 3; k++) ob[13 + k] = Rb[3 * k] * w[0] + Rb[3 * k + 1] * w[1] + Rb[3 * k + 2] * w[2];
-    const double *c = d->xipos + 3 * b, *rel0 = F + F_REL0;
+    const double *c = xipos + 3 * b, *rel0 = F + F_REL0;
     double dx = c[0] - x[0] - rel0[0], dy = c[1] - x[1] - rel0[1], dz = c[2] - x[2] - rel0[2];
     int dropped = sqrt(dx * dx + dy * dy + dz * dz) > F[F_DROP];
 
@@ -435,8 +537,8 @@ static PyObject *snapshot_read(PyObject *self, PyObject *args) {
                         0.25 * sqrt(e[3] * e[3] + e[4] * e[4] + e[5] * e[5]));
     double control = 0.0, *tq = out + IL[I_OFF_TORQUE];
     for (int j = 0; j < m; j++) {
-      tq[j] = d->ctrl[j];
-      double un = d->ctrl[j] / F[F_UMAX];
+      tq[j] = ctrl[j];
+      double un = ctrl[j] / F[F_UMAX];
       control += un * un;
     }
     control *= -1e-3;
@@ -452,6 +554,7 @@ static PyObject *snapshot_read(PyObject *self, PyObject *args) {
                            max_lost, obs_obj, info);
   }
 done:
+  sim_release(&sim);
   release(&bi);
   release(&bf);
   release(&br);
@@ -473,25 +576,9 @@ static struct PyModuleDef module = {
 
 PyMODINIT_FUNC PyInit__snapshot(void) {
   import_array();
-  PyObject *mj = PyImport_ImportModule("mujoco");
-  if (!mj) return NULL;
-  mjdata_type = (PyTypeObject *)PyObject_GetAttrString(mj, "MjData");
-  Py_DECREF(mj);
-  if (!mjdata_type) return NULL;
-  if (!PyType_Check(mjdata_type)) {
-    PyErr_SetString(PyExc_ImportError, "mujoco.MjData is not a type");
-    return NULL;
-  }
   for (int k = 0; k < K_COUNT; k++) {
     info_key_obj[k] = PyUnicode_InternFromString(info_keys[k]);
     if (!info_key_obj[k]) return NULL;
   }
-  PyObject *mod = PyModule_Create(&module);
-  if (!mod) return NULL;
-  /* The mjData layout this module was compiled against; checked against mujoco.mj_version(). */
-  if (PyModule_AddIntConstant(mod, "MUJOCO_VERSION_HEADER", mjVERSION_HEADER) < 0) {
-    Py_DECREF(mod);
-    return NULL;
-  }
-  return mod;
+  return PyModule_Create(&module);
 }

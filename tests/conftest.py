@@ -1,9 +1,43 @@
+import os
+
 import numpy as np
 import pytest
 
+from blindgrasp_gym.compiled import PURE_PYTHON_VARIABLE
 from blindgrasp_gym.envs.blind_grasp import BlindGraspEnv
 
 HANDS = ["HandModel1", "Allegro10x", "Allegro"]
+#: ``BLINDGRASP_REQUIRE_COMPILED=1``: fail at once when a compiled kernel does not load (the CI
+#: pass on the lowest allowed MuJoCo must run the compiled path, not fall back silently).
+REQUIRE_COMPILED = "BLINDGRASP_REQUIRE_COMPILED"
+
+
+def _pure_python() -> bool:
+    return os.environ.get(PURE_PYTHON_VARIABLE, "") not in ("", "0")
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "compiled: needs the compiled kernels (skipped when "
+                                       f"{PURE_PYTHON_VARIABLE} is set)")
+
+
+def pytest_sessionstart(session):
+    if os.environ.get(REQUIRE_COMPILED, "") not in ("", "0"):
+        from blindgrasp_gym.sensing.snapshot import load_kernel
+        from blindgrasp_gym.wrappers.cbf_rows import load_rows_kernel
+
+        for name, (kernel, why) in (("_snapshot", load_kernel()), ("_cbf_rows", load_rows_kernel())):
+            if kernel is None:
+                raise pytest.UsageError(f"{REQUIRE_COMPILED} is set but {name} does not load: {why}")
+
+
+def pytest_collection_modifyitems(config, items):
+    if not _pure_python():
+        return
+    skip = pytest.mark.skip(reason=f"{PURE_PYTHON_VARIABLE} is set: the compiled kernels are off")
+    for item in items:
+        if "compiled" in item.keywords:
+            item.add_marker(skip)
 
 
 @pytest.fixture(scope="module")

@@ -57,8 +57,21 @@ def test_bad_kwargs(kwargs, exc, match):
 
 
 def test_bad_kwargs_through_make():
-    with pytest.raises(TypeError, match="accepted"):
+    with pytest.raises(TypeError, match="unexpected keyword argument 'colour'"):
         gym.make("BlindGrasp/HandModel1-SetPoint-v0", colour="red")
+
+
+def test_unknown_keyword_is_pythons_standard_type_error():
+    """Libraries parse this exact wording (TorchRL drops ``frameskip`` only on it), and the
+    parameters are visible to ``inspect.signature``."""
+    import inspect
+
+    with pytest.raises(TypeError, match=r"__init__\(\) got an unexpected keyword argument "
+                                        r"'frameskip'"):
+        BlindGraspEnv(frameskip=2)
+    params = inspect.signature(BlindGraspEnv).parameters
+    assert {"hand", "task", "tactile", "randomize", "horizon_s"} <= set(params)
+    assert all(p.kind is inspect.Parameter.KEYWORD_ONLY for p in params.values())
 
 
 def test_unstable_simulation_ends_episode():

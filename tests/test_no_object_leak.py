@@ -8,8 +8,11 @@ from blindgrasp_gym.envs.blind_grasp import BlindGraspEnv
 
 def _observations_now(env):
     """The observation of the current simulator state by both paths: the Python reference and
-    the compiled snapshot (blindgrasp_gym/_snapshot.c)."""
-    assert env._snap is not None, env.snapshot_backend_reason
+    the compiled snapshot (blindgrasp_gym/_snapshot.c); the reference twice when the kernel is
+    off (``BLINDGRASP_PURE_PYTHON=1``)."""
+    if env._snap is None:
+        obs = env._observe()[0]
+        return obs, obs
     res = env._snap.read(env.data, env.task.reference(env.time)[0], env._lost.copy(), 0.0)
     return env._observe()[0], res[9]
 

@@ -322,6 +322,7 @@ def _compare_rows(flt, obs):
     assert bar.keys() == bar2.keys()
 
 
+@pytest.mark.compiled
 @pytest.mark.parametrize("hand", ["HandModel1", "Allegro10x", "Allegro"])
 def test_compiled_rows_match_the_numpy_reference(hand):
     """Over a rollout of the filtered robust PID with a turning set point, and with fingers taken
@@ -350,6 +351,7 @@ def test_compiled_rows_match_the_numpy_reference(hand):
     assert k > 10
 
 
+@pytest.mark.compiled
 def test_compiled_rows_apply_only_where_they_are_exact():
     from blindgrasp_gym.wrappers.safety_filter import GraspConstraintFilter, linear
     env = BlindGraspEnv(hand="HandModel1")
@@ -361,6 +363,7 @@ def test_compiled_rows_apply_only_where_they_are_exact():
     assert GraspConstraintFilter(env, alpha2=linear(3.0)).backend == "compiled"
 
 
+@pytest.mark.compiled
 def test_singular_blind_model_falls_back():
     """All fingertips at one point: B̂ of (6.78) is singular, the kernel says so and the filter
     falls back to the GFO law (both paths)."""
@@ -419,6 +422,7 @@ def test_allegro_hardware_demonstration_keeps_the_constraints():
     assert filtered.final_ori_error < 0.3              # it still turns most of the way
 
 
+@pytest.mark.compiled
 @pytest.mark.parametrize("env_kw,flt_kw", [
     (dict(joint_damping=0.1), dict(object_mass=0.3, object_size=(0.2, 0.3, 0.25))),
     (dict(), dict(l_s=6, mu_hat=0.6, eps=0.2, alpha1=None, alpha2=None)),
@@ -442,6 +446,7 @@ def test_compiled_rows_match_with_other_settings(env_kw, flt_kw):
             break
 
 
+@pytest.mark.compiled
 def test_compiled_rows_limits_float32_and_live_settings():
     from blindgrasp_gym.wrappers.safety_filter import GraspConstraintFilter
     env = BlindGraspEnv(hand="HandModel1")

@@ -11,6 +11,8 @@ import pytest
 import blindgrasp_gym.sensing.snapshot as snapshot
 from blindgrasp_gym.envs.blind_grasp import BlindGraspEnv
 
+pytestmark = pytest.mark.compiled
+
 
 def _pair(monkeypatch, **kwargs):
     fast = BlindGraspEnv(**kwargs)
@@ -111,16 +113,13 @@ def test_compiled_path_reports_unstable_and_bad_actions():
     assert term and info["failure"] == "unstable" and np.all(obs == 0)
 
 
-def test_kernel_refused_when_built_for_another_mujoco(monkeypatch):
+def test_kernel_does_not_depend_on_the_mujoco_version():
+    """The kernel carries no MuJoCo version: any MuJoCo the package allows runs it."""
     kernel, why = snapshot.load_kernel()
     assert kernel is not None, why
-    monkeypatch.setattr(kernel, "MUJOCO_VERSION_HEADER", mujoco.mj_version() + 1)
-    kernel2, why2 = snapshot.load_kernel()
-    assert kernel2 is None and "compiled against MuJoCo" in why2
+    assert not hasattr(kernel, "MUJOCO_VERSION_HEADER")
     env = BlindGraspEnv(hand="HandModel1")
-    assert env.snapshot_backend == "python" and "reinstall" in env.snapshot_backend_reason
-    env.reset(seed=0)
-    env.step(np.zeros(9, np.float32))
+    assert env.snapshot_backend == "compiled", env.snapshot_backend_reason
 
 
 def test_cli_info_reports_the_kernels(monkeypatch, capsys):
@@ -163,18 +162,68 @@ def test_kernel_checks_its_arguments():
     env.reset(seed=0)
     snap = env._snap
     r, lost = np.zeros(6), np.zeros(3)
-    with pytest.raises(TypeError, match="MjData"):
-        snap.kernel.read(env.model, snap.ilayout, snap.fparams, r, lost, 0.0, snap.out)
-    with pytest.raises(TypeError, match="MjData"):
-        snap.kernel.apply_action(env.model, np.zeros(9), 1.0, 9)
+    arrays = snap.arrays(env.data)
+    assert len(arrays) == len(snapshot.SIM_ARRAYS)
+    with pytest.raises(TypeError, match="tuple of the 13 simulator arrays"):
+        snap.kernel.read(env.data, snap.ilayout, snap.fparams, r, lost, 0.0, snap.out)
+    with pytest.raises(ValueError, match="ctrl"):
+        snap.kernel.apply_action(env.data.ctrl.astype(np.float32), np.zeros(9), 1.0, 9)
+    with pytest.raises(ValueError, match="ctrl"):           # too short for nu
+        snap.kernel.apply_action(env.data.ctrl[:3], np.zeros(9), 1.0, 9)
+    bad_arrays = list(arrays)
+    bad_arrays[0] = arrays[0].astype(np.float32)
+    with pytest.raises(ValueError, match="sensordata"):
+        snap.kernel.read(tuple(bad_arrays), snap.ilayout, snap.fparams, r, lost, 0.0, snap.out)
+    bad_arrays = list(arrays)
+    bad_arrays[10] = arrays[10][:0]                        # contact.geom of another step
+    with pytest.raises(ValueError, match="different lengths"):
+        snap.kernel.read(tuple(bad_arrays), snap.ilayout, snap.fparams, r, lost, 0.0, snap.out)
     bad = snap.ilayout.copy()
     bad[snapshot.ILAYOUT_HEADER.index("off_torque")] = snap.out.size   # past the end
     with pytest.raises(ValueError, match="regions"):
-        snap.kernel.read(env.data, bad, snap.fparams, r, lost, 0.0, snap.out)
+        snap.kernel.read(arrays, bad, snap.fparams, r, lost, 0.0, snap.out)
+    bad = snap.ilayout.copy()
+    bad[len(snapshot.ILAYOUT_HEADER)] = env.model.nsensordata      # a sensor past sensordata
+    with pytest.raises(ValueError, match="outside the simulator arrays"):
+        snap.kernel.read(arrays, bad, snap.fparams, r, lost, 0.0, snap.out)
+    bad = snap.ilayout.copy()
+    bad[snapshot.ILAYOUT_HEADER.index("obj_body")] = env.model.nbody
+    with pytest.raises(ValueError, match="outside the simulator arrays"):
+        snap.kernel.read(arrays, bad, snap.fparams, r, lost, 0.0, snap.out)
     with pytest.raises(ValueError, match="out"):
-        snap.kernel.read(env.data, snap.ilayout, snap.fparams, r, lost, 0.0, np.zeros(5))
+        snap.kernel.read(arrays, snap.ilayout, snap.fparams, r, lost, 0.0, np.zeros(5))
     with pytest.raises(ValueError, match="fparams"):
-        snap.kernel.read(env.data, snap.ilayout, snap.fparams[:10], r, lost, 0.0, snap.out)
+        snap.kernel.read(arrays, snap.ilayout, snap.fparams[:10], r, lost, 0.0, snap.out)
     with pytest.raises(ValueError, match="ilayout"):
-        snap.kernel.read(env.data, snap.ilayout.astype(np.int64), snap.fparams, r, lost, 0.0,
+        snap.kernel.read(arrays, snap.ilayout.astype(np.int64), snap.fparams, r, lost, 0.0,
                          snap.out)
+
+
+def test_snapshot_layout_is_checked_against_the_compiled_model():
+    """The kernel reads by index; a layout from another model is refused when it is built."""
+    env = BlindGraspEnv(hand="HandModel1")
+    env.reset(seed=0)
+    m, rd = env.model, env._reader
+    good = dict(m=env.n_joints, sensor_adr=rd.sensor_adr, tip_sites=rd.site,
+                tip_geoms=[m.geom(f"{f}_tip_geom").id for f in env.fingers],
+                frame_sites=env._frame_sites, obj_body=env._obj_body,
+                obj_qadr=env._obj_qadr, obj_dadr=env._obj_dadr)
+    snapshot.check_model(m, **good)
+    for change, match in [(dict(sensor_adr=[0, 1, 2]), "contact sensor"),
+                          (dict(sensor_adr=[10 ** 6] * 3), "no sensor starts"),
+                          (dict(tip_sites=[m.nsite] * 3), "site id"),
+                          (dict(obj_body=0), "free joint"),
+                          (dict(obj_qadr=env._obj_qadr + 1), "free joint"),
+                          (dict(m=env.n_joints + 1), "actuators")]:
+        with pytest.raises(ValueError, match=match):
+            snapshot.check_model(m, **{**good, **change})
+
+
+def test_kernel_is_built_without_mujoco_headers():
+    """The snapshot kernel takes the bindings' arrays: no mjData struct, no version coupling."""
+    import pathlib
+
+    import blindgrasp_gym
+
+    src = (pathlib.Path(blindgrasp_gym.__file__).parent / "_snapshot.c").read_text()
+    assert "#include <mujoco" not in src and '"_address"' not in src and "mjData *" not in src

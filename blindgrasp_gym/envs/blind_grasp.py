@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import Any
+from typing import Any, Sequence
 
 import gymnasium as gym
 import mujoco
@@ -20,7 +20,7 @@ from ..grasp.task_frame import task_state_floats, virtual_frame_rotation
 from ..models.hands import HandSpec, hand_spec
 from ..models.objects import OBJECT_PRESETS, ObjectSpec, object_spec
 from ..models.scene import OBJECT_BODY, OBJECT_GEOM, SceneOptions, build_scene, tip_site_name
-from ..sensing.snapshot import StepSnapshot, load_kernel
+from ..sensing.snapshot import StepSnapshot, check_model, load_kernel
 from ..sensing.tactile import TACTILE_FIELDS, TACTILE_WIDTH, TactileReader, TactileSample
 from .grasp_init import FingerChain, ray_surface_point, solve_finger_ik
 from .tasks import TASKS, Task, make_task
@@ -64,10 +64,8 @@ RANDOM_FRICTION = (0.7, 1.0)
 
 
 def _check_kwargs(kwargs: dict[str, Any]) -> None:
-    unknown = sorted(set(kwargs) - set(_KWARGS))
-    if unknown:
-        raise TypeError(f"BlindGraspEnv got unknown keyword argument(s) {unknown}; accepted: "
-                        f"{sorted(_KWARGS)}")
+    """The value types of the env's keyword parameters (unknown names are Python's own
+    ``TypeError``, raised by the signature)."""
     for k, v in kwargs.items():
         types, accepted = _KWARGS[k]
         if isinstance(v, bool) and bool not in types:
@@ -196,7 +194,27 @@ class BlindGraspEnv(gym.Env, EzPickle):
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 333}
 
-    def __init__(self, **kwargs: Any):
+    def __init__(self, *, hand: str = "HandModel1", task: str = "setpoint",
+                 object: str | dict | ObjectSpec | None = None,  # noqa: A002 (the env's word)
+                 object_mass: float | None = None, friction: float | None = None,
+                 delta_r: Sequence[float] | None = None, tactile: bool = True,
+                 tactile_noise: float | dict = 0.0, control_dt: float = 0.003,
+                 physics_dt: float = 0.0005, hand_gravity: bool = False,
+                 joint_damping: float = 0.0, joint_friction: float = 0.0,
+                 joint_armature: float | None = None, randomize: bool = False,
+                 horizon_s: float = 15.0, contact_grace_s: float = 0.05,
+                 slip_speed: float | None = None, task_kwargs: dict | None = None,
+                 render_mode: str | None = None, width: int = 480, height: int = 360):
+        # Explicit keyword parameters: Python itself rejects an unknown one with its standard
+        # "unexpected keyword argument" TypeError, which libraries (TorchRL's GymEnv) rely on.
+        kwargs: dict[str, Any] = dict(
+            hand=hand, task=task, object=object, object_mass=object_mass, friction=friction,
+            delta_r=delta_r, tactile=tactile, tactile_noise=tactile_noise,
+            control_dt=control_dt, physics_dt=physics_dt, hand_gravity=hand_gravity,
+            joint_damping=joint_damping, joint_friction=joint_friction,
+            joint_armature=joint_armature, randomize=randomize, horizon_s=horizon_s,
+            contact_grace_s=contact_grace_s, slip_speed=slip_speed, task_kwargs=task_kwargs,
+            render_mode=render_mode, width=width, height=height)
         _check_kwargs(kwargs)
         EzPickle.__init__(self, **kwargs)
         self._renderer = None
@@ -714,12 +732,17 @@ class BlindGraspEnv(gym.Env, EzPickle):
         snap = self._snapshots.get(shape)
         if snap is None:
             m, rd = self.model, self._reader
+            tip_geoms = [m.geom(f"{f}_tip_geom").id for f in self.fingers]
+            check_model(m, m=self.n_joints, sensor_adr=rd.sensor_adr, tip_sites=rd.site,
+                        tip_geoms=tip_geoms, frame_sites=self._frame_sites,
+                        obj_body=self._obj_body, obj_qadr=self._obj_qadr,
+                        obj_dadr=self._obj_dadr)
             snap = StepSnapshot(
                 self._kernel, n=len(self.fingers), m=self.n_joints, obs_size=self.obs_size,
                 tactile=self.tactile, obj_body=self._obj_body, obj_qadr=self._obj_qadr,
                 obj_dadr=self._obj_dadr, frame_sites=self._frame_sites, warn_ids=self._warn_ids,
                 sensor_adr=rd.sensor_adr, tip_sites=rd.site,
-                tip_geoms=[m.geom(f"{f}_tip_geom").id for f in self.fingers],
+                tip_geoms=tip_geoms,
                 slip_speed=self.slip_speed, length_scale=self.hand.length_scale,
                 u_max=self.u_max, R0=self.R0, radii=rd.radii, q_lo=self._q_lo,
                 q_hi=self._q_hi, q_lo0=self._q_lo0, q_hi0=self._q_hi0)

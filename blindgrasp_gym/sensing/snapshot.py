@@ -5,12 +5,15 @@ rows of :mod:`.tactile`, the task-frame state x of (4.10)–(4.12), r, e), the t
 quantities (contact found, surface margins of §6.5.1, slip, joint limits, drop distance) and the
 privileged ``info`` (object state, contact points, forces, β = ‖f_t‖/f_n of (3.2)). In Python
 that is ~45 µs a step — as much as MuJoCo's own six substeps. The extension
-``blindgrasp_gym._snapshot`` (``blindgrasp_gym/_snapshot.c``) computes the same numbers in about
-a microsecond, reading ``mjData`` directly.
+``blindgrasp_gym._snapshot`` (``blindgrasp_gym/_snapshot.c``) computes the same numbers in a few
+microseconds. It takes plain arrays — the MuJoCo bindings' public NumPy views of the state
+(:data:`SIM_ARRAYS`) — never the ``mjData`` struct: it is built without MuJoCo's headers and
+runs with any MuJoCo the package allows. The indices it uses (sensor addresses and sizes, sites,
+bodies, joints) are checked against the compiled model when a snapshot is built
+(:func:`check_model`) and against the arrays' lengths on every call.
 
 The Python implementation stays the reference: the env uses it when the extension is not built
-(no C compiler at install time), was compiled against another MuJoCo version (the ``mjData``
-layout changes between versions), or ``BLINDGRASP_PURE_PYTHON=1`` is set.
+(no C compiler at install time) or ``BLINDGRASP_PURE_PYTHON=1`` is set.
 ``env.unwrapped.snapshot_backend`` says which one runs; ``tests/test_snapshot.py`` checks that
 both give the same observations, rewards, terminations and infos.
 
@@ -35,7 +38,7 @@ import numpy as np
 from ..compiled import import_extension
 
 __all__ = ["load_kernel", "SnapshotOffsets", "StepSnapshot", "ILAYOUT_HEADER", "FPARAMS_HEADER",
-           "TACTILE_ROW"]
+           "TACTILE_ROW", "SIM_ARRAYS", "CONTACT_SENSOR_DIM", "check_model"]
 
 ILAYOUT_HEADER = ("n", "m", "tactile", "obj_body", "obj_qadr", "obj_dadr",
                   "frame0", "frame1", "frame2", "warn_id0", "warn_id1", "warn_id2",
@@ -45,22 +48,54 @@ ILAYOUT_HEADER = ("n", "m", "tactile", "obj_body", "obj_qadr", "obj_dadr",
 FPARAMS_HEADER = ("slip_speed", "length_scale", "u_max", "drop_distance",
                   "rel0_x", "rel0_y", "rel0_z", *(f"R0_{i}{j}" for i in range(3) for j in range(3)))
 TACTILE_ROW = 15
+CONTACT_SENSOR_DIM = 17   # found, force (3), torque (3), dist, pos (3), normal (3), tangent (3)
 _OBJ = 16  # pos 3, com 3, quat 4, linvel 3, angvel 3
+#: The simulator arrays the kernel reads, in the order it takes them: the per-model arrays of
+#: ``mjData`` (views bound once per ``MjData``), then the per-step contact arrays.
+SIM_ARRAYS = ("sensordata", "site_xpos", "site_xmat", "xpos", "xipos", "xmat", "qpos", "qvel",
+              "ctrl", "warning.number", "contact.geom", "contact.efc_address", "efc_vel")
 
 
 def load_kernel() -> tuple[Any, str]:
-    """(the compiled module or None, why not). The module is used only when it was compiled
-    against the running MuJoCo's headers."""
-    _snapshot, why = import_extension("_snapshot")
-    if _snapshot is None:
-        return None, why
-    if not hasattr(mujoco.MjData, "_address"):
-        return None, "this MuJoCo's Python bindings do not expose MjData._address"
-    if _snapshot.MUJOCO_VERSION_HEADER != mujoco.mj_version():
-        return None, (f"blindgrasp_gym._snapshot was compiled against MuJoCo "
-                      f"{_snapshot.MUJOCO_VERSION_HEADER}, running {mujoco.mj_version()}: "
-                      "reinstall blindgrasp-gym to rebuild it")
-    return _snapshot, ""
+    """(the compiled module or None, why not)."""
+    return import_extension("_snapshot")
+
+
+def check_model(model: mujoco.MjModel, *, m: int, sensor_adr, tip_sites, tip_geoms,
+                frame_sites, obj_body: int, obj_qadr: int, obj_dadr: int) -> None:
+    """Check the indices a snapshot uses against the compiled ``model``; ``ValueError`` names
+    the first that does not fit. The kernel reads the first 2m sensor values as q and q̇, a
+    17-wide contact sensor at each ``sensor_adr``, the object's free joint at ``obj_qadr`` /
+    ``obj_dadr`` and m actuators."""
+    def bad(what):
+        raise ValueError(f"snapshot layout does not match the compiled model: {what}")
+
+    if model.nu < m:
+        bad(f"{m} joints but {model.nu} actuators")
+    if int(model.sensor_dim[:2 * m].sum()) != 2 * m or model.nsensordata < 2 * m:
+        bad("the first 2m sensors are not the scalar joint position and velocity sensors")
+    adr = [int(a) for a in model.sensor_adr]
+    for a in sensor_adr:
+        if int(a) not in adr:
+            bad(f"no sensor starts at sensordata[{int(a)}]")
+        k = adr.index(int(a))
+        if (int(model.sensor_type[k]) != int(mujoco.mjtSensor.mjSENS_CONTACT)
+                or int(model.sensor_dim[k]) != CONTACT_SENSOR_DIM):
+            bad(f"sensor {model.sensor(k).name!r} is not a {CONTACT_SENSOR_DIM}-wide contact "
+                "sensor")
+    for s in (*tip_sites, *frame_sites):
+        if not 0 <= int(s) < model.nsite:
+            bad(f"site id {int(s)} (the model has {model.nsite})")
+    for g in tip_geoms:
+        if not 0 <= int(g) < model.ngeom:
+            bad(f"geom id {int(g)} (the model has {model.ngeom})")
+    if not 0 <= obj_body < model.nbody:
+        bad(f"object body {obj_body}")
+    jnt = [j for j in range(model.njnt) if int(model.jnt_bodyid[j]) == obj_body]
+    if (len(jnt) != 1 or int(model.jnt_type[jnt[0]]) != int(mujoco.mjtJoint.mjJNT_FREE)
+            or int(model.jnt_qposadr[jnt[0]]) != obj_qadr
+            or int(model.jnt_dofadr[jnt[0]]) != obj_dadr):
+        bad("the object body has no free joint at the given qpos/qvel addresses")
 
 
 @dataclass(frozen=True)
@@ -121,7 +156,9 @@ class StepSnapshot:
 
     ``read`` fills :attr:`out` and returns (unstable, tracking, control, min_margin, slipping,
     joint_violation, all_found, dropped, max_lost, obs, info): the float32 observation and a
-    new dict of the privileged arrays of ``info`` (fresh arrays, built in C).
+    new dict of the privileged arrays of ``info`` (fresh arrays, built in C). The views of
+    ``data``'s fixed arrays are taken once per ``MjData`` (their memory does not move); the
+    contact arrays, which change size every step, are taken on each call.
     """
 
     def __init__(self, kernel, *, n: int, m: int, obs_size: int, tactile: bool,
@@ -153,6 +190,22 @@ class StepSnapshot:
         self.m = m
         self._rows = slice(o.rows, o.rows + TACTILE_ROW * n)
         self._n = n
+        self._data: mujoco.MjData | None = None
+        self._fixed: tuple = ()
+        self._ctrl: np.ndarray | None = None
+
+    def _bind(self, data: mujoco.MjData) -> None:
+        self._fixed = (data.sensordata, data.site_xpos, data.site_xmat, data.xpos, data.xipos,
+                       data.xmat, data.qpos, data.qvel, data.ctrl, data.warning.number)
+        self._ctrl = data.ctrl
+        self._data = data
+
+    def arrays(self, data: mujoco.MjData) -> tuple:
+        """The kernel's simulator arrays (:data:`SIM_ARRAYS`) of ``data`` now."""
+        if data is not self._data:
+            self._bind(data)
+        c = data.contact
+        return self._fixed + (c.geom, c.efc_address, data.efc_vel)
 
     def start_episode(self, warn0: np.ndarray, rel0, drop_distance: float) -> None:
         """Per-episode values: MuJoCo's warning counters at reset, the COM offset from the
@@ -166,10 +219,13 @@ class StepSnapshot:
     def apply_action(self, data: mujoco.MjData, action) -> float:
         """max|u| after writing the clipped torques to ``data.ctrl``; −1 or NaN when the action
         needs the Python validator (not a 1-D float32/float64 array of length m, or non-finite)."""
-        return self.kernel.apply_action(data, action, self.u_max, self.m)
+        if data is not self._data:
+            self._bind(data)
+        return self.kernel.apply_action(self._ctrl, action, self.u_max, self.m)
 
     def read(self, data: mujoco.MjData, r: np.ndarray, lost: np.ndarray, dt: float) -> tuple:
-        return self.kernel.read(data, self.ilayout, self.fparams, r, lost, dt, self.out)
+        return self.kernel.read(self.arrays(data), self.ilayout, self.fparams, r, lost, dt,
+                                self.out)
 
     def tactile_rows(self, out: np.ndarray) -> np.ndarray:
         """(n, 15) tactile rows of ``out`` with slip as a speed (m/s)."""
