@@ -1,6 +1,11 @@
 """``BlindGraspEnv``: a fully actuated hand holds an object it cannot see.
 
-The class docstring is the user manual; :data:`ENV_DOC_TABLES` in the README mirror it.
+The class docstring is the user manual (the README's environment tables mirror it). The env
+orchestrates; what every step path shares lives in :mod:`blindgrasp_gym.core` — the observation
+layout (:mod:`~blindgrasp_gym.core.layout`), the settled grasp of a reset
+(:mod:`~blindgrasp_gym.core.grasp_reset`) and a step's failure, cost, reward and info
+(:mod:`~blindgrasp_gym.core.episode`) — and the compiled snapshot
+(:mod:`blindgrasp_gym.sensing.snapshot`) is the Python step's twin.
 """
 
 from __future__ import annotations
@@ -15,19 +20,21 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
-from ..grasp.fingertip_surface import surface_coordinates
-from ..grasp.task_frame import task_state_floats, virtual_frame_rotation
+from ..core import episode
+from ..core.grasp_reset import RANDOM_FRICTION, GraspScene
+from ..core.layout import nominal_frame_rotation, observation, observation_layout
+from ..grasp.task_frame import task_state_floats
 from ..models.hands import HandSpec, hand_spec
 from ..models.objects import OBJECT_PRESETS, ObjectSpec, object_spec
-from ..models.scene import OBJECT_BODY, OBJECT_GEOM, SceneOptions, build_scene, tip_site_name
+from ..models.scene import SceneOptions
 from ..sensing.snapshot import StepSnapshot, check_model, load_kernel
-from ..sensing.tactile import TACTILE_FIELDS, TACTILE_WIDTH, TactileReader, TactileSample
-from .grasp_init import FingerChain, ray_surface_point, solve_finger_ik
+from ..sensing.tactile import TACTILE_FIELDS, TACTILE_WIDTH
+from ..sensing.tactile_noise import noisy_rows, parse_noise
 from .tasks import TASKS, Task, make_task
 
-__all__ = ["BlindGraspEnv", "TACTILE_FIELDS", "FAILURE_REASONS"]
+__all__ = ["BlindGraspEnv", "TACTILE_FIELDS", "FAILURE_REASONS", "RANDOM_FRICTION"]
 
-FAILURE_REASONS = ("contact_lost", "off_fingertip", "dropped", "unstable")
+FAILURE_REASONS = episode.FAILURE_REASONS
 _WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
              mujoco.mjtWarning.mjWARN_BADQVEL)
 
@@ -58,11 +65,6 @@ _KWARGS: dict[str, tuple[tuple[type, ...], str]] = {
 }
 
 
-#: μ drawn by ``randomize=True`` (uniform). Its lower end is the friction guess of the robust
-#: safety filter (Assumption 5.10: μ̂ is a lower bound on μ).
-RANDOM_FRICTION = (0.7, 1.0)
-
-
 def _check_kwargs(kwargs: dict[str, Any]) -> None:
     """The value types of the env's keyword parameters (unknown names are Python's own
     ``TypeError``, raised by the signature)."""
@@ -73,22 +75,6 @@ def _check_kwargs(kwargs: dict[str, Any]) -> None:
         if not isinstance(v, types):
             raise TypeError(f"{k}={v!r} has type {type(v).__name__}; expected {accepted}")
 
-
-def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Rotation matrix taking unit vector a onto unit vector b."""
-    a = a / np.linalg.norm(a)
-    b = b / np.linalg.norm(b)
-    v = np.cross(a, b)
-    c = float(a @ b)
-    if c > 1 - 1e-12:
-        return np.eye(3)
-    if c < -1 + 1e-12:
-        p = np.eye(3)[np.argmin(np.abs(a))]
-        k = np.cross(a, p)
-        k /= np.linalg.norm(k)
-        return 2 * np.outer(k, k) - np.eye(3)
-    K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return np.eye(3) + K + K @ K / (1 + c)
 
 
 class BlindGraspEnv(gym.Env, EzPickle):
@@ -194,6 +180,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 333}
 
+
     def __init__(self, *, hand: str = "HandModel1", task: str = "setpoint",
                  object: str | dict | ObjectSpec | None = None,  # noqa: A002 (the env's word)
                  object_mass: float | None = None, friction: float | None = None,
@@ -246,7 +233,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
         #: has none); the safety filter's force-based observers need it
         self.force_sensing = self.tactile
         self.randomize = bool(kwargs.get("randomize", False))
-        self._noise = self._parse_noise(kwargs.get("tactile_noise", 0.0))
+        self._noise = parse_noise(kwargs.get("tactile_noise", 0.0))
         for k in ("joint_damping", "joint_friction", "joint_armature"):
             if float(kwargs.get(k) or 0.0) < 0:
                 raise ValueError(f"{k} must be ≥ 0, got {kwargs[k]}")
@@ -286,39 +273,17 @@ class BlindGraspEnv(gym.Env, EzPickle):
         self.fingers = [f.name for f in self.hand.grasping_fingers]
         self.radii = np.array([f.tip_radius for f in self.hand.grasping_fingers])
         self.joint_names = self.hand.joint_names
-        self.n_joints = self.hand.n_joints
+        self.n_joints = m = self.hand.n_joints
         self.u_max = self.hand.torque_limit
         self.q_min, self.q_max = self.hand.q_min, self.hand.q_max
-        self._models: dict[str, tuple[mujoco.MjModel, mujoco.MjData]] = {}
+        self.scene = GraspScene(self.hand, self.options, self.object_base)
         # The compiled step snapshot (sensing/snapshot.py), one per model; None: Python path.
         self._kernel, self._kernel_reason = load_kernel()
         self._snapshots: dict[str, StepSnapshot] = {}
         self._snap: StepSnapshot | None = None
-        self._use_model(self.object_base.shape)
-        self.R0 = self._nominal_frame_rotation()
-
-        # Observation layout.
-        layout: dict[str, slice] = {}
-        i = 0
-        m = self.n_joints
-
-        def add(name, size):
-            nonlocal i
-            layout[name] = slice(i, i + size)
-            i += size
-
-        add("q", m)
-        add("qdot", m)
-        if self.tactile:
-            for f in self.fingers:
-                for field, w in TACTILE_FIELDS:
-                    add(f"{f}/{field}", w)
-        add("x", 6)
-        add("r", 6)
-        add("e", 6)
-        self.obs_layout = layout
-        self.obs_size = i
-        self.observation_space = spaces.Box(-np.inf, np.inf, (i,), np.float32)
+        self.R0 = nominal_frame_rotation(self.hand)
+        self.obs_layout, self.obs_size = observation_layout(self.hand, self.tactile)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (self.obs_size,), np.float32)
         self.action_space = spaces.Box(-self.u_max, self.u_max, (m,), np.float32)
 
         self.render_mode = kwargs.get("render_mode")
@@ -343,230 +308,37 @@ class BlindGraspEnv(gym.Env, EzPickle):
         self._q_hi = (self.q_max + 1e-3).tolist()
         self._noisy = any(v > 0 for v in self._noise.values())
 
-    # ------------------------------------------------------------------ construction helpers
-    @staticmethod
-    def _parse_noise(noise) -> dict[str, float]:
-        """Noise standard deviations: absolute (``location`` m, ``normal``, ``force`` N), relative
-        (``location_rel`` × r, ``force_rel`` × ‖f‖) and the force quantum (N)."""
-        out = dict.fromkeys(("location", "location_rel", "normal", "force", "force_rel",
-                             "force_quantum"), 0.0)
-        if isinstance(noise, dict):
-            user = ("location", "normal", "force", "force_quantum")
-            bad = set(noise) - set(user)
-            if bad:
-                raise ValueError(f"tactile_noise keys {sorted(bad)} unknown; use {list(user)}")
-            out.update({k: float(v) for k, v in noise.items()})
-        else:
-            s = float(noise)
-            out.update(location_rel=s, normal=s, force_rel=s)
-        if any((not np.isfinite(v)) or v < 0 for v in out.values()):
-            raise ValueError(f"tactile_noise values must be finite and ≥ 0, got {noise!r}")
-        return out
+    # ------------------------------------------------------------------ the scene
+    # The current model and its ids are the scene's (core.grasp_reset.GraspScene).
+    model = property(lambda self: self.scene.model)
+    data = property(lambda self: self.scene.data)
+    _obj_body = property(lambda self: self.scene.obj_body)
+    _obj_geom = property(lambda self: self.scene.obj_geom)
+    _obj_qadr = property(lambda self: self.scene.obj_qadr)
+    _obj_dadr = property(lambda self: self.scene.obj_dadr)
+    _reader = property(lambda self: self.scene.reader)
+    _chains = property(lambda self: self.scene.chains)
+    _frame_sites = property(lambda self: self.scene.frame_sites)
 
-    def _use_model(self, shape: str) -> None:
-        if shape not in self._models:
-            spec = self.object_base if self.object_base.shape == shape else next(
-                object_spec(n) for n in self.hand.random_objects if object_spec(n).shape == shape)
-            model = build_scene(self.hand, spec, self.options)
-            self._models[shape] = (model, mujoco.MjData(model))
-        self.model, self.data = self._models[shape]
-        m = self.model
-        self._obj_body = m.body(OBJECT_BODY).id
-        self._obj_geom = m.geom(OBJECT_GEOM).id
-        self._obj_qadr = m.jnt_qposadr[m.body_jntadr[self._obj_body]]
-        self._obj_dadr = m.jnt_dofadr[m.body_jntadr[self._obj_body]]
-        self._reader = TactileReader(m, self.fingers, self._obj_body)
-        fs = self.hand.grasping_fingers
-        self._chains = [FingerChain(m, [j.name for j in f.joints], tip_site_name(f.name))
-                        for f in fs]
-        self._frame_sites = self._reader.site[list(self.hand.frame_order)]
-        if self._renderer is not None and self._renderer_model is not m:
-            self._renderer.close()
-            self._renderer = None
+    @property
+    def _u_hold(self) -> np.ndarray:
+        return self.scene.u_hold
 
-    def _nominal_grasp_targets(self, obj: ObjectSpec, center: np.ndarray, R_obj: np.ndarray,
-                               dirs: np.ndarray, squeeze: float) -> tuple[np.ndarray, np.ndarray]:
-        tips, normals = [], []
-        for f, d in zip(self.hand.grasping_fingers, dirs):
-            p, n = ray_surface_point(obj.shape, obj.size, R_obj.T @ d)
-            p, n = center + R_obj @ p, R_obj @ n
-            tips.append(p + (f.tip_radius - squeeze) * n)
-            normals.append(n)
-        return np.array(tips), np.array(normals)
+    def _touch_for(self, shape: str):
+        """How settling reads touch on the model of ``shape``: the compiled snapshot (the same
+        sensor values the tactile reader returns) or None (the reader)."""
+        snap = self._snapshot_for_model(shape)
+        if snap is None:
+            return None
+        r0, lost = np.zeros(6), np.zeros(len(self.fingers))
 
-    def _object_rotation(self, obj: ObjectSpec) -> np.ndarray:
-        if obj.shape == "box" and max(obj.size) > min(obj.size) * 1.01:
-            k = int(np.argmax(obj.size))
-            return _rotation_between(np.eye(3)[k], np.asarray(self.hand.long_axis, float))
-        if obj.shape == "cylinder":
-            return _rotation_between(np.array([0.0, 0, 1]),
-                                     np.asarray(self.hand.cylinder_axis, float))
-        return np.eye(3)
-
-    def _nominal_frame_rotation(self) -> np.ndarray:
-        """R0 of :func:`task_state`: the virtual-frame rotation of the hand's nominal grasp."""
-        obj = object_spec(self.hand.default_object)
-        tips, _ = self._nominal_grasp_targets(obj, np.asarray(self.hand.grasp_center),
-                                              self._object_rotation(obj),
-                                              np.asarray(self.hand.approach, float), 0.0)
-        return virtual_frame_rotation(*tips[list(self.hand.frame_order)])
-
-    # ------------------------------------------------------------------ reset
-    def _sample_object(self, rng: np.random.Generator) -> ObjectSpec:
-        if not self.randomize:
-            return self.object_base
-        names = self.hand.random_objects
-        base = object_spec(names[int(rng.integers(len(names)))])
-        mass = base.mass * rng.uniform(0.5, 1.5)
-        inertia = None if base.inertia is None else tuple(np.asarray(base.inertia) * mass / base.mass)
-        he = base.half_extent()
-        com = tuple(rng.uniform(-0.1, 0.1, 3) * he) if base.shape == "box" else (0.0, 0.0, 0.0)
-        return replace(base, mass=mass, inertia=inertia, friction=rng.uniform(*RANDOM_FRICTION),
-                       com_offset=com)
-
-    def _apply_object(self, obj: ObjectSpec) -> None:
-        m = self.model
-        b, g = self._obj_body, self._obj_geom
-        m.body_mass[b] = obj.mass
-        m.body_inertia[b] = obj.principal_inertia()
-        m.body_ipos[b] = obj.com_offset
-        m.geom_friction[g, 0] = obj.friction
-        if obj.shape == "box":
-            m.geom_size[g] = 0.5 * np.asarray(obj.size)
-        elif obj.shape == "sphere":
-            m.geom_size[g] = [obj.size[0], 0, 0]
-        else:
-            m.geom_size[g] = [obj.size[0], 0.5 * obj.size[1], 0]
-        m.geom_rbound[g] = float(np.linalg.norm(obj.half_extent()))
-        m.geom_aabb[g] = np.concatenate([np.zeros(3), obj.half_extent()])
-        mujoco.mj_setConst(m, self.data)
-
-    def _try_grasp(self, obj: ObjectSpec, rng: np.random.Generator, jitter: bool) -> str | None:
-        """Place hand and object in a settled grasp; return None on success or a reason."""
-        m, d = self.model, self.data
-        L = self.hand.length_scale
-        R_obj = self._object_rotation(obj)
-        center = np.asarray(self.hand.grasp_center, float).copy()
-        dirs = np.asarray(self.hand.approach, float).copy()
-        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-        if jitter:
-            center += rng.uniform(-0.02, 0.02, 3) * L
-            ang = rng.uniform(-0.1, 0.1)
-            g = -np.asarray(self.hand.gravity_dir, float)
-            K = np.array([[0, -g[2], g[1]], [g[2], 0, -g[0]], [-g[1], g[0], 0]])
-            R_obj = (np.eye(3) + np.sin(ang) * K + (1 - np.cos(ang)) * K @ K) @ R_obj
-            dirs = dirs + rng.uniform(-0.08, 0.08, dirs.shape)
-            dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-        squeeze = 0.005 * self.radii.min()
-        tips, normals = self._nominal_grasp_targets(obj, center, R_obj, dirs, squeeze)
-        mujoco.mj_resetData(m, d)
-        q_mid = 0.5 * (self.q_min + self.q_max)
-        d.qpos[:self.n_joints] = q_mid
-        for i, ch in enumerate(self._chains):
-            q0 = d.qpos[ch.qadr].copy()
-            q, err = solve_finger_ik(m, d, ch, tips[i], rng, q0)
-            if err > 1e-3 * L:
-                return "ik_unreachable"
-            d.qpos[ch.qadr] = q
-        mujoco.mj_kinematics(m, d)
-        for i, ch in enumerate(self._chains):
-            z = d.site_xmat[ch.site_id].reshape(3, 3)[:, 2]
-            if float(-normals[i] @ z) < np.cos(np.deg2rad(60)):
-                return "contact_near_fingertip_edge"
-        # Object pose: geometric centre at `center`, orientation R_obj.
-        quat = np.zeros(4)
-        mujoco.mju_mat2Quat(quat, R_obj.ravel())
-        d.qpos[self._obj_qadr:self._obj_qadr + 3] = center
-        d.qpos[self._obj_qadr + 3:self._obj_qadr + 7] = quat
-        d.qvel[:] = 0
-        mujoco.mj_forward(m, d)
-        return self._settle(obj)
-
-    def _settle(self, obj: ObjectSpec) -> str | None:
-        """Run the holding controller until the grasp is at rest; None on success.
-
-        Holding forces (privileged, reset only): a squeeze λ along each measured contact normal,
-        balanced by the minimum-norm correction G⁺(−w_g − G f) so that the contact forces
-        cancel gravity w_g on the object (grasp map (3.3) about the object's COM).
-        """
-        m, d = self.model, self.data
-        n = len(self.fingers)
-        g = m.opt.gravity.copy()
-        w_g = np.concatenate([obj.mass * g, np.zeros(3)])
-        L = self.hand.length_scale
-        # Squeeze with at least the object's weight per finger (more when friction is low).
-        lam = max(self.hand.squeeze_gain * 0.2 * L,
-                  3.0 * obj.mass * np.linalg.norm(g) / (n * min(obj.friction, 1.0)))
-        steps = int(round(2.5 / self.control_dt))
-        check_every = int(round(0.1 / self.control_dt))
-        m_diag = m.dof_M0[:self.n_joints]  # joint-space inertia diagonal at qpos0
-        jac = np.zeros((3, m.nv))
-        G = np.zeros((6, 3 * n))
-        for i in range(n):
-            G[:3, 3 * i:3 * i + 3] = np.eye(3)
-        snap = self._snapshot_for_model(obj.shape)
-        r0, lost = np.zeros(6), np.zeros(n)
-        for k in range(steps):
-            # Contacts found, normals and points (the compiled snapshot copies the same sensor
-            # values the reader returns; it declines when MuJoCo has flagged a warning).
-            res = snap.read(d, r0, lost, 0.0) if snap is not None else None
-            if res is not None and not res[0]:
-                touch = res[10]
-                found, normal, point = (touch["contact_found"], touch["contact_normals"],
-                                        touch["contact_points"])
-            else:
-                rd = self._reader.read(d)
-                found, normal, point = rd.found, rd.normal, rd.point
-            p_t = d.site_xpos[self._reader.site]
-            normals = np.where(found[:, None], normal, 0.0)
-            # Fingertips not yet touching move towards the fingertip centroid.
-            towards = p_t.mean(axis=0) - p_t
-            towards /= np.linalg.norm(towards, axis=1, keepdims=True)
-            dirs = np.where(found[:, None], normals, towards)
-            f = lam * dirs
-            com = d.xipos[self._obj_body]
-            pc = np.where(found[:, None], point, p_t)
-            for i in range(n):
-                r_ = pc[i] - com
-                G[3:, 3 * i:3 * i + 3] = np.array([[0, -r_[2], r_[1]], [r_[2], 0, -r_[0]],
-                                                   [-r_[1], r_[0], 0]])
-            f = f.ravel()
-            f += np.linalg.lstsq(G, -w_g - G @ f, rcond=None)[0]
-            f = f.reshape(n, 3)
-            u = np.zeros(m.nu)
-            for i, ch in enumerate(self._chains):
-                # J_h,i of (3.1): the fingertip's Jacobian at the contact point.
-                mujoco.mj_jac(m, d, jac, None, pc[i], self._reader.tip_body[i])
-                u[ch.dadr] += jac[:, ch.dadr].T @ f[i]
-            # Joint damping (time constant 20 ms) during settling only, to come to rest quickly,
-            # and the hand's own gravity when it is not compensated (hand_gravity=True).
-            nj = self.n_joints
-            u[:nj] -= m_diag / 0.02 * d.qvel[:nj]
-            u[:nj] += d.qfrc_bias[:nj] - d.qfrc_gravcomp[:nj]
-            d.ctrl[:] = np.minimum(np.maximum(u, -self.u_max), self.u_max)
-            mujoco.mj_step(m, d, nstep=self.frame_skip)
-            if not math.isfinite(d.qacc.sum()):
-                return "unstable"
-            if k >= 0.3 / self.control_dt and k % check_every == 0 and self._at_rest(L):
-                break
-        mujoco.mj_forward(m, d)
-        self._u_hold = d.ctrl.copy()
-        smp = self._reader.sample(d)
-        if not all(smp.found):
-            return "contact_missing"
-        if not self._at_rest(L):
-            return "object_moving"
-        if max(smp.slip_speed) > self.slip_speed:
-            return "slipping"
-        if min(smp.margin) < 0.1:
-            return "near_fingertip_edge"
-        return None
-
-    def _at_rest(self, L: float) -> bool:
-        d = self.data
-        v = d.qvel[self._obj_dadr:self._obj_dadr + 6]
-        return bool(np.linalg.norm(v[:3]) < 0.002 * L and np.linalg.norm(v[3:]) < 0.05
-                    and np.abs(d.qvel[:self.n_joints]).max() < 0.02)
+        def touch(d):
+            res = snap.read(d, r0, lost, 0.0)
+            if res[0]:            # MuJoCo flagged a warning: the reader decides
+                return None
+            t = res[10]
+            return t["contact_found"], t["contact_normals"], t["contact_points"]
+        return touch
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -574,18 +346,13 @@ class BlindGraspEnv(gym.Env, EzPickle):
         # The compiled snapshots copy thresholds and limits (slip speed, u_max, joint limits):
         # rebuild them each episode, so that changed attributes apply from the next reset.
         self._snapshots.clear()
-        reason = "no attempt"
-        for attempt in range(20):
-            obj = self._sample_object(rng)
-            self._use_model(obj.shape)
-            self._apply_object(obj)
-            reason = self._try_grasp(obj, rng, jitter=self.randomize or attempt > 0)
-            if reason is None:
-                break
-        else:
-            raise RuntimeError(f"could not settle a grasp for {self.hand.name} with object "
-                               f"{obj.name!r} after 20 attempts (last: {reason}); check the "
-                               "object size/mass against the hand")
+        self.scene.u_max = self.u_max
+        obj = self.scene.reset(rng, self.randomize, control_dt=self.control_dt,
+                               frame_skip=self.frame_skip, slip_speed=self.slip_speed,
+                               touch_for=self._touch_for)
+        if self._renderer is not None and self._renderer_model is not self.model:
+            self._renderer.close()
+            self._renderer = None
         self._obj_spec = obj
         self.time = 0.0
         self._lost = np.zeros(len(self.fingers))
@@ -652,42 +419,24 @@ class BlindGraspEnv(gym.Env, EzPickle):
             return self._step_compiled(snap, clipped)
         # MuJoCo flags non-finite or huge qpos/qvel/qacc with these warnings (and resets).
         if (d.warning.number[self._warn_ids] > self._warn0).any():
-            return self._unstable_step(clipped)
+            return episode.unstable_step(self.obs_size, self.time, clipped)
         obs, smp, x, r = self._observe()
-        n, dt = len(self.fingers), self.control_dt
-        lost = self._lost
-        for i in range(n):
+        dt, lost = self.control_dt, self._lost
+        for i in range(len(self.fingers)):
             lost[i] = 0.0 if smp.found[i] else lost[i] + dt
         off = min(smp.margin) < 0.0
-        failure = self._failure(float(lost.max()), off, lambda: self._dropped(x))
+        failure = episode.failure(float(lost.max()), self.contact_grace_s, off,
+                                  lambda: self._dropped(x))
         slipping = max(smp.slip_speed) > self.slip_speed
         q = self._q_list()
         joint_violation = any(v < lo or v > hi for v, lo, hi in zip(q, self._q_lo, self._q_hi))
-        cost = 1.0 if (slipping or joint_violation or off or not all(smp.found)) else 0.0
-        reward, rinfo = self._get_rew(x, r, u, failure)
+        cost = episode.cost(slipping, joint_violation, off, all(smp.found))
+        reward, rinfo = episode.reward(x, r, u, self.u_max, self.hand.length_scale, failure)
         info = self._get_info(smp, q, failure, cost)
         info.update(rinfo)
         info["action_clipped"] = clipped
         truncated = failure is None and self.time >= self.horizon_s - 1e-9
         return obs, reward, failure is not None, truncated, info
-
-    def _failure(self, max_lost: float, off: bool, dropped) -> str | None:
-        """The terminating failure, in order of precedence: a fingertip out of contact longer
-        than ``contact_grace_s``, a contact off the fingertip hemisphere, the object dropped
-        (``dropped``: a bool, or a callable evaluated only when needed)."""
-        if max_lost > self.contact_grace_s:
-            return "contact_lost"
-        if off:
-            return "off_fingertip"
-        if dropped() if callable(dropped) else dropped:
-            return "dropped"
-        return None
-
-    def _unstable_step(self, clipped: bool):
-        info = {"failure": "unstable", "cost": 1.0, "time": self.time,
-                "action_clipped": clipped, "reward_tracking": 0.0, "reward_control": 0.0,
-                "reward_failure": -10.0}
-        return np.zeros(self.obs_size, np.float32), -10.0, True, False, info
 
     def _step_compiled(self, snap: StepSnapshot, clipped: bool):
         """The rest of :meth:`step` on the compiled snapshot (same logic as the Python path)."""
@@ -695,11 +444,11 @@ class BlindGraspEnv(gym.Env, EzPickle):
          max_lost, obs, info) = snap.read(self.data, self.task.reference_point(self.time),
                                           self._lost, self.control_dt)
         if unstable:
-            return self._unstable_step(clipped)
+            return episode.unstable_step(self.obs_size, self.time, clipped)
         off = min_margin < 0.0
-        failure = self._failure(max_lost, off, dropped)
-        cost = 1.0 if (slipping or joint_violation or off or not all_found) else 0.0
-        fail = -10.0 if failure is not None else 0.0
+        failure = episode.failure(max_lost, self.contact_grace_s, off, dropped)
+        cost = episode.cost(slipping, joint_violation, off, all_found)
+        fail = episode.FAILURE_REWARD if failure is not None else 0.0
         obs, info = self._compiled_obs_info(obs, info, failure, cost)
         info["reward_tracking"] = tracking
         info["reward_control"] = control
@@ -716,14 +465,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
             rows[:, -1] = rows[:, -1] > self.slip_speed
             t0 = self.obs_layout[f"{self.fingers[0]}/contact"].start
             obs[t0:t0 + rows.size] = rows.ravel()
-        obj = self._obj_spec
-        info["time"] = self.time
-        info["failure"] = failure
-        info["cost"] = cost
-        info["object_mass"] = obj.mass
-        info["object_name"] = obj.name
-        info["friction"] = obj.friction
-        return obs, info
+        return obs, episode.task_info(info, self.time, failure, cost, self._obj_spec)
 
     def _snapshot_for_model(self, shape: str) -> StepSnapshot | None:
         """The compiled snapshot of the current model (built once per model), or None."""
@@ -731,21 +473,20 @@ class BlindGraspEnv(gym.Env, EzPickle):
             return None
         snap = self._snapshots.get(shape)
         if snap is None:
-            m, rd = self.model, self._reader
-            tip_geoms = [m.geom(f"{f}_tip_geom").id for f in self.fingers]
-            check_model(m, m=self.n_joints, sensor_adr=rd.sensor_adr, tip_sites=rd.site,
-                        tip_geoms=tip_geoms, frame_sites=self._frame_sites,
-                        obj_body=self._obj_body, obj_qadr=self._obj_qadr,
-                        obj_dadr=self._obj_dadr)
+            sc = self.scene
+            check_model(sc.model, m=self.n_joints, sensor_adr=sc.reader.sensor_adr,
+                        tip_sites=sc.reader.site, tip_geoms=sc.tip_geoms,
+                        frame_sites=sc.frame_sites, obj_body=sc.obj_body,
+                        obj_qadr=sc.obj_qadr, obj_dadr=sc.obj_dadr)
             snap = StepSnapshot(
                 self._kernel, n=len(self.fingers), m=self.n_joints, obs_size=self.obs_size,
-                tactile=self.tactile, obj_body=self._obj_body, obj_qadr=self._obj_qadr,
-                obj_dadr=self._obj_dadr, frame_sites=self._frame_sites, warn_ids=self._warn_ids,
-                sensor_adr=rd.sensor_adr, tip_sites=rd.site,
-                tip_geoms=tip_geoms,
-                slip_speed=self.slip_speed, length_scale=self.hand.length_scale,
-                u_max=self.u_max, R0=self.R0, radii=rd.radii, q_lo=self._q_lo,
-                q_hi=self._q_hi, q_lo0=self._q_lo0, q_hi0=self._q_hi0)
+                tactile=self.tactile, obj_body=sc.obj_body, obj_qadr=sc.obj_qadr,
+                obj_dadr=sc.obj_dadr, frame_sites=sc.frame_sites, warn_ids=self._warn_ids,
+                sensor_adr=sc.reader.sensor_adr, tip_sites=sc.reader.site,
+                tip_geoms=sc.tip_geoms, slip_speed=self.slip_speed,
+                length_scale=self.hand.length_scale, u_max=self.u_max, R0=self.R0,
+                radii=sc.reader.radii, q_lo=self._q_lo, q_hi=self._q_hi, q_lo0=self._q_lo0,
+                q_hi0=self._q_hi0)
             self._snapshots[shape] = snap
         return snap
 
@@ -768,96 +509,40 @@ class BlindGraspEnv(gym.Env, EzPickle):
         return task_state_floats(p[0], p[1], p[2], self._R0_list)
 
     def _dropped(self, x: list[float]) -> bool:
-        c = self.data.xipos[self._obj_body].tolist()
-        r0 = self._rel0
-        return math.dist((c[0] - x[0], c[1] - x[1], c[2] - x[2]), r0) > self._drop_distance
+        return episode.dropped(self.data.xipos[self._obj_body].tolist(), x, self._rel0,
+                               self._drop_distance)
 
     def _observe(self):
-        """(obs, tactile sample, x, r): one pass over the simulator snapshot."""
+        """(obs, tactile sample, x, r): one pass over the simulator snapshot (the Python path)."""
         d = self.data
         smp = self._reader.sample(d)
         x = self._task_state()
         r = self.task.reference(self.time)[0].tolist()
-        parts = d.sensordata[:2 * self.n_joints].tolist()
+        rows = None
         if self.tactile:
             rows = smp.rows
             if self._noisy:
-                noisy = self._noisy_rows(np.asarray(rows).reshape(len(self.fingers), -1))
-                rows = noisy.ravel().tolist()
-            thr = self.slip_speed
-            w = TACTILE_WIDTH
+                rows = self._noisy_rows(np.asarray(rows).reshape(len(self.fingers), -1))
+                rows = rows.ravel().tolist()
+            thr, w = self.slip_speed, TACTILE_WIDTH
             for i in range(len(self.fingers)):  # slip speed → 0/1 flag
                 rows[w * i + w - 1] = 1.0 if rows[w * i + w - 1] > thr else 0.0
-            parts += rows
-        parts += x
-        parts += r
-        parts += [xi - ri for xi, ri in zip(x, r)]
-        return np.array(parts, dtype=np.float32), smp, x, r
+        obs = observation(d.sensordata[:2 * self.n_joints].tolist(), rows, x, r)
+        return obs, smp, x, r
 
     def _noisy_rows(self, rows: np.ndarray) -> np.ndarray:
-        """Tactile rows (n, 15) with the configured Gaussian noise / force quantisation."""
-        rng, s = self.np_random, self._noise
-        n = len(self.fingers)
-        on = rows[:, 0:1]
-        loc = rows[:, 1:4] + on * rng.normal(0, 1, (n, 3)) * (
-            s["location"] + s["location_rel"] * self.radii[:, None])
-        normal = rows[:, 6:9] + on * rng.normal(0, s["normal"], (n, 3))
-        nn = np.linalg.norm(normal, axis=1, keepdims=True)
-        normal = np.where(on > 0, normal / np.where(nn > 0, nn, 1), 0.0)
-        force = rows[:, 9:12]
-        fmag = np.linalg.norm(force, axis=1, keepdims=True)
-        force = force + on * rng.normal(0, 1, (n, 3)) * (s["force"] + s["force_rel"] * fmag)
-        if s["force_quantum"] > 0:
-            force = np.round(force / s["force_quantum"]) * s["force_quantum"]
-        fn = np.einsum("ij,ij->i", force, normal)
-        ft = np.linalg.norm(force - fn[:, None] * normal, axis=1)
-        xi = surface_coordinates(loc, 1.0) * on
-        return np.concatenate([on, loc, xi, normal, force, fn[:, None], ft[:, None],
-                               rows[:, 14:15]], axis=1)
+        return noisy_rows(rows, self._noise, self.radii, self.np_random)
 
-    def _get_rew(self, x: list[float], r: list[float], u: np.ndarray, failure: str | None):
-        e = [xi - ri for xi, ri in zip(x, r)]
-        tracking = -(math.hypot(e[0], e[1], e[2]) / self.hand.length_scale
-                     + 0.25 * math.hypot(e[3], e[4], e[5]))
-        un = u * (1.0 / self.u_max)
-        control = -1e-3 * float(un @ un)
-        fail = -10.0 if failure is not None else 0.0
-        return tracking + control + fail, {"reward_tracking": tracking,
-                                           "reward_control": control, "reward_failure": fail}
-
-    def _get_info(self, smp: TactileSample, q: list[float], failure: str | None,
-                  cost: float) -> dict[str, Any]:
-        d = self.data
-        n = len(self.fingers)
-        a, da, b = self._obj_qadr, self._obj_dadr, self._obj_body
+    def _get_info(self, smp, q: list[float], failure: str | None, cost: float) -> dict[str, Any]:
+        d, a, da, b = self.data, self._obj_qadr, self._obj_dadr, self._obj_body
         v = d.qvel[da:da + 6]
-        # β_i = ‖f_t‖ / f_n (3.2); 0 without contact.
-        beta = [ft / fn if fn > 0 else (math.inf if ft > 0 else 0.0)
-                for fn, ft in zip(smp.force_n, smp.force_t)]
-        thr = self.slip_speed
-        return {
-            "time": self.time,
-            "failure": failure,
-            "cost": cost,
-            "object_pos": d.xpos[b].copy(),
-            "object_com": d.xipos[b].copy(),
-            "object_quat": d.qpos[a + 3:a + 7].copy(),
-            "object_linvel": v[:3].copy(),
-            "object_angvel": d.xmat[b].reshape(3, 3) @ v[3:],  # free joint: body-frame ω
-            "object_mass": self._obj_spec.mass,
-            "object_name": self._obj_spec.name,
-            "friction": self._obj_spec.friction,
-            "contact_found": np.array(smp.found),
-            "contact_points": np.array(smp.point).reshape(n, 3),
-            "contact_normals": np.array(smp.normal).reshape(n, 3),
-            "contact_forces": np.array(smp.force).reshape(n, 3),
-            "required_friction": np.array(beta),
-            "slip": np.array([s > thr for s in smp.slip_speed]),
-            "contact_margin": np.array(smp.margin),
-            "joint_margin": np.array([min(v_ - lo, hi - v_)
-                                      for v_, lo, hi in zip(q, self._q_lo0, self._q_hi0)]),
-            "torque": d.ctrl.copy(),  # the applied (clipped) torques, N·m
-        }
+        return episode.privileged_info(
+            time=self.time, fail=failure, step_cost=cost, obj=self._obj_spec,
+            object_pos=d.xpos[b].copy(), object_com=d.xipos[b].copy(),
+            object_quat=d.qpos[a + 3:a + 7].copy(), object_linvel=v[:3].copy(),
+            object_angvel=d.xmat[b].reshape(3, 3) @ v[3:],  # free joint: body-frame ω
+            smp=smp, q=q, q_lo=self._q_lo0, q_hi=self._q_hi0, slip_speed=self.slip_speed,
+            torque=d.ctrl.copy())  # the applied (clipped) torques, N·m
 
     # ------------------------------------------------------------------ rendering
     def render(self):
