@@ -1,4 +1,4 @@
-"""Training on the executed action when the safety filter is in the loop (issue 6, point 3).
+"""Training on the executed action when the safety filter is in the loop.
 
 With the chapter-6 filter between the policy and the hand, the torque the hand applies, u*, is
 not the one the policy proposed. An RL transition (o, a, r, o') then pairs the reward and next

@@ -1,4 +1,5 @@
-"""Dense convex QPs for the controllers and the safety filter (DESIGN.md §3).
+"""Dense convex QPs for the controllers and the safety filter (docs/design.md, 'Quadratic
+programs').
 
     minimise ½ xᵀ P x + cᵀ x   s.t.   A x = b,   h_l ≤ G x ≤ h_u,   x_l ≤ x ≤ x_u
 

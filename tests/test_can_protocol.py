@@ -1,5 +1,5 @@
-"""The Allegro v4 CAN codec: byte-exact against the reference's logged frames (appendix A) and
-round trips."""
+"""The Allegro v4 CAN codec: byte-exact against the logged frames of docs/can_protocol.md
+('Logged frames') and round trips."""
 
 import math
 

@@ -16,7 +16,7 @@ def test_hand_tables(name):
     n_joints = {"HandModel1": 9, "Allegro10x": 12, "Allegro": 16}[name]
     assert hand.n_joints == n_joints == model.nu
     assert len(hand.grasping_fingers) == 3
-    # Joint limits compiled in radians (MjSpec degree pitfall, DESIGN.md §3).
+    # Joint limits compiled in radians (MjSpec degree pitfall, docs/design.md).
     np.testing.assert_allclose(model.jnt_range[:n_joints, 0], hand.q_min)
     np.testing.assert_allclose(model.jnt_range[:n_joints, 1], hand.q_max)
     np.testing.assert_allclose(model.actuator_ctrlrange[:, 1], hand.torque_limit)

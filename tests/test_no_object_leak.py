@@ -1,4 +1,4 @@
-"""The observation never carries object state (DESIGN.md §1, §4)."""
+"""The observation never carries object state (docs/design.md, 'Product')."""
 
 import numpy as np
 import pytest

@@ -2,7 +2,7 @@
 
 u = Σ_i Ĵ_t,iᵀ k_f (p_a − p_t,i), with p_t,i and Ĵ_t,i from the nominal hand model at the measured
 q (proprioception only). It holds the object but has no manipulation term, so under gravity the
-grasp sinks (DESIGN.md §3) — a reference point for everything else.
+grasp sinks (docs/design.md, 'Physics and contact') — a reference point for everything else.
 """
 
 from __future__ import annotations

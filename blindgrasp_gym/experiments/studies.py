@@ -1,4 +1,4 @@
-"""The thesis studies as runnable experiments with their claims checked (DESIGN.md §5).
+"""The thesis studies as runnable experiments with their claims checked (docs/design.md, 'Studies').
 
 Each study is a list of runs (environment id + keyword arguments, agent + keyword arguments) and
 a function that turns the runs' traces into the thesis's claims, each with ``holds`` and the

@@ -1,13 +1,14 @@
 """Allegro Hand v4 CAN protocol: encode and decode frames, no bus and no I/O.
 
 A frame is ``Frame(arbitration_id, data, is_remote)``; 11-bit standard IDs at 1 Mbit/s, wire
-ID = ``(msg_id << 2) | device_id`` with device id 0–3 (reference §1). Payloads are little-endian
-(§2). Scaling constants are parameters where the sources disagree:
+ID = ``(msg_id << 2) | device_id`` with device id 0–3. Payloads are little-endian. The facts
+and their public sources are in ``docs/can_protocol.md``. Scaling constants are parameters where
+the sources disagree:
 
 * position: rad = count · ``position_scale`` with the default (333.3/65536)·π/180 ≈ 8.88e-5
   rad/count (W4, TL, PM, L4; FB uses 333);
 * torque: PWM = τ [N·m] · ``torque_constant`` (1200 for hardware version 4, 800 for older
-  units — the sources disagree), clamped to min(global limit, per-joint limit) (reference §C);
+  units — the sources disagree), clamped to min(global limit, per-joint limit);
 * status byte: bit0 = servo on; the other bits follow ``status_convention`` ``"w4"`` (bit1
   temperature fault, bit2 internal communication fault; W4, TL) or ``"fb"`` (bit1 temperature,
   bit2 throttle, bit3 communication timeout, bit4 palm temperature; FB, PM).
@@ -92,7 +93,7 @@ def _check_finger(finger: int) -> None:
 
 
 def wire_id(msg_id: int, device_id: int = 0) -> int:
-    """(msg_id << 2) | device_id (reference §1)."""
+    """(msg_id << 2) | device_id."""
     _check_device(device_id)
     return (msg_id << 2) | device_id
 
@@ -223,7 +224,8 @@ def decode_info(frame: Frame, device_id: int | None = None) -> Info:
 
 
 def decode_status(status: int, convention: str = "w4") -> dict[str, bool]:
-    """Status bits (reference §2). ``convention``: ``"w4"`` (W4, TL) or ``"fb"`` (FB, PM)."""
+    """Status bits (docs/can_protocol.md, 'Status byte'). ``convention``: ``"w4"`` (W4, TL) or
+    ``"fb"`` (FB, PM)."""
     if convention == "w4":
         names = ("servo_on", "temperature_fault", "communication_fault")
     elif convention == "fb":

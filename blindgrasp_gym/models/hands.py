@@ -134,7 +134,7 @@ class HandSpec:
     def scaled_links(self, length_scale: np.ndarray, mass_scale: np.ndarray) -> "HandSpec":
         """A copy with every segment's length and mass multiplied (one factor per segment, in order).
 
-        Used to build the *nominal* model the controllers see (DESIGN.md §3).
+        Used to build the *nominal* model the controllers see (docs/design.md, 'Nominal model').
         """
         it_l = iter(np.asarray(length_scale, dtype=float).ravel())
         it_m = iter(np.asarray(mass_scale, dtype=float).ravel())
@@ -227,7 +227,7 @@ def hand_model_1() -> HandSpec:
 
 
 # ---------------------------------------------------------------------------------------------
-# Allegro Hand (table 3.3; layout and joint ranges from the public URDF, reference §3 / app. G)
+# Allegro Hand (table 3.3; layout and joint ranges from the public URDF, docs/can_protocol.md)
 # ---------------------------------------------------------------------------------------------
 
 _FINGER_RANGES = ((-0.47, 0.47), (-0.196, 1.61), (-0.174, 1.709), (-0.227, 1.618))
@@ -237,9 +237,9 @@ _THUMB_RANGES = ((0.263, 1.396), (-0.105, 1.163), (-0.189, 1.644), (-0.162, 1.71
 def _allegro(scale: float, *, name: str, torque_limit: float, tip_radius: float,
              finger_links, finger_masses, thumb_links, thumb_masses, width: float,
              base_mass: float, fingers_used: tuple[str, ...]) -> HandSpec:
-    """Allegro layout of reference §3 / appendix G scaled by ``scale``, link lengths and masses
-    from tables 3.2/3.3. Fingers point along +z of 𝒫 at q = 0 and flex towards +x (the palm side);
-    the thumb base sits below the palm and opposes the fingers."""
+    """Allegro layout (docs/can_protocol.md, 'Joints and kinematics') scaled by ``scale``, link
+    lengths and masses from tables 3.2/3.3. Fingers point along +z of 𝒫 at q = 0 and flex
+    towards +x (the palm side); the thumb base sits below the palm and opposes the fingers."""
     s = scale
     bases = {
         "index": ((0.0, 0.0435, -0.001542), -0.0873),
@@ -262,8 +262,9 @@ def _allegro(scale: float, *, name: str, torque_limit: float, tip_radius: float,
         R = _rot_rpy(roll, 0.0, 0.0)
         fingers.append(FingerSpec(fname, tuple(s * np.asarray(pos)), _rot_columns(*R.T), segs,
                                   tip_radius=tip_radius))
-    # Thumb (appendix G): j12 at the given pose about -x, then the offset (-0.027, 0.005, 0.0399)
-    # to j13 (about z), 0.0177 to j14, then the two phalanges (about y).
+    # Thumb (docs/can_protocol.md, 'Joints and kinematics'): j12 at the given pose about -x,
+    # then the offset (-0.027, 0.005, 0.0399) to j13 (about z), 0.0177 to j14, then the two
+    # phalanges (about y).
     off = np.array([-0.027, 0.005, 0.0399])
     off = off / np.linalg.norm(off) * thumb_links[0]
     tj = [JointSpec(f"thumb_j{k}", ax, _THUMB_RANGES[k]) for k, ax in

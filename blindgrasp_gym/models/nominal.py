@@ -1,6 +1,6 @@
-"""The controllers' *nominal* hand model (DESIGN.md §3): MuJoCo kinematics/dynamics of the hand
-alone, evaluated at the measured joint state. Controllers never read the simulator's ``MjData``;
-they read this.
+"""The controllers' *nominal* hand model (docs/design.md, 'Nominal model'): MuJoCo
+kinematics/dynamics of the hand alone, evaluated at the measured joint state. Controllers never
+read the simulator's ``MjData``; they read this.
 """
 
 from __future__ import annotations

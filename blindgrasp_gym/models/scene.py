@@ -5,10 +5,11 @@ Two products:
 * :func:`build_scene` — hand + free object, the simulator the environment steps.
 * :func:`build_nominal_hand` — the hand alone, optionally with perturbed link lengths and masses:
   the *nominal* model controllers and the safety filter compute J_h, M_h, C_h q̇ and gravity from
-  (DESIGN.md §3). It has the same joint order and fingertip sites as the scene.
+  (docs/design.md, 'Nominal model'). It has the same joint order and fingertip sites as the scene.
 
-Contact (DESIGN.md §3, thesis §3.1): point contact with Coulomb friction — ``condim=3``, elliptic
-cone, high ``impratio`` so sticking contacts do not creep. Only fingertip–object pairs collide.
+Contact (docs/design.md, 'Physics and contact'; thesis §3.1): point contact with Coulomb
+friction — ``condim=3``, elliptic cone, high ``impratio`` so sticking contacts do not creep. Only
+fingertip–object pairs collide.
 Hand link gravity is compensated (``gravcomp``) unless ``hand_gravity=True``; τ_e = −β q̇ is the
 joint ``damping``; static joint friction is ``frictionloss``.
 """
@@ -134,8 +135,9 @@ def _add_hand(spec: mujoco.MjSpec, hand: HandSpec, options: SceneOptions) -> Non
         last = finger.segments[-1]
         tip = parent.add_body(name=f"{finger.name}_tip_body", pos=list(last.offset),
                               quat=list(_quat_z_to(last.offset)))
-        # A small mass keeps the fingertip body well defined (DESIGN.md §3: every body needs
-        # positive mass); the link mass of table 3.x already includes the fingertip.
+        # A small mass keeps the fingertip body well defined (docs/design.md, 'Physics and
+        # contact': every moving body needs positive mass); the link mass of table 3.x already
+        # includes the fingertip.
         tip.mass = 1e-3 * last.mass
         tip.inertia = [1e-9, 1e-9, 1e-9]
         tip.explicitinertial = True
@@ -221,7 +223,7 @@ def build_scene(hand: HandSpec, obj: ObjectSpec, options: SceneOptions = SceneOp
 def build_nominal_hand(hand: HandSpec, options: SceneOptions = SceneOptions(),
                        length_scale: np.ndarray | float = 1.0,
                        mass_scale: np.ndarray | float = 1.0) -> mujoco.MjModel:
-    """The hand alone, for model-based controllers (DESIGN.md §3).
+    """The hand alone, for model-based controllers (docs/design.md, 'Nominal model').
 
     ``length_scale`` / ``mass_scale`` multiply each segment's length / mass (a scalar or one
     factor per segment in finger order), e.g. ``1 + 0.05 * rng.standard_normal(n)`` for a
