@@ -1,16 +1,13 @@
 """blindgrasp-gym: tactile-based blind grasping with fully actuated robotic hands.
 
 Importing the package registers the ``BlindGrasp/...`` Gymnasium ids (see
-:mod:`blindgrasp_gym.registration`).
+:mod:`blindgrasp_gym.registration`) and does nothing else: it does not import ``mujoco`` and does
+not change ``os.environ``. For offscreen rendering without a display, call
+:func:`blindgrasp_gym.rendering.choose_offscreen_backend` before ``mujoco`` is imported, or set
+``MUJOCO_GL=egl``.
 """
 
-import os as _os
-
-# Offscreen rendering without a display: EGL, unless the user chose a backend.
-if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
-    _os.environ["MUJOCO_GL"] = "egl"
-
-from .registration import env_ids, register_envs  # noqa: E402
+from .registration import env_ids, register_envs
 
 register_envs()
 
