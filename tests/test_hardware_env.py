@@ -196,9 +196,9 @@ def test_hardware_cli(tmp_path, capsys):
 def test_reset_drives_to_the_pregrasp_posture_and_waits_for_the_object():
     ch = next(_channels)
     # A nearly weightless object: the fingers are not pushed while the PD law moves the ring.
-    dev = SimulatedAllegro(channel=ch, env_kwargs={"object_mass": 1e-4}).start()
+    dev = SimulatedAllegro(channel=ch, object_mass=1e-4).start()
     target = dev.q
-    target[8:12] = np.clip(target[8:12] + 0.2, dev.env.q_min[8:12], dev.env.q_max[8:12])  # ring
+    target[8:12] = np.clip(target[8:12] + 0.2, dev.scene.q_min[8:12], dev.scene.q_max[8:12])  # ring
     calls = []
     # The default gains: the public driver's 0.5 N·m/rad, 0.02 N·m·s/rad.
     env = AllegroHardwareEnv(channel=ch, pregrasp=target, pregrasp_timeout_s=20.0,

@@ -24,7 +24,7 @@ from ..sensing.tactile import TactileReader
 from .grasp_init import FingerChain, solve_finger_ik
 from .layout import grasp_targets, object_rotation
 
-__all__ = ["GraspScene", "RANDOM_FRICTION", "Touch"]
+__all__ = ["GraspScene", "RANDOM_FRICTION", "Touch", "object_with"]
 
 #: μ drawn by ``randomize=True`` (uniform). Its lower end is the friction guess of the robust
 #: safety filter (Assumption 5.10: μ̂ is a lower bound on μ).
@@ -32,6 +32,24 @@ RANDOM_FRICTION = (0.7, 1.0)
 
 #: data → (contact found (n,), normals (n, 3), points (n, 3)): how settling reads touch.
 Touch = Callable[[mujoco.MjData], "tuple[np.ndarray, np.ndarray, np.ndarray] | None"]
+
+
+def object_with(base: ObjectSpec, mass: float | None = None,
+                friction: float | None = None) -> ObjectSpec:
+    """``base`` with another mass (kg; the inertia scales with it) and/or friction μ; a bad
+    value is a ``ValueError`` naming it."""
+    if mass is not None:
+        if not (np.isfinite(mass) and mass > 0):
+            raise ValueError(f"object_mass must be > 0 kg, got {mass}")
+        inertia = base.inertia
+        if inertia is not None:
+            inertia = tuple(np.asarray(inertia) * mass / base.mass)
+        base = replace(base, mass=float(mass), inertia=inertia)
+    if friction is not None:
+        if not (np.isfinite(friction) and friction > 0):
+            raise ValueError(f"friction must be > 0, got {friction}")
+        base = replace(base, friction=float(friction))
+    return base
 
 
 class GraspScene:

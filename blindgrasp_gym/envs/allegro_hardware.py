@@ -16,18 +16,23 @@ sends zero torque and servo off; the episode then ends with ``info["failure"]`` 
 from __future__ import annotations
 
 import time
-from typing import Any, Callable
+from typing import Callable, Sequence
 
 import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
 
 from ..grasp.fingertip_surface import surface_coordinates
 from ..grasp.task_frame import task_state_floats
 from ..hardware import protocol as P
 from ..hardware.bus import from_message, open_bus, to_message
 from ..hardware.tactile_emulation import contact_normals, contact_points
+from ..core.layout import nominal_frame_rotation, observation, observation_layout
+from ..models.hands import hand_spec
 from ..models.nominal import NominalHand
-from .blind_grasp import BlindGraspEnv
+from ..models.scene import SceneOptions
+from ..sensing.tactile import TACTILE_WIDTH
+from .tasks import reference_task
 
 __all__ = ["AllegroHardwareEnv", "HardwareFault"]
 
@@ -62,23 +67,34 @@ class AllegroHardwareEnv(gym.Env):
                  control_dt: float = 0.003, timeout_s: float = 0.1, velocity_alpha: float = 0.5,
                  wait_for_object: float | str | Callable[[], bool] = 0.0,
                  status_convention: str = "w4", pregrasp=None, pregrasp_gains=(0.5, 0.02),
-                 pregrasp_timeout_s: float = 3.0, **task_kwargs: Any):
+                 pregrasp_timeout_s: float = 3.0, task: str = "setpoint",
+                 delta_r: Sequence[float] | None = None, horizon_s: float = 15.0,
+                 task_kwargs: dict | None = None):
         if object_surface not in ("flat", "round"):
             raise ValueError(f"object_surface must be 'flat' or 'round', got {object_surface!r}")
         if not 0 < velocity_alpha <= 1:
             raise ValueError(f"velocity_alpha must be in (0, 1], got {velocity_alpha}")
         P.wire_id(0, device_id)  # validates the id
-        self.sim = BlindGraspEnv(hand="Allegro", control_dt=control_dt, **task_kwargs)
-        self.observation_space = self.sim.observation_space
-        self.action_space = self.sim.action_space
-        self.obs_layout = self.sim.obs_layout
-        self.hand, self.fingers = self.sim.hand, self.sim.fingers
-        self.joint_names, self.n_joints = self.sim.joint_names, self.sim.n_joints
-        self.u_max, self.q_min, self.q_max = self.sim.u_max, self.sim.q_min, self.sim.q_max
-        self.task, self.R0, self.control_dt = self.sim.task, self.sim.R0, control_dt
-        self.horizon_s, self.radii, self.tactile = self.sim.horizon_s, self.sim.radii, True
+        # The simulated Allegro's layout and spaces, from the hand alone (no MuJoCo scene).
+        self.hand = hand_spec("Allegro")
+        self.fingers = [f.name for f in self.hand.grasping_fingers]
+        self.joint_names, self.n_joints = self.hand.joint_names, self.hand.n_joints
+        self.u_max, self.q_min, self.q_max = self.hand.torque_limit, self.hand.q_min, self.hand.q_max
+        self.radii = np.array([f.tip_radius for f in self.hand.grasping_fingers])
+        self.tactile = True
+        self.obs_layout, self.obs_size = observation_layout(self.hand, self.tactile)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (self.obs_size,), np.float32)
+        self.action_space = spaces.Box(-self.u_max, self.u_max, (self.n_joints,), np.float32)
+        self.R0 = nominal_frame_rotation(self.hand)
+        self.task = reference_task(task, self.hand.length_scale, delta_r, task_kwargs)
+        self.control_dt, self.horizon_s = float(control_dt), float(horizon_s)
+        if not (self.control_dt > 0 and self.horizon_s > 0):
+            raise ValueError(f"control_dt and horizon_s must be > 0 s, got {control_dt}, "
+                             f"{horizon_s}")
         self.force_sensing = False     # emulated touch: location and normal only, force zero
-        self.options = self.sim.options
+        #: the model options the controllers' nominal model and the filter assume (the
+        #: simulated env's defaults: hand gravity compensated, no joint damping)
+        self.options = SceneOptions()
         self.nominal = NominalHand(self.hand)
         self.grasp_idx = [self.nominal.fingers.index(f) for f in self.fingers]
         self.interface, self.channel, self.device_id = interface, channel, device_id
@@ -277,17 +293,14 @@ class AllegroHardwareEnv(gym.Env):
         xi = surface_coordinates(loc, 1.0)
         o = list(self.hand.frame_order)
         x = task_state_floats(*p_t[o].tolist(), self.R0.tolist())
-        r = self.task.reference(self.time)[0]
-        obs = np.zeros(self.observation_space.shape, np.float32)
-        lay = self.obs_layout
-        obs[lay["q"]], obs[lay["qdot"]] = self.q, self.qd
-        for i, f in enumerate(self.fingers):
-            obs[lay[f"{f}/contact"]] = 1.0
-            obs[lay[f"{f}/location"]] = loc[i]
-            obs[lay[f"{f}/xi"]] = xi[i]
-            obs[lay[f"{f}/normal"]] = normals[i]
-        obs[lay["x"]], obs[lay["r"]] = x, r
-        obs[lay["e"]] = np.asarray(x) - r
+        r = self.task.reference(self.time)[0].tolist()
+        # Emulated touch: contact at every grasping fingertip, location, ξ and normal from the
+        # geometry; the force and slip channels are zero (the hand measures no force).
+        rows: list[float] = []
+        for i in range(len(self.fingers)):
+            rows += [1.0, *loc[i].tolist(), *xi[i].tolist(), *normals[i].tolist()]
+            rows += [0.0] * (TACTILE_WIDTH - 9)
+        obs = observation(self.q.tolist() + self.qd.tolist(), rows, x, r)
         return obs, x
 
     def _info(self, failure: str | None) -> dict:

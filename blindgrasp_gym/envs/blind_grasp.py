@@ -11,7 +11,6 @@ layout (:mod:`~blindgrasp_gym.core.layout`), the settled grasp of a reset
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from typing import Any, Sequence
 
 import gymnasium as gym
@@ -24,58 +23,19 @@ from ..core import episode
 from ..core.grasp_reset import RANDOM_FRICTION, GraspScene
 from ..core.layout import nominal_frame_rotation, observation, observation_layout
 from ..grasp.task_frame import task_state_floats
-from ..models.hands import HandSpec, hand_spec
-from ..models.objects import OBJECT_PRESETS, ObjectSpec, object_spec
-from ..models.scene import SceneOptions
+from ..models.hands import HandSpec
+from ..models.objects import ObjectSpec
 from ..sensing.snapshot import StepSnapshot, check_model, load_kernel
 from ..sensing.tactile import TACTILE_FIELDS, TACTILE_WIDTH
-from ..sensing.tactile_noise import noisy_rows, parse_noise
-from .tasks import TASKS, Task, make_task
+from ..sensing.tactile_noise import noisy_rows
+from .arguments import parse_arguments
+from .tasks import Task
 
 __all__ = ["BlindGraspEnv", "TACTILE_FIELDS", "FAILURE_REASONS", "RANDOM_FRICTION"]
 
 FAILURE_REASONS = episode.FAILURE_REASONS
 _WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
              mujoco.mjtWarning.mjWARN_BADQVEL)
-
-_KWARGS: dict[str, tuple[tuple[type, ...], str]] = {
-    "hand": ((str,), "HandModel1 | Allegro10x | Allegro"),
-    "task": ((str,), " | ".join(TASKS)),
-    "object": ((str, dict, ObjectSpec, type(None)),
-               "a preset name (" + ", ".join(sorted(OBJECT_PRESETS)) + "), a dict or ObjectSpec"),
-    "object_mass": ((int, float, type(None)), "kg > 0"),
-    "friction": ((int, float, type(None)), "μ > 0"),
-    "delta_r": ((list, tuple, np.ndarray, type(None)), "6 numbers (m, m, m, rad, rad, rad)"),
-    "tactile": ((bool,), "True | False"),
-    "tactile_noise": ((int, float, dict), "std ≥ 0 or {location, normal, force, force_quantum}"),
-    "control_dt": ((int, float), "s, a multiple of physics_dt"),
-    "physics_dt": ((int, float), "s"),
-    "hand_gravity": ((bool,), "True | False"),
-    "joint_damping": ((int, float), "β ≥ 0 (N·m·s/rad)"),
-    "joint_friction": ((int, float), "≥ 0 (N·m)"),
-    "joint_armature": ((int, float, type(None)), "≥ 0 (kg·m²) or None (the hand's value)"),
-    "randomize": ((bool,), "True | False"),
-    "horizon_s": ((int, float), "s > 0"),
-    "contact_grace_s": ((int, float), "s ≥ 0"),
-    "slip_speed": ((int, float, type(None)), "m/s > 0"),
-    "task_kwargs": ((dict, type(None)), "dict passed to the task"),
-    "render_mode": ((str, type(None)), "None | 'rgb_array' | 'human'"),
-    "width": ((int,), "pixels"),
-    "height": ((int,), "pixels"),
-}
-
-
-def _check_kwargs(kwargs: dict[str, Any]) -> None:
-    """The value types of the env's keyword parameters (unknown names are Python's own
-    ``TypeError``, raised by the signature)."""
-    for k, v in kwargs.items():
-        types, accepted = _KWARGS[k]
-        if isinstance(v, bool) and bool not in types:
-            raise TypeError(f"{k}={v!r}: expected {accepted}")
-        if not isinstance(v, types):
-            raise TypeError(f"{k}={v!r} has type {type(v).__name__}; expected {accepted}")
-
-
 
 class BlindGraspEnv(gym.Env, EzPickle):
     r"""A fully actuated robotic hand holds an object in a fingertip grasp and must manipulate it
@@ -202,74 +162,20 @@ class BlindGraspEnv(gym.Env, EzPickle):
             joint_armature=joint_armature, randomize=randomize, horizon_s=horizon_s,
             contact_grace_s=contact_grace_s, slip_speed=slip_speed, task_kwargs=task_kwargs,
             render_mode=render_mode, width=width, height=height)
-        _check_kwargs(kwargs)
         EzPickle.__init__(self, **kwargs)
+        a = parse_arguments(kwargs)
         self._renderer = None
         self._viewer = None
-        hand = kwargs.get("hand", "HandModel1")
-        self.hand: HandSpec = hand_spec(hand)
-        task_name = kwargs.get("task", "setpoint")
-        if task_name not in TASKS:
-            raise ValueError(f"unknown task {task_name!r}; choose one of {sorted(TASKS)}")
-        self.control_dt = float(kwargs.get("control_dt", 0.003))
-        physics_dt = float(kwargs.get("physics_dt", 0.0005))
-        if not (physics_dt > 0 and self.control_dt > 0):
-            raise ValueError("control_dt and physics_dt must be positive seconds")
-        skip = self.control_dt / physics_dt
-        if abs(skip - round(skip)) > 1e-6 or round(skip) < 1:
-            raise ValueError(f"control_dt={self.control_dt} must be a whole multiple of "
-                             f"physics_dt={physics_dt} (e.g. 0.003 with 0.0005)")
-        self.frame_skip = int(round(skip))
-        self.horizon_s = float(kwargs.get("horizon_s", 15.0))
-        if not self.horizon_s > 0:
-            raise ValueError(f"horizon_s must be > 0 s, got {self.horizon_s}")
-        self.contact_grace_s = float(kwargs.get("contact_grace_s", 0.05))
-        if self.contact_grace_s < 0:
-            raise ValueError("contact_grace_s must be ≥ 0 s")
-        L = self.hand.length_scale
-        self.slip_speed = float(kwargs.get("slip_speed") or 0.005 * L)
-        self.tactile = bool(kwargs.get("tactile", True))
+        self.hand: HandSpec = a.hand
+        self.task: Task = a.task
+        self.control_dt, self.frame_skip = a.control_dt, a.frame_skip
+        self.horizon_s, self.contact_grace_s = a.horizon_s, a.contact_grace_s
+        self.slip_speed, self.tactile, self.randomize = a.slip_speed, a.tactile, a.randomize
         #: whether the tactile force channels measure force (the hardware env's emulated touch
         #: has none); the safety filter's force-based observers need it
         self.force_sensing = self.tactile
-        self.randomize = bool(kwargs.get("randomize", False))
-        self._noise = parse_noise(kwargs.get("tactile_noise", 0.0))
-        for k in ("joint_damping", "joint_friction", "joint_armature"):
-            if float(kwargs.get(k) or 0.0) < 0:
-                raise ValueError(f"{k} must be ≥ 0, got {kwargs[k]}")
-        armature = kwargs.get("joint_armature")
-        self.options = SceneOptions(timestep=physics_dt,
-                                    hand_gravity=bool(kwargs.get("hand_gravity", False)),
-                                    joint_damping=float(kwargs.get("joint_damping", 0.0)),
-                                    joint_friction=float(kwargs.get("joint_friction", 0.0)),
-                                    joint_armature=None if armature is None else float(armature))
-        obj = kwargs.get("object")
-        self.object_base: ObjectSpec = object_spec(obj if obj is not None
-                                                   else self.hand.default_object)
-        mass, mu = kwargs.get("object_mass"), kwargs.get("friction")
-        if mass is not None:
-            if not (np.isfinite(mass) and mass > 0):
-                raise ValueError(f"object_mass must be > 0 kg, got {mass}")
-            inertia = self.object_base.inertia
-            if inertia is not None:
-                inertia = tuple(np.asarray(inertia) * mass / self.object_base.mass)
-            self.object_base = replace(self.object_base, mass=float(mass), inertia=inertia)
-        if mu is not None:
-            if not (np.isfinite(mu) and mu > 0):
-                raise ValueError(f"friction must be > 0, got {mu}")
-            self.object_base = replace(self.object_base, friction=float(mu))
-        task_kwargs = dict(kwargs.get("task_kwargs") or {})
-        if "wrench" in task_kwargs:
-            task_kwargs["wrench_step"] = task_kwargs.pop("wrench")
-        if kwargs.get("delta_r") is not None:
-            if task_name != "setpoint":
-                raise ValueError(f"delta_r applies to task='setpoint' only, not {task_name!r}")
-            task_kwargs["delta_r"] = kwargs["delta_r"]
-        try:
-            self.task: Task = make_task(task_name, L, **task_kwargs)
-        except TypeError as exc:
-            raise TypeError(f"bad task_kwargs for task {task_name!r}: {exc}") from None
-
+        self._noise = a.noise
+        self.options, self.object_base = a.options, a.object_base
         self.fingers = [f.name for f in self.hand.grasping_fingers]
         self.radii = np.array([f.tip_radius for f in self.hand.grasping_fingers])
         self.joint_names = self.hand.joint_names
@@ -286,11 +192,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
         self.observation_space = spaces.Box(-np.inf, np.inf, (self.obs_size,), np.float32)
         self.action_space = spaces.Box(-self.u_max, self.u_max, (m,), np.float32)
 
-        self.render_mode = kwargs.get("render_mode")
-        if self.render_mode not in (None, "rgb_array", "human"):
-            raise ValueError(f"render_mode={self.render_mode!r}; use None, 'rgb_array' or 'human'")
-        self.width = int(kwargs.get("width", 480))
-        self.height = int(kwargs.get("height", 360))
+        self.render_mode, self.width, self.height = a.render_mode, a.width, a.height
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_dt))}
         self.time = 0.0
         self._lost = np.zeros(len(self.fingers))

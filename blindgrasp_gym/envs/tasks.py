@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Task", "SetPoint", "Trajectory", "Disturbance", "TwistAndPull", "Reorient", "TASKS",
+__all__ = ["reference_task", "make_task", "Task", "SetPoint", "Trajectory", "Disturbance", "TwistAndPull", "Reorient", "TASKS",
            "make_task"]
 
 
@@ -155,6 +155,23 @@ TASKS = {
     "twist_and_pull": TwistAndPull,
     "reorient": Reorient,
 }
+
+
+def reference_task(name: str, length_scale: float, delta_r=None,
+                   task_kwargs: dict | None = None) -> Task:
+    """The env's task from its ``task``, ``delta_r`` (set point only) and ``task_kwargs``
+    (``wrench`` is the disturbance task's ``wrench_step``); a bad keyword names the task."""
+    kw = dict(task_kwargs or {})
+    if "wrench" in kw:
+        kw["wrench_step"] = kw.pop("wrench")
+    if delta_r is not None:
+        if name != "setpoint":
+            raise ValueError(f"delta_r applies to task='setpoint' only, not {name!r}")
+        kw["delta_r"] = delta_r
+    try:
+        return make_task(name, length_scale, **kw)
+    except TypeError as exc:
+        raise TypeError(f"bad task_kwargs for task {name!r}: {exc}") from None
 
 
 def make_task(name: str, length_scale: float, **kwargs) -> Task:

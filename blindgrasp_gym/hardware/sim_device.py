@@ -1,6 +1,7 @@
 """A simulated Allegro Hand that speaks the v4 CAN protocol on a python-can bus.
 
-Backed by the MuJoCo ``Allegro`` environment (its physics, not its observation): it answers info
+Backed by the simulated ``Allegro`` scene (:class:`~blindgrasp_gym.core.grasp_reset.GraspScene`,
+the physics and settled grasp the simulated env starts from, not its observation): it answers info
 and serial requests, obeys servo on/off and set-period, applies the last torque frame of each
 finger while the servo is on (zero otherwise — until the first torque command with the servo on,
 the object is held by the environment's settling torque, standing in for the operator's hand
@@ -18,6 +19,15 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from gymnasium.utils import seeding
+
+from ..core import episode
+from ..core.grasp_reset import GraspScene, object_with
+from ..core.layout import nominal_frame_rotation
+from ..grasp.task_frame import task_state_floats
+from ..models.hands import hand_spec
+from ..models.objects import ObjectSpec, object_spec
+from ..models.scene import SceneOptions
 from . import protocol as P
 from .bus import from_message, open_bus, to_message
 
@@ -37,15 +47,31 @@ class SimulatedAllegro:
     """``SimulatedAllegro(interface="virtual", channel="allegro").start()``; ``stop()`` ends it."""
 
     def __init__(self, interface: str = "virtual", channel: str = "allegro", device_id: int = 0,
-                 env_kwargs: dict | None = None, seed: int = 0, period_s: float = 0.003,
+                 seed: int = 0, period_s: float = 0.003,
                  torque_constant: float = P.TORQUE_CONSTANT_V4, serial: str = "SIM00001",
-                 faults: Faults | None = None):
-        from ..envs.blind_grasp import BlindGraspEnv
-
-        self.env = BlindGraspEnv(hand="Allegro", control_dt=period_s, **(env_kwargs or {}))
-        _, info = self.env.reset(seed=seed)
-        self.hold = np.asarray(info["hold_torque"], dtype=float)
-        self.model, self.data = self.env.model, self.env.data
+                 faults: Faults | None = None, object: str | ObjectSpec | None = None,  # noqa: A002
+                 object_mass: float | None = None, options: SceneOptions | None = None):
+        hand = hand_spec("Allegro")
+        self.options = options or SceneOptions()
+        skip = period_s / self.options.timestep
+        if abs(skip - round(skip)) > 1e-6 or round(skip) < 1:
+            raise ValueError(f"period_s={period_s} must be a whole multiple of the physics "
+                             f"timestep {self.options.timestep} s")
+        self.frame_skip = int(round(skip))
+        base = object_with(object_spec(object if object is not None else hand.default_object),
+                           object_mass)
+        self.scene = GraspScene(hand, self.options, base)
+        self.u_max = hand.torque_limit
+        obj = self.scene.reset(seeding.np_random(seed)[0], False, control_dt=period_s,
+                               frame_skip=self.frame_skip, slip_speed=0.005 * hand.length_scale)
+        self.hold = self.scene.u_hold.copy()
+        self.model, self.data = self.scene.model, self.scene.data
+        # Where the object sits relative to the fingertip centroid, for grasp_state()'s drop check.
+        self._R0 = nominal_frame_rotation(hand).tolist()
+        x0 = self._task_state()
+        c = self.data.xipos[self.scene.obj_body]
+        self._rel0 = tuple(float(c[k] - x0[k]) for k in range(3))
+        self._drop_distance = float(np.max(obj.half_extent()))
         self.bus = open_bus(interface, channel)
         self.device_id = device_id
         self.period = float(period_s)
@@ -92,12 +118,17 @@ class SimulatedAllegro:
         """The simulated object's privileged truth, for tests and demos (a real hand has none):
         which grasping fingertips touch it, whether it dropped (as the simulated env judges),
         its COM position (m)."""
-        env = self.env
+        sc = self.scene
         with self._lock:
-            smp = env._reader.sample(self.data)
-            dropped = env._dropped(env._task_state())
-            com = self.data.xipos[env._obj_body].copy()
+            smp = sc.reader.sample(self.data)
+            dropped = episode.dropped(self.data.xipos[sc.obj_body].tolist(), self._task_state(),
+                                      self._rel0, self._drop_distance)
+            com = self.data.xipos[sc.obj_body].copy()
         return {"contact_found": list(smp.found), "dropped": bool(dropped), "object_com": com}
+
+    def _task_state(self) -> list[float]:
+        p = self.data.site_xpos[self.scene.frame_sites].tolist()
+        return task_state_floats(p[0], p[1], p[2], self._R0)
 
     # ------------------------------------------------------------------ loop
     def _run(self) -> None:
@@ -122,9 +153,9 @@ class SimulatedAllegro:
                 u = self.hold
             else:
                 u = self.torque if self.servo else 0.0
-            self.data.ctrl[:] = np.clip(u, -self.env.u_max, self.env.u_max)
+            self.data.ctrl[:] = np.clip(u, -self.u_max, self.u_max)
             if not self.paused:
-                mujoco.mj_step(self.model, self.data, nstep=self.env.frame_skip)
+                mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
         if self.position_period_ms > 0 and not self.faults.silent:
             if self.faults.delay_s:
                 time.sleep(self.faults.delay_s)
