@@ -78,7 +78,7 @@ def _advance(env, flt, u, seed: list) -> np.ndarray:
     if term or trunc:
         seed[0] += 1
         obs, _ = env.reset(seed=seed[0])
-        flt.reset(initial_torque=env._u_hold if hasattr(env, "_u_hold") else None)
+        flt.reset(initial_torque=env.scene.u_hold if hasattr(env, "scene") else None)
     return obs
 
 

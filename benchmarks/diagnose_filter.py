@@ -2,7 +2,7 @@
 
     python benchmarks/diagnose_filter.py [--out docs/img] [--json PATH]
 
-For each failing case of the issue (thesis configuration of the filter), one episode up to the
+For each failing case of the thesis configuration (random and zero torques on the three hands, the fallback alone; thesis configuration of the filter), one episode up to the
 failure, and per control step what the filter's blind model predicted at the torque it sent
 against what happened over the 3 ms hold, from the next observation (touch, joint encoders)
 and the privileged truth in ``info``:

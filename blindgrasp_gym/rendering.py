@@ -15,7 +15,7 @@ import ctypes.util
 import os
 import sys
 
-__all__ = ["has_display", "choose_offscreen_backend", "check_render_mode"]
+__all__ = ["has_display", "choose_offscreen_backend", "check_render_mode", "SceneView"]
 
 _RENDER_MODES = ("rgb_array", "human")
 #: Values of MUJOCO_GL under which MuJoCo uses GLFW (which needs a display).
@@ -110,3 +110,53 @@ def check_render_mode(mode: str | None) -> None:
             "MUJOCO_GL=egl, but the EGL library (libEGL) is not installed. Install it "
             "(Debian/Ubuntu: apt install libegl1; Fedora: dnf install libglvnd-egl), or use "
             "MUJOCO_GL=osmesa (software rendering, package libosmesa6).")
+
+
+class SceneView:
+    """The env's frames (``"rgb_array"``: an offscreen renderer and a free camera looking at the
+    grasp) or viewer window (``"human"``), opened on first use after :func:`check_render_mode`
+    and reopened when the env switches models (another object shape)."""
+
+    def __init__(self, mode: str, hand, width: int, height: int):
+        self.mode, self.hand, self.width, self.height = mode, hand, width, height
+        self._renderer = None
+        self._camera = None
+        self._viewer = None
+        self._model = None
+
+    def render(self, model, data):
+        """An (height, width, 3) uint8 frame (``"rgb_array"``), or None after updating the
+        viewer (``"human"``)."""
+        import mujoco
+        import numpy as np
+
+        if self._model is not model:
+            self.close()
+        if self._renderer is None and self._viewer is None:
+            check_render_mode(self.mode)
+            self._model = model
+            if self.mode == "rgb_array":
+                self._renderer = mujoco.Renderer(model, self.height, self.width)
+                cam = self._camera = mujoco.MjvCamera()
+                mujoco.mjv_defaultFreeCamera(model, cam)
+                cam.lookat[:] = np.asarray(self.hand.grasp_center)
+                cam.distance = 6.0 * float(np.max(self.hand.palm_half_size))
+                cam.azimuth, cam.elevation = 135.0, -25.0
+            else:
+                import importlib
+
+                self._viewer = importlib.import_module("mujoco.viewer").launch_passive(model, data)
+        if self._renderer is not None:
+            self._renderer.update_scene(data, self._camera)
+            return self._renderer.render()
+        self._viewer.sync()
+        return None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
+        self._model = None

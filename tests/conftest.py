@@ -1,10 +1,16 @@
-import os
+# Rendering tests need an offscreen OpenGL backend on a machine without a display; MuJoCo reads
+# MUJOCO_GL when it is first imported, so choose it before anything imports mujoco.
+from blindgrasp_gym.rendering import choose_offscreen_backend
 
-import numpy as np
-import pytest
+choose_offscreen_backend()
 
-from blindgrasp_gym.compiled import PURE_PYTHON_VARIABLE
-from blindgrasp_gym.envs.blind_grasp import BlindGraspEnv
+import os  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from blindgrasp_gym.compiled import PURE_PYTHON_VARIABLE  # noqa: E402
+from blindgrasp_gym.envs.blind_grasp import BlindGraspEnv  # noqa: E402
 
 HANDS = ["HandModel1", "Allegro10x", "Allegro"]
 #: ``BLINDGRASP_REQUIRE_COMPILED=1``: fail at once when a compiled kernel does not load (the CI

@@ -1,4 +1,4 @@
-"""The safety filter under policies that are not thesis controllers (issue: "any policy").
+"""The safety filter under policies that are not thesis controllers (the product's promise: the grasp holds under any policy).
 
 Closed-loop tests on randomised objects, and unit tests of each robustness ingredient of the
 product-default ``robust`` configuration (docs/safety_filter.md).

@@ -20,11 +20,29 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["FAILURE_REASONS", "failure", "cost", "reward", "dropped", "unstable_step",
+__all__ = ["FAILURE_REASONS", "validate_action", "failure", "cost", "reward", "dropped", "unstable_step",
            "privileged_info", "task_info"]
 
 FAILURE_REASONS = ("contact_lost", "off_fingertip", "dropped", "unstable")
 FAILURE_REWARD = -10.0
+
+
+def validate_action(action: Any, n_joints: int) -> tuple[np.ndarray, float]:
+    """The checked action and max |u_j| (one reduction serves the NaN/inf check and clipping);
+    a ``ValueError`` that names the problem and the fix otherwise."""
+    a = np.asarray(action)
+    if a.dtype.kind != "f":
+        raise ValueError(f"action dtype {a.dtype} is not floating point; pass a float32 or "
+                         f"float64 array of {n_joints} joint torques (N·m)")
+    if a.shape != (n_joints,):
+        raise ValueError(f"action has shape {a.shape}; expected ({n_joints},) joint "
+                         f"torques in N·m in the order of env.unwrapped.joint_names")
+    peak = float(np.abs(a).max())
+    if not math.isfinite(peak):
+        bad = np.flatnonzero(~np.isfinite(a)).tolist()
+        raise ValueError(f"action contains NaN or inf at index {bad}; every torque must be a "
+                         f"finite number of N·m")
+    return a, peak
 
 
 def failure(max_lost: float, grace_s: float, off: bool,
@@ -85,15 +103,16 @@ def task_info(info: dict[str, Any], time: float, fail: str | None, step_cost: fl
 
 
 def privileged_info(*, time: float, fail: str | None, step_cost: float, obj: Any,
-                    object_pos: np.ndarray, object_com: np.ndarray, object_quat: np.ndarray,
-                    object_linvel: np.ndarray, object_angvel: np.ndarray, smp: Any,
-                    q: list[float], q_lo: list[float], q_hi: list[float], slip_speed: float,
+                    object_state: tuple[np.ndarray, ...], smp: Any, q: list[float],
+                    q_lo: list[float], q_hi: list[float], slip_speed: float,
                     torque: np.ndarray) -> dict[str, Any]:
     """The ``info`` of a simulated step on the Python path (same keys, order and values as the
-    compiled snapshot's): the object's true state, the contacts of the tactile sample ``smp``,
+    compiled snapshot's): the object's true state (position, COM, quaternion, linear and
+    angular velocity: ``GraspScene.object_state``), the contacts of the tactile sample ``smp``,
     β_i = ‖f_t‖ / f_n of (3.2) (0 without contact), slip flags, the surface and joint-limit
     margins and the applied torques."""
     n = len(smp.found)
+    object_pos, object_com, object_quat, object_linvel, object_angvel = object_state
     beta = [ft / fn if fn > 0 else (math.inf if ft > 0 else 0.0)
             for fn, ft in zip(smp.force_n, smp.force_t)]
     return {

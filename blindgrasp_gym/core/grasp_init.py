@@ -2,7 +2,7 @@
 
 This is the environment's own reset machinery and may read the simulator freely (it is not a
 policy). The result is a state in which every grasping fingertip touches the object, nothing
-slips and the object is at rest under gravity (DESIGN.md §4, "Starting State").
+slips and the object is at rest under gravity (docs/design.md, 'Environments': the starting state).
 
 Procedure
 1. Place the object at the hand's grasp centre with a (seeded) perturbation of position and yaw.

@@ -251,6 +251,14 @@ class GraspScene:
             return "near_fingertip_edge"
         return None
 
+    def object_state(self) -> tuple[np.ndarray, ...]:
+        """The object's true state now (privileged): position, COM, quaternion, linear and
+        angular velocity (world frame; the free joint's ω is in the body frame)."""
+        d, a, da, b = self.data, self.obj_qadr, self.obj_dadr, self.obj_body
+        v = d.qvel[da:da + 6]
+        return (d.xpos[b].copy(), d.xipos[b].copy(), d.qpos[a + 3:a + 7].copy(), v[:3].copy(),
+                d.xmat[b].reshape(3, 3) @ v[3:])
+
     def at_rest(self) -> bool:
         """Object and fingers still: ‖v‖ < 0.002 L/s, ‖ω‖ < 0.05 rad/s, |q̇| < 0.02 rad/s."""
         d, L = self.data, self.hand.length_scale

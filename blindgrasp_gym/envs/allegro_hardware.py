@@ -27,6 +27,7 @@ from ..grasp.task_frame import task_state_floats
 from ..hardware import protocol as P
 from ..hardware.bus import from_message, open_bus, to_message
 from ..hardware.tactile_emulation import contact_normals, contact_points
+from ..core import episode
 from ..core.layout import nominal_frame_rotation, observation, observation_layout
 from ..models.hands import hand_spec
 from ..models.nominal import NominalHand
@@ -242,11 +243,11 @@ class AllegroHardwareEnv(gym.Env):
             time.sleep(float(w))
 
     def step(self, action):
-        a = np.asarray(action)
-        if a.dtype.kind != "f" or a.shape != (16,) or not np.all(np.isfinite(a)):
+        try:
+            a, _ = episode.validate_action(action, self.n_joints)
+        except ValueError as exc:
             self._safe_stop()
-            raise ValueError("action must be 16 finite float joint torques (N·m); the hand was "
-                             "set to zero torque")
+            raise ValueError(f"{exc} (the hand was set to zero torque)") from None
         clamped = False
         failure = None
         try:

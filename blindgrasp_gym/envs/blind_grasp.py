@@ -1,16 +1,11 @@
-"""``BlindGraspEnv``: a fully actuated hand holds an object it cannot see.
-
-The class docstring is the user manual (the README's environment tables mirror it). The env
-orchestrates; what every step path shares lives in :mod:`blindgrasp_gym.core` — the observation
-layout (:mod:`~blindgrasp_gym.core.layout`), the settled grasp of a reset
-(:mod:`~blindgrasp_gym.core.grasp_reset`) and a step's failure, cost, reward and info
-(:mod:`~blindgrasp_gym.core.episode`) — and the compiled snapshot
-(:mod:`blindgrasp_gym.sensing.snapshot`) is the Python step's twin.
+"""``BlindGraspEnv``: a fully actuated hand holds an object it cannot see. The class docstring is
+the user manual (the README's tables mirror it). The env orchestrates; every step path shares
+:mod:`blindgrasp_gym.core` (layout, settled reset, a step's failure/cost/reward/info), and the
+compiled snapshot (:mod:`blindgrasp_gym.sensing.snapshot`) is the Python step's twin.
 """
 
 from __future__ import annotations
 
-import math
 from typing import Any, Sequence
 
 import gymnasium as gym
@@ -25,7 +20,8 @@ from ..core.layout import nominal_frame_rotation, observation, observation_layou
 from ..grasp.task_frame import task_state_floats
 from ..models.hands import HandSpec
 from ..models.objects import ObjectSpec
-from ..sensing.snapshot import StepSnapshot, check_model, load_kernel
+from ..rendering import SceneView
+from ..sensing.snapshot import StepSnapshot, load_kernel
 from ..sensing.tactile import TACTILE_FIELDS, TACTILE_WIDTH
 from ..sensing.tactile_noise import noisy_rows
 from .arguments import parse_arguments
@@ -36,6 +32,7 @@ __all__ = ["BlindGraspEnv", "TACTILE_FIELDS", "FAILURE_REASONS", "RANDOM_FRICTIO
 FAILURE_REASONS = episode.FAILURE_REASONS
 _WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
              mujoco.mjtWarning.mjWARN_BADQVEL)
+
 
 class BlindGraspEnv(gym.Env, EzPickle):
     r"""A fully actuated robotic hand holds an object in a fingertip grasp and must manipulate it
@@ -140,7 +137,6 @@ class BlindGraspEnv(gym.Env, EzPickle):
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 333}
 
-
     def __init__(self, *, hand: str = "HandModel1", task: str = "setpoint",
                  object: str | dict | ObjectSpec | None = None,  # noqa: A002 (the env's word)
                  object_mass: float | None = None, friction: float | None = None,
@@ -164,8 +160,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
             render_mode=render_mode, width=width, height=height)
         EzPickle.__init__(self, **kwargs)
         a = parse_arguments(kwargs)
-        self._renderer = None
-        self._viewer = None
+        self._view: SceneView | None = None
         self.hand: HandSpec = a.hand
         self.task: Task = a.task
         self.control_dt, self.frame_skip = a.control_dt, a.frame_skip
@@ -176,13 +171,10 @@ class BlindGraspEnv(gym.Env, EzPickle):
         self.force_sensing = self.tactile
         self._noise = a.noise
         self.options, self.object_base = a.options, a.object_base
-        self.fingers = [f.name for f in self.hand.grasping_fingers]
-        self.radii = np.array([f.tip_radius for f in self.hand.grasping_fingers])
-        self.joint_names = self.hand.joint_names
-        self.n_joints = m = self.hand.n_joints
-        self.u_max = self.hand.torque_limit
-        self.q_min, self.q_max = self.hand.q_min, self.hand.q_max
-        self.scene = GraspScene(self.hand, self.options, self.object_base)
+        self.scene = sc = GraspScene(self.hand, self.options, self.object_base)
+        self.fingers, self.radii, self.joint_names = sc.fingers, sc.radii, self.hand.joint_names
+        self.n_joints = m = sc.n_joints
+        self.u_max, self.q_min, self.q_max = sc.u_max, sc.q_min, sc.q_max
         # The compiled step snapshot (sensing/snapshot.py), one per model; None: Python path.
         self._kernel, self._kernel_reason = load_kernel()
         self._snapshots: dict[str, StepSnapshot] = {}
@@ -194,14 +186,10 @@ class BlindGraspEnv(gym.Env, EzPickle):
 
         self.render_mode, self.width, self.height = a.render_mode, a.width, a.height
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_dt))}
-        self.time = 0.0
-        self._lost = np.zeros(len(self.fingers))
-        self._obj_spec = self.object_base
-        self._rel0 = (0.0, 0.0, 0.0)
+        self.time, self._wrench, self._rel0 = 0.0, None, (0.0, 0.0, 0.0)
+        self._lost, self._obj_spec = np.zeros(len(self.fingers)), self.object_base
         self._warn_ids = np.array([int(w) for w in _WARNINGS])
         self._warn0 = np.zeros(len(_WARNINGS), dtype=int)
-        self._action_shape = (m,)
-        self._wrench = None
         self._drop_distance = float(np.max(self.object_base.half_extent()))
         self._R0_list = self.R0.tolist()
         self._q_lo0, self._q_hi0 = self.q_min.tolist(), self.q_max.tolist()
@@ -222,25 +210,11 @@ class BlindGraspEnv(gym.Env, EzPickle):
     _chains = property(lambda self: self.scene.chains)
     _frame_sites = property(lambda self: self.scene.frame_sites)
 
-    @property
-    def _u_hold(self) -> np.ndarray:
-        return self.scene.u_hold
-
     def _touch_for(self, shape: str):
-        """How settling reads touch on the model of ``shape``: the compiled snapshot (the same
-        sensor values the tactile reader returns) or None (the reader)."""
+        """How settling reads touch on the model of ``shape``: the compiled snapshot's touch
+        (the same sensor values the tactile reader returns) or None (the reader)."""
         snap = self._snapshot_for_model(shape)
-        if snap is None:
-            return None
-        r0, lost = np.zeros(6), np.zeros(len(self.fingers))
-
-        def touch(d):
-            res = snap.read(d, r0, lost, 0.0)
-            if res[0]:            # MuJoCo flagged a warning: the reader decides
-                return None
-            t = res[10]
-            return t["contact_found"], t["contact_normals"], t["contact_points"]
-        return touch
+        return snap.touch if snap is not None else None
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -252,14 +226,9 @@ class BlindGraspEnv(gym.Env, EzPickle):
         obj = self.scene.reset(rng, self.randomize, control_dt=self.control_dt,
                                frame_skip=self.frame_skip, slip_speed=self.slip_speed,
                                touch_for=self._touch_for)
-        if self._renderer is not None and self._renderer_model is not self.model:
-            self._renderer.close()
-            self._renderer = None
-        self._obj_spec = obj
-        self.time = 0.0
+        self._obj_spec, self.time, self._wrench = obj, 0.0, None
         self._lost = np.zeros(len(self.fingers))
         self._warn0 = self.data.warning.number[self._warn_ids].copy()
-        self._wrench = None
         self.data.xfrc_applied[self._obj_body] = 0.0
         x0 = self._task_state()
         self.task.reset(np.array(x0), rng)
@@ -274,29 +243,13 @@ class BlindGraspEnv(gym.Env, EzPickle):
         else:
             obs, smp, _, _ = self._observe()
             info = self._get_info(smp, self._q_list(), failure=None, cost=0.0)
-        info["hold_torque"] = self._u_hold.copy()
+        info["hold_torque"] = self.scene.u_hold.copy()
         # Object mass properties (privileged), for model-based reference controllers.
         info["object_inertia"] = obj.principal_inertia()
         info["object_com_offset"] = np.asarray(obj.com_offset, dtype=float)
         return obs, info
 
     # ------------------------------------------------------------------ step
-    def _validate_action(self, action) -> tuple[np.ndarray, float]:
-        """Checked action and max |u_j| (one reduction serves the NaN/inf check and clipping)."""
-        a = np.asarray(action)
-        if a.dtype.kind != "f":
-            raise ValueError(f"action dtype {a.dtype} is not floating point; pass a float32 or "
-                             f"float64 array of {self.n_joints} joint torques (N·m)")
-        if a.shape != self._action_shape:
-            raise ValueError(f"action has shape {a.shape}; expected ({self.n_joints},) joint "
-                             f"torques in N·m in the order of env.unwrapped.joint_names")
-        peak = float(np.abs(a).max())
-        if not math.isfinite(peak):
-            bad = np.flatnonzero(~np.isfinite(a)).tolist()
-            raise ValueError(f"action contains NaN or inf at index {bad}; every torque must be a "
-                             f"finite number of N·m")
-        return a, peak
-
     def step(self, action):
         d, snap = self.data, self._snap
         # The compiled path checks, clips and writes the torques in one call; anything it does
@@ -307,7 +260,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
             clipped = peak > self.u_max
             u = None
         else:
-            a, peak = self._validate_action(action)
+            a, peak = episode.validate_action(action, self.n_joints)
             clipped = peak > self.u_max
             u = np.clip(a, -self.u_max, self.u_max) if clipped else a
             d.ctrl[:] = u
@@ -373,24 +326,13 @@ class BlindGraspEnv(gym.Env, EzPickle):
         """The compiled snapshot of the current model (built once per model), or None."""
         if self._kernel is None:
             return None
-        snap = self._snapshots.get(shape)
-        if snap is None:
-            sc = self.scene
-            check_model(sc.model, m=self.n_joints, sensor_adr=sc.reader.sensor_adr,
-                        tip_sites=sc.reader.site, tip_geoms=sc.tip_geoms,
-                        frame_sites=sc.frame_sites, obj_body=sc.obj_body,
-                        obj_qadr=sc.obj_qadr, obj_dadr=sc.obj_dadr)
-            snap = StepSnapshot(
-                self._kernel, n=len(self.fingers), m=self.n_joints, obs_size=self.obs_size,
-                tactile=self.tactile, obj_body=sc.obj_body, obj_qadr=sc.obj_qadr,
-                obj_dadr=sc.obj_dadr, frame_sites=sc.frame_sites, warn_ids=self._warn_ids,
-                sensor_adr=sc.reader.sensor_adr, tip_sites=sc.reader.site,
-                tip_geoms=sc.tip_geoms, slip_speed=self.slip_speed,
-                length_scale=self.hand.length_scale, u_max=self.u_max, R0=self.R0,
-                radii=sc.reader.radii, q_lo=self._q_lo, q_hi=self._q_hi, q_lo0=self._q_lo0,
+        if shape not in self._snapshots:
+            self._snapshots[shape] = StepSnapshot.for_scene(
+                self._kernel, self.scene, obs_size=self.obs_size, tactile=self.tactile,
+                warn_ids=self._warn_ids, slip_speed=self.slip_speed, u_max=self.u_max,
+                R0=self.R0, q_lo=self._q_lo, q_hi=self._q_hi, q_lo0=self._q_lo0,
                 q_hi0=self._q_hi0)
-            self._snapshots[shape] = snap
-        return snap
+        return self._snapshots[shape]
 
     @property
     def snapshot_backend(self) -> str:
@@ -436,44 +378,21 @@ class BlindGraspEnv(gym.Env, EzPickle):
         return noisy_rows(rows, self._noise, self.radii, self.np_random)
 
     def _get_info(self, smp, q: list[float], failure: str | None, cost: float) -> dict[str, Any]:
-        d, a, da, b = self.data, self._obj_qadr, self._obj_dadr, self._obj_body
-        v = d.qvel[da:da + 6]
         return episode.privileged_info(
             time=self.time, fail=failure, step_cost=cost, obj=self._obj_spec,
-            object_pos=d.xpos[b].copy(), object_com=d.xipos[b].copy(),
-            object_quat=d.qpos[a + 3:a + 7].copy(), object_linvel=v[:3].copy(),
-            object_angvel=d.xmat[b].reshape(3, 3) @ v[3:],  # free joint: body-frame ω
-            smp=smp, q=q, q_lo=self._q_lo0, q_hi=self._q_hi0, slip_speed=self.slip_speed,
-            torque=d.ctrl.copy())  # the applied (clipped) torques, N·m
+            object_state=self.scene.object_state(), smp=smp, q=q, q_lo=self._q_lo0,
+            q_hi=self._q_hi0, slip_speed=self.slip_speed,
+            torque=self.data.ctrl.copy())  # the applied (clipped) torques, N·m
 
     # ------------------------------------------------------------------ rendering
     def render(self):
         if self.render_mode is None:
             gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
             return None
-        if self.render_mode == "rgb_array":
-            if self._renderer is None:
-                self._renderer = mujoco.Renderer(self.model, self.height, self.width)
-                self._renderer_model = self.model
-                self._camera = mujoco.MjvCamera()
-                mujoco.mjv_defaultFreeCamera(self.model, self._camera)
-                self._camera.lookat[:] = np.asarray(self.hand.grasp_center)
-                self._camera.distance = 6.0 * float(np.max(self.hand.palm_half_size))
-                self._camera.azimuth, self._camera.elevation = 135.0, -25.0
-            self._renderer.update_scene(self.data, self._camera)
-            return self._renderer.render()
-        if self._viewer is None:
-            import importlib
-
-            viewer = importlib.import_module("mujoco.viewer")
-            self._viewer = viewer.launch_passive(self.model, self.data)
-        self._viewer.sync()
-        return None
+        if self._view is None:
+            self._view = SceneView(self.render_mode, self.hand, self.width, self.height)
+        return self._view.render(self.model, self.data)
 
     def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        if self._viewer is not None:
-            self._viewer.close()
-            self._viewer = None
+        if self._view is not None:
+            self._view.close()

@@ -190,9 +190,40 @@ class StepSnapshot:
         self.m = m
         self._rows = slice(o.rows, o.rows + TACTILE_ROW * n)
         self._n = n
+        self._r0 = np.zeros(6)
         self._data: mujoco.MjData | None = None
         self._fixed: tuple = ()
         self._ctrl: np.ndarray | None = None
+
+    @classmethod
+    def for_scene(cls, kernel, scene: Any, *, obs_size: int, tactile: bool, warn_ids,
+                  slip_speed: float, u_max: float, R0: np.ndarray, q_lo, q_hi, q_lo0,
+                  q_hi0) -> "StepSnapshot":
+        """The snapshot of ``scene``'s current model (a
+        :class:`~blindgrasp_gym.core.grasp_reset.GraspScene`: its model, tactile reader, sites
+        and object ids), its indices checked against the model (:func:`check_model`)."""
+        rd = scene.reader
+        n = len(scene.fingers)
+        check_model(scene.model, m=scene.n_joints, sensor_adr=rd.sensor_adr, tip_sites=rd.site,
+                    tip_geoms=scene.tip_geoms, frame_sites=scene.frame_sites,
+                    obj_body=scene.obj_body, obj_qadr=scene.obj_qadr, obj_dadr=scene.obj_dadr)
+        return cls(kernel, n=n, m=scene.n_joints, obs_size=obs_size, tactile=tactile,
+                   obj_body=scene.obj_body, obj_qadr=scene.obj_qadr, obj_dadr=scene.obj_dadr,
+                   frame_sites=scene.frame_sites, warn_ids=warn_ids, sensor_adr=rd.sensor_adr,
+                   tip_sites=rd.site, tip_geoms=scene.tip_geoms, slip_speed=slip_speed,
+                   length_scale=scene.hand.length_scale, u_max=u_max, R0=R0, radii=rd.radii,
+                   q_lo=q_lo, q_hi=q_hi, q_lo0=q_lo0, q_hi0=q_hi0)
+
+    def touch(self, data: mujoco.MjData):
+        """(contact found, normals, points) of ``data`` now — the sensor values the tactile
+        reader returns — or None when MuJoCo has flagged a warning (the reader then decides).
+        Settling a reset reads touch this way."""
+        res = self.kernel.read(self.arrays(data), self.ilayout, self.fparams, self._r0,
+                               np.zeros(self._n), 0.0, self.out)
+        if res[0]:
+            return None
+        t = res[10]
+        return t["contact_found"], t["contact_normals"], t["contact_points"]
 
     def _bind(self, data: mujoco.MjData) -> None:
         self._fixed = (data.sensordata, data.site_xpos, data.site_xmat, data.xpos, data.xipos,

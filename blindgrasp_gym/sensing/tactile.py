@@ -14,7 +14,7 @@ MuJoCo's conventions, which this module converts to the package's:
   ξ_i = (a, b) of §6.5.1.
 
 Everything read here comes from the simulator's last ``mj_forward`` stage, i.e. the state at the
-start of the final physics substep of a control period (DESIGN.md §3: one coherent sample).
+start of the final physics substep of a control period (docs/design.md, 'One coherent sample per control period').
 """
 
 from __future__ import annotations
