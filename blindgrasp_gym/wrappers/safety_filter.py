@@ -822,16 +822,45 @@ class GraspConstraintFilter:
         return np.clip(u, -self.u_max, self.u_max)
 
 
-class GraspSafetyFilter(gym.Wrapper):
+def _check_wrapped(env: gym.Env) -> None:
+    """``TypeError`` unless ``env`` exposes the BlindGrasp flat observation and torque actions."""
+    base = env.unwrapped
+    layout = getattr(base, "obs_layout", None)
+    if layout is None or not hasattr(base, "hand"):
+        raise TypeError(f"GraspSafetyFilter wraps a BlindGrasp environment (BlindGrasp/... or "
+                        f"the hardware env); got {type(base).__name__}")
+    size = getattr(base, "obs_size", None) or base.observation_space.shape[0]
+    obs, act = env.observation_space, env.action_space
+    if not (isinstance(obs, gym.spaces.Box) and obs.shape == (size,)):
+        raise TypeError(f"GraspSafetyFilter needs the flat BlindGrasp observation Box(({size},)) "
+                        f"it reads by env.unwrapped.obs_layout, but the wrapped env observes "
+                        f"{obs}; apply GraspSafetyFilter first and observation wrappers "
+                        f"(ObservationDict, normalisation) outside it")
+    u_max = float(base.u_max)
+    if not (isinstance(act, gym.spaces.Box) and act.shape == (base.n_joints,)
+            and np.allclose(act.high, u_max) and np.allclose(act.low, -u_max)):
+        raise TypeError(f"GraspSafetyFilter filters joint torques in ±{u_max:g} N·m, but the "
+                        f"wrapped env's actions are {act}; apply it first and action wrappers "
+                        f"(RescaleAction, residuals) outside it")
+
+
+class GraspSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Wrap a BlindGrasp env so every action passes through :class:`GraspConstraintFilter`.
 
     ``info["safety_filter"]`` holds the step's report (u_nom, u, intervened, correction, active
     constraints, barrier values, solver status, solve time, fallback); at the episode's end
     ``info["safety_filter_episode"]`` sums interventions, fallbacks and filter time.
     ``info["cost"]`` still measures true violations in the simulator.
+
+    It must see the env's flat observation and take joint torques (N·m): wrap the BlindGrasp
+    env itself, or wrappers that keep both, and put observation or action transforms
+    (``ObservationDict``, normalisation, ``RescaleAction``) outside it. The constructor
+    arguments are recorded (``spec.additional_wrappers`` reproduces the stack).
     """
 
     def __init__(self, env: gym.Env, **settings: Any):
+        _check_wrapped(env)
+        gym.utils.RecordConstructorArgs.__init__(self, **settings)
         super().__init__(env)
         self.filter = GraspConstraintFilter(env, **settings)
         self._obs = None
