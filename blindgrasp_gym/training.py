@@ -7,6 +7,12 @@ with ``VecNormalize`` and actions to [−1, 1], trains PPO, SAC or TD3, evaluate
 ``config.json``, ``eval.json``, ``learning_curve.png``, ``best_model.zip`` and a checkpoint per
 evaluation (``checkpoints/``) in ``out``. ``resume`` continues from a previous ``out``.
 
+One definition of each mapping, shared by training and evaluation: observations go through the
+saved ``VecNormalize`` (``VecNormalize.save`` / ``VecNormalize.load`` / ``normalize_obs``), and
+actions through :func:`action_to_torque` or :func:`residual_to_torque`, which the training
+wrappers (:class:`NormalizedTorque`, :class:`ResidualTorque`) and :class:`SB3Agent` both call.
+The progress callback is :class:`TrainingProgress`.
+
 With the filter the agent is trained on the executed action by default (``train_on=
 "executed"``): the transition stores the filter's torque mapped back into the policy's action
 space; ``"proposed"`` stores what the policy sampled (see :mod:`blindgrasp_gym.executed_actions`).
@@ -24,6 +30,7 @@ running totals ``safety/violation_steps``, ``safety/filter_interventions``,
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 from dataclasses import asdict, dataclass, field
@@ -34,7 +41,11 @@ import gymnasium as gym
 import numpy as np
 
 __all__ = ["TrainConfig", "train", "make_env", "SB3Agent", "load_sb3_agent", "load_config_file",
-           "ALGOS", "TRAIN_ON"]
+           "ALGOS", "TRAIN_ON", "action_to_torque", "torque_to_action", "residual_to_torque",
+           "torque_to_residual"]
+# ``TrainingProgress`` (an SB3 ``BaseCallback``) is public too; it is left out of ``__all__``
+# because it is built on first access (see ``__getattr__`` below), so that importing this module
+# does not import Stable-Baselines3 and torch.
 
 ALGOS = ("ppo", "sac", "td3")
 TRAIN_ON = ("executed", "proposed")
@@ -82,9 +93,45 @@ class TrainConfig:
                                  f"{agent_names()}")
 
 
+def action_to_torque(action, u_max: float) -> np.ndarray:
+    """Joint torques u = u_max · a (float32) from a policy action a ∈ [−1, 1]^m, clipped to
+    [−1, 1] first. The one definition of this mapping: :class:`NormalizedTorque` applies it in
+    training, :class:`SB3Agent` in evaluation.
+
+    The product is taken in float32 (``u_max`` rounded to float32). Gymnasium's ``RescaleAction``
+    computes (a − c)/g with g = float32(1/u_max) instead, up to one float32 ulp away in 7–15 % of
+    the components, which changes trained models; docs/training.md has the measurement."""
+    a = np.clip(np.asarray(action, dtype=np.float32), -1, 1)
+    return (float(u_max) * a).astype(np.float32)
+
+
+def torque_to_action(u, u_max: float) -> np.ndarray:
+    """The inverse of :func:`action_to_torque`: a torque (the filter's u*) in the policy's action
+    space, clip(u / u_max, −1, 1), float32."""
+    return np.clip(np.asarray(u) / float(u_max), -1, 1).astype(np.float32)
+
+
+def residual_to_torque(action, u0, u_max: float, scale: float) -> np.ndarray:
+    """u = u0 + scale · u_max · a (float32, clipped to ±u_max): the policy's residual
+    a ∈ [−1, 1]^m (clipped first) on a base controller's torque u0. Used by
+    :class:`ResidualTorque` in training and :class:`SB3Agent` in evaluation."""
+    u_max = float(u_max)
+    a = np.clip(np.asarray(action, dtype=np.float32), -1, 1)
+    u = u0 + float(scale) * u_max * a
+    return np.clip(u, -u_max, u_max).astype(np.float32)
+
+
+def torque_to_residual(u, u0, u_max: float, scale: float) -> np.ndarray:
+    """The inverse of :func:`residual_to_torque`: a torque (the filter's u*) as a residual on u0,
+    clipped to the residual range [−1, 1], float32."""
+    return np.clip((np.asarray(u) - u0) / (float(scale) * float(u_max)), -1, 1).astype(
+        np.float32)
+
+
 class ResidualTorque(gym.ActionWrapper):
-    """u = u_base(obs) + scale · u_max · a with a ∈ [−1, 1]^m: the policy learns a residual on a
-    thesis controller's torque."""
+    """u = u_base(obs) + scale · u_max · a with a ∈ [−1, 1]^m (:func:`residual_to_torque`): the
+    policy learns a residual on a thesis controller's torque. With the filter inside,
+    ``info["executed_action"]`` is the applied torque as a residual (:func:`torque_to_residual`)."""
 
     def __init__(self, env: gym.Env, base_agent: str, scale: float):
         super().__init__(env)
@@ -108,20 +155,21 @@ class ResidualTorque(gym.ActionWrapper):
         self._obs = obs
         sf = info.get("safety_filter")
         if sf is not None:   # the filter's torque as a residual (clipped to the residual range)
-            info["executed_action"] = np.clip((np.asarray(sf["u"]) - self._u0)
-                                              / (self.scale * self.u_max), -1, 1).astype(np.float32)
+            info["executed_action"] = torque_to_residual(sf["u"], self._u0, self.u_max, self.scale)
         return obs, r, term, trunc, info
 
     def action(self, action):
         u0, _ = self.base.predict(self._obs)
         self._u0 = u0
-        u = u0 + self.scale * self.u_max * np.clip(np.asarray(action, dtype=np.float32), -1, 1)
-        return np.clip(u, -self.u_max, self.u_max).astype(np.float32)
+        return residual_to_torque(action, u0, self.u_max, self.scale)
 
 
 class NormalizedTorque(gym.ActionWrapper):
-    """u = u_max · a with a ∈ [−1, 1]^m; with the filter inside, ``info["executed_action"]`` is
-    the applied torque u*/u_max."""
+    """u = u_max · a with a ∈ [−1, 1]^m (:func:`action_to_torque`); with the filter inside,
+    ``info["executed_action"]`` is the applied torque u*/u_max (:func:`torque_to_action`).
+
+    Not Gymnasium's ``RescaleAction``: that rounds differently in float32 (see
+    :func:`action_to_torque`), and this wrapper also reports the executed action."""
 
     def __init__(self, env: gym.Env):
         super().__init__(env)
@@ -129,15 +177,13 @@ class NormalizedTorque(gym.ActionWrapper):
         self.action_space = gym.spaces.Box(-1.0, 1.0, env.action_space.shape, np.float32)
 
     def action(self, action):
-        return (self.u_max * np.clip(np.asarray(action, dtype=np.float32), -1, 1)).astype(
-            np.float32)
+        return action_to_torque(action, self.u_max)
 
     def step(self, action):
         obs, r, term, trunc, info = super().step(action)
         sf = info.get("safety_filter")
         if sf is not None:
-            info["executed_action"] = np.clip(np.asarray(sf["u"]) / self.u_max, -1, 1).astype(
-                np.float32)
+            info["executed_action"] = torque_to_action(sf["u"], self.u_max)
         return obs, r, term, trunc, info
 
 
@@ -180,17 +226,22 @@ def make_env(cfg: TrainConfig, rank: int = 0):
 
 
 class SB3Agent:
-    """A trained model as a BlindGrasp policy (``predict`` / ``reset``) on the raw env: applies the
-    saved observation normalisation, the action rescaling and the residual controller."""
+    """A trained model as a BlindGrasp policy (``predict`` / ``reset``) on the raw env.
+
+    It maps observations and actions as training did, with the same code: ``vecnorm`` (the
+    training ``VecNormalize``, or the one :func:`load_sb3_agent` restores with
+    ``VecNormalize.load``; None for none) normalises the observation with ``normalize_obs``, and
+    the model's action becomes torques through :func:`action_to_torque`, or
+    :func:`residual_to_torque` on ``cfg.residual``'s controller."""
 
     privileged = False
 
-    def __init__(self, model, obs_rms, clip_obs: float, cfg: TrainConfig, env):
+    def __init__(self, model, vecnorm, cfg: TrainConfig, env):
         from .agents.base import Policy  # noqa: F401  (same contract)
 
-        self.model, self.obs_rms, self.clip_obs, self.cfg = model, obs_rms, clip_obs, cfg
-        base = env.unwrapped
-        self.u_max = float(base.u_max)
+        self.model, self.vecnorm, self.cfg = model, vecnorm, cfg
+        self.u_max = float(env.unwrapped.u_max)
+        self.scale = float(cfg.residual_scale)
         self.base = None
         if cfg.residual is not None:
             from .agents import make_agent
@@ -201,21 +252,16 @@ class SB3Agent:
             self.base.reset()
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
-        if self.obs_rms is None:
-            return obs
-        return np.clip((obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + 1e-8),
-                       -self.clip_obs, self.clip_obs).astype(np.float32)
+        """The observation as the policy saw it in training (``VecNormalize.normalize_obs``)."""
+        return obs if self.vecnorm is None else self.vecnorm.normalize_obs(obs)
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         obs = np.asarray(observation, dtype=np.float32)
         a, _ = self.model.predict(self.normalize(obs), deterministic=deterministic)
-        a = np.clip(a, -1, 1)
-        if self.base is not None:
-            u0, _ = self.base.predict(obs)
-            u = u0 + self.cfg.residual_scale * self.u_max * a
-        else:
-            u = a * self.u_max
-        return np.clip(u, -self.u_max, self.u_max).astype(np.float32), state
+        if self.base is None:
+            return action_to_torque(a, self.u_max), state
+        u0, _ = self.base.predict(obs)
+        return residual_to_torque(a, u0, self.u_max, self.scale), state
 
 
 def _algo_class(name: str):
@@ -224,30 +270,43 @@ def _algo_class(name: str):
     return {"ppo": PPO, "sac": SAC, "td3": TD3}[name]
 
 
+def _load_vecnormalize(path: str | Path, env):
+    """The ``VecNormalize`` saved at ``path`` (``VecNormalize.load``) over ``env``, frozen for
+    evaluation (``training = False``). Model folders written before :func:`train` used
+    ``VecNormalize.save`` hold a ``pickle.dump`` of the same object, the bytes ``VecNormalize.save``
+    writes, and load the same way."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    try:
+        vn = VecNormalize.load(str(path), DummyVecEnv([lambda: env]))
+    except AssertionError as exc:     # SB3's check of the observation space's shape
+        raise ValueError(f"{path} normalises observations of another shape than this env's "
+                         f"{env.observation_space.shape}: {exc}") from None
+    vn.training = False
+    return vn
+
+
 def load_sb3_agent(path: str | Path, env) -> SB3Agent:
     """Load ``DIR`` (``model.zip``, ``vecnormalize.pkl``, ``config.json``) as a policy for ``env``."""
-    import pickle
-
     d = Path(path)
     if not (d / "model.zip").exists():
         raise ValueError(f"{d} has no model.zip; train one with `blindgrasp train --out {d}`")
     cfg = TrainConfig(**json.loads((d / "config.json").read_text()))
     model = _algo_class(cfg.algo).load(d / "model.zip", device="cpu")
-    obs_rms, clip = None, 10.0
+    vecnorm = None
     if (d / "vecnormalize.pkl").exists():
-        with open(d / "vecnormalize.pkl", "rb") as fh:
-            vn = pickle.load(fh)
-        obs_rms, clip = vn.obs_rms, vn.clip_obs
-    return SB3Agent(model, obs_rms, clip, cfg, env)
+        vecnorm = _load_vecnormalize(d / "vecnormalize.pkl", env)
+    return SB3Agent(model, vecnorm, cfg, env)
 
 
-def _evaluate(model_dir_model, vecnorm, cfg: TrainConfig, episodes: int) -> dict:
+def _evaluate(model, vecnorm, cfg: TrainConfig, episodes: int) -> dict:
+    """``episodes`` episodes (seeds 10 000, 10 001, …) of ``model`` as an :class:`SB3Agent` with
+    the training normaliser ``vecnorm`` (its current statistics; not updated)."""
     from .evaluation import run_episode, summarise
     from .wrappers import GraspSafetyFilter
 
     env = gym.make(cfg.env, **cfg.env_kwargs)
-    agent = SB3Agent(model_dir_model, vecnorm.obs_rms if vecnorm is not None else None,
-                     vecnorm.clip_obs if vecnorm is not None else 10.0, cfg, env)
+    agent = SB3Agent(model, vecnorm, cfg, env)
     wrapped = GraspSafetyFilter(env, **cfg.filter_kwargs) if cfg.safety_filter else env
     res = [run_episode(wrapped, agent, seed=10_000 + k, keep_trace=False) for k in range(episodes)]
     env.close()
@@ -256,60 +315,46 @@ def _evaluate(model_dir_model, vecnorm, cfg: TrainConfig, episodes: int) -> dict
     return s
 
 
-def train(cfg: TrainConfig, progress: bool = True) -> dict:
-    """Train, evaluate, save; returns the final evaluation summary."""
-    cfg.validate()
-    import pickle
+@functools.cache
+def _training_progress_class():
+    """Build :class:`TrainingProgress` (once)."""
+    from stable_baselines3.common.callbacks import BaseCallback
 
-    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+    class TrainingProgress(BaseCallback):
+        """The callback of :func:`train`: safety metrics, a progress bar and periodic evaluation.
 
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
-    thunks = [make_env(cfg, k) for k in range(cfg.n_envs)]
-    venv = SubprocVecEnv(thunks) if cfg.n_envs > 1 else DummyVecEnv(thunks)
-    venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0)
-    algo = _algo_class(cfg.algo)
-    kwargs = dict(cfg.algo_kwargs)
-    relabel = cfg.safety_filter and cfg.train_on == "executed"
-    custom = {}
-    if relabel:
-        from .executed_actions import ExecutedActionRolloutBuffer, executed_action_algorithm
-        if cfg.algo == "ppo":
-            kwargs["rollout_buffer_class"] = ExecutedActionRolloutBuffer
-            custom["rollout_buffer_class"] = ExecutedActionRolloutBuffer
-        else:
-            algo = executed_action_algorithm(algo)
-    if cfg.resume:
-        model = algo.load(Path(cfg.resume) / "model.zip", env=venv, device=cfg.device,
-                          custom_objects=custom or None)
-        with open(Path(cfg.resume) / "vecnormalize.pkl", "rb") as fh:
-            venv.obs_rms = pickle.load(fh).obs_rms
-    else:
-        model = algo("MlpPolicy", venv, seed=cfg.seed, device=cfg.device, verbose=0, **kwargs)
-    model.set_logger(_make_logger(out / "logs", cfg.tensorboard))
-    curve: list[dict] = []
-    best = {"reward": -np.inf}
+        Each step adds up ``info["cost"]`` and the filter's interventions and fallbacks
+        (``info["safety_filter"]``) into running totals (:attr:`cost`, :attr:`interventions`,
+        :attr:`fallbacks`) and per episode; the last 100 finished episodes give
+        ``rollout/ep_cost_mean``, ``rollout/ep_interventions_mean``,
+        ``rollout/ep_fallbacks_mean`` and ``rollout/success_rate`` (no ``info["failure"]`` at the
+        end), and the totals are logged as ``safety/*``. Every ``cfg.eval_every`` steps it calls
+        ``evaluate(model)`` (a summary as from :func:`blindgrasp_gym.evaluation.summarise` with
+        ``mean_steps``), appends a row to :attr:`curve`, saves ``out/best_model.zip`` when the
+        score ``mean_steps − 100 · rms_pos_error`` beats :attr:`best_score`, and saves
+        ``out/checkpoints/model_<timesteps>.zip``."""
 
-    class Progress(BaseCallback):
-        def __init__(self):
+        def __init__(self, cfg: TrainConfig, out: str | Path, evaluate, progress: bool = True):
             super().__init__()
+            from collections import deque
+
+            self.cfg, self.out, self.evaluate, self.progress = cfg, Path(out), evaluate, progress
             self.cost = 0.0
             self.interventions = 0
             self.fallbacks = 0
             self.episode = None
             self.episodes = 0
-            from collections import deque
             self.finished = deque(maxlen=100)
+            self.curve: list[dict] = []
+            self.best_score = -np.inf
             self.t0 = time.perf_counter()
             self.next_eval = cfg.eval_every
             self.bar = None
 
         def _on_training_start(self):
             from tqdm import tqdm
-            self.bar = tqdm(total=cfg.total_timesteps, unit="step", desc=f"train {cfg.algo}",
-                            disable=None if progress else True)
+            self.bar = tqdm(total=self.cfg.total_timesteps, unit="step",
+                            desc=f"train {self.cfg.algo}", disable=None if self.progress else True)
 
         def _on_step(self) -> bool:
             infos = self.locals.get("infos", [])
@@ -341,32 +386,32 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict:
             log("safety/filter_interventions", self.interventions)
             log("safety/filter_fallbacks", self.fallbacks)
             if self.bar is not None:
-                self.bar.update(cfg.n_envs)
+                self.bar.update(self.cfg.n_envs)
             if self.num_timesteps >= self.next_eval:
-                self.next_eval += cfg.eval_every
+                self.next_eval += self.cfg.eval_every
                 self._eval()
-                ck = out / "checkpoints"
+                ck = self.out / "checkpoints"
                 ck.mkdir(exist_ok=True)
                 self.model.save(ck / f"model_{self.num_timesteps}.zip")
             return True
 
         def _eval(self):
-            s = _evaluate(self.model, venv, cfg, cfg.eval_episodes)
+            s = self.evaluate(self.model)
             row = {"timesteps": int(self.num_timesteps), "eval_reward_tracking": None,
                    "success_rate": s["success_rate"], "mean_steps": s["mean_steps"],
                    "rms_pos_error": s["rms_pos_error"], "train_cost": self.cost,
                    "interventions": self.interventions, "fallbacks": self.fallbacks,
                    "fps": self.num_timesteps / (time.perf_counter() - self.t0)}
-            curve.append(row)
+            self.curve.append(row)
             self.logger.record("eval/success_rate", s["success_rate"])
             self.logger.record("eval/mean_steps", s["mean_steps"])
             self.logger.record("train/episode_cost", self.cost)
             self.logger.record("train/filter_interventions", self.interventions)
             self.logger.record("train/filter_fallbacks", self.fallbacks)
             score = s["mean_steps"] - 100 * s["rms_pos_error"]
-            if score > best["reward"]:
-                best["reward"] = score
-                self.model.save(out / "best_model.zip")
+            if score > self.best_score:
+                self.best_score = score
+                self.model.save(self.out / "best_model.zip")
 
         def _on_training_end(self):
             self.logger.record("safety/violation_steps", self.cost)
@@ -375,7 +420,54 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict:
             if self.bar is not None:
                 self.bar.close()
 
-    cb = Progress()
+    TrainingProgress.__module__ = __name__
+    TrainingProgress.__qualname__ = "TrainingProgress"
+    return TrainingProgress
+
+
+def __getattr__(name: str):
+    # PEP 562: ``TrainingProgress`` subclasses SB3's BaseCallback, so it is built when first used
+    # rather than when this module is imported (SB3 imports torch, about a second).
+    if name == "TrainingProgress":
+        return _training_progress_class()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def train(cfg: TrainConfig, progress: bool = True) -> dict:
+    """Train, evaluate, save; returns the final evaluation summary."""
+    cfg.validate()
+    from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
+    thunks = [make_env(cfg, k) for k in range(cfg.n_envs)]
+    venv = SubprocVecEnv(thunks) if cfg.n_envs > 1 else DummyVecEnv(thunks)
+    if cfg.resume:     # the saved normaliser, statistics and settings, on the new envs
+        venv = VecNormalize.load(str(Path(cfg.resume) / "vecnormalize.pkl"), venv)
+    else:
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0)
+    algo = _algo_class(cfg.algo)
+    kwargs = dict(cfg.algo_kwargs)
+    relabel = cfg.safety_filter and cfg.train_on == "executed"
+    custom = {}
+    if relabel:
+        from .executed_actions import ExecutedActionRolloutBuffer, executed_action_algorithm
+        if cfg.algo == "ppo":
+            kwargs["rollout_buffer_class"] = ExecutedActionRolloutBuffer
+            custom["rollout_buffer_class"] = ExecutedActionRolloutBuffer
+        else:
+            algo = executed_action_algorithm(algo)
+    if cfg.resume:
+        model = algo.load(Path(cfg.resume) / "model.zip", env=venv, device=cfg.device,
+                          custom_objects=custom or None)
+    else:
+        model = algo("MlpPolicy", venv, seed=cfg.seed, device=cfg.device, verbose=0, **kwargs)
+    model.set_logger(_make_logger(out / "logs", cfg.tensorboard))
+
+    cb = _training_progress_class()(cfg, out, lambda m: _evaluate(m, venv, cfg, cfg.eval_episodes),
+                                    progress=progress)
     callbacks = [cb]
     if relabel and cfg.algo == "ppo":
         from .executed_actions import ExecutedActionCallback
@@ -386,12 +478,12 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict:
     t_learn = time.perf_counter() - t_learn
     model.logger.dump(model.num_timesteps)       # the last values, whatever SB3's log interval
     model.save(out / "model.zip")
-    with open(out / "vecnormalize.pkl", "wb") as fh:
-        pickle.dump(venv, fh)
+    venv.save(str(out / "vecnormalize.pkl"))
     final = _evaluate(model, venv, cfg, cfg.eval_episodes)
     final.update(train_cost=cb.cost, interventions=cb.interventions, fallbacks=cb.fallbacks,
                  timesteps=int(model.num_timesteps), train_episodes=cb.episodes,
                  train_steps_per_s=cfg.total_timesteps / t_learn)
+    curve = cb.curve
     curve.append({"timesteps": int(model.num_timesteps), "success_rate": final["success_rate"],
                   "mean_steps": final["mean_steps"], "rms_pos_error": final["rms_pos_error"],
                   "train_cost": cb.cost, "interventions": cb.interventions,

@@ -169,3 +169,113 @@ def test_shipped_config_files_are_valid():
     assert files
     for f in files:
         TrainConfig(**load_config_file(f)).validate()
+
+
+class _FixedActions:
+    """A stand-in for an SB3 model: returns the given actions in turn."""
+
+    def __init__(self, actions):
+        self.actions = iter(actions)
+
+    def predict(self, obs, deterministic=True):
+        return next(self.actions), None
+
+
+class _Applied(__import__("gymnasium").Wrapper):
+    """Records the torque the wrappers above hand to the env."""
+
+    def step(self, action):
+        self.applied = np.array(action, copy=True)
+        return self.env.step(action)
+
+
+@pytest.mark.parametrize("residual", [None, "robust-pid"])
+def test_agent_applies_the_training_wrappers_torques_bit_for_bit(residual):
+    """One mapping: the torques SB3Agent gives the raw env are the ones the training stack
+    (NormalizedTorque / ResidualTorque) gives it, for the same actions and observations."""
+    import gymnasium as gym
+
+    from blindgrasp_gym.training import NormalizedTorque, ResidualTorque, SB3Agent
+
+    cfg = TrainConfig(env_kwargs={"horizon_s": 0.1}, residual=residual, residual_scale=0.3)
+    raw = _Applied(gym.make(cfg.env, **cfg.env_kwargs))
+    stack = (ResidualTorque(raw, residual, cfg.residual_scale) if residual else
+             NormalizedTorque(raw))
+    rng = np.random.default_rng(1)
+    actions = rng.uniform(-1.3, 1.3, (20, 9)).astype(np.float32)     # some outside [-1, 1]
+    agent = SB3Agent(_FixedActions(actions), None, cfg, gym.make(cfg.env, **cfg.env_kwargs))
+    obs, _ = stack.reset(seed=3)
+    agent.reset()
+    for a in actions:
+        u, _ = agent.predict(obs)
+        obs, _, term, trunc, _ = stack.step(a)
+        assert u.dtype == np.float32
+        np.testing.assert_array_equal(u, raw.applied)
+        if term or trunc:
+            break
+
+
+def test_action_mappings_and_their_inverses():
+    from blindgrasp_gym.training import (action_to_torque, residual_to_torque, torque_to_action,
+                                         torque_to_residual)
+
+    a = np.array([-2.0, -1.0, -0.25, 0.0, 0.5, 1.0, 3.0], np.float32)
+    u = action_to_torque(a, 0.7)
+    assert u.dtype == np.float32
+    np.testing.assert_array_equal(u, np.float32(0.7) * np.clip(a, -1, 1))
+    np.testing.assert_array_equal(torque_to_action(u, 0.7), np.clip(a, -1, 1))
+    u0 = np.full(7, 0.6, np.float32)
+    ur = residual_to_torque(a, u0, 0.7, 0.2)
+    np.testing.assert_allclose(ur, np.clip(0.6 + 0.14 * np.clip(a, -1, 1), -0.7, 0.7), atol=1e-7)
+    assert ur.max() == np.float32(0.7)                                 # clipped to u_max
+    back = torque_to_residual(ur, u0, 0.7, 0.2)
+    np.testing.assert_allclose(back[:4], np.clip(a, -1, 1)[:4], atol=1e-6)
+    assert back.max() <= 1.0
+
+
+def test_rescale_action_is_within_one_float32_ulp_of_action_to_torque():
+    """Why NormalizedTorque is not gymnasium's RescaleAction (docs/training.md)."""
+    from gymnasium.wrappers import RescaleAction
+
+    from blindgrasp_gym.training import action_to_torque
+
+    rng = np.random.default_rng(0)
+    for hand in ("HandModel1", "Allegro", "Allegro10x"):
+        env = BlindGraspEnv(hand=hand)
+        a = rng.uniform(-1, 1, (20_000, env.action_space.shape[0])).astype(np.float32)
+        ours = action_to_torque(a, env.u_max)
+        theirs = RescaleAction(env, np.float32(-1), np.float32(1)).action(a)
+        ulp = np.spacing(np.abs(ours))
+        assert np.all(np.abs(theirs.astype(np.float64) - ours) <= ulp)
+
+
+def test_normaliser_saved_by_pickle_dump_loads_and_matches_the_old_formula(tmp_path):
+    """Model folders from before VecNormalize.save (a pickle.dump of the VecNormalize) load, and
+    normalize_obs gives what SB3Agent.normalize computed by hand (epsilon 1e-8, clip 10)."""
+    import pickle
+
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from blindgrasp_gym.training import SB3Agent, _load_vecnormalize
+
+    env = BlindGraspEnv(hand="HandModel1")
+    vn = VecNormalize(DummyVecEnv([lambda: BlindGraspEnv(hand="HandModel1")]), norm_reward=False,
+                      clip_obs=10.0)
+    rng = np.random.default_rng(0)
+    n = env.observation_space.shape[0]
+    vn.obs_rms.mean, vn.obs_rms.var = rng.normal(size=n), rng.uniform(1e-9, 2.0, n)
+    with open(tmp_path / "old.pkl", "wb") as fh:
+        pickle.dump(vn, fh)
+    vn.save(str(tmp_path / "new.pkl"))
+    obs = np.stack([env.reset(seed=s)[0] for s in range(3)] + [rng.normal(0, 50, n)]).astype(
+        np.float32)
+    old = np.clip((obs - vn.obs_rms.mean) / np.sqrt(vn.obs_rms.var + 1e-8), -10, 10).astype(
+        np.float32)
+    for f in ("old.pkl", "new.pkl"):
+        loaded = _load_vecnormalize(tmp_path / f, env)
+        assert loaded.training is False
+        agent = SB3Agent(None, loaded, TrainConfig(), env)
+        for o, ref in zip(obs, old):
+            np.testing.assert_array_equal(agent.normalize(o), ref)
+    with pytest.raises(ValueError, match="another shape"):
+        _load_vecnormalize(tmp_path / "new.pkl", BlindGraspEnv(hand="Allegro"))
