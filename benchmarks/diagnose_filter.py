@@ -75,7 +75,7 @@ def run_case(hand, agent, agent_kw, env_kw, seed, horizon_s=3.0, config="thesis"
         fn_pred = np.where(touch, np.einsum("ij,ij->i", f_pred, normals), np.nan)
         qdd_pred = dyn.Q @ u + dyn.q0
         H, B = flt._H[r_loc:], flt._B[r_loc:]
-        dh_model = B - s.alpha1(H) + s.beta_r                 # per location row
+        dh_model = B - s.alpha1(H) + s.tip_rate_margin                 # per location row
         xi = o[flt._ixi]
         slip_min = [min(v[0] for k, v in rep["barriers"].items() if k.startswith(f"slip/{fg}/"))
                     if rep["barriers"] else np.nan for fg in flt.fingers]

@@ -419,8 +419,8 @@ def _add_filter_arguments(s, flag: bool = True) -> None:
                         "rows with the robustness ingredients; 'thesis': §6.5.2 / §6.5.3 as "
                         "published)")
     s.add_argument("--filter-kwargs", default="{}",
-                   help="JSON settings over the configuration (eps, delta_q, beta_q, delta_r, "
-                        "beta_r, nu, mu_hat, object_mass, object_size, margin_gain, "
+                   help="JSON settings over the configuration (slip_margin, joint_margin, "
+                        "joint_rate_margin, tip_margin, tip_rate_margin, nu, mu_hat, object_mass, object_size, margin_gain, "
                         "touch_hold_s, rate_limit, measured_rates, joint_observer, relax, "
                         "mass_observer_s, lipschitz, solver)")
 

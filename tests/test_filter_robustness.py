@@ -61,7 +61,7 @@ def test_the_default_is_the_robust_configuration_and_the_thesis_one_stays():
     assert (t.margin_gain, t.touch_hold_s, t.rate_limit, t.measured_rates, t.joint_observer,
             t.relax, t.mu_hat) == (0.0, 0.0, None, False, 0.0, None, 0.9)
     a = FilterSettings.for_hand("Allegro", "thesis")
-    assert (a.eps, a.mu_hat, a.object_mass) == (0.15, 1.06, 0.05)     # §6.5.3
+    assert (a.slip_margin, a.mu_hat, a.object_mass) == (0.15, 1.06, 0.05)     # §6.5.3
     with pytest.raises(ValueError, match="unknown safety-filter configuration 'bold'"):
         GraspSafetyFilter(env, config="bold")
 
@@ -69,7 +69,7 @@ def test_the_default_is_the_robust_configuration_and_the_thesis_one_stays():
 @pytest.mark.parametrize("name,value", [
     ("margin_gain", -1.0), ("margin_gain", float("nan")), ("margin_decay_s", 0.0),
     ("touch_hold_s", -0.1), ("rate_limit", 0.0), ("rate_limit", 3.0), ("rate_limit", "fast"),
-    ("joint_observer", 1.5), ("location_observer", -0.1), ("fallback", 3), ("relax", 0.0), ("relax", float("inf")), ("eps", -0.1),
+    ("joint_observer", 1.5), ("location_observer", -0.1), ("fallback", 3), ("relax", 0.0), ("relax", float("inf")), ("slip_margin", -0.1),
     ("mu_hat", 0.0), ("l_s", 2), ("lipschitz", -1.0), ("object_mass", 0.0),
     ("mass_observer_s", -0.2), ("measured_rates", "yes"), ("exact", 1),
 ])
@@ -112,7 +112,7 @@ def test_predicted_rows_are_the_pyramid_of_the_blind_model_forces():
     L = flt.Lambda @ contact_frames(o[flt._inormal]).transpose(0, 2, 1)
     u = np.random.default_rng(1).uniform(-1, 1, 9)
     ns = flt.n_slip
-    predicted = (A[:ns] @ u - b[:ns] + flt.settings.eps).reshape(flt.n, -1)
+    predicted = (A[:ns] @ u - b[:ns] + flt.settings.slip_margin).reshape(flt.n, -1)
     direct = np.einsum("nkj,nj->nk", L, (dyn.F @ u + dyn.f0).reshape(flt.n, 3))
     np.testing.assert_allclose(predicted, direct, rtol=1e-6, atol=1e-8)
 
@@ -178,7 +178,7 @@ def test_relaxed_qp_equals_the_qp_when_feasible_and_softens_it_when_not():
     np.testing.assert_allclose(res.x, u, atol=1e-4 * env.u_max)
     # infeasible (no torque squeezes 1e6 N): the thesis falls back to the GFO, the robust
     # configuration returns the least-violating torque of the relaxed QP
-    hard = GraspSafetyFilter(BlindGraspEnv(hand="HandModel1"), eps=1e6)
+    hard = GraspSafetyFilter(BlindGraspEnv(hand="HandModel1"), slip_margin=1e6)
     obs, _ = hard.reset(seed=0)
     u, rep = hard.solve(obs, np.zeros(9))
     assert rep["relaxed"] and not rep["fallback"] and rep["status"] == "solved"

@@ -186,7 +186,7 @@ def test_hardware_cli(tmp_path, capsys):
     # the thesis configuration and settings over it; a bad setting is refused before any motion
     assert main(["hardware", "run", "--interface", "virtual", "--channel", next(_channels),
                  "--sim-device", "--agent", "robust-pid", "--filter", "--filter-config",
-                 "thesis", "--filter-kwargs", '{"eps": 0.2}', "--duration", "0.1",
+                 "thesis", "--filter-kwargs", '{"slip_margin": 0.2}', "--duration", "0.1",
                  "--wait", "0"]) == 0
     assert main(["hardware", "run", "--interface", "virtual", "--channel", next(_channels),
                  "--sim-device", "--agent", "robust-pid", "--filter", "--filter-kwargs",

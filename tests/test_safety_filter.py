@@ -95,7 +95,7 @@ def test_ch6_blind_nominal_fails_and_filter_keeps_every_constraint():
 def test_fallback_on_infeasible_problem_holds_the_grasp():
     env = BlindGraspEnv(hand="HandModel1", horizon_s=0.3)
     # no torque can squeeze this hard: infeasible; the thesis configuration switches to the GFO
-    f = GraspSafetyFilter(env, config="thesis", eps=1e6)
+    f = GraspSafetyFilter(env, config="thesis", slip_margin=1e6)
     obs, info = f.reset(seed=0)
     for _ in range(100):
         obs, _, term, trunc, info = f.step(np.zeros(9, np.float32))
@@ -199,14 +199,14 @@ def _row_barriers_from_sim(env, flt, d):
     smp = env._reader.sample(d)
     h = {}
     for j, name in enumerate(env.joint_names):
-        h[f"q_max/{name}"] = flt.q_max[j] - q[j] - s.delta_q
-        h[f"q_min/{name}"] = q[j] - flt.q_min[j] - s.delta_q
+        h[f"q_max/{name}"] = flt.q_max[j] - q[j] - s.joint_margin
+        h[f"q_min/{name}"] = q[j] - flt.q_min[j] - s.joint_margin
     for i, fi in enumerate(env.fingers):
         a, b = smp.rows[TACTILE_WIDTH * i + 4:TACTILE_WIDTH * i + 6]
-        h[f"a_min/{fi}"] = a + np.pi / 2 - s.delta_r
-        h[f"a_max/{fi}"] = np.pi / 2 - a - s.delta_r
-        h[f"b_min/{fi}"] = b + np.pi - s.delta_r
-        h[f"b_max/{fi}"] = -b - s.delta_r
+        h[f"a_min/{fi}"] = a + np.pi / 2 - s.tip_margin
+        h[f"a_max/{fi}"] = np.pi / 2 - a - s.tip_margin
+        h[f"b_min/{fi}"] = b + np.pi - s.tip_margin
+        h[f"b_max/{fi}"] = -b - s.tip_margin
     return h
 
 
@@ -266,7 +266,7 @@ def test_cbf_rows_match_finite_differences_in_time():
         for r in cbf:
             name = flt.names[r]
             h, B = barriers[name]
-            beta = s.beta_q if name.startswith("q_") else s.beta_r
+            beta = s.joint_rate_margin if name.startswith("q_") else s.tip_rate_margin
             hd = B - s.alpha1(h) + beta
             hd_pred.append(hd)
             hdd_pred.append(A[r] @ u - b[r] + s.nu - _derivative(s.alpha1, h) * hd - s.alpha2(B))
@@ -281,7 +281,7 @@ def test_cbf_rows_match_finite_differences_in_time():
         mujoco.mj_forward(m, dc)
         f_sim = _sim_contact_forces(env, dc)
         normals = np.asarray(info["contact_normals"])
-        pred = (A[:3 * s.l_s] @ u - b[:3 * s.l_s] + s.eps).reshape(3, s.l_s)
+        pred = (A[:3 * s.l_s] @ u - b[:3 * s.l_s] + s.slip_margin).reshape(3, s.l_s)
         true = np.stack([flt.Lambda @ contact_frame(normals[i]).T @ f_sim[i] for i in range(3)])
         slip_errors.append(np.linalg.norm(pred - true) / np.linalg.norm(true))
     assert max(hd_errors) < 1e-2                 # ḣ: kinematics, exact up to float32 obs
@@ -397,14 +397,15 @@ def test_filter_defaults_follow_the_hand():
     """§6.5.2's margins for Hand Model 1, §6.5.3's hardware margins for the real-scale Allegro."""
     from blindgrasp_gym.wrappers.safety_filter import GraspConstraintFilter
     hm1 = GraspConstraintFilter(BlindGraspEnv(hand="HandModel1"), config="thesis").settings
-    assert (hm1.eps, hm1.delta_q, hm1.nu, hm1.mu_hat) == (0.03, 0.1, 0.00011, 0.9)
+    assert (hm1.slip_margin, hm1.joint_margin, hm1.nu, hm1.mu_hat) == (0.03, 0.1, 0.00011, 0.9)
     allegro = GraspConstraintFilter(BlindGraspEnv(hand="Allegro"), config="thesis")
     s = allegro.settings
-    assert (s.eps, s.delta_q, s.beta_q, s.delta_r, s.beta_r, s.nu, s.mu_hat) == (
+    assert (s.slip_margin, s.joint_margin, s.joint_rate_margin, s.tip_margin, s.tip_rate_margin, s.nu, s.mu_hat) == (
         0.15, 0.05, 0.10, 0.10, 0.10, 0.01, 1.06)
     assert s.alpha1(1.0) == pytest.approx(3.3) and s.alpha2(2.0) == pytest.approx(80.0)
     assert allegro.object.mass == 0.05 and allegro.object.size == (0.04, 0.04, 0.04)
-    assert GraspConstraintFilter(BlindGraspEnv(hand="Allegro"), eps=0.2).settings.eps == 0.2
+    assert GraspConstraintFilter(BlindGraspEnv(hand="Allegro"),
+                                 slip_margin=0.2).settings.slip_margin == 0.2
 
 
 def test_allegro_hardware_demonstration_keeps_the_constraints():
@@ -425,8 +426,8 @@ def test_allegro_hardware_demonstration_keeps_the_constraints():
 @pytest.mark.compiled
 @pytest.mark.parametrize("env_kw,flt_kw", [
     (dict(joint_damping=0.1), dict(object_mass=0.3, object_size=(0.2, 0.3, 0.25))),
-    (dict(), dict(l_s=6, mu_hat=0.6, eps=0.2, alpha1=None, alpha2=None)),
-    (dict(hand_gravity=True), dict(delta_q=0.3, beta_q=0.2, delta_r=0.3, beta_r=0.4,
+    (dict(), dict(l_s=6, mu_hat=0.6, slip_margin=0.2, alpha1=None, alpha2=None)),
+    (dict(hand_gravity=True), dict(joint_margin=0.3, joint_rate_margin=0.2, tip_margin=0.3, tip_rate_margin=0.4,
                                    nu=0.01)),
 ])
 def test_compiled_rows_match_with_other_settings(env_kw, flt_kw):
@@ -459,10 +460,30 @@ def test_compiled_rows_limits_float32_and_live_settings():
     A32, b32, _ = flt.constraints(obs)                  # the env's float32 observation
     A64, b64, _ = flt.constraints(obs.astype(float))
     np.testing.assert_array_equal(A32, A64)
-    flt.settings.eps, flt.object.mass = 0.5, 0.4        # changed after construction
+    flt.settings.slip_margin, flt.object.mass = 0.5, 0.4        # changed after construction
     _compare_rows(flt, obs.astype(float))
     assert flt.constraints(obs)[1][0] != b64[0]
     flt.settings.alpha2 = lambda h: 2.0 * h             # a custom α later: the reference runs
     A2, b2, _ = flt.constraints(obs)
     A3, b3, _ = flt.constraints_reference(obs.astype(float))
     np.testing.assert_array_equal(b2, b3)
+
+
+def test_old_setting_names_still_work_with_a_deprecation_warning():
+    """ε, δ_q, β_q, δ_r, β_r were eps / delta_q / beta_q / delta_r / beta_r (the env's Δr and
+    robust-pid's ε had the same names); the old names map to the new with a warning."""
+    from blindgrasp_gym.wrappers.safety_filter import (DEPRECATED_NAMES, FilterSettings,
+                                                       GraspConstraintFilter)
+
+    env = BlindGraspEnv(hand="HandModel1")
+    for old, new in DEPRECATED_NAMES.items():
+        with pytest.warns(DeprecationWarning, match=f"{old!r} is now {new!r}"):
+            f = GraspConstraintFilter(env, config="thesis", **{old: 0.07})
+        assert getattr(f.settings, new) == 0.07
+        with pytest.warns(DeprecationWarning):
+            s = FilterSettings(**{old: 0.08})
+        assert getattr(s, new) == 0.08
+        with pytest.warns(DeprecationWarning):
+            assert getattr(s, old) == 0.08
+    with pytest.raises(TypeError, match="same setting"), pytest.warns(DeprecationWarning):
+        GraspConstraintFilter(env, eps=0.1, slip_margin=0.2)

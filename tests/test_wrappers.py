@@ -35,7 +35,8 @@ def test_safety_filter_checks_what_it_wraps_and_records_its_arguments():
         GraspSafetyFilter(RescaleAction(env, -1.0, 1.0))
     with pytest.raises(TypeError, match="wraps a BlindGrasp environment"):
         GraspSafetyFilter(gym.make("Pendulum-v1"))
-    f = GraspSafetyFilter(env, config="thesis", eps=0.05)
-    assert f._saved_kwargs == {"config": "thesis", "eps": 0.05}
+    f = GraspSafetyFilter(env, config="thesis", slip_margin=0.05)
+    assert f._saved_kwargs == {"config": "thesis", "slip_margin": 0.05}
     spec = f.spec.additional_wrappers[-1]
-    assert spec.name == "GraspSafetyFilter" and spec.kwargs == {"config": "thesis", "eps": 0.05}
+    assert spec.name == "GraspSafetyFilter" and spec.kwargs == {"config": "thesis",
+                                                                 "slip_margin": 0.05}

@@ -145,8 +145,9 @@ _TWIST = dict(delta_r=[0, 0, 0, 0, 0, float(np.pi / 2)], horizon_s=15.0)
 # The chapter-6 studies run the thesis configuration of the filter (its §6.5.2 / §6.5.3 values,
 # none of the robustness ingredients); ch6-random runs the product default beside it.
 _THESIS_ALLEGRO = {"config": "thesis", **HAND_FILTER_DEFAULTS["Allegro"]()}    # §6.5.3
-_BLIND_FILTER = dict(config="thesis", object_mass=0.21, eps=0.03, delta_r=0.1, beta_r=1.0,
-                     delta_q=0.1, beta_q=0.05, nu=0.00011)
+_BLIND_FILTER = dict(config="thesis", object_mass=0.21, slip_margin=0.03, tip_margin=0.1,
+                     tip_rate_margin=1.0, joint_margin=0.1, joint_rate_margin=0.05,
+                     nu=0.00011)
 
 
 def _ch6_pair_claims(nominal: str, filtered: str, first: str, within: float | None):
@@ -269,7 +270,7 @@ STUDIES: dict[str, Study] = {
              "computed-torque"),
          Run("computed-torque + filter", "BlindGrasp/HandModel1-TwistAndPull-v0",
              {"horizon_s": 15.0}, "computed-torque",
-             filter=dict(config="thesis", exact=True, eps=0.0001, nu=0.00011,
+             filter=dict(config="thesis", exact=True, slip_margin=0.0001, nu=0.00011,
                          alpha1=linear(2.0), alpha2=cubic(1.0)))],
         _ch6_pair_claims("computed-torque", "computed-torque + filter",
                          "The nominal alone fails (joint limits, rolling off, slip)", None)),
@@ -289,7 +290,8 @@ STUDIES: dict[str, Study] = {
         " through the blind filter (β_r = 1.5 rad/s, β_q = 0.1 rad/s as in §6.5.2's text; "
         "α₂ = 3h³)",
         [Run("passivity + filter", "BlindGrasp/HandModel1-SetPoint-v0", _TWIST, "passivity",
-             filter={**_BLIND_FILTER, "beta_r": 1.5, "beta_q": 0.1, "alpha2": cubic(3.0)})],
+             filter={**_BLIND_FILTER, "tip_rate_margin": 1.5, "joint_rate_margin": 0.1,
+                     "alpha2": cubic(3.0)})],
         _ch6_passivity_claims),
     "ch6-hardware": Study(
         "ch6-hardware", "§6.5.3, Fig 6.11–6.13",

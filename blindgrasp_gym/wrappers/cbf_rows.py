@@ -91,8 +91,9 @@ class CompiledRows:
         a1, a2 = alpha_code(s.alpha1), alpha_code(s.alpha2)
         if a1 is None or a2 is None:
             return None
-        return np.array([o.mass, *o.size, *self.gravity, self.damping, s.eps, s.delta_q,
-                         s.beta_q, s.delta_r, s.beta_r, s.nu, *a1, *a2], dtype=float)
+        return np.array([o.mass, *o.size, *self.gravity, self.damping, s.slip_margin,
+                         s.joint_margin, s.joint_rate_margin, s.tip_margin, s.tip_rate_margin,
+                         s.nu, *a1, *a2], dtype=float)
 
     def build(self, params, q, qd, touch, loc, normals, xi, p_t, R_pf, Jp, Jr, dJp, dJr, Minv,
               coriolis) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

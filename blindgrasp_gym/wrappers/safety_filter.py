@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -47,7 +48,7 @@ from ..qp import DenseQP
 from .cbf_rows import CompiledRows, load_rows_kernel, unsupported
 from .grasp_model import BlindObjectModel, ObjectState, grasp_dynamics
 
-__all__ = ["linear", "cubic", "FilterSettings", "HAND_FILTER_DEFAULTS", "ROBUST_SETTINGS",
+__all__ = ["linear", "cubic", "FilterSettings", "DEPRECATED_NAMES", "HAND_FILTER_DEFAULTS", "ROBUST_SETTINGS",
            "FILTER_CONFIGS", "DEFAULT_CONFIG", "GraspConstraintFilter", "GraspSafetyFilter"]
 
 
@@ -114,11 +115,11 @@ class FilterSettings:
 
     mu_hat: float = 0.9              # friction guess μ̂ (inscribed 4-sided pyramid)
     l_s: int = 4
-    eps: float = 0.03                # no-slip margin ε (N), (6.81)
-    delta_q: float = 0.1             # joint-limit margins (rad, rad/s), (6.82)–(6.84)
-    beta_q: float = 0.05
-    delta_r: float = 0.1             # fingertip-workspace margins (rad, rad/s), (6.89)–(6.91)
-    beta_r: float = 1.0
+    slip_margin: float = 0.03        # no-slip margin ε of (6.81) (N)
+    joint_margin: float = 0.1        # joint-limit margin δ_q of (6.82)–(6.84) (rad)
+    joint_rate_margin: float = 0.05  # joint-limit rate margin β_q of (6.84) (rad/s)
+    tip_margin: float = 0.1          # fingertip-workspace margin δ_r of (6.89)–(6.91) (rad)
+    tip_rate_margin: float = 1.0     # fingertip-workspace rate margin β_r of (6.91) (rad/s)
     nu: float = 0.00011              # sampling margin ν̂ (6.101)
     alpha1: Callable = field(default_factory=lambda: linear(2.0))
     alpha2: Callable = field(default_factory=lambda: cubic(1.0))
@@ -154,7 +155,8 @@ class FilterSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0 <= v <= 1):
                 bad(name, "a gain in [0, 1] (0: off)")
-        for name in ("eps", "delta_q", "beta_q", "delta_r", "beta_r", "nu", "margin_gain",
+        for name in ("slip_margin", "joint_margin", "joint_rate_margin", "tip_margin",
+                     "tip_rate_margin", "nu", "margin_gain",
                      "touch_hold_s", "mass_observer_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
@@ -200,14 +202,62 @@ class FilterSettings:
         return s
 
 
+#: Old setting names (kept working, with a DeprecationWarning) → their names now. The env's
+#: set-point change Δr is ``delta_r`` and robust-pid's ε (4.43) is ``eps``: these were the same
+#: words for the filter's δ_r and ε.
+DEPRECATED_NAMES = {"eps": "slip_margin", "delta_q": "joint_margin",
+                    "beta_q": "joint_rate_margin", "delta_r": "tip_margin",
+                    "beta_r": "tip_rate_margin"}
+
+
+def _renamed(settings: dict[str, Any]) -> dict[str, Any]:
+    out = {}
+    for k, v in settings.items():
+        if k in DEPRECATED_NAMES:
+            new = DEPRECATED_NAMES[k]
+            warnings.warn(f"safety-filter setting {k!r} is now {new!r}; the old name will be "
+                          "removed", DeprecationWarning, stacklevel=3)
+            if new in settings:
+                raise TypeError(f"safety-filter settings {k!r} and {new!r} are the same setting; "
+                                f"pass {new!r} only")
+            k = new
+        out[k] = v
+    return out
+
+
+def _alias(old: str, new: str) -> property:
+    def get(self):
+        warnings.warn(f"FilterSettings.{old} is now .{new}", DeprecationWarning, stacklevel=2)
+        return getattr(self, new)
+
+    def set_(self, value):
+        warnings.warn(f"FilterSettings.{old} is now .{new}", DeprecationWarning, stacklevel=2)
+        setattr(self, new, value)
+    return property(get, set_, doc=f"Deprecated name of :attr:`{new}`.")
+
+
+_dataclass_init = FilterSettings.__init__
+
+
+def _init_with_old_names(self, *args, **kwargs):
+    _dataclass_init(self, *args, **_renamed(kwargs))
+
+
+_init_with_old_names.__doc__ = _dataclass_init.__doc__
+FilterSettings.__init__ = _init_with_old_names  # type: ignore[method-assign]
+for _old, _new in DEPRECATED_NAMES.items():
+    setattr(FilterSettings, _old, _alias(_old, _new))
+
+
 # Per-hand defaults. The real-scale Allegro takes the §6.5.3 hardware values: ν̂ = 0.01,
 # ε = 0.15 N, δ_r = 0.10 rad, β_r = 0.10 rad/s, δ_q = 0.05 rad, β_q = 0.10 rad/s, α₁(h) = 3.3 h,
 # α₂(h) = 10 h³, μ̂ = 1.06 and a nominal cube of 0.04 m and 0.05 kg. §6.5.2's (Hand Model 1)
 # ask the Allegro's light links for joint accelerations of a few mrad/s² towards a limit 0.2 rad
 # away, and the filter starves the grasp of squeeze (the index fingertip lets go at once).
 HAND_FILTER_DEFAULTS: dict[str, Callable[[], dict[str, Any]]] = {
-    "Allegro": lambda: dict(nu=0.01, eps=0.15, delta_r=0.10, beta_r=0.10, delta_q=0.05,
-                            beta_q=0.10, alpha1=linear(3.3), alpha2=cubic(10.0), mu_hat=1.06,
+    "Allegro": lambda: dict(nu=0.01, slip_margin=0.15, tip_margin=0.10, tip_rate_margin=0.10,
+                            joint_margin=0.05, joint_rate_margin=0.10, alpha1=linear(3.3),
+                            alpha2=cubic(10.0), mu_hat=1.06,
                             object_mass=0.05, object_size=(0.04, 0.04, 0.04)),
 }
 
@@ -256,7 +306,7 @@ class GraspConstraintFilter:
     def __init__(self, env, settings: FilterSettings | None = None, **overrides: Any):
         config = overrides.pop("config", DEFAULT_CONFIG)
         s = settings or FilterSettings.for_hand(env.unwrapped.hand.name, config)
-        for k, v in overrides.items():
+        for k, v in _renamed(overrides).items():
             if k not in FilterSettings.__dataclass_fields__:
                 raise TypeError(f"unknown safety-filter setting {k!r}; accepted: "
                                 f"{sorted(FilterSettings.__dataclass_fields__)}")
@@ -423,9 +473,9 @@ class GraspConstraintFilter:
         if not on.any():
             return
         a1h = _vec(s.alpha1, h)
-        dh_model = B - a1h + s.beta_r
+        dh_model = B - a1h + s.tip_rate_margin
         dh_meas = self._loc_sign * self._xi_rate[:, self._xi_component].ravel()
-        B_meas = dh_meas + a1h - s.beta_r
+        B_meas = dh_meas + a1h - s.tip_rate_margin
         if s.location_observer > 0:
             # ḧ = Â u + c0 of the model (6.98); d̂ ← d̂ + γ (ḧ_measured − ḧ_predicted − d̂)
             c0 = -self._row_drift(b[rows], h, dh_model, B)
@@ -569,7 +619,7 @@ class GraspConstraintFilter:
         # No slip (6.81): Λ R_cpᵀ (F u + f0) ≥ ε per touching finger.
         L = self.Lambda @ contact_frames(normals).transpose(0, 2, 1)       # (n, l_s, 3)
         A[:self.n_slip] = np.einsum("nkj,njm->nkm", L, dyn.F.reshape(n, 3, m)).reshape(-1, m)
-        b[:self.n_slip] = s.eps - np.einsum("nkj,nj->nk", L, dyn.f0.reshape(n, 3)).reshape(-1)
+        b[:self.n_slip] = s.slip_margin - np.einsum("nkj,nj->nk", L, dyn.f0.reshape(n, 3)).reshape(-1)
         if not touch.all():      # no contact: nothing to keep in the cone
             off = np.repeat(~touch, ls)
             A[:self.n_slip][off] = 0.0
@@ -579,9 +629,9 @@ class GraspConstraintFilter:
         a1, a2 = s.alpha1, s.alpha2
         sign = self._joint_sign
         q2, qd2 = np.concatenate([q, q]), np.concatenate([qd, qd])
-        h = sign * (q2 - self._joint_bound) - s.delta_q        # q_max − q − δ or q − q_min − δ
+        h = sign * (q2 - self._joint_bound) - s.joint_margin        # q_max − q − δ or q − q_min − δ
         dh = sign * qd2
-        B = dh + _vec(a1, h) - s.beta_q
+        B = dh + _vec(a1, h) - s.joint_rate_margin
         A[r:r + m], A[r + m:r + 2 * m] = -dyn.Q, dyn.Q
         b[r:r + 2 * m] = (s.nu - sign * np.concatenate([dyn.q0, dyn.q0])
                           - _vec_derivative(a1, h) * dh - _vec(a2, B))
@@ -605,9 +655,9 @@ class GraspConstraintFilter:
         # per finger: a_min, a_max, b_min, b_max with h = ±ξ_k + offset − δ_r
         k = self._xi_component
         sgn = self._xi_sign
-        h = sgn * xi[:, k] + self._xi_offset - s.delta_r                      # (n, 4)
+        h = sgn * xi[:, k] + self._xi_offset - s.tip_margin                      # (n, 4)
         dh = sgn * dxi[:, k]
-        B = dh + _vec(a1, h.ravel()).reshape(n, 4) - s.beta_r
+        B = dh + _vec(a1, h.ravel()).reshape(n, 4) - s.tip_rate_margin
         A[rows] = (sgn[None, :, None] * Xi[:, k]).reshape(-1, m)
         b[rows] = (s.nu - sgn * xi0[:, k]
                    - _vec_derivative(a1, h.ravel()).reshape(n, 4) * dh
@@ -731,7 +781,7 @@ class GraspConstraintFilter:
             margin = np.where(np.repeat(self._touch, s.l_s), slack[:ns], math.nan)
             report["barriers"].update(zip(self._slip_names, zip(margin.tolist(), self._slip_nan)))
             if s.margin_gain > 0:        # L f̂(u) per row, for next step's measured error
-                self._pred_rows = (A[:ns] @ u - b_model + s.eps).reshape(self.n, s.l_s)
+                self._pred_rows = (A[:ns] @ u - b_model + s.slip_margin).reshape(self.n, s.l_s)
                 normals = np.where(self._touch[:, None], o_rows[self._inormal], self._ez)
                 self._pred_L = self.Lambda @ contact_frames(normals).transpose(0, 2, 1)
                 self._pred_on = self._touch.copy()
