@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import json
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 
 def least_disturbed(run: Callable[[], dict], repeat: int, key: str) -> dict:

@@ -53,7 +53,7 @@ def main() -> None:
     rows = []
     for h in HANDS:
         for a in agent_names():
-            rows.append(least_disturbed(lambda: bench(h, a, args.steps), args.repeat,
+            rows.append(least_disturbed(lambda h=h, a=a: bench(h, a, args.steps), args.repeat,
                                         "median_us"))
     print(f"{'agent':<22} " + " ".join(f"{h + ' med/p99 [us]':>26}" for h in HANDS))
     for a in agent_names():

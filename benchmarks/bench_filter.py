@@ -94,7 +94,8 @@ def main() -> None:
     rows = []
     for h in HANDS:
         for config in args.configs.split(","):
-            rows.append(least_disturbed(lambda: bench(h, args.steps, config), args.repeat,
+            rows.append(least_disturbed(lambda h=h, config=config: bench(h, args.steps, config),
+                                        args.repeat,
                                         "filter_median_us"))
     print(f"{'hand':<11} {'config':<7} {'joints':>6} {'rows':>5} {'filter med [us]':>15} "
           f"{'p99 [us]':>9} {'PIQP med [us]':>13} {'ratio':>6} {'qpsolvers [us]':>14} "

@@ -261,7 +261,7 @@ def test_random_and_push_away_draw_a_new_sequence_per_episode_seed():
         p = make_agent(name, env)
         obs, _ = env.reset(seed=0)
 
-        def seq(seed):
+        def seq(seed, p=p, obs=obs):
             p.reset()
             p.seed_episode(seed)
             return np.array([p.predict(obs)[0] for _ in range(40)])

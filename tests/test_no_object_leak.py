@@ -64,21 +64,21 @@ def test_no_observation_entry_tracks_privileged_object_state(hand):
     obs, info = env.reset(seed=0)
     u = info["hold_torque"].astype(np.float32)
     rng = np.random.default_rng(0)
-    O, P = [], []
+    obs_rows, P = [], []
     for _ in range(120):
         a = (u + 0.01 * env.u_max * rng.standard_normal(u.shape)).astype(np.float32)
         obs, _, term, _, info = env.step(a)
         if term:
             break
-        O.append(obs.astype(float))
+        obs_rows.append(obs.astype(float))
         P.append(np.concatenate([info["object_pos"], info["object_com"], info["object_quat"],
                                  info["object_linvel"], info["object_angvel"],
                                  [info["object_mass"], info["friction"]]]))
-    O, P = np.array(O), np.array(P)
-    assert len(O) > 20
+    O_, P = np.array(obs_rows), np.array(P)
+    assert len(O_) > 20
     for j in range(P.shape[1]):
-        for k in range(O.shape[1]):
-            same = np.allclose(O[:, k], P[:, j], rtol=0, atol=1e-6)
+        for k in range(O_.shape[1]):
+            same = np.allclose(O_[:, k], P[:, j], rtol=0, atol=1e-6)
             assert not same, f"observation entry {k} equals privileged entry {j}"
 
 

@@ -48,7 +48,7 @@ def test_truncation_at_horizon():
     env = BlindGraspEnv(hand="HandModel1", horizon_s=0.03)
     _, info = env.reset(seed=0)
     u = info["hold_torque"].astype(np.float32)
-    for k in range(10):
+    for k in range(10):  # noqa: B007 (the count is checked below)
         _, _, term, trunc, _ = env.step(u)
         if trunc or term:
             break

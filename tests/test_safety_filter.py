@@ -335,7 +335,7 @@ def test_compiled_rows_match_the_numpy_reference(hand):
     pol = make_agent("robust-pid", env)
     rng = np.random.default_rng(0)
     c0 = env.obs_layout[f"{env.fingers[0]}/contact"].start
-    for k in range(40):
+    for k in range(40):  # noqa: B007 (the count is checked below)
         o = obs.astype(float)
         _compare_rows(flt, o)
         lifted = o.copy()

@@ -22,7 +22,7 @@ class NominalHand:
     """
 
     def __init__(self, hand: str | HandSpec, length_scale=1.0, mass_scale=1.0,
-                 options: SceneOptions = SceneOptions()):
+                 options: SceneOptions = SceneOptions()):  # noqa: B008 (frozen dataclass)
         self.hand = hand_spec(hand) if isinstance(hand, str) else hand
         self.model = build_nominal_hand(self.hand, options, length_scale, mass_scale)
         self.data = mujoco.MjData(self.model)
