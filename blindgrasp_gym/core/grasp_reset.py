@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import Callable
+from collections.abc import Callable
 
 import mujoco
 import numpy as np

@@ -91,7 +91,7 @@ class SimulatedAllegro:
         self._lock = threading.Lock()
 
     # ------------------------------------------------------------------ life cycle
-    def start(self) -> "SimulatedAllegro":
+    def start(self) -> SimulatedAllegro:
         self._thread = threading.Thread(target=self._run, name="sim-allegro", daemon=True)
         self._thread.start()
         return self

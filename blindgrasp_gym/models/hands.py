@@ -131,7 +131,7 @@ class HandSpec:
     def q_max(self) -> np.ndarray:
         return np.array([j.range[1] for f in self.fingers for j in f.joints])
 
-    def scaled_links(self, length_scale: np.ndarray, mass_scale: np.ndarray) -> "HandSpec":
+    def scaled_links(self, length_scale: np.ndarray, mass_scale: np.ndarray) -> HandSpec:
         """A copy with every segment's length and mass multiplied (one factor per segment, in order).
 
         Used to build the *nominal* model the controllers see (docs/design.md, 'Nominal model').

@@ -198,7 +198,7 @@ class StepSnapshot:
     @classmethod
     def for_scene(cls, kernel, scene: Any, *, obs_size: int, tactile: bool, warn_ids,
                   slip_speed: float, u_max: float, R0: np.ndarray, q_lo, q_hi, q_lo0,
-                  q_hi0) -> "StepSnapshot":
+                  q_hi0) -> StepSnapshot:
         """The snapshot of ``scene``'s current model (a
         :class:`~blindgrasp_gym.core.grasp_reset.GraspScene`: its model, tactile reader, sites
         and object ids), its indices checked against the model (:func:`check_model`)."""

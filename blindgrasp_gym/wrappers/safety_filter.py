@@ -34,7 +34,8 @@ import math
 import time
 import warnings
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -142,7 +143,7 @@ class FilterSettings:
     fallback: str = "gfo"                # "gfo" (Remark 6.8) or "rows" (the rows around u = 0)
     config: str = "thesis"               # the name of the configuration these came from
 
-    def validate(self) -> "FilterSettings":
+    def validate(self) -> FilterSettings:
         """Raise ``ValueError`` naming the first bad setting (and what it accepts)."""
         def bad(name, what):
             raise ValueError(f"safety-filter setting {name}={getattr(self, name)!r}: must be "
@@ -183,7 +184,7 @@ class FilterSettings:
         return self
 
     @classmethod
-    def for_hand(cls, hand: str, config: str = "robust") -> "FilterSettings":
+    def for_hand(cls, hand: str, config: str = "robust") -> FilterSettings:
         """The settings of configuration ``config`` for ``hand`` (a hand name):
 
         * ``"thesis"`` — §6.5.2's values, and §6.5.3's hardware values on the real-scale
