@@ -19,7 +19,8 @@ import numpy as np
 
 from ..models.hands import HandSpec
 from ..models.objects import ObjectSpec, object_spec
-from ..models.scene import OBJECT_BODY, OBJECT_GEOM, SceneOptions, build_scene, tip_site_name
+from ..models.scene import (IDEAL_CONTACT, OBJECT_BODY, OBJECT_GEOM, SceneOptions, build_scene,
+                            tip_site_name)
 from ..sensing.tactile import TactileReader
 from .grasp_init import FingerChain, solve_finger_ik
 from .layout import grasp_targets, object_rotation
@@ -112,7 +113,9 @@ class GraspScene:
         m.body_mass[b] = obj.mass
         m.body_inertia[b] = obj.principal_inertia()
         m.body_ipos[b] = obj.com_offset
-        m.geom_friction[g, 0] = obj.friction
+        # The ideal contact (Assumption 4.3) does not slip: a μ no grasp force reaches.
+        m.geom_friction[g, 0] = (IDEAL_CONTACT["friction"] if self.options.contact == "ideal"
+                                 else obj.friction)
         if obj.shape == "box":
             m.geom_size[g] = 0.5 * np.asarray(obj.size)
         elif obj.shape == "sphere":
@@ -152,6 +155,7 @@ class GraspScene:
         squeeze = 0.005 * self.radii.min()
         tips, normals = grasp_targets(self.hand, obj, center, R_obj, dirs, squeeze)
         mujoco.mj_resetData(m, d)
+        d.ctrl[self.n_joints:] = 1.0      # the ideal contact's adhesion (none when physical)
         q_mid = 0.5 * (self.q_min + self.q_max)
         d.qpos[:self.n_joints] = q_mid
         for i, ch in enumerate(self.chains):
@@ -222,7 +226,7 @@ class GraspScene:
             f = f.ravel()
             f += np.linalg.lstsq(G, -w_g - G @ f, rcond=None)[0]
             f = f.reshape(n, 3)
-            u = np.zeros(m.nu)
+            u = np.zeros(self.n_joints)
             for i, ch in enumerate(self.chains):
                 # J_h,i of (3.1): the fingertip's Jacobian at the contact point.
                 mujoco.mj_jac(m, d, jac, None, pc[i], self.reader.tip_body[i])
@@ -232,14 +236,14 @@ class GraspScene:
             nj = self.n_joints
             u[:nj] -= m_diag / 0.02 * d.qvel[:nj]
             u[:nj] += d.qfrc_bias[:nj] - d.qfrc_gravcomp[:nj]
-            d.ctrl[:] = np.minimum(np.maximum(u, -self.u_max), self.u_max)
+            d.ctrl[:nj] = np.minimum(np.maximum(u, -self.u_max), self.u_max)
             mujoco.mj_step(m, d, nstep=frame_skip)
             if not math.isfinite(d.qacc.sum()):
                 return "unstable"
             if k >= 0.3 / control_dt and k % check_every == 0 and self.at_rest():
                 break
         mujoco.mj_forward(m, d)
-        self.u_hold = d.ctrl.copy()
+        self.u_hold = d.ctrl[:self.n_joints].copy()
         smp = self.reader.sample(d)
         if not all(smp.found):
             return "contact_missing"

@@ -153,7 +153,7 @@ class SimulatedAllegro:
                 u = self.hold
             else:
                 u = self.torque if self.servo else 0.0
-            self.data.ctrl[:] = np.clip(u, -self.u_max, self.u_max)
+            self.data.ctrl[:16] = np.clip(u, -self.u_max, self.u_max)
             if not self.paused:
                 mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
         if self.position_period_ms > 0 and not self.faults.silent:

@@ -24,7 +24,7 @@ import numpy as np
 from .hands import HandSpec
 from .objects import ObjectSpec
 
-__all__ = ["SceneOptions", "build_scene", "build_nominal_hand", "tip_site_name", "tip_geom_name",
+__all__ = ["SceneOptions", "IDEAL_CONTACT", "CONTACT_MODES", "build_scene", "build_nominal_hand", "tip_site_name", "tip_geom_name",
            "OBJECT_BODY", "OBJECT_GEOM"]
 
 OBJECT_BODY = "object"
@@ -53,6 +53,14 @@ class SceneOptions:
     impratio        frictional-to-normal impedance ratio; high values stop sticking contacts
                     from creeping.
     gravity         m/s², along the hand's gravity direction.
+    contact         ``"physical"`` (Coulomb friction with the object's μ; fingertips may slip
+                    and let go) or ``"ideal"``: the chapter-4 contact of Assumption 4.3 —
+                    fingertips roll on the object but neither slip nor lose contact, so the
+                    grasp constraint (3.6) holds. Built from MuJoCo's parts
+                    (:data:`IDEAL_CONTACT`): a friction coefficient no grasp force reaches, the
+                    no-slip solver, and an adhesion actuator on each grasping fingertip that
+                    holds it on the surface (``docs/reproductions.md`` measures how well (3.6)
+                    holds and what it costs).
     """
 
     timestep: float = 0.0005
@@ -62,6 +70,14 @@ class SceneOptions:
     joint_armature: float | None = None
     impratio: float = 50.0
     gravity: float = 9.81
+    contact: str = "physical"
+
+
+#: The ideal (Assumption 4.3) contact's parts: the friction coefficient of the fingertip–object
+#: contact, MuJoCo's no-slip solver iterations, and each fingertip's adhesion force as a multiple
+#: of the largest fingertip force the hand's torques make (u_max / length scale).
+IDEAL_CONTACT = {"friction": 20.0, "noslip_iterations": 20, "adhesion_gain": 3.0}
+CONTACT_MODES = ("physical", "ideal")
 
 
 def _quat_z_to(v: np.ndarray) -> np.ndarray:
@@ -95,6 +111,10 @@ def _new_spec(hand: HandSpec, options: SceneOptions) -> mujoco.MjSpec:
     opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
     opt.gravity = options.gravity * np.asarray(hand.gravity_dir, dtype=float)
+    if options.contact not in CONTACT_MODES:
+        raise ValueError(f"contact={options.contact!r}; choose one of {CONTACT_MODES}")
+    if options.contact == "ideal":
+        opt.noslip_iterations = IDEAL_CONTACT["noslip_iterations"]
     return spec
 
 
@@ -205,6 +225,16 @@ def build_scene(hand: HandSpec, obj: ObjectSpec, options: SceneOptions = SceneOp
     _add_hand(spec, hand, options)
     r_tip = min(f.tip_radius for f in hand.grasping_fingers)
     _add_object(spec, obj, np.zeros(3) if object_pos is None else object_pos, r_tip)
+    if options.contact == "ideal":
+        # After the m joint motors: ctrl[m:] are the fingertips' adhesion, held at 1.
+        gain = IDEAL_CONTACT["adhesion_gain"] * hand.torque_limit / hand.length_scale
+        for finger in hand.grasping_fingers:
+            spec.add_actuator(name=f"{finger.name}_adhesion", target=f"{finger.name}_tip_body",
+                              trntype=mujoco.mjtTrn.mjTRN_BODY,
+                              gaintype=mujoco.mjtGain.mjGAIN_FIXED,
+                              biastype=mujoco.mjtBias.mjBIAS_NONE,
+                              gainprm=[gain] + [0.0] * 9, ctrlrange=[0.0, 1.0],
+                              ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE)
     mask = sum(1 << i for i in range(len(CONTACT_SENSOR_FIELDS)))
     for finger in hand.grasping_fingers:
         spec.add_sensor(name=f"{finger.name}_touch", type=mujoco.mjtSensor.mjSENS_CONTACT,
