@@ -35,10 +35,23 @@ import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    import argparse
+    from collections.abc import Callable
+
+    from stable_baselines3 import PPO, SAC, TD3
+    from stable_baselines3.common.base_class import BaseAlgorithm
+    from stable_baselines3.common.logger import Logger
+    from stable_baselines3.common.vec_env import VecNormalize
+    from tqdm import tqdm
+
+    from .agents.base import Policy
 
 __all__ = ["TrainConfig", "train", "make_env", "SB3Agent", "load_sb3_agent", "load_config_file",
            "ALGOS", "TRAIN_ON", "action_to_torque", "torque_to_action", "residual_to_torque",
@@ -49,6 +62,14 @@ __all__ = ["TrainConfig", "train", "make_env", "SB3Agent", "load_sb3_agent", "lo
 
 ALGOS = ("ppo", "sac", "td3")
 TRAIN_ON = ("executed", "proposed")
+# A wrapper's step result, as Gymnasium's ``Wrapper.step`` declares it (reward SupportsFloat)
+_WrapperStep = tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]
+
+
+def _u_max(env: gym.Env) -> float:
+    """The torque limit u_max (N·m) of the BlindGrasp env under ``env``'s wrappers."""
+    base: Any = env.unwrapped     # BlindGraspEnv / AllegroHardwareEnv: not in gym.Env's type
+    return float(base.u_max)
 
 
 @dataclass
@@ -93,7 +114,7 @@ class TrainConfig:
                                  f"{agent_names()}")
 
 
-def action_to_torque(action, u_max: float) -> np.ndarray:
+def action_to_torque(action: ArrayLike, u_max: float) -> np.ndarray:
     """Joint torques u = u_max · a (float32) from a policy action a ∈ [−1, 1]^m, clipped to
     [−1, 1] first. The one definition of this mapping: :class:`NormalizedTorque` applies it in
     training, :class:`SB3Agent` in evaluation.
@@ -105,13 +126,13 @@ def action_to_torque(action, u_max: float) -> np.ndarray:
     return (float(u_max) * a).astype(np.float32)
 
 
-def torque_to_action(u, u_max: float) -> np.ndarray:
+def torque_to_action(u: ArrayLike, u_max: float) -> np.ndarray:
     """The inverse of :func:`action_to_torque`: a torque (the filter's u*) in the policy's action
     space, clip(u / u_max, −1, 1), float32."""
     return np.clip(np.asarray(u) / float(u_max), -1, 1).astype(np.float32)
 
 
-def residual_to_torque(action, u0, u_max: float, scale: float) -> np.ndarray:
+def residual_to_torque(action: ArrayLike, u0: np.ndarray, u_max: float, scale: float) -> np.ndarray:
     """u = u0 + scale · u_max · a (float32, clipped to ±u_max): the policy's residual
     a ∈ [−1, 1]^m (clipped first) on a base controller's torque u0. Used by
     :class:`ResidualTorque` in training and :class:`SB3Agent` in evaluation."""
@@ -121,7 +142,7 @@ def residual_to_torque(action, u0, u_max: float, scale: float) -> np.ndarray:
     return np.clip(u, -u_max, u_max).astype(np.float32)
 
 
-def torque_to_residual(u, u0, u_max: float, scale: float) -> np.ndarray:
+def torque_to_residual(u: ArrayLike, u0: np.ndarray, u_max: float, scale: float) -> np.ndarray:
     """The inverse of :func:`residual_to_torque`: a torque (the filter's u*) as a residual on u0,
     clipped to the residual range [−1, 1], float32."""
     return np.clip((np.asarray(u) - u0) / (float(scale) * float(u_max)), -1, 1).astype(
@@ -133,24 +154,26 @@ class ResidualTorque(gym.ActionWrapper):
     policy learns a residual on a thesis controller's torque. With the filter inside,
     ``info["executed_action"]`` is the applied torque as a residual (:func:`torque_to_residual`)."""
 
-    def __init__(self, env: gym.Env, base_agent: str, scale: float):
+    def __init__(self, env: gym.Env, base_agent: str, scale: float) -> None:
         super().__init__(env)
         from .agents import make_agent
 
         self.base = make_agent(base_agent, env)
         self.scale = float(scale)
-        self.u_max = float(env.unwrapped.u_max)
-        m = env.action_space.shape[0]
+        self.u_max = _u_max(env)
+        shape = env.action_space.shape
+        assert shape is not None, "a BlindGrasp env's actions are a Box"
+        m = shape[0]
         self.action_space = gym.spaces.Box(-1.0, 1.0, (m,), np.float32)
-        self._obs = None
+        self._obs: np.ndarray | None = None
 
-    def reset(self, **kwargs):
+    def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
         self.base.reset()
         self._obs = obs
         return obs, info
 
-    def step(self, action):
+    def step(self, action: np.ndarray) -> _WrapperStep:
         obs, r, term, trunc, info = super().step(action)
         self._obs = obs
         sf = info.get("safety_filter")
@@ -158,7 +181,8 @@ class ResidualTorque(gym.ActionWrapper):
             info["executed_action"] = torque_to_residual(sf["u"], self._u0, self.u_max, self.scale)
         return obs, r, term, trunc, info
 
-    def action(self, action):
+    def action(self, action: np.ndarray) -> np.ndarray:
+        assert self._obs is not None, "reset() gives the base controller its first observation"
         u0, _ = self.base.predict(self._obs)
         self._u0 = u0
         return residual_to_torque(action, u0, self.u_max, self.scale)
@@ -171,15 +195,15 @@ class NormalizedTorque(gym.ActionWrapper):
     Not Gymnasium's ``RescaleAction``: that rounds differently in float32 (see
     :func:`action_to_torque`), and this wrapper also reports the executed action."""
 
-    def __init__(self, env: gym.Env):
+    def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
-        self.u_max = float(env.unwrapped.u_max)
+        self.u_max = _u_max(env)
         self.action_space = gym.spaces.Box(-1.0, 1.0, env.action_space.shape, np.float32)
 
-    def action(self, action):
+    def action(self, action: np.ndarray) -> np.ndarray:
         return action_to_torque(action, self.u_max)
 
-    def step(self, action):
+    def step(self, action: np.ndarray) -> _WrapperStep:
         obs, r, term, trunc, info = super().step(action)
         sf = info.get("safety_filter")
         if sf is not None:
@@ -190,21 +214,22 @@ class NormalizedTorque(gym.ActionWrapper):
 class CorrectionPenalty(gym.Wrapper):
     """Subtract ``k · ‖u − u_nom‖ / u_max`` from the reward of a filtered env."""
 
-    def __init__(self, env: gym.Env, k: float):
+    def __init__(self, env: gym.Env, k: float) -> None:
         super().__init__(env)
         self.k = float(k)
 
-    def step(self, action):
+    def step(self, action: np.ndarray) -> _WrapperStep:
         obs, r, term, trunc, info = self.env.step(action)
         sf = info.get("safety_filter")
         if sf is not None and np.isfinite(sf["correction"]):
-            r -= self.k * sf["correction"] / self.env.unwrapped.u_max
+            base: Any = self.env.unwrapped  # a BlindGrasp env; u_max is read at each step
+            r = float(r) - self.k * sf["correction"] / base.u_max  # r: the env's float reward
         return obs, r, term, trunc, info
 
 
-def make_env(cfg: TrainConfig, rank: int = 0):
+def make_env(cfg: TrainConfig, rank: int = 0) -> Callable[[], gym.Env]:
     """A thunk building one training env: base env → filter → residual → [−1, 1] actions."""
-    def thunk():
+    def thunk() -> gym.Env:
         import blindgrasp_gym  # noqa: F401  (registers the ids in subprocesses)
         from stable_baselines3.common.monitor import Monitor
 
@@ -236,13 +261,14 @@ class SB3Agent:
 
     privileged = False
 
-    def __init__(self, model, vecnorm, cfg: TrainConfig, env):
+    def __init__(self, model: BaseAlgorithm, vecnorm: VecNormalize | None, cfg: TrainConfig,
+                 env: gym.Env) -> None:
         from .agents.base import Policy  # noqa: F401  (same contract)
 
         self.model, self.vecnorm, self.cfg = model, vecnorm, cfg
-        self.u_max = float(env.unwrapped.u_max)
+        self.u_max = _u_max(env)
         self.scale = float(cfg.residual_scale)
-        self.base = None
+        self.base: Policy | None = None
         if cfg.residual is not None:
             from .agents import make_agent
             self.base = make_agent(cfg.residual, env)
@@ -253,9 +279,14 @@ class SB3Agent:
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         """The observation as the policy saw it in training (``VecNormalize.normalize_obs``)."""
-        return obs if self.vecnorm is None else self.vecnorm.normalize_obs(obs)
+        if self.vecnorm is None:
+            return obs
+        # SB3 declares ndarray | dict for argument and result alike; an array comes back an array
+        return self.vecnorm.normalize_obs(obs)  # type: ignore[return-value]
 
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+    def predict(self, observation: ArrayLike, state: tuple[np.ndarray, ...] | None = None,
+                episode_start: np.ndarray | None = None, deterministic: bool = True
+                ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         obs = np.asarray(observation, dtype=np.float32)
         a, _ = self.model.predict(self.normalize(obs), deterministic=deterministic)
         if self.base is None:
@@ -264,13 +295,14 @@ class SB3Agent:
         return residual_to_torque(a, u0, self.u_max, self.scale), state
 
 
-def _algo_class(name: str):
+def _algo_class(name: str) -> type[PPO] | type[SAC] | type[TD3]:
     from stable_baselines3 import PPO, SAC, TD3
 
-    return {"ppo": PPO, "sac": SAC, "td3": TD3}[name]
+    algos: dict[str, type[PPO] | type[SAC] | type[TD3]] = {"ppo": PPO, "sac": SAC, "td3": TD3}
+    return algos[name]
 
 
-def _load_vecnormalize(path: str | Path, env):
+def _load_vecnormalize(path: str | Path, env: gym.Env) -> VecNormalize:
     """The ``VecNormalize`` saved at ``path`` (``VecNormalize.load``) over ``env``, frozen for
     evaluation (``training = False``). Model folders written before :func:`train` used
     ``VecNormalize.save`` hold a ``pickle.dump`` of the same object, the bytes ``VecNormalize.save``
@@ -286,7 +318,7 @@ def _load_vecnormalize(path: str | Path, env):
     return vn
 
 
-def load_sb3_agent(path: str | Path, env) -> SB3Agent:
+def load_sb3_agent(path: str | Path, env: gym.Env) -> SB3Agent:
     """Load ``DIR`` (``model.zip``, ``vecnormalize.pkl``, ``config.json``) as a policy for ``env``."""
     d = Path(path)
     if not (d / "model.zip").exists():
@@ -299,7 +331,8 @@ def load_sb3_agent(path: str | Path, env) -> SB3Agent:
     return SB3Agent(model, vecnorm, cfg, env)
 
 
-def _evaluate(model, vecnorm, cfg: TrainConfig, episodes: int) -> dict:
+def _evaluate(model: BaseAlgorithm, vecnorm: VecNormalize | None, cfg: TrainConfig,
+              episodes: int) -> dict:
     """``episodes`` episodes (seeds 10 000, 10 001, …) of ``model`` as an :class:`SB3Agent` with
     the training normaliser ``vecnorm`` (its current statistics; not updated)."""
     from .evaluation import run_episode, summarise
@@ -316,8 +349,9 @@ def _evaluate(model, vecnorm, cfg: TrainConfig, episodes: int) -> dict:
 
 
 @functools.cache
-def _training_progress_class():
-    """Build :class:`TrainingProgress` (once)."""
+def _training_progress_class() -> Any:
+    """Build :class:`TrainingProgress` (once). Typed ``Any``: the class exists only once built
+    (a ``BaseCallback`` subclass), so no annotation can name it."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class TrainingProgress(BaseCallback):
@@ -334,7 +368,9 @@ def _training_progress_class():
         score ``mean_steps − 100 · rms_pos_error`` beats :attr:`best_score`, and saves
         ``out/checkpoints/model_<timesteps>.zip``."""
 
-        def __init__(self, cfg: TrainConfig, out: str | Path, evaluate, progress: bool = True):
+        def __init__(self, cfg: TrainConfig, out: str | Path,
+                     evaluate: Callable[[BaseAlgorithm], dict[str, Any]],
+                     progress: bool = True) -> None:
             super().__init__()
             from collections import deque
 
@@ -342,16 +378,16 @@ def _training_progress_class():
             self.cost = 0.0
             self.interventions = 0
             self.fallbacks = 0
-            self.episode = None
+            self.episode: np.ndarray | None = None  # (n_envs, 3) per-episode totals
             self.episodes = 0
-            self.finished = deque(maxlen=100)
+            self.finished: deque[tuple[float, ...]] = deque(maxlen=100)
             self.curve: list[dict] = []
             self.best_score = -np.inf
             self.t0 = time.perf_counter()
             self.next_eval = cfg.eval_every
-            self.bar = None
+            self.bar: tqdm | None = None
 
-        def _on_training_start(self):
+        def _on_training_start(self) -> None:
             from tqdm import tqdm
             self.bar = tqdm(total=self.cfg.total_timesteps, unit="step",
                             desc=f"train {self.cfg.algo}", disable=None if self.progress else True)
@@ -395,7 +431,7 @@ def _training_progress_class():
                 self.model.save(ck / f"model_{self.num_timesteps}.zip")
             return True
 
-        def _eval(self):
+        def _eval(self) -> None:
             s = self.evaluate(self.model)
             row = {"timesteps": int(self.num_timesteps), "eval_reward_tracking": None,
                    "success_rate": s["success_rate"], "mean_steps": s["mean_steps"],
@@ -413,7 +449,7 @@ def _training_progress_class():
                 self.best_score = score
                 self.model.save(self.out / "best_model.zip")
 
-        def _on_training_end(self):
+        def _on_training_end(self) -> None:
             self.logger.record("safety/violation_steps", self.cost)
             self.logger.record("safety/filter_interventions", self.interventions)
             self.logger.record("safety/filter_fallbacks", self.fallbacks)
@@ -425,7 +461,7 @@ def _training_progress_class():
     return TrainingProgress
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> Any:
     # PEP 562: ``TrainingProgress`` subclasses SB3's BaseCallback, so it is built when first used
     # rather than when this module is imported (SB3 imports torch, about a second).
     if name == "TrainingProgress":
@@ -443,15 +479,15 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
     thunks = [make_env(cfg, k) for k in range(cfg.n_envs)]
-    venv = SubprocVecEnv(thunks) if cfg.n_envs > 1 else DummyVecEnv(thunks)
+    envs = SubprocVecEnv(thunks) if cfg.n_envs > 1 else DummyVecEnv(thunks)
     if cfg.resume:     # the saved normaliser, statistics and settings, on the new envs
-        venv = VecNormalize.load(str(Path(cfg.resume) / "vecnormalize.pkl"), venv)
+        venv = VecNormalize.load(str(Path(cfg.resume) / "vecnormalize.pkl"), envs)
     else:
-        venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0)
+        venv = VecNormalize(envs, norm_obs=True, norm_reward=False, clip_obs=10.0)
     algo = _algo_class(cfg.algo)
     kwargs = dict(cfg.algo_kwargs)
     relabel = cfg.safety_filter and cfg.train_on == "executed"
-    custom = {}
+    custom: dict[str, Any] = {}
     if relabel:
         from .executed_actions import ExecutedActionRolloutBuffer, executed_action_algorithm
         if cfg.algo == "ppo":
@@ -495,14 +531,14 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict:
     return final
 
 
-def _make_logger(folder: Path, tensorboard: bool):
+def _make_logger(folder: Path, tensorboard: bool) -> Logger:
     """SB3 logger writing ``progress.csv`` and, if asked, TensorBoard event files."""
     from stable_baselines3.common.logger import configure
 
     formats = ["csv"]
     if tensorboard:
         try:
-            import tensorboard  # noqa: F401
+            import tensorboard as _tensorboard  # noqa: F401  (not the flag of the same name)
         except ImportError:
             raise ValueError("TensorBoard logging needs the tensorboard package: pip install "
                              "'blindgrasp-gym[train]' (or tensorboard), or pass --no-tensorboard"
@@ -562,7 +598,7 @@ def load_config_file(path: str | Path) -> dict[str, Any]:
     return values
 
 
-def config_from_args(args, base: dict[str, Any] | None = None) -> TrainConfig:
+def config_from_args(args: argparse.Namespace, base: dict[str, Any] | None = None) -> TrainConfig:
     """Merge a config file's values (``base``) with the command-line flags that were given."""
     values = dict(base or {})
     unknown = sorted(set(values) - set(TrainConfig.__dataclass_fields__))

@@ -9,8 +9,13 @@ state)`` so anything that runs an SB3 model runs these, plus ``reset()`` for con
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    import gymnasium as gym
 
 __all__ = ["Policy"]
 
@@ -20,8 +25,8 @@ class Policy(ABC):
 
     privileged = False
 
-    def __init__(self, env):
-        base = env.unwrapped
+    def __init__(self, env: gym.Env) -> None:
+        base: Any = env.unwrapped     # a BlindGrasp env: duck-typed, checked below
         if not hasattr(base, "obs_layout"):
             raise TypeError(f"{type(self).__name__} needs a BlindGrasp environment, got "
                             f"{type(base).__name__}")
@@ -45,7 +50,9 @@ class Policy(ABC):
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Joint torques (m,) in N·m for one observation."""
 
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+    def predict(self, observation: ArrayLike, state: tuple[np.ndarray, ...] | None = None,
+                episode_start: np.ndarray | None = None, deterministic: bool = True
+                ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         obs = np.asarray(observation, dtype=float)
         if obs.shape != (self.obs_size,):
             raise ValueError(f"{type(self).__name__}.predict expects one observation of shape "

@@ -16,11 +16,13 @@ sends zero torque and servo off; the episode then ends with ``info["failure"]`` 
 from __future__ import annotations
 
 import time
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from numpy.typing import ArrayLike
 
 from ..grasp.fingertip_surface import surface_coordinates
 from ..grasp.task_frame import task_state_floats
@@ -34,6 +36,9 @@ from ..models.nominal import NominalHand
 from ..models.scene import SceneOptions
 from ..sensing.tactile import TACTILE_WIDTH
 from .tasks import reference_task
+
+if TYPE_CHECKING:
+    import can
 
 __all__ = ["AllegroHardwareEnv", "HardwareFault"]
 
@@ -67,10 +72,11 @@ class AllegroHardwareEnv(gym.Env):
                  torque_constant: float = P.TORQUE_CONSTANT_V4, object_surface: str = "flat",
                  control_dt: float = 0.003, timeout_s: float = 0.1, velocity_alpha: float = 0.5,
                  wait_for_object: float | str | Callable[[], bool] = 0.0,
-                 status_convention: str = "w4", pregrasp=None, pregrasp_gains=(0.5, 0.02),
+                 status_convention: str = "w4", pregrasp: ArrayLike | None = None,
+                 pregrasp_gains: Sequence[float] = (0.5, 0.02),
                  pregrasp_timeout_s: float = 3.0, task: str = "setpoint",
                  delta_r: Sequence[float] | None = None, horizon_s: float = 15.0,
-                 task_kwargs: dict | None = None):
+                 task_kwargs: dict | None = None) -> None:
         if object_surface not in ("flat", "round"):
             raise ValueError(f"object_surface must be 'flat' or 'round', got {object_surface!r}")
         if not 0 < velocity_alpha <= 1:
@@ -107,10 +113,10 @@ class AllegroHardwareEnv(gym.Env):
             if pregrasp.shape != (16,) or np.any(pregrasp < self.q_min) or np.any(
                     pregrasp > self.q_max):
                 raise ValueError("pregrasp must be 16 joint angles inside the joint limits (rad)")
-        self.pregrasp = pregrasp
+        self.pregrasp: np.ndarray | None = pregrasp
         self.pregrasp_gains = tuple(float(g) for g in pregrasp_gains)
         self.pregrasp_timeout_s = float(pregrasp_timeout_s)
-        self.bus = None
+        self.bus: can.BusABC | None = None   # open from the first reset() until close()
         self.q = np.zeros(16)
         self.qd = np.zeros(16)
         self.timing = {"periods": 0, "deadline_misses": 0, "max_period_s": 0.0}
@@ -120,6 +126,7 @@ class AllegroHardwareEnv(gym.Env):
 
     # ------------------------------------------------------------------ bus
     def _send(self, frame: P.Frame) -> None:
+        assert self.bus is not None, "reset() opens the bus"
         self.bus.send(to_message(frame))
 
     def _safe_stop(self) -> None:
@@ -133,7 +140,8 @@ class AllegroHardwareEnv(gym.Env):
         except Exception:  # noqa: BLE001 - the bus may be the fault
             pass
 
-    def _recv(self, deadline: float):
+    def _recv(self, deadline: float) -> P.Frame | None:
+        assert self.bus is not None, "reset() opens the bus"
         while True:
             left = deadline - time.perf_counter()
             if left <= 0:
@@ -180,7 +188,8 @@ class AllegroHardwareEnv(gym.Env):
                 return reply
 
     # ------------------------------------------------------------------ gym API
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         if self.bus is None:
             self.bus = open_bus(self.interface, self.channel)
@@ -212,6 +221,7 @@ class AllegroHardwareEnv(gym.Env):
     def _go_to_pregrasp(self, tol: float = 0.02) -> None:
         """Joint-space PD u = K_p (q* − q) − K_d q̇ (N·m/rad, N·m·s/rad) until ‖q* − q‖∞ < tol."""
         kp, kd = self.pregrasp_gains
+        assert self.pregrasp is not None, "reset() calls this only with a pre-grasp posture"
         t_end = time.perf_counter() + self.pregrasp_timeout_s
         t_last = time.perf_counter()
         while True:
@@ -242,7 +252,7 @@ class AllegroHardwareEnv(gym.Env):
         elif float(w) > 0:
             time.sleep(float(w))
 
-    def step(self, action):
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         try:
             a, _ = episode.validate_action(action, self.n_joints)
         except ValueError as exc:
@@ -251,6 +261,7 @@ class AllegroHardwareEnv(gym.Env):
         clamped = False
         failure = None
         try:
+            assert self.bus is not None, "reset() opens the bus"
             # Drop any backlog, so the positions read below are this period's, never stale ones.
             while self.bus.recv(0.0) is not None:
                 pass
@@ -284,7 +295,7 @@ class AllegroHardwareEnv(gym.Env):
         truncated = self.time >= self.horizon_s - 1e-9
         return obs, 0.0, False, truncated, info
 
-    def _observe(self):
+    def _observe(self) -> tuple[np.ndarray, list[float]]:
         nom = self.nominal
         nom.update(self.q)
         p_t = nom.tip_positions()[self.grasp_idx]
@@ -293,7 +304,8 @@ class AllegroHardwareEnv(gym.Env):
         loc = contact_points(normals, R_pf, self.radii)                   # Alg. 3.2–3.3
         xi = surface_coordinates(loc, 1.0)
         o = list(self.hand.frame_order)
-        x = task_state_floats(*p_t[o].tolist(), self.R0.tolist())
+        p1, p2, p3 = p_t[o].tolist()        # the three frame fingertips, in frame order
+        x = task_state_floats(p1, p2, p3, self.R0.tolist())
         r = self.task.reference(self.time)[0].tolist()
         # Emulated touch: contact at every grasping fingertip, location, ξ and normal from the
         # geometry; the force and slip channels are zero (the hand measures no force).
@@ -304,12 +316,12 @@ class AllegroHardwareEnv(gym.Env):
         obs = observation(self.q.tolist() + self.qd.tolist(), rows, x, r)
         return obs, x
 
-    def _info(self, failure: str | None) -> dict:
+    def _info(self, failure: str | None) -> dict[str, Any]:
         return {"time": self.time, "failure": failure, "cost": 0.0,
                 "timing": dict(self.timing), "malformed_frames": self.malformed_frames,
                 "device": None if self.device_info is None else vars(self.device_info).copy()}
 
-    def close(self):
+    def close(self) -> None:
         self._safe_stop()
         if self.bus is not None:
             self.bus.shutdown()

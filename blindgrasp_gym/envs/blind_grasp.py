@@ -6,7 +6,8 @@ compiled snapshot (:mod:`blindgrasp_gym.sensing.snapshot`) is the Python step's 
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import gymnasium as gym
 import mujoco
@@ -15,14 +16,14 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from ..core import episode
-from ..core.grasp_reset import RANDOM_FRICTION, GraspScene
+from ..core.grasp_reset import RANDOM_FRICTION, GraspScene, Touch
 from ..core.layout import nominal_frame_rotation, observation, observation_layout
 from ..grasp.task_frame import task_state_floats
 from ..models.hands import HandSpec
 from ..models.objects import ObjectSpec
 from ..rendering import SceneView
 from ..sensing.snapshot import StepSnapshot, load_kernel
-from ..sensing.tactile import TACTILE_FIELDS, TACTILE_WIDTH
+from ..sensing.tactile import TACTILE_FIELDS, TACTILE_WIDTH, TactileSample
 from ..sensing.tactile_noise import noisy_rows
 from .arguments import parse_arguments
 from .tasks import Task
@@ -186,7 +187,8 @@ class BlindGraspEnv(gym.Env, EzPickle):
 
         self.render_mode, self.width, self.height = a.render_mode, a.width, a.height
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_dt))}
-        self.time, self._wrench, self._rel0 = 0.0, None, (0.0, 0.0, 0.0)
+        self.time, self._rel0 = 0.0, (0.0, 0.0, 0.0)
+        self._wrench: np.ndarray | None = None   # the external wrench applied now (N, N·m)
         self._lost, self._obj_spec = np.zeros(len(self.fingers)), self.object_base
         self._warn_ids = np.array([int(w) for w in _WARNINGS])
         self._warn0 = np.zeros(len(_WARNINGS), dtype=int)
@@ -194,8 +196,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
         self._R0_list = self.R0.tolist()
         self._q_lo0, self._q_hi0 = self.q_min.tolist(), self.q_max.tolist()
         # Joint-limit violation counts beyond MuJoCo's soft-limit penetration of 1e-3 rad.
-        self._q_lo = (self.q_min - 1e-3).tolist()
-        self._q_hi = (self.q_max + 1e-3).tolist()
+        self._q_lo, self._q_hi = (self.q_min - 1e-3).tolist(), (self.q_max + 1e-3).tolist()
         self._noisy = any(v > 0 for v in self._noise.values())
 
     # ------------------------------------------------------------------ the scene
@@ -210,17 +211,17 @@ class BlindGraspEnv(gym.Env, EzPickle):
     _chains = property(lambda self: self.scene.chains)
     _frame_sites = property(lambda self: self.scene.frame_sites)
 
-    def _touch_for(self, shape: str):
+    def _touch_for(self, shape: str) -> Touch | None:
         """How settling reads touch on the model of ``shape``: the compiled snapshot's touch
         (the same sensor values the tactile reader returns) or None (the reader)."""
         snap = self._snapshot_for_model(shape)
         return snap.touch if snap is not None else None
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         rng = self.np_random
-        # The compiled snapshots copy thresholds and limits (slip speed, u_max, joint limits):
-        # rebuild them each episode, so that changed attributes apply from the next reset.
+        # The snapshots copy slip speed, u_max, joint limits: rebuilt each reset, so changes apply.
         self._snapshots.clear()
         self.scene.u_max = self.u_max
         obj = self.scene.reset(rng, self.randomize, control_dt=self.control_dt,
@@ -233,13 +234,13 @@ class BlindGraspEnv(gym.Env, EzPickle):
         x0 = self._task_state()
         self.task.reset(np.array(x0), rng)
         c = self.data.xipos[self._obj_body]
-        self._rel0 = tuple(float(c[k] - x0[k]) for k in range(3))
+        self._rel0 = (float(c[0] - x0[0]), float(c[1] - x0[1]), float(c[2] - x0[2]))
         self._drop_distance = float(np.max(obj.half_extent()))
         self._snap = self._snapshot_for_model(obj.shape)
         if self._snap is not None:
             self._snap.start_episode(self._warn0, self._rel0, self._drop_distance)
             res = self._snap.read(self.data, self.task.reference_point(self.time), self._lost, 0.0)
-            obs, info = self._compiled_obs_info(res[9], res[10], failure=None, cost=0.0)
+            obs, info = self._compiled_obs_info(self._snap, res[9], res[10], failure=None, cost=0.0)
         else:
             obs, smp, _, _ = self._observe()
             info = self._get_info(smp, self._q_list(), failure=None, cost=0.0)
@@ -250,15 +251,13 @@ class BlindGraspEnv(gym.Env, EzPickle):
         return obs, info
 
     # ------------------------------------------------------------------ step
-    def step(self, action):
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         d, snap = self.data, self._snap
-        # The compiled path checks, clips and writes the torques in one call; anything it does
-        # not accept (lists, other dtypes, wrong shapes, NaN/inf) goes to the Python validator,
-        # which raises the descriptive errors.
+        # The compiled path checks, clips and writes the torques in one call; what it does not take
+        # (lists, other dtypes, wrong shapes, NaN/inf) goes to the Python validator (clear errors).
         peak = snap.apply_action(d, action) if snap is not None else -1.0
         if peak >= 0.0:
-            clipped = peak > self.u_max
-            u = None
+            clipped = peak > self.u_max  # the kernel wrote d.ctrl (u below is the Python path's)
         else:
             a, peak = episode.validate_action(action, self.n_joints)
             clipped = peak > self.u_max
@@ -293,7 +292,8 @@ class BlindGraspEnv(gym.Env, EzPickle):
         truncated = failure is None and self.time >= self.horizon_s - 1e-9
         return obs, reward, failure is not None, truncated, info
 
-    def _step_compiled(self, snap: StepSnapshot, clipped: bool):
+    def _step_compiled(self, snap: StepSnapshot,
+                       clipped: bool) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """The rest of :meth:`step` on the compiled snapshot (same logic as the Python path)."""
         (unstable, tracking, control, min_margin, slipping, joint_violation, all_found, dropped,
          max_lost, obs, info) = snap.read(self.data, self.task.reference_point(self.time),
@@ -304,7 +304,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
         failure = episode.failure(max_lost, self.contact_grace_s, off, dropped)
         cost = episode.cost(slipping, joint_violation, off, all_found)
         fail = episode.FAILURE_REWARD if failure is not None else 0.0
-        obs, info = self._compiled_obs_info(obs, info, failure, cost)
+        obs, info = self._compiled_obs_info(snap, obs, info, failure, cost)
         info["reward_tracking"] = tracking
         info["reward_control"] = control
         info["reward_failure"] = fail
@@ -312,11 +312,11 @@ class BlindGraspEnv(gym.Env, EzPickle):
         truncated = failure is None and self.time >= self.horizon_s - 1e-9
         return obs, tracking + control + fail, failure is not None, truncated, info
 
-    def _compiled_obs_info(self, obs: np.ndarray, info: dict, failure: str | None,
-                           cost: float) -> tuple[np.ndarray, dict]:
+    def _compiled_obs_info(self, snap: StepSnapshot, obs: np.ndarray, info: dict,
+                           failure: str | None, cost: float) -> tuple[np.ndarray, dict]:
         """Complete the kernel's observation (tactile noise) and info (the scalars)."""
         if self.tactile and self._noisy:
-            rows = self._noisy_rows(self._snap.tactile_rows(self._snap.out))
+            rows = self._noisy_rows(snap.tactile_rows(snap.out))
             rows[:, -1] = rows[:, -1] > self.slip_speed
             t0 = self.obs_layout[f"{self.fingers[0]}/contact"].start
             obs[t0:t0 + rows.size] = rows.ravel()
@@ -356,7 +356,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
         return episode.dropped(self.data.xipos[self._obj_body].tolist(), x, self._rel0,
                                self._drop_distance)
 
-    def _observe(self):
+    def _observe(self) -> tuple[np.ndarray, TactileSample, list[float], list[float]]:
         """(obs, tactile sample, x, r): one pass over the simulator snapshot (the Python path)."""
         d = self.data
         smp = self._reader.sample(d)
@@ -377,7 +377,8 @@ class BlindGraspEnv(gym.Env, EzPickle):
     def _noisy_rows(self, rows: np.ndarray) -> np.ndarray:
         return noisy_rows(rows, self._noise, self.radii, self.np_random)
 
-    def _get_info(self, smp, q: list[float], failure: str | None, cost: float) -> dict[str, Any]:
+    def _get_info(self, smp: TactileSample, q: list[float], failure: str | None,
+                  cost: float) -> dict[str, Any]:
         return episode.privileged_info(
             time=self.time, fail=failure, step_cost=cost, obj=self._obj_spec,
             object_state=self.scene.object_state(), smp=smp, q=q, q_lo=self._q_lo0,
@@ -385,7 +386,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
             torque=self.data.ctrl.copy())  # the applied (clipped) torques, N·m
 
     # ------------------------------------------------------------------ rendering
-    def render(self):
+    def render(self) -> np.ndarray | None:
         if self.render_mode is None:
             gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
             return None
@@ -393,6 +394,6 @@ class BlindGraspEnv(gym.Env, EzPickle):
             self._view = SceneView(self.render_mode, self.hand, self.width, self.height)
         return self._view.render(self.model, self.data)
 
-    def close(self):
+    def close(self) -> None:
         if self._view is not None:
             self._view.close()

@@ -10,8 +10,10 @@ Allegro) scales them.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = ["reference_task", "make_task", "Task", "SetPoint", "Trajectory", "Disturbance", "TwistAndPull", "Reorient", "TASKS",
            "make_task"]
@@ -43,7 +45,7 @@ class Task:
         return np.array([s, s, s, 1.0, 1.0, 1.0])
 
 
-def _as6(v, name: str) -> np.ndarray:
+def _as6(v: ArrayLike, name: str) -> np.ndarray:
     a = np.asarray(v, dtype=float)
     if a.shape != (6,) or not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be 6 finite numbers (m, m, m, rad, rad, rad), got {v!r}")
@@ -58,15 +60,15 @@ class SetPoint(Task):
     delta_r: np.ndarray | None = None
     name = "setpoint"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.delta_r is None:
             self.delta_r = np.array([0.0, 0.0, 0.02, 0.0, 0.0, 0.1]) * self._scale()
         self.delta_r = _as6(self.delta_r, "delta_r")
 
-    def reference(self, t):
+    def reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self.x0 + self.delta_r, np.zeros(6), np.zeros(6)
 
-    def reference_point(self, t):
+    def reference_point(self, t: float) -> np.ndarray:
         return self.x0 + self.delta_r
 
 
@@ -77,7 +79,7 @@ class Trajectory(Task):
     amplitude: float = 0.08
     name = "trajectory"
 
-    def reference(self, t):
+    def reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         A = self.amplitude * self.length_scale
         c2, s2, c1, s1 = np.cos(2 * t), np.sin(2 * t), np.cos(t), np.sin(t)
         # y = A c2 c1, z = A c2 s1 and their first and second time derivatives.
@@ -98,15 +100,15 @@ class Disturbance(Task):
     step_time: float = 0.0
     name = "disturbance"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.wrench_step is None:
             self.wrench_step = np.array([0.0, 0.0, -1.0, 0.0, 0.0, 0.0])
         self.wrench_step = _as6(self.wrench_step, "wrench")
 
-    def wrench(self, t):
+    def wrench(self, t: float) -> np.ndarray | None:
         return self.wrench_step if t >= self.step_time else None
 
-    def reference_point(self, t):
+    def reference_point(self, t: float) -> np.ndarray:
         return self.x0
 
 
@@ -116,7 +118,7 @@ class TwistAndPull(Task):
 
     name = "twist_and_pull"
 
-    def reference(self, t):
+    def reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         s = self.length_scale
         c, sn = np.cos(2 * t), np.sin(2 * t)
         r = self.x0 + np.array([0, 0, s * (0.0125 * t * c + 0.1), 0, 0, 0.3 * c])
@@ -135,16 +137,16 @@ class Reorient(Task):
     target: np.ndarray = field(default_factory=lambda: np.zeros(6))
     name = "reorient"
 
-    def reset(self, x0, rng):
+    def reset(self, x0: np.ndarray, rng: np.random.Generator) -> None:
         super().reset(x0, rng)
         d = np.concatenate([rng.uniform(-1, 1, 3) * self.max_offset * self.length_scale,
                             rng.uniform(-1, 1, 3) * self.max_angle])
         self.target = self.x0 + d
 
-    def reference(self, t):
+    def reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self.target.copy(), np.zeros(6), np.zeros(6)
 
-    def reference_point(self, t):
+    def reference_point(self, t: float) -> np.ndarray:
         return self.target
 
 
@@ -157,7 +159,7 @@ TASKS = {
 }
 
 
-def reference_task(name: str, length_scale: float, delta_r=None,
+def reference_task(name: str, length_scale: float, delta_r: ArrayLike | None = None,
                    task_kwargs: dict | None = None) -> Task:
     """The env's task from its ``task``, ``delta_r`` (set point only) and ``task_kwargs``
     (``wrench`` is the disturbance task's ``wrench_step``); a bad keyword names the task."""
@@ -174,7 +176,7 @@ def reference_task(name: str, length_scale: float, delta_r=None,
         raise TypeError(f"bad task_kwargs for task {name!r}: {exc}") from None
 
 
-def make_task(name: str, length_scale: float, **kwargs) -> Task:
+def make_task(name: str, length_scale: float, **kwargs: Any) -> Task:
     try:
         cls = TASKS[name]
     except KeyError:

@@ -55,7 +55,7 @@ class ObjectState:
     inertia: np.ndarray
 
     @classmethod
-    def from_info(cls, info: dict) -> "ObjectState":
+    def from_info(cls, info: dict) -> ObjectState:
         q = np.asarray(info["object_quat"], dtype=float)
         w, x, y, z = q / np.linalg.norm(q)
         R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],

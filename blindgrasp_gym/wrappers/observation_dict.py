@@ -26,5 +26,5 @@ class ObservationDict(gym.ObservationWrapper):
             k: spaces.Box(-np.inf, np.inf, (s.stop - s.start,), np.float32)
             for k, s in self.layout.items()})
 
-    def observation(self, observation):
+    def observation(self, observation: np.ndarray) -> dict[str, np.ndarray]:
         return {k: np.asarray(observation[s], dtype=np.float32) for k, s in self.layout.items()}
