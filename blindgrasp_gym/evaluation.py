@@ -69,7 +69,8 @@ def run_episode(env, policy, seed: int, *, max_steps: int | None = None,
     mu = float(info["friction"])
     L = base.hand.length_scale
     band = 0.005 * L if settle_band is None else settle_band
-    t_hist, ep, eg, beta, torque, sat = [], [], [], [], [], []
+    t_hist, ep, eg, beta, torque, sat, evec = [], [], [], [], [], [], []
+    e0 = np.asarray(obs[lay["e"]], dtype=float).copy()
     cmargin, jmargin = [], []
     cost, compute, failure, t_fail = 0, 0.0, None, None
     interventions, fallbacks, filter_time = 0, 0, 0.0
@@ -86,6 +87,7 @@ def run_episode(env, policy, seed: int, *, max_steps: int | None = None,
         steps += 1
         e = obs[lay["e"]]
         t_hist.append(info["time"])
+        evec.append(np.asarray(e, dtype=float))
         ep.append(float(np.linalg.norm(e[:3])))
         eg.append(float(np.linalg.norm(e[3:])))
         if "required_friction" in info:
@@ -114,7 +116,8 @@ def run_episode(env, policy, seed: int, *, max_steps: int | None = None,
     beta_arr = np.array(beta) if beta else np.zeros((1, len(base.fingers)))
     trace = {"t": t, "e_p": np.array(ep), "e_gamma": np.array(eg), "beta": beta_arr,
              "torque": np.array(torque), "contact_margin": np.array(cmargin),
-             "joint_margin": np.array(jmargin)} if keep_trace else {}
+             "joint_margin": np.array(jmargin), "e": np.array(evec).reshape(-1, 6),
+             "e0": e0} if keep_trace else {}
     return EpisodeResult(
         seed=seed, steps=steps, success=failure is None, failure=failure, failure_time=t_fail,
         final_pos_error=ep[-1], final_ori_error=eg[-1],

@@ -18,13 +18,15 @@ def env():
 def test_agents_honour_predict_contract(env, name):
     pol = make_agent(name, env)
     obs, info = env.reset(seed=0)
-    assert getattr(pol, "privileged", False) == (name == "computed-torque")
+    assert getattr(pol, "privileged", False) == (name in ("computed-torque", "hold"))
     if pol.privileged:
         pol.observe_info(info)
     u, state = pol.predict(obs, state=None, episode_start=np.array([True]))
     assert state is None
     assert u.shape == env.action_space.shape and u.dtype == np.float32
     assert np.all(np.abs(u) <= env.u_max)
+    if name == "hold":      # the control: the reset's hold torque, unchanged
+        np.testing.assert_allclose(u, info["hold_torque"].astype(np.float32))
     with pytest.raises(ValueError, match="one observation"):
         pol.predict(np.stack([obs, obs]))
 

@@ -13,7 +13,7 @@ from .passivity import PassivityPolicy
 from .robust_pid import RobustPIDPolicy
 from .robust_tracking import RobustTrackingPolicy
 from .squeeze_hold import SqueezeHoldPolicy
-from .trivial import RandomPolicy, ZeroPolicy
+from .trivial import HoldPolicy, RandomPolicy, ZeroPolicy
 
 __all__ = ["AGENTS", "make_agent", "agent_names"]
 
@@ -50,6 +50,8 @@ def _conventional_centroid(env, **kw):
 
 AGENTS: dict[str, tuple[Callable[..., Policy], str]] = {
     "zero": (ZeroPolicy, "zero torque"),
+    "hold": (HoldPolicy, "the constant torque that held the grasp at reset — privileged (reads "
+                         "info['hold_torque'] once); the studies' control"),
     "random": (RandomPolicy, "uniform random torques within the limits (seeded per episode)"),
     "push-away": (PushAwayPolicy, "adversarial: full torque pushing fingertips off the object or "
                                   "joints into their limits, a new attack every 0.1 s"),

@@ -1,4 +1,5 @@
-"""Trivial reference policies for tests and for the safety filter: zero and random torques."""
+"""Trivial reference policies for tests, controls and the safety filter: zero, random and the
+constant reset hold torque."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import numpy as np
 
 from .base import Policy
 
-__all__ = ["ZeroPolicy", "RandomPolicy"]
+__all__ = ["ZeroPolicy", "RandomPolicy", "HoldPolicy"]
 
 
 class ZeroPolicy(Policy):
@@ -35,3 +36,27 @@ class RandomPolicy(Policy):
 
     def act(self, obs):
         return self.rng.uniform(-1, 1, self.n_joints) * self.scale * self.u_max
+
+
+class HoldPolicy(Policy):
+    """The constant torque that held the settled grasp at reset (``info["hold_torque"]``): a
+    control for the studies, the "do nothing clever" baseline a claim about a controller must
+    beat. Privileged: it reads that one entry of the reset ``info``."""
+
+    privileged = True
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.u = np.zeros(self.n_joints)
+        self._fresh = True
+
+    def reset(self) -> None:
+        self._fresh = True
+
+    def observe_info(self, info) -> None:
+        if self._fresh and "hold_torque" in info:
+            self.u = np.asarray(info["hold_torque"], dtype=float).copy()
+            self._fresh = False
+
+    def act(self, obs):
+        return self.u

@@ -16,7 +16,7 @@ import numpy as np
 from ..core.grasp_reset import object_with
 from ..models.hands import HandSpec, hand_spec
 from ..models.objects import OBJECT_PRESETS, ObjectSpec, object_spec
-from ..models.scene import SceneOptions
+from ..models.scene import CONTACT_MODES, SceneOptions
 from .tasks import TASKS, Task, reference_task
 
 __all__ = ["EnvArguments", "parse_arguments"]
@@ -43,6 +43,7 @@ _KWARGS: dict[str, tuple[tuple[type, ...], str]] = {
     "slip_speed": ((int, float, type(None)), "m/s > 0"),
     "task_kwargs": ((dict, type(None)), "dict passed to the task"),
     "render_mode": ((str, type(None)), "None | 'rgb_array' | 'human'"),
+    "contact": ((str,), "'physical' | 'ideal'"),
     "width": ((int,), "pixels"),
     "height": ((int,), "pixels"),
 }
@@ -109,10 +110,15 @@ def parse_arguments(kwargs: dict[str, Any]) -> EnvArguments:
         if float(kwargs.get(k) or 0.0) < 0:
             raise ValueError(f"{k} must be ≥ 0, got {kwargs[k]}")
     armature = kwargs["joint_armature"]
+    if kwargs["contact"] not in CONTACT_MODES:
+        raise ValueError(f"contact={kwargs['contact']!r}; use 'physical' (Coulomb friction, "
+                         "the default) or 'ideal' (Assumption 4.3: rolling without slip or "
+                         "separation)")
     options = SceneOptions(timestep=physics_dt, hand_gravity=bool(kwargs["hand_gravity"]),
                            joint_damping=float(kwargs["joint_damping"]),
                            joint_friction=float(kwargs["joint_friction"]),
-                           joint_armature=None if armature is None else float(armature))
+                           joint_armature=None if armature is None else float(armature),
+                           contact=kwargs["contact"])
     obj = kwargs["object"]
     base: ObjectSpec = object_spec(obj if obj is not None else hand.default_object)
     base = object_with(base, kwargs["object_mass"], kwargs["friction"])

@@ -123,6 +123,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
     | ``joint_damping`` | float | 0 | τ_e = −β q̇ (N·m·s/rad) |
     | ``joint_friction`` | float | 0 | static joint friction (N·m) |
     | ``joint_armature`` | float | hand's | reflected rotor inertia per joint (kg·m²) |
+    | ``contact`` | str | ``"physical"`` | ``"ideal"``: Assumption 4.3, rolling without slip or separation |
     | ``randomize`` | bool | False | randomise object and grasp on reset |
     | ``horizon_s`` | float | 15 | episode length (s) |
     | ``contact_grace_s`` | float | 0.05 | allowed contact loss before failure (s) |
@@ -148,9 +149,9 @@ class BlindGraspEnv(gym.Env, EzPickle):
                  joint_armature: float | None = None, randomize: bool = False,
                  horizon_s: float = 15.0, contact_grace_s: float = 0.05,
                  slip_speed: float | None = None, task_kwargs: dict | None = None,
-                 render_mode: str | None = None, width: int = 480, height: int = 360):
-        # Explicit keyword parameters: Python itself rejects an unknown one with its standard
-        # "unexpected keyword argument" TypeError, which libraries (TorchRL's GymEnv) rely on.
+                 render_mode: str | None = None, width: int = 480, height: int = 360,
+                 contact: str = "physical"):
+        # Explicit parameters: Python rejects an unknown one with its standard TypeError.
         kwargs: dict[str, Any] = dict(
             hand=hand, task=task, object=object, object_mass=object_mass, friction=friction,
             delta_r=delta_r, tactile=tactile, tactile_noise=tactile_noise,
@@ -158,7 +159,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
             joint_damping=joint_damping, joint_friction=joint_friction,
             joint_armature=joint_armature, randomize=randomize, horizon_s=horizon_s,
             contact_grace_s=contact_grace_s, slip_speed=slip_speed, task_kwargs=task_kwargs,
-            render_mode=render_mode, width=width, height=height)
+            render_mode=render_mode, width=width, height=height, contact=contact)
         EzPickle.__init__(self, **kwargs)
         a = parse_arguments(kwargs)
         self._view: SceneView | None = None
@@ -253,8 +254,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
     # ------------------------------------------------------------------ step
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         d, snap = self.data, self._snap
-        # The compiled path checks, clips and writes the torques in one call; what it does not take
-        # (lists, other dtypes, wrong shapes, NaN/inf) goes to the Python validator (clear errors).
+        # The kernel checks, clips and writes the torques; anything else gets the clear errors.
         peak = snap.apply_action(d, action) if snap is not None else -1.0
         if peak >= 0.0:
             clipped = peak > self.u_max  # the kernel wrote d.ctrl (u below is the Python path's)
@@ -262,7 +262,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
             a, peak = episode.validate_action(action, self.n_joints)
             clipped = peak > self.u_max
             u = np.clip(a, -self.u_max, self.u_max) if clipped else a
-            d.ctrl[:] = u
+            d.ctrl[:self.n_joints] = u
         w = self.task.wrench(self.time)
         if w is not self._wrench:  # tasks return the same array while the wrench is constant
             d.xfrc_applied[self._obj_body] = 0.0 if w is None else w
@@ -383,7 +383,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
             time=self.time, fail=failure, step_cost=cost, obj=self._obj_spec,
             object_state=self.scene.object_state(), smp=smp, q=q, q_lo=self._q_lo0,
             q_hi=self._q_hi0, slip_speed=self.slip_speed,
-            torque=self.data.ctrl.copy())  # the applied (clipped) torques, N·m
+            torque=self.data.ctrl[:self.n_joints].copy())  # the applied torques, N·m
 
     # ------------------------------------------------------------------ rendering
     def render(self) -> np.ndarray | None:

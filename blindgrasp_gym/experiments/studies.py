@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+from typing import Any
 from pathlib import Path
 from collections.abc import Callable
 
@@ -45,6 +46,9 @@ class Study:
     description: str
     runs: list[Run]
     claims: Callable[[dict[str, EpisodeResult]], list[dict]]
+    #: the contact of the thesis's stated assumptions for these results: "ideal" (Assumption
+    #: 4.3, chapter 4) or "physical"; an "ideal" study reports the physical mode beside it
+    contact: str = "physical"
 
 
 def _late_rms(r: EpisodeResult, frac: float = 0.5) -> float:
@@ -54,8 +58,13 @@ def _late_rms(r: EpisodeResult, frac: float = 0.5) -> float:
     return float(np.sqrt(np.mean(np.square(e[k:]))))
 
 
-def _claim(text: str, holds: bool, evidence: str) -> dict:
-    return {"claim": text, "holds": bool(holds), "evidence": evidence}
+def _claim(text: str, holds: bool, evidence: str, about: tuple[str, ...] = ()) -> dict:
+    """A claim with its verdict and evidence. ``about`` names what the claim credits: a run's
+    label (its controller) or ``"LABEL:filter"`` (that run's safety filter). The study then
+    reruns the claim with a control in its place — the ``zero`` agent and the constant reset
+    hold torque (``hold``) for a controller, the same run without the filter for a filter — and
+    records ``control_holds``: a claim a control also satisfies is no evidence."""
+    return {"claim": text, "holds": bool(holds), "evidence": evidence, "about": list(about)}
 
 
 def _desc(r: EpisodeResult) -> str:
@@ -323,46 +332,104 @@ STUDIES: dict[str, Study] = {
 }
 
 
+#: The controls a claim is rerun with (see :func:`_claim`).
+CONTROL_AGENTS = ("zero", "hold")
+
+
+def _run(run: Run, contact: str, horizon_s: float | None, max_episodes: int | None,
+         agent: str | None = None, use_filter: bool = True):
+    """One run (an EpisodeResult, or a list for multi-episode runs) in contact mode
+    ``contact``, optionally with another agent or without its filter (the controls)."""
+    kwargs = dict(run.env_kwargs)
+    if horizon_s is not None:
+        kwargs["horizon_s"] = horizon_s
+    if contact != "physical":
+        kwargs["contact"] = contact
+    env = gym.make(run.env_id, **kwargs)
+    filt = run.filter if use_filter else None
+    wrapped = GraspSafetyFilter(env, **filt) if filt is not None else env
+    name = agent or run.agent
+    akw = run.agent_kwargs if agent is None else {}
+    n_eps = run.episodes if max_episodes is None else min(run.episodes, max_episodes)
+    eps = []
+    for seed in range(n_eps):
+        policy = make_agent(name, env, **{**akw, **({"seed": seed} if name == "random" else {})})
+        eps.append(run_episode(wrapped, policy, seed=seed, keep_trace=run.episodes == 1))
+    env.close()
+    return eps if run.episodes > 1 else eps[0]
+
+
+def _with_controls(study: Study, results: dict, contact: str, horizon_s, max_episodes,
+                   bar) -> list[dict]:
+    """The study's claims, each with ``control_holds`` and the controls' verdicts."""
+    claims = study.claims(results)
+    runs = {r.label: r for r in study.runs}
+    cache: dict[tuple, Any] = {}
+    for c in claims:
+        verdicts = {}
+        for subject in c.get("about", []):
+            label, _, part = subject.partition(":")
+            run = runs[label]
+            controls = ([("no filter", None, False)] if part == "filter"
+                        else [(a, a, True) for a in CONTROL_AGENTS])
+            for cname, agent, use_filter in controls:
+                key = (label, cname)
+                if key not in cache:
+                    cache[key] = _run(run, contact, horizon_s, max_episodes, agent, use_filter)
+                    bar.update()
+                alt = study.claims({**results, label: cache[key]})
+                same = [a for a in alt if a["claim"] == c["claim"]]
+                verdicts[f"{label} → {cname}"] = bool(same and same[0]["holds"])
+        c["controls"] = verdicts
+        c["control_holds"] = any(verdicts.values())
+    return claims
+
+
 def run_study(name: str, out: Path | None = None, progress: bool = True,
-              horizon_s: float | None = None, max_episodes: int | None = None) -> dict:
+              horizon_s: float | None = None, max_episodes: int | None = None,
+              contact: str | None = None, controls: bool = True) -> dict:
     """Run every run of study ``name``; return (and save under ``out``) the report.
 
-    ``horizon_s`` overrides every run's simulated time and ``max_episodes`` caps multi-episode
-    runs (both for quick checks; the claims are then about the shortened runs)."""
+    The runs use the study's contact mode (the thesis's assumptions; ``contact`` overrides
+    it); an ``"ideal"`` study also reports its claims in the physical mode (``"physical"``).
+    Each claim is rerun with its controls (``controls=False`` skips them). ``horizon_s``
+    overrides every run's simulated time and ``max_episodes`` caps multi-episode runs (both
+    for quick checks; the claims are then about the shortened runs)."""
     from tqdm import tqdm
 
     study = STUDIES[name]
-    results: dict[str, EpisodeResult] = {}
-    for run in tqdm(study.runs, desc=name, unit="run", disable=None if progress else True):
-        kwargs = dict(run.env_kwargs)
-        if horizon_s is not None:
-            kwargs["horizon_s"] = horizon_s
-        env = gym.make(run.env_id, **kwargs)
-        wrapped = GraspSafetyFilter(env, **run.filter) if run.filter is not None else env
-        eps = []
-        n_eps = run.episodes if max_episodes is None else min(run.episodes, max_episodes)
-        for seed in range(n_eps):
-            policy = make_agent(run.agent, env, **{**run.agent_kwargs,
-                                                   **({"seed": seed} if run.agent == "random"
-                                                      else {})})
-            eps.append(run_episode(wrapped, policy, seed=seed, keep_trace=run.episodes == 1))
-        if run.episodes > 1:
-            results[run.label] = eps
-            env.close()
-            continue
-        results[run.label] = eps[0]
-        env.close()
+    mode = contact or study.contact
+    bar = tqdm(desc=name, unit="run", disable=None if progress else True)
+    results: dict[str, Any] = {}
+    for run in study.runs:
+        results[run.label] = _run(run, mode, horizon_s, max_episodes)
+        bar.update()
+    claims = (_with_controls(study, results, mode, horizon_s, max_episodes, bar) if controls
+              else study.claims(results))
+    physical = None
+    if mode != "physical":
+        phys = {}
+        for run in study.runs:
+            phys[run.label] = _run(run, "physical", horizon_s, max_episodes)
+            bar.update()
+        physical = {"claims": study.claims(phys),
+                    "runs": {label: _metrics(r) for label, r in phys.items()}}
+    bar.close()
     report = {
         "study": name,
         "section": study.section,
         "description": study.description,
+        "contact": mode,
         "runs": [{"label": r.label, "controller": r.agent, "env": r.env_id,
-                  "params": {"env": r.env_kwargs, "agent": r.agent_kwargs,
+                  "params": {"env": {**r.env_kwargs, **({"contact": mode} if mode != "physical"
+                                                          else {})},
+                             "agent": r.agent_kwargs,
                              "filter": None if r.filter is None else
                              {k: getattr(v, "label", repr(v)) if callable(v) else v
                               for k, v in r.filter.items()}},
                   "metrics": _metrics(results[r.label])} for r in study.runs],
-        "claims": study.claims(results),
+        "claims": claims,
+        "physical": physical,
         "differences": "Simulated with MuJoCo (soft point contacts, 0.5 ms physics, 3 ms "
                        "zero-order-hold control) instead of ode45; grasp layouts and some "
                        "parameters are this package's (see docs/reproductions.md).",
