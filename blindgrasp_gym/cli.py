@@ -280,18 +280,36 @@ def _plot_episode(result, name: str, out: Path, base) -> None:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from .experiments import STUDIES, run_study
 
-    if args.list or not args.study:
+    if args.list or not (args.study or args.all):
         for name, st in STUDIES.items():
             print(f"{name:<16} {st.section:<22} {st.description}")
         return 0
-    if args.study not in STUDIES:
+    names = list(STUDIES) if args.all else [args.study]
+    if args.study and args.study not in STUDIES:
         return _fail(f"unknown study {args.study!r}; see `blindgrasp reproduce --list`")
-    report = run_study(args.study, Path(args.out), progress=args.progress,
-                       horizon_s=args.horizon_s, max_episodes=args.max_episodes)
-    print(f"{report['study']} ({report['section']}): {report['description']}")
-    for c in report["claims"]:
-        print(f"  [{'holds' if c['holds'] else 'FAILS'}] {c['claim']}\n          {c['evidence']}")
-    print(f"saved {Path(args.out) / (args.study + '.json')} and {args.study}.png")
+    held = total = vacuous = 0
+    for name in names:
+        report = run_study(name, Path(args.out), progress=args.progress,
+                           horizon_s=args.horizon_s, max_episodes=args.max_episodes,
+                           controls=not args.no_controls)
+        print(f"{report['study']} ({report['section']}, {report['contact']} contact): "
+              f"{report['description']}")
+        for c in report["claims"]:
+            note = ("" if not c.get("control_holds") else
+                    "  — a control satisfies it too: no evidence")
+            print(f"  [{'holds' if c['holds'] else 'FAILS'}] {c['claim']}{note}\n"
+                  f"          {c['evidence']}")
+            total += 1
+            held += bool(c["holds"]) and not c.get("control_holds", False)
+            vacuous += bool(c.get("control_holds", False))
+        if report.get("physical"):
+            ph = report["physical"]["claims"]
+            print(f"  physical contact beside it: {sum(c['holds'] for c in ph)}/{len(ph)} "
+                  "claims hold — " + "; ".join(
+                      f"{'holds' if c['holds'] else 'FAILS'}: {c['claim'][:60]}" for c in ph))
+        print(f"saved {Path(args.out) / (name + '.json')} and {name}.png")
+    print(f"{held}/{total} claims hold" + (f" ({vacuous} also hold for a control and do not "
+                                           "count)" if vacuous else ""))
     return 0
 
 
@@ -605,6 +623,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "the evidence, save STUDY.json and STUDY.png in --out.")
     s.add_argument("study", nargs="?", help="study name (see --list)")
     s.add_argument("--list", action="store_true", help="list the studies")
+    s.add_argument("--all", action="store_true", help="run every thesis study, then print "
+                                                      "the summary line 'N/M claims hold'")
+    s.add_argument("--no-controls", action="store_true",
+                   help="skip the control runs (zero / hold agent, no filter) of each claim")
     s.add_argument("--out", default="runs/reproduce", help="output folder")
     s.add_argument("--horizon-s", type=float, default=None,
                    help="override the simulated time (s) of every run (default: the study's)")

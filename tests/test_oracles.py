@@ -239,8 +239,6 @@ def test_gfo_planned_forces_make_the_commanded_task_force():
     assert np.all(z[:, 2] >= pol.margin - 1e-6)
 
 
-@pytest.mark.xfail(strict=True, reason="bug: GraspForcePolicy never adds ĝ of (5.26) "
-                   "(nor uses it in the torque bounds (5.25)) when the env has hand_gravity=True")
 def test_gfo_adds_the_hand_gravity_torque_of_5_26():
     """(5.26) u = Ĵ_hᵀ R_pc z* + ĝ: with hand gravity on, ĝ = τ̂_g(q) (the module docstring:
     'ĝ = 0: the simulated hand links are gravity-compensated unless hand_gravity=True')."""

@@ -28,17 +28,46 @@ def test_study_report_structure(name, tmp_path):
     assert len(data["runs"]) == len(STUDIES[name].runs)
     for run in data["runs"]:
         assert {"controller", "params", "metrics"} <= set(run)
-    assert data["claims"] and all({"claim", "holds", "evidence"} <= set(c) for c in data["claims"])
+    assert data["claims"] and all({"claim", "holds", "evidence", "about", "control_holds",
+                                   "controls"} <= set(c) for c in data["claims"])
+    assert all(c["about"] for c in data["claims"])       # every claim names what it credits
+    assert data["contact"] == STUDIES[name].contact
+    if STUDIES[name].contact == "ideal":                  # the physical mode beside it
+        assert len(data["physical"]["claims"]) == len(data["claims"])
+    else:
+        assert data["physical"] is None
     assert (tmp_path / f"{name}.png").stat().st_size > 1000
 
 
-def test_ch5_slip_claim_of_the_proposed_gfo(tmp_path):
-    """The chapter-5 headline: with the friction margin the GFO keeps β below μ while the
-    conventional centroid law and the ε = 0 GFO lose the grasp (2 s are enough to see it)."""
-    report = run_study("ch5-slip", tmp_path, progress=False, horizon_s=2.0)
-    assert all(c["holds"] for c in report["claims"]), report["claims"]
+def test_ch5_slip_the_proposed_gfo_keeps_beta_below_mu(tmp_path):
+    """The chapter-5 headline: with the friction margin the GFO keeps β below μ and the grasp,
+    while the conventional centroid law and the ε = 0 GFO reach the cone and lose it (2 s are
+    enough to see it)."""
+    report = run_study("ch5-slip", tmp_path, progress=False, horizon_s=2.0, controls=False)
+    m = {r["label"]: r["metrics"] for r in report["runs"]}
+    mu = m["gfo"]["friction"]
+    assert m["gfo"]["success"] and m["gfo"]["max_required_friction"] < mu
+    for label in ("conventional-centroid", "conventional-gfo"):
+        assert not m[label]["success"] and m[label]["max_required_friction"] >= mu - 1e-3
 
 
-def test_ch6_blind_claims_hold_for_two_seconds(tmp_path):
+def test_ch6_blind_filter_claim_holds_and_no_control_satisfies_it(tmp_path):
     report = run_study("ch6-blind", tmp_path, progress=False, horizon_s=2.0)
-    assert all(c["holds"] for c in report["claims"]), report["claims"]
+    filt = report["claims"][1]
+    assert filt["holds"] and filt["about"] == ["blind PID + filter:filter"]
+    assert filt["controls"] == {"blind PID + filter → no filter": False}
+    assert filt["control_holds"] is False
+
+
+def test_reproduce_all_prints_the_summary_line(capsys, tmp_path, monkeypatch):
+    import blindgrasp_gym.experiments.studies as studies
+
+    few = {k: studies.STUDIES[k] for k in ("ch6-passivity", "ch5-slip")}
+    monkeypatch.setattr(studies, "STUDIES", few)
+    monkeypatch.setattr("blindgrasp_gym.experiments.STUDIES", few)
+    assert main(["reproduce", "--all", "--out", str(tmp_path), "--horizon-s", "0.1",
+                 "--no-progress"]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    assert out[-1].split()[0].count("/") == 1 and "claims hold" in out[-1]
+    total = int(out[-1].split()[0].split("/")[1])
+    assert total == 5

@@ -6,8 +6,9 @@ z*_k = argmin zᵀ Q_k z  s.t.  Pᵀ Ĝ R_pc z = u_m,k;  Λ(μ̃') z ≻ ε;  τ
 z stacks the contact forces in the contact frames (f_x, f_y, f_n), built from the *tactile*
 normals (:func:`~blindgrasp_gym.grasp.friction.contact_frame`); Ĝ is (5.11) with the tactile
 contact points; u_m is the sampled PID (5.14) on the nominal task state; μ̃' is the inscribed
-pyramid coefficient of μ̃ = tan(atan μ̂ − α) (§5.3.2). ĝ = 0: the simulated hand links are
-gravity-compensated unless ``hand_gravity=True``. Q = R_pcᵀ Ĵ_h Ĵ_hᵀ R_pc ("torque", §5.4.1) or I.
+pyramid coefficient of μ̃ = tan(atan μ̂ − α) (§5.3.2). ĝ = τ̂_g(q), the nominal links'
+gravity torque, when the env has ``hand_gravity=True`` (it also shifts the torque bounds of
+(5.25)); 0 otherwise, the simulated links being gravity-compensated. Q = R_pcᵀ Ĵ_h Ĵ_hᵀ R_pc ("torque", §5.4.1) or I.
 ``margin`` = ε = 0 gives the *conventional GFO* of §5.4.1.
 
 When the QP is not solved (infeasible, iteration limit, numerics) the previous solution is
@@ -58,6 +59,9 @@ class GraspForcePolicy(Policy):
             raise ValueError(f"margin must be ≥ 0 N, got {self.margin}")
         self.cost = cost
         self.nominal = nominal if nominal is not None else NominalHand(self.hand)
+        # ĝ of (5.26): the links' gravity when the env does not compensate it
+        self.gravity = (NominalHand(self.hand, options=base.options)
+                        if base.options.hand_gravity else None)
         self.R0 = base.R0
         self.order = list(self.hand.frame_order)
         n = len(base.fingers)
@@ -102,8 +106,13 @@ class GraspForcePolicy(Policy):
         Q = 2.0 * Q + 1e-9 * np.eye(3 * n)
         A = P.T @ G @ R_pc
         Gin = np.vstack([self.Lambda, B])
-        lo = np.concatenate([np.full(self.l_s * n, self.margin), np.full(self.n_joints, -self.u_max)])
-        hi = np.concatenate([np.full(self.l_s * n, np.inf), np.full(self.n_joints, self.u_max)])
+        g = np.zeros(self.n_joints)
+        if self.gravity is not None:
+            self.gravity.update(obs[self.layout["q"]])
+            g = self.gravity.gravity_torque()
+        lo = np.concatenate([np.full(self.l_s * n, self.margin),
+                             np.full(self.n_joints, -self.u_max) - g])             # (5.25)
+        hi = np.concatenate([np.full(self.l_s * n, np.inf), np.full(self.n_joints, self.u_max) - g])
         self.problem = (Q, np.zeros(3 * n), A, u_m, Gin, lo, hi)
         res = self.qp.solve(*self.problem)                                 # (5.27)
         self.last = res
@@ -112,5 +121,5 @@ class GraspForcePolicy(Policy):
         else:
             self.qp_failures += 1
             if self.z_prev is None:
-                return np.zeros(self.n_joints)
-        return B @ self.z_prev                                             # (5.26)
+                return g
+        return B @ self.z_prev + g                                         # (5.26)

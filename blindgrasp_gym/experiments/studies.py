@@ -58,6 +58,49 @@ def _late_rms(r: EpisodeResult, frac: float = 0.5) -> float:
     return float(np.sqrt(np.mean(np.square(e[k:]))))
 
 
+def _progress(r: EpisodeResult, part: str = "p") -> float:
+    """How far the run got towards r: 1 − min_t ‖e‖ / ‖e(0)‖ of the position (``"p"``) or
+    orientation (``"g"``) error; 0 for a run that never moved towards it, 1 for one that
+    reached it. A grasp that is kept without progress is not a manipulation."""
+    e0 = r.trace["e0"]
+    ref = float(np.linalg.norm(e0[:3] if part == "p" else e0[3:]))
+    e = r.trace["e_p" if part == "p" else "e_gamma"]
+    if ref <= 0 or len(e) == 0:
+        return 0.0
+    return float(max(0.0, 1.0 - np.min(e) / ref))
+
+
+def _steady(r: EpisodeResult, part: str = "p", window_s: float = 2.0, tol: float = 0.01) -> bool:
+    """The error has converged to a steady state: it changes by less than ``tol`` (m or rad)
+    over the last ``window_s`` of a run that held the grasp."""
+    e = r.trace["e_p" if part == "p" else "e_gamma"]
+    t = r.trace["t"]
+    if not r.success or len(t) == 0:
+        return False
+    late = e[t >= t[-1] - window_s]
+    return bool(np.ptp(late) < tol)
+
+
+def _signed_overshoot(r: EpisodeResult, k: int) -> float:
+    """Overshoot of error component k past zero, against the sign of e_k(0) (m or rad)."""
+    e0 = float(r.trace["e0"][k])
+    e = r.trace["e"][:, k]
+    if e0 == 0 or len(e) == 0:
+        return 0.0
+    return float(max(0.0, np.max(-np.sign(e0) * e)))
+
+
+def _settling_to_reference(r: EpisodeResult, k: int, frac: float = 0.05) -> float | None:
+    """First time after which |e_k| stays within ``frac`` × |e_k(0)| of zero (the reference,
+    not the run's final value); None when it never does or the grasp is lost."""
+    e0 = abs(float(r.trace["e0"][k]))
+    e, t = np.abs(r.trace["e"][:, k]), r.trace["t"]
+    if not r.success or e0 == 0 or len(e) == 0 or e[-1] > frac * e0:
+        return None
+    out = np.flatnonzero(e > frac * e0)
+    return float(t[out[-1] + 1]) if out.size else float(t[0])
+
+
 def _claim(text: str, holds: bool, evidence: str, about: tuple[str, ...] = ()) -> dict:
     """A claim with its verdict and evidence. ``about`` names what the claim credits: a run's
     label (its controller) or ``"LABEL:filter"`` (that run's safety filter). The study then
@@ -72,40 +115,74 @@ def _desc(r: EpisodeResult) -> str:
 
 
 # -------------------------------------------------------------------------------- §4.4.1
-_SETPOINT_ENV = dict(object="box_200x034x034", delta_r=[0, -0.1, -0.2, 0, 0, 0],
-                     joint_damping=0.1, horizon_s=15.0)
+# Table 4.1: p_o = (−0.263, 0.041, 0.973) m and p_a = (0.224, 0.107, 1.01) m, so the grasp
+# centroid sits p_a − p_o = (0.487, 0.066, 0.037) m from the box's centre of mass, mostly along
+# its long axis. The table's frame is not given: it is taken to have its x axis along the box's
+# long side and y, z along the two short sides (the object frame here). The grasp is built
+# around the box's geometric centre with the COM offset by p_o − p_a in that frame — the same
+# mass, COM relative to the grasp and inertia about the COM as the thesis's box.
+_TABLE_4_1_COM = (-0.487, -0.066, -0.037)
+
+
+def _box_with_offset_com(name: str) -> dict:
+    from dataclasses import asdict, replace
+
+    from ..models.objects import object_spec
+
+    spec = replace(object_spec(name), com_offset=_TABLE_4_1_COM)
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(spec).items()}
+
+
+_SETPOINT_ENV = dict(object=_box_with_offset_com("box_200x034x034"),
+                     delta_r=[0, -0.1, -0.2, 0, 0, 0], joint_damping=0.1, horizon_s=15.0)
+_MASSES = (0.1, 0.5, 1.0)
 
 
 def _ch4_setpoint_claims(res):
-    pid = [res[f"robust-pid m={m}"] for m in (0.1, 0.5, 1.0)]
-    con = [res[f"passivity m={m}"] for m in (0.1, 0.5, 1.0)]
+    pid = [res[f"robust-pid m={m}"] for m in _MASSES]
+    con = [res[f"passivity m={m}"] for m in _MASSES]
+    c2 = con[2]
     return [
-        _claim("The proposed PID converges for every object mass with the same gains",
-               all(r.success and r.final_pos_error < 0.01 for r in pid),
-               "; ".join(f"m={m}: {_desc(r)}, final ‖e_p‖ {r.final_pos_error:.3f} m"
-                         for m, r in zip((0.1, 0.5, 1.0), pid))),
-        _claim("The conventional law has a steady-state offset that grows with mass",
-               all(r.success for r in con[:2]) and con[1].final_pos_error > con[0].final_pos_error,
-               "; ".join(f"m={m}: {_desc(r)}, final ‖e_p‖ {r.final_pos_error:.3f} m"
-                         for m, r in zip((0.1, 0.5, 1.0), con))),
-        _claim("The conventional law drops the 1.0 kg object", not con[2].success,
-               f"m=1.0: {_desc(con[2])}"),
+        _claim("The proposed PID converges to the reference for every object mass with the "
+               "same gains (final ‖e_p‖ < 0.01 m, steady)",
+               all(r.success and r.final_pos_error < 0.01 and _steady(r) for r in pid),
+               "; ".join(f"m={m}: {_desc(r)}, final ‖e_p‖ {r.final_pos_error:.4f} m"
+                         for m, r in zip(_MASSES, pid)),
+               about=tuple(f"robust-pid m={m}" for m in _MASSES)),
+        _claim("The conventional law reaches a steady state offset from the reference, larger "
+               "for 0.5 kg than for 0.1 kg (Fig 4.3–4.4)",
+               all(r.success and _steady(r) and _progress(r) > 0.5 for r in con[:2])
+               and con[1].final_pos_error > con[0].final_pos_error > 0.005,
+               "; ".join(f"m={m}: {_desc(r)}, final ‖e_p‖ {r.final_pos_error:.4f} m, progress "
+                         f"{_progress(r):.2f}" for m, r in zip(_MASSES[:2], con)),
+               about=("passivity m=0.1", "passivity m=0.5")),
+        _claim("The conventional law drops the 1.0 kg object: after moving it, a contact leaves "
+               "the fingertip surface (the thesis: at 11.03 s)",
+               (not c2.success) and c2.failure == "off_fingertip" and c2.failure_time > 2.0
+               and _progress(c2) > 0.2,
+               f"m=1.0: {_desc(c2)}, progress {_progress(c2):.2f}", about=("passivity m=1.0",)),
     ]
 
 
 # -------------------------------------------------------------------------------- Fig 4.9
+_SWEEP = (0.02, 0.01, 0.005)
+
+
 def _ch4_gain_sweep_claims(res):
-    runs = [(eps, res[f"robust-pid eps={eps}"]) for eps in (0.02, 0.01, 0.005)]
-    ok = [r for _, r in runs if r.success]
-    over = [float(np.max(r.trace["e_p"]) - r.trace["e_p"][0]) for _, r in runs]
-    settle = [r.settling_time for _, r in runs]
+    runs = [(eps, res[f"robust-pid eps={eps}"]) for eps in _SWEEP]
+    over = [_signed_overshoot(r, 2) for _, r in runs]          # e_3, as Fig 4.9 plots
+    settle = [_settling_to_reference(r, 2) for _, r in runs]
+    ok = all(r.success for _, r in runs)
+    labels = tuple(f"robust-pid eps={e}" for e in _SWEEP)
     return [
-        _claim("Smaller ε: less overshoot", len(ok) == 3 and over[0] >= over[1] >= over[2],
-               ", ".join(f"ε={e}: {_desc(r)}, overshoot {o:.3f} m"
-                         for (e, r), o in zip(runs, over))),
-        _claim("Smaller ε: faster settling", len(ok) == 3 and settle[0] >= settle[1] >= settle[2],
+        _claim("Smaller ε: smaller overshoot of e_3 (signed, past the reference)",
+               ok and over[0] >= over[1] >= over[2] and _progress(runs[2][1]) > 0.9,
+               ", ".join(f"ε={e}: {_desc(r)}, e_3 overshoot {o:.4f} m"
+                         for (e, r), o in zip(runs, over)), about=labels),
+        _claim("Smaller ε: faster settling of e_3 to the reference (5 % band)",
+               ok and None not in settle and settle[0] >= settle[1] >= settle[2],
                ", ".join(f"ε={e}: settling {s if s is None else round(s, 2)} s"
-                         for (e, _), s in zip(runs, settle))),
+                         for (e, _), s in zip(runs, settle)), about=labels),
     ]
 
 
@@ -114,16 +191,17 @@ def _ch4_tracking_claims(res):
     sp = res["robust-pid eps=0.001"]
     t1, t2 = res["robust-tracking eps=0.001"], res["robust-tracking eps=0.0001"]
     return [
-        _claim("The set-point law tracks the rose curve worse than the tracking law "
-               "(ε = 0.0001, as in Fig 4.18)",
-               sp.success and t2.success and _late_rms(sp) > _late_rms(t2),
-               f"RMS ‖e_p‖ over the last half: set-point (ε=0.001) {_late_rms(sp):.4f} m, "
-               f"tracking ε=0.0001 {_late_rms(t2):.4f} m, tracking ε=0.001 "
-               f"{_late_rms(t1):.4f} m ({_desc(sp)}, {_desc(t2)})"),
-        _claim("The tracking error bound shrinks as ε goes 0.001 → 0.0001",
+        _claim("The set-point law tracks the rose curve worse than the tracking law at the same "
+               "ε = 0.001 (Fig 4.17: a large offset)",
+               sp.success and t1.success and _late_rms(sp) > _late_rms(t1),
+               f"RMS ‖e_p‖ over the last half: set-point {_late_rms(sp):.4f} m, tracking "
+               f"{_late_rms(t1):.4f} m ({_desc(sp)}, {_desc(t1)})",
+               about=("robust-tracking eps=0.001",)),
+        _claim("The tracking error bound shrinks as ε goes 0.001 → 0.0001 (Fig 4.18)",
                t1.success and t2.success and _late_rms(t2) < _late_rms(t1),
                f"RMS ‖e_p‖ over the last half: ε=0.001 {_late_rms(t1):.4f} m, "
-               f"ε=0.0001 {_late_rms(t2):.4f} m"),
+               f"ε=0.0001 {_late_rms(t2):.4f} m",
+               about=("robust-tracking eps=0.0001",)),
     ]
 
 
@@ -132,19 +210,33 @@ _SLIP_ENV = dict(object="box_200x033x033", friction=0.9, joint_damping=0.001, ho
                  task_kwargs={"wrench": [0, 0, -1.0, 0, 0, 0], "step_time": 0.0})
 
 
+def _first_slip_time(r: EpisodeResult, mu: float) -> float | None:
+    """When max_i β_i first reaches μ (the contact force at the friction cone), or None."""
+    b = r.trace["beta"].max(axis=1) if len(r.trace["beta"]) else np.zeros(0)
+    k = np.flatnonzero(b >= mu - 1e-3)
+    return float(r.trace["t"][k[0]]) if k.size else None
+
+
 def _ch5_slip_claims(res):
     cc, cg, g = res["conventional-centroid"], res["conventional-gfo"], res["gfo"]
     mu = g.friction
+    t_cc, t_cg = _first_slip_time(cc, mu), _first_slip_time(cg, mu)
     return [
-        _claim("Conventional-centroid needs more friction than μ (it slips)",
-               cc.max_required_friction >= mu - 1e-3 or not cc.success,
-               f"max β {cc.max_required_friction:.3f} vs μ {mu}; {_desc(cc)}"),
-        _claim("Conventional GFO (ε = 0) slips after the step",
-               cg.max_required_friction >= mu - 1e-3 or not cg.success,
-               f"max β {cg.max_required_friction:.3f}; {_desc(cg)}"),
-        _claim("The proposed GFO keeps β_i < μ at all times",
-               g.success and g.max_required_friction < mu,
-               f"max β {g.max_required_friction:.3f} < μ {mu}; {_desc(g)}"),
+        # Slip "after the step" is slip of a grasp that was held: past the 0.05 s grace time.
+        _claim("Conventional-centroid needs more friction than μ: its contacts reach the cone "
+               "and slip while it holds the object",
+               t_cc is not None and t_cc > 0.05,
+               f"max β {cc.max_required_friction:.3f} vs μ {mu}, first at the cone at "
+               f"{t_cc} s; {_desc(cc)}", about=("conventional-centroid",)),
+        _claim("Conventional GFO (ε = 0) reaches the cone and slips after the step",
+               t_cg is not None and t_cg > 0.05,
+               f"max β {cg.max_required_friction:.3f}, first at the cone at {t_cg} s; "
+               f"{_desc(cg)}", about=("conventional-gfo",)),
+        _claim("The proposed GFO keeps β_i < μ at all times and holds the object at the "
+               "reference against the disturbance (final ‖e_p‖ < 0.01 m)",
+               g.success and g.max_required_friction < mu and g.final_pos_error < 0.01,
+               f"max β {g.max_required_friction:.3f} < μ {mu}; {_desc(g)}, final ‖e_p‖ "
+               f"{g.final_pos_error:.4f} m", about=("gfo",)),
     ]
 
 
@@ -159,27 +251,40 @@ _BLIND_FILTER = dict(config="thesis", object_mass=0.21, slip_margin=0.03, tip_ma
                      nu=0.00011)
 
 
-def _ch6_pair_claims(nominal: str, filtered: str, first: str, within: float | None):
+def _ch6_pair_claims(nominal: str, filtered: str, first: str, window: tuple[float, float],
+                     kinds: tuple[str, ...], part: str):
+    """The nominal alone moves towards r, then fails the thesis's way within ``window``;
+    through the filter it keeps every constraint and still moves towards r."""
     def claims(res):
         nom, fil = res[nominal], res[filtered]
-        out = [_claim(first, (not nom.success) and (within is None or nom.failure_time <= within),
-                      f"nominal alone: {_desc(nom)}, {nom.cost_steps} violation steps"),
-               _claim("With the filter every grasp constraint holds for the whole run",
-                      fil.success and fil.cost_steps == 0,
-                      f"filtered: {_desc(fil)}, {fil.cost_steps} violation steps, "
-                      f"{fil.interventions} interventions, {fil.fallbacks} fallbacks")]
-        return out
+        lo, hi = window
+        return [
+            _claim(first, (not nom.success) and nom.failure in kinds
+                   and lo <= nom.failure_time <= hi and _progress(nom, part) > 0.1,
+                   f"nominal alone: {_desc(nom)}, progress {_progress(nom, part):.2f}, "
+                   f"{nom.cost_steps} violation steps", about=(nominal,)),
+            _claim("With the filter every grasp constraint holds for the whole run, and the "
+                   "object still moves towards the reference",
+                   fil.success and fil.cost_steps == 0 and _progress(fil, part) > 0.1,
+                   f"filtered: {_desc(fil)}, progress {_progress(fil, part):.2f}, "
+                   f"{fil.cost_steps} violation steps, {fil.interventions} interventions, "
+                   f"{fil.fallbacks} fallbacks", about=(f"{filtered}:filter",)),
+        ]
     return claims
 
 
 def _ch6_passivity_claims(res):
     fil = res["passivity + filter"]
     return [
-        _claim("The filter keeps the grasp of the passivity nominal", fil.success and
-               fil.cost_steps == 0, f"{_desc(fil)}, {fil.cost_steps} violation steps"),
-        _claim("The steady state is reached short of the reference",
-               fil.success and fil.final_ori_error > 0.05,
-               f"final ‖e_γ‖ {fil.final_ori_error:.3f} rad of the π/2 turn"),
+        _claim("The filter keeps the grasp of the passivity nominal (no violated constraint)",
+               fil.success and fil.cost_steps == 0,
+               f"{_desc(fil)}, {fil.cost_steps} violation steps",
+               about=("passivity + filter:filter",)),
+        _claim("The passivity nominal converges to a steady state short of the reference "
+               "(the thesis: 0.190 of π/2 rad)",
+               _steady(fil, "g") and fil.final_ori_error > 0.05 and _progress(fil, "g") > 0.05,
+               f"final ‖e_γ‖ {fil.final_ori_error:.3f} rad of the π/2 turn, progress "
+               f"{_progress(fil, 'g'):.2f}", about=("passivity + filter",)),
     ]
 
 
@@ -195,12 +300,13 @@ def _ch6_random_claims(res):
     out.append(_claim("The filter (product default) keeps at least 90 % of the grasps random "
                       "torques lose", f1 <= 0.1 and f1 < f0,
                       f"failure rate {f0:.2f} without, {f1:.2f} with the filter "
-                      f"(thesis configuration: {f2:.2f})"))
+                      f"(thesis configuration: {f2:.2f})", about=("random + filter:filter",)))
     out.append(_claim("The filter cuts the share of steps with a violated constraint", v1 < v0,
                       f"violation fraction {v0:.3f} without, {v1:.3f} with the filter "
-                      f"(thesis configuration: {v2:.3f})"))
+                      f"(thesis configuration: {v2:.3f})", about=("random + filter:filter",)))
     out.append(_claim("The thesis configuration cuts grasp failures of random torques too",
-                      f2 < f0, f"failure rate {f0:.2f} without, {f2:.2f} with it"))
+                      f2 < f0, f"failure rate {f0:.2f} without, {f2:.2f} with it",
+                      about=("random + thesis filter:filter",)))
     return out
 
 
@@ -211,27 +317,37 @@ def _hardware_env(r_psi: float) -> dict:
 
 
 def _ch6_hardware_claims(res):
-    d1, d2, d3 = (res["robust-pid r_psi=0.3 + filter"], res["robust-pid r_psi=0.7"],
-                  res["robust-pid r_psi=0.7 + filter"])
+    l1, l2, l3 = ("robust-pid r_psi=0.3 + filter", "robust-pid r_psi=0.7",
+                  "robust-pid r_psi=0.7 + filter")
+    d1, d2, d3 = res[l1], res[l2], res[l3]
     return [
         _claim("Demonstration 1: with the filter the feasible reference r_ψ = 0.3 rad is reached "
                "within ±0.06 rad and no grasp constraint is violated",
                d1.success and d1.final_ori_error <= 0.06 and d1.cost_steps == 0,
                f"{_desc(d1)}, final ‖e_γ‖ {d1.final_ori_error:.3f} rad, "
-               f"{d1.cost_steps} violation steps"),
-        _claim("Demonstration 1: the filtered torque closely matches the nominal one",
-               d1.mean_correction <= 0.1 * d1.mean_nominal_torque,
+               f"{d1.cost_steps} violation steps", about=(l1,)),
+        _claim("Demonstration 1: the filtered torque closely matches the nominal one on the way "
+               "to the reference",
+               d1.mean_correction <= 0.1 * d1.mean_nominal_torque and _progress(d1, "g") > 0.5,
                f"mean ‖u − u_nom‖ {d1.mean_correction:.4f} N·m against mean ‖u_nom‖ "
-               f"{d1.mean_nominal_torque:.4f} N·m"),
-        _claim("Demonstration 2: the nominal alone violates the grasp constraints for "
-               "r_ψ = 0.7 rad", d2.cost_steps > 0, f"{d2.cost_steps} violation steps"),
-        _claim("Demonstration 2: ... and loses the grasp", not d2.success, _desc(d2)),
+               f"{d1.mean_nominal_torque:.4f} N·m, progress {_progress(d1, 'g'):.2f}",
+               about=(l1,)),
+        _claim("Demonstration 2: the nominal alone, turning towards r_ψ = 0.7 rad, violates the "
+               "grasp constraints", d2.cost_steps > 0 and _progress(d2, "g") > 0.1,
+               f"{d2.cost_steps} violation steps, progress {_progress(d2, 'g'):.2f}",
+               about=(l2,)),
+        _claim("Demonstration 2: ... and loses the grasp after moving the object",
+               not d2.success and _progress(d2, "g") > 0.1,
+               f"{_desc(d2)}, progress {_progress(d2, 'g'):.2f}", about=(l2,)),
         _claim("Demonstration 3: with the filter every grasp constraint holds for the same "
                "reference", d3.success and d3.cost_steps == 0,
                f"{_desc(d3)}, {d3.cost_steps} violation steps, {d3.interventions} "
-               f"interventions, {d3.fallbacks} fallbacks"),
-        _claim("Demonstration 3: the filter stops ψ short of the reference (outside ±0.06 rad)",
-               d3.final_ori_error > 0.06, f"final ‖e_γ‖ {d3.final_ori_error:.3f} rad"),
+               f"interventions, {d3.fallbacks} fallbacks", about=(f"{l3}:filter",)),
+        _claim("Demonstration 3: ψ reaches a steady state outside ±0.06 rad of the reference, "
+               "after moving towards it",
+               _steady(d3, "g") and d3.final_ori_error > 0.06 and _progress(d3, "g") > 0.1,
+               f"final ‖e_γ‖ {d3.final_ori_error:.3f} rad, progress {_progress(d3, 'g'):.2f}",
+               about=(l3,)),
     ]
 
 
@@ -243,7 +359,15 @@ STUDIES: dict[str, Study] = {
         [Run(f"{a} m={m}", "BlindGrasp/Allegro10x-SetPoint-v0",
              {**_SETPOINT_ENV, "object_mass": m}, a)
          for a in ("robust-pid", "passivity") for m in (0.1, 0.5, 1.0)],
-        _ch4_setpoint_claims),
+        _ch4_setpoint_claims, contact="ideal"),
+    "ch4-setpoint-centred": Study(
+        "ch4-setpoint-centred", "§4.4.1, Fig 4.3–4.8 (this package's variant)",
+        "as ch4-setpoint, with the grasp centred on the box's centre of mass instead of Table "
+        "4.1's 0.49 m offset",
+        [Run(f"{a} m={m}", "BlindGrasp/Allegro10x-SetPoint-v0",
+             {**_SETPOINT_ENV, "object": "box_200x034x034", "object_mass": m}, a)
+         for a in ("robust-pid", "passivity") for m in (0.1, 0.5, 1.0)],
+        _ch4_setpoint_claims, contact="ideal"),
     "ch4-gain-sweep": Study(
         "ch4-gain-sweep", "Fig 4.9",
         "Allegro10x, 0.1 kg box, robust PID with ε ∈ {0.02, 0.01, 0.005} (M̂ = 0.02, K1 = I, "
@@ -251,7 +375,7 @@ STUDIES: dict[str, Study] = {
         [Run(f"robust-pid eps={e}", "BlindGrasp/Allegro10x-SetPoint-v0",
              {**_SETPOINT_ENV, "object_mass": 0.1}, "robust-pid", {"eps": e})
          for e in (0.02, 0.01, 0.005)],
-        _ch4_gain_sweep_claims),
+        _ch4_gain_sweep_claims, contact="ideal"),
     "ch4-tracking": Study(
         "ch4-tracking", "§4.6, Fig 4.17–4.18",
         "Hand Model 1, 0.26 m cube (0.11 kg), rose curve r_y = 0.08 cos 2t cos t, "
@@ -262,7 +386,7 @@ STUDIES: dict[str, Study] = {
              {"horizon_s": 15.0}, "robust-tracking", {"eps": 0.001}),
          Run("robust-tracking eps=0.0001", "BlindGrasp/HandModel1-Trajectory-v0",
              {"horizon_s": 15.0}, "robust-tracking", {"eps": 0.0001})],
-        _ch4_tracking_claims),
+        _ch4_tracking_claims, contact="ideal"),
     "ch5-slip": Study(
         "ch5-slip", "§5.4.1, Fig 5.6–5.7",
         "Allegro10x, 2.0×0.33×0.33 m box, 0.05 kg, μ = 0.9, μ̃' = 0.64, step w_e = (0, 0, −1, 0, 0, 0)"
@@ -282,7 +406,9 @@ STUDIES: dict[str, Study] = {
              filter=dict(config="thesis", exact=True, slip_margin=0.0001, nu=0.00011,
                          alpha1=linear(2.0), alpha2=cubic(1.0)))],
         _ch6_pair_claims("computed-torque", "computed-torque + filter",
-                         "The nominal alone fails (joint limits, rolling off, slip)", None)),
+                         "The nominal tracks the reference, then fails (the thesis: joint limits, "
+                         "rolling off and slip, lost at 12.3 s)", (6.0, 15.0),
+                         ("contact_lost", "off_fingertip", "dropped"), "p")),
     "ch6-blind": Study(
         "ch6-blind", "§6.5.2, Fig 6.7–6.8",
         "Hand Model 1, 0.26 m cube, blind PID (6.117)–(6.119) with r = x(0) + (0, 0, 0, 0, 0, π/2)"
@@ -292,7 +418,9 @@ STUDIES: dict[str, Study] = {
          Run("blind PID + filter", "BlindGrasp/HandModel1-SetPoint-v0", _TWIST, "robust-pid",
              _BLIND_PID, filter=_BLIND_FILTER)],
         _ch6_pair_claims("blind PID", "blind PID + filter",
-                         "The nominal alone loses the grasp within about a second", 2.0)),
+                         "The nominal alone turns the object, then a contact leaves the fingertip "
+                         "surface within about a second (the thesis: b_cf2 at 0.928 s)",
+                         (0.3, 2.0), ("off_fingertip",), "g")),
     "ch6-passivity": Study(
         "ch6-passivity", "§6.5.2, Fig 6.9",
         "Hand Model 1, 0.26 m cube, the passivity law [116] with r = x(0) + (0, 0, 0, 0, 0, π/2)"
@@ -374,7 +502,13 @@ def _with_controls(study: Study, results: dict, contact: str, horizon_s, max_epi
                         else [(a, a, True) for a in CONTROL_AGENTS])
             for cname, agent, use_filter in controls:
                 key = (label, cname)
-                if key not in cache:
+                twin = next((r.label for r in study.runs if not use_filter and r.filter is None
+                             and (r.env_id, r.env_kwargs, r.agent, r.agent_kwargs, r.episodes)
+                             == (run.env_id, run.env_kwargs, run.agent, run.agent_kwargs,
+                                 run.episodes)), None)
+                if twin is not None:            # the study already ran it without the filter
+                    cache[key] = results[twin]
+                elif key not in cache:
                     cache[key] = _run(run, contact, horizon_s, max_episodes, agent, use_filter)
                     bar.update()
                 alt = study.claims({**results, label: cache[key]})
@@ -408,12 +542,21 @@ def run_study(name: str, out: Path | None = None, progress: bool = True,
               else study.claims(results))
     physical = None
     if mode != "physical":
-        phys = {}
+        phys, errors = {}, {}
         for run in study.runs:
-            phys[run.label] = _run(run, "physical", horizon_s, max_episodes)
+            try:
+                phys[run.label] = _run(run, "physical", horizon_s, max_episodes)
+            except RuntimeError as exc:     # e.g. no grasp of this object settles at reset
+                errors[run.label] = str(exc)
             bar.update()
-        physical = {"claims": study.claims(phys),
-                    "runs": {label: _metrics(r) for label, r in phys.items()}}
+        if errors:
+            why = "; ".join(f"{k}: {v}" for k, v in errors.items())
+            physical = {"claims": [{"claim": c["claim"], "holds": False,
+                                    "evidence": f"not run ({why})", "about": c["about"]}
+                                   for c in claims], "errors": errors}
+        else:
+            physical = {"claims": study.claims(phys)}
+        physical["runs"] = {label: _metrics(r) for label, r in phys.items()}
     bar.close()
     report = {
         "study": name,
