@@ -55,7 +55,7 @@ def test_setpoint_claim_rejects_a_run_that_never_moves_or_fails_at_once():
     con = {"passivity m=0.1": _result(_converging(final=0.02)),
            "passivity m=0.5": _result(_converging(final=0.05)),
            "passivity m=1.0": _result(_converging(n=2000), success=False,
-                                      failure="off_fingertip", failure_time=6.0)}
+                                      failure="off_fingertip", failure_time=10.0)}
     claims = S._ch4_setpoint_claims({**good, **con})
     assert [c["holds"] for c in claims] == [True, True, True]
     still = S._ch4_setpoint_claims({**good, **con, "robust-pid m=0.5": _result(_standing_still())})
@@ -64,7 +64,10 @@ def test_setpoint_claim_rejects_a_run_that_never_moves_or_fails_at_once():
     at_once = _result(_standing_still(20), success=False, failure="contact_lost",
                       failure_time=0.05)
     assert not S._ch4_setpoint_claims({**good, **con, "passivity m=1.0": at_once})[2]["holds"]
-    wrong_kind = _result(_converging(n=2000), success=False, failure="dropped", failure_time=6.0)
+    wrong_kind = _result(_converging(n=2000), success=False, failure="dropped", failure_time=10.0)
+    too_early = _result(_converging(n=2000), success=False, failure="off_fingertip",
+                        failure_time=3.0)
+    assert not S._ch4_setpoint_claims({**good, **con, "passivity m=1.0": too_early})[2]["holds"]
     assert not S._ch4_setpoint_claims({**good, **con, "passivity m=1.0": wrong_kind})[2]["holds"]
     # an offset that does not grow with mass is not the thesis's finding
     flat = {**con, "passivity m=0.5": _result(_converging(final=0.01))}

@@ -39,7 +39,9 @@ class RobustPIDPolicy(Policy):
     K2 = 2.5 I, ε = 0.001, k_f = 10 N/m).
 
     integral_limit  |T_s Σ e_j| ≤ limit per component (None: no saturation)
-    integral_tol    the integrator stops while ‖e‖ < tol (None: never stops)
+    integral_tol    the integrator (and the dither) stop while ‖e‖ < tol, or, given 6 values,
+                    while every |e_j| < tol_j (the thesis's per-component reference tolerances,
+                    e.g. ±0.008 m and ±0.06 rad); None: never stops
     nominal         a :class:`NominalHand` (e.g. perturbed); default: the exact hand
     """
 
@@ -65,7 +67,10 @@ class RobustPIDPolicy(Policy):
         self.integral = np.zeros(6)
         self.gravity_compensation = bool(gravity_compensation)
         self.object_mass_guess = float(object_mass_guess)
-        self.dither = dither
+        # d_j(t) = a_j sin(2π f t) + b_j: a and b per joint (Table 4.2) or one value for all
+        self.dither = (None if dither is None else
+                       (np.asarray(dither[0], dtype=float), float(dither[1]),
+                        np.asarray(dither[2], dtype=float)))
         g = np.asarray(self.hand.gravity_dir, dtype=float) * 9.81
         self._weight = np.concatenate([-self.object_mass_guess * g, np.zeros(3)])  # holds m̂_o g
         self.k = 0
@@ -85,7 +90,13 @@ class RobustPIDPolicy(Policy):
         nom, p_t, x = self.nominal, s.p_t, s.x
         e = task_error(x, obs[self.layout["r"]])
         de = s.dx  # set point: ṙ = 0
-        outside = self.integral_tol is None or np.linalg.norm(e) >= self.integral_tol
+        tol = self.integral_tol
+        if tol is None:
+            outside = True
+        elif np.ndim(tol) == 0:
+            outside = bool(np.linalg.norm(e) >= tol)
+        else:
+            outside = bool(np.any(np.abs(e) >= np.asarray(tol, dtype=float)))
         if outside:
             self.integral += e * self.control_dt                    # T_s Σ e_j, (5.14)
         if self.integral_limit is not None:

@@ -157,11 +157,54 @@ def _ch4_setpoint_claims(res):
                          f"{_progress(r):.2f}" for m, r in zip(_MASSES[:2], con)),
                about=("passivity m=0.1", "passivity m=0.5")),
         _claim("The conventional law drops the 1.0 kg object: after moving it, a contact leaves "
-               "the fingertip surface (the thesis: at 11.03 s)",
-               (not c2.success) and c2.failure == "off_fingertip" and c2.failure_time > 2.0
-               and _progress(c2) > 0.2,
+               "the fingertip surface at about the thesis's 11.03 s (within ±50 %)",
+               (not c2.success) and c2.failure == "off_fingertip"
+               and 0.5 * 11.03 <= c2.failure_time <= 1.5 * 11.03 and _progress(c2) > 0.2,
                f"m=1.0: {_desc(c2)}, progress {_progress(c2):.2f}", about=("passivity m=1.0",)),
     ]
+
+
+# -------------------------------------------------------------------------------- §4.4.2
+# The real-scale Allegro with hand gravity, the §4.4.2 gains (printed after Table 4.2), gravity
+# compensation τ̂_g(q), the Table 4.2 dither (f = 150 Hz; index, middle, thumb; the ring finger
+# is not used), the nominal object weight m̂_o = 0.10 kg of (4.46), and the integrator and
+# dither off inside the reference tolerance. Static joint friction: the env's joint_friction,
+# the same setting as ch6-hardware (the env default, none; see the friction grid).
+_DITHER_A = [0.0990, 0.0873, 0.0936, 0.0828, 0.0981, 0.0639, 0.0747, 0.0648,
+             0.0, 0.0, 0.0, 0.0, 0.1152, 0.0720, 0.1224, 0.0648]
+_DITHER_B = [-0.0110, -0.0255, -0.0260, -0.0140, -0.0175, -0.0045, -0.0065, -0.0040,
+             0.0, 0.0, 0.0, 0.0, -0.0250, -0.0130, -0.0180, 0.0010]
+
+
+def _ch4_hw_agent(tol: tuple[float, ...]) -> dict:
+    return dict(K_p=[500, 500, 500, 0.28, 0.28, 0.28], K_i=[50, 50, 50, 0.6, 0.6, 0.6],
+                K_d=[0.008, 0.008, 0.008, 0.16, 0.16, 0.16], gravity_compensation=True,
+                object_mass_guess=0.10, dither=(_DITHER_A, 150.0, _DITHER_B),
+                integral_tol=list(tol))
+
+
+_ROT_TOL = (0.008, 0.008, 0.008, 0.06, 0.06, 0.06)      # r_ψ = 0.6 ± 0.06 rad, r_z ± 0.008 m
+_TRANS_TOL = (0.004, 0.004, 0.004, 0.12, 0.12, 0.12)    # r_z = 0.04 ± 0.004 m, r_ψ ± 0.12 rad
+_CH4_HW = [("sphere 0.20 kg rotated", "sphere_0075", 0.20, [0, 0, 0, 0, 0, 0.6], _ROT_TOL),
+           ("cube 0.20 kg rotated", "cube_006", 0.20, [0, 0, 0, 0, 0, 0.6], _ROT_TOL),
+           ("sphere 0.09 kg rotated", "sphere_0075", 0.09, [0, 0, 0, 0, 0, 0.6], _ROT_TOL),
+           ("sphere 0.20 kg translated", "sphere_0075", 0.20, [0, 0, 0.04, 0, 0, 0],
+            _TRANS_TOL)]
+
+
+def _ch4_hardware_claims(res):
+    out = []
+    for label, _, _, dr, tol in _CH4_HW:
+        r = res[label]
+        k = 5 if dr[5] else 2
+        e_final = float(abs(r.trace["e"][-1, k])) if len(r.trace["e"]) else float("inf")
+        out.append(_claim(f"{label}: the same controller reaches the reference within "
+                          f"±{tol[k]:g} {'rad' if k == 5 else 'm'} and keeps the grasp",
+                          r.success and e_final <= tol[k]
+                          and _progress(r, "g" if k == 5 else "p") > 0.5,
+                          f"{_desc(r)}, final |e_{k + 1}| {e_final:.4f}, progress "
+                          f"{_progress(r, 'g' if k == 5 else 'p'):.2f}", about=(label,)))
+    return out
 
 
 # -------------------------------------------------------------------------------- Fig 4.9
@@ -368,6 +411,16 @@ STUDIES: dict[str, Study] = {
              {**_SETPOINT_ENV, "object": "box_200x034x034", "object_mass": m}, a)
          for a in ("robust-pid", "passivity") for m in (0.1, 0.5, 1.0)],
         _ch4_setpoint_claims, contact="ideal"),
+    "ch4-hardware": Study(
+        "ch4-hardware", "§4.4.2, Fig 4.12–4.15",
+        "Allegro (real scale, simulated, hand gravity on): the robust PID with the §4.4.2 gains, "
+        "gravity compensation, the Table 4.2 dither and m̂_o = 0.10 kg (4.46) rotates a 0.20 kg "
+        "sphere, a 0.20 kg 0.06 m cube and a 0.09 kg sphere to r_ψ = 0.6 ± 0.06 rad and "
+        "translates the 0.20 kg sphere to r_z = 0.04 ± 0.004 m",
+        [Run(label, "BlindGrasp/Allegro-SetPoint-v1",
+             dict(object=obj, object_mass=m, delta_r=dr, hand_gravity=True, horizon_s=8.0),
+             "robust-pid", _ch4_hw_agent(tol)) for label, obj, m, dr, tol in _CH4_HW],
+        _ch4_hardware_claims),
     "ch4-gain-sweep": Study(
         "ch4-gain-sweep", "Fig 4.9",
         "Allegro10x, 0.1 kg box, robust PID with ε ∈ {0.02, 0.01, 0.005} (M̂ = 0.02, K1 = I, "
