@@ -41,7 +41,8 @@ class GraspForcePolicy(Policy):
     def __init__(self, env, *, M_hat=0.02, K1=1.0, K2=2.5, eps: float = 0.005,
                  K_p=None, K_i=None, K_d=None, mu_hat: float = 0.9, alpha: float = 0.0,
                  l_s: int = 4, margin: float | None = None, cost: str = "torque",
-                 solver: str = "piqp", nominal: NominalHand | None = None):
+                 solver: str = "piqp", nominal: NominalHand | None = None,
+                 integral_tol: list[float] | None = None):
         super().__init__(env)
         base = env.unwrapped
         if not base.tactile:
@@ -58,6 +59,8 @@ class GraspForcePolicy(Policy):
         if self.margin < 0:
             raise ValueError(f"margin must be ≥ 0 N, got {self.margin}")
         self.cost = cost
+        # §5.4.2: the sum of (5.14) stops while every |e_j| < tol_j (v_p, v_o); None: never
+        self.integral_tol = None if integral_tol is None else np.asarray(integral_tol, float)
         self.nominal = nominal if nominal is not None else NominalHand(self.hand)
         # ĝ of (5.26): the links' gravity when the env does not compensate it
         self.gravity = (NominalHand(self.hand, options=base.options)
@@ -85,7 +88,8 @@ class GraspForcePolicy(Policy):
         p_t, J, x, de = s.p_t, s.J, s.x, s.dx
         Rf = self.nominal.tip_rotations()
         e = task_error(x, obs[self.layout["r"]])
-        self.integral += e * self.control_dt
+        if self.integral_tol is None or np.any(np.abs(e) >= self.integral_tol):
+            self.integral += e * self.control_dt
         u_m = -self.K_p @ e - self.K_i @ self.integral - self.K_d @ de      # (5.14)
         p_a = p_t.mean(axis=0)
         n = self.n
