@@ -1,4 +1,4 @@
-"""Independent oracles for code the other tests compare only with itself (issue 13, item 7).
+"""Independent oracles for code the other tests compare only with itself.
 
 Each test checks a controller, the filter's rows, the nominal model's Jacobian derivatives or the
 CAN codec against something computed here from first principles: finite differences of forward
@@ -8,7 +8,7 @@ again, and the protocol facts of docs/can_protocol.md. None of them calls the fu
 test to make its expected value.
 
 The mutation each test catches is named in its docstring. Each one was applied by hand, one at a
-time, and seen to fail the test named (issue 13, item 7):
+time, and seen to fail the test named:
 
 (a) robust_tracking.py with r, ṙ, r̈ frozen at r(0)           → test_robust_tracking_*
 (b) gfo.py without Pᵀ in the equality of (5.27)                → test_gfo_*
