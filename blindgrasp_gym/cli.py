@@ -278,12 +278,22 @@ def _plot_episode(result, name: str, out: Path, base) -> None:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from .experiments import STUDIES, run_study
+    from .experiments import STUDIES, envelope, run_study
 
+    if args.study != "envelope":
+        used = ["--" + f for f in envelope.CLI_FLAGS if getattr(args, f, None) is not None]
+        if used:
+            return _fail(f"{', '.join(used)} apply only to `blindgrasp reproduce envelope`")
     if args.list or not (args.study or args.all):
         for name, st in STUDIES.items():
             print(f"{name:<16} {st.section:<22} {st.description}")
         return 0
+    if args.study == "envelope":          # not a study: the mass × set-point map
+        try:
+            config = envelope.config_from_args(args)
+        except ValueError as exc:
+            return _fail(str(exc))
+        return envelope.run_from_config(config, Path(args.out), progress=args.progress)
     names = list(STUDIES) if args.all else [args.study]
     if args.study and args.study not in STUDIES:
         return _fail(f"unknown study {args.study!r}; see `blindgrasp reproduce --list`")
@@ -621,7 +631,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("reproduce", help="run a thesis simulation study and check its claims",
                        description="Run a thesis study, print its claims with holds/FAILS and "
                                    "the evidence, save STUDY.json and STUDY.png in --out.")
-    s.add_argument("study", nargs="?", help="study name (see --list)")
+    s.add_argument("study", nargs="?", help="study name (see --list), or `envelope`: the map of "
+                                            "where each controller holds over object mass × "
+                                            "set-point size (its flags below)")
     s.add_argument("--list", action="store_true", help="list the studies")
     s.add_argument("--all", action="store_true", help="run every thesis study, then print "
                                                       "the summary line 'N/M claims hold'")
@@ -633,6 +645,28 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--max-episodes", type=int, default=None,
                    help="cap the episodes of multi-episode runs (ch6-random has 100)")
     s.add_argument("--no-progress", dest="progress", action="store_false")
+    g = s.add_argument_group(
+        "envelope", "`blindgrasp reproduce envelope`: one set-point episode per cell of object "
+                    "mass × translation and mass × rotation, per controller and contact mode; "
+                    "saves envelope_<hand>_<agent>.{json,csv,png} in --out (--horizon-s "
+                    "default 15)")
+    g.add_argument("--hand", default=None, help="HandModel1 | Allegro10x (default) | Allegro")
+    g.add_argument("--agent", default=None,
+                   help="agent or comma-separated agents (default robust-pid)")
+    g.add_argument("--masses", default=None,
+                   help="comma-separated object masses in kg (default: 0.2, 0.5, 1, 1.5, 2 × "
+                        "the reference mass; Allegro10x: 0.1, 0.25, 0.5, 0.75, 1.0)")
+    g.add_argument("--translations", default=None,
+                   help="comma-separated translation sizes in m along (0, −0.1, −0.2)/‖·‖ "
+                        "(default: 0.25, 0.5, 1, 1.5, 2 × 0.224 m × the hand's length scale; "
+                        "'none': no translation map)")
+    g.add_argument("--rotations", default=None,
+                   help="comma-separated rotations about z in rad (default 0.1, 0.2, 0.4, 0.6, "
+                        "0.8; 'none': no rotation map)")
+    g.add_argument("--contact", default=None,
+                   help="comma-separated contact modes: physical, ideal (default both)")
+    g.add_argument("--workers", default=None,
+                   help="processes (a spawn pool; the cells are the same as serial; default 1)")
     s.set_defaults(func=_cmd_reproduce)
     s = sub.add_parser("hardware", help="run on an Allegro Hand over CAN, or simulate one",
                        description="check: print the hand's info/serial/status (no motor moves); "
