@@ -1,4 +1,4 @@
-"""`blindgrasp reproduce envelope`: the mass × set-point-size map (issue 13, item 4)."""
+"""`blindgrasp reproduce envelope`: the mass × set-point-size map."""
 
 import csv
 import json
