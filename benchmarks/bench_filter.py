@@ -1,110 +1,194 @@
-"""Safety-filter step time against the bare QP solve it makes, per hand, in one run.
+"""Safety-filter step time per QP backend against the bare QP solves it makes, per hand, in one run.
 
     python benchmarks/bench_filter.py [--steps 300] [--repeat 3] [--configs thesis,robust]
-        [--json PATH]
+        [--nominal hold|random] [--driver piqp|daqp] [--json PATH]
 
-For each hand: median and p99 of one filter step (build the constraints of (6.101) and solve),
-the bare PIQP solve of the same QP (DenseSolver update + solve, torque bounds as PIQP's box), their ratio, and the same QP
-through ``qpsolvers.solve_qp(..., solver="piqp")`` (which rebuilds the solver every call).
-Each hand is run ``--repeat`` times and the least-disturbed run (lowest filter median) is
-reported, as ``timeit`` reports its minimum; every run's median is in the JSON.
+One filter per backend the filter calls directly (PIQP, DAQP; ``FilterSettings.solver``) sees
+the same observation and nominal torque every step; the ``--driver``'s torque (the default
+backend's) steps the env. For each hand and configuration: median and p99 of one filter step
+per backend (build the constraints of (6.101) and solve), the bare solve of the driver's QP by
+each solver (PIQP: DenseSolver update + solve; DAQP: Model update + solve, warm-started; both
+with the torque bounds as their box), the filter / bare ratio, the same QP through
+``qpsolvers.solve_qp`` with PIQP and DAQP (which rebuild the solver every call), and the
+largest difference of the backends' filtered torques (× u_max). The backends run in turn, in
+an order that alternates step by step. Each hand is run ``--repeat`` times and the
+least-disturbed run (lowest sum of the filter medians) is reported, as ``timeit`` reports its
+minimum; every run's sum is in the JSON.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from typing import Any
 
+import daqp
 import numpy as np
 import piqp
 import qpsolvers
 
+from blindgrasp_gym.agents import make_agent
 from blindgrasp_gym.envs.blind_grasp import BlindGraspEnv
-from blindgrasp_gym.wrappers import GraspSafetyFilter
+from blindgrasp_gym.wrappers import FilterSettings
+from blindgrasp_gym.wrappers.safety_filter import GraspConstraintFilter
 from _common import least_disturbed, save_json  # benchmarks/_common.py (this folder is on sys.path)
 
 HANDS = ("HandModel1", "Allegro10x", "Allegro")
+FILTER_BACKENDS = ("piqp", "daqp")                      # what the filter calls directly
+BARE = ("piqp", "daqp", "qpsolvers:piqp", "qpsolvers:daqp")
 
 
-def bench(hand: str, steps: int, config: str = "robust") -> dict:
+class _Bare:
+    """The driver's QP, min ‖u − u_nom‖² s.t. A u ≥ b, x_l ≤ u ≤ x_u, straight into each solver."""
+
+    def __init__(self, m: int, rows: int):
+        self.m, self.rows = m, rows
+        self.piqp: Any = None
+        self.daqp: Any = None
+        self.P = 2.0 * np.eye(m)
+        self.inf = np.full(rows, np.inf)
+
+    def solve(self, name: str, c: np.ndarray, A: np.ndarray, b: np.ndarray, xl: np.ndarray,
+              xu: np.ndarray) -> tuple[float, bool]:
+        """(seconds, solved) of one solve, the setup of a persistent solver not counted."""
+        if name == "piqp":
+            if self.piqp is None:
+                self.piqp = piqp.DenseSolver()
+                self.piqp.settings.verbose = False
+                self.piqp.setup(P=self.P, c=c, A=np.zeros((0, self.m), order="F"),
+                                b=np.zeros(0), G=np.asfortranarray(A), h_l=b, h_u=self.inf,
+                                x_l=xl, x_u=xu)
+            t0 = time.perf_counter()
+            self.piqp.update(c=c, G=np.asfortranarray(A), h_l=b, x_l=xl, x_u=xu)
+            ok = self.piqp.solve() == piqp.PIQP_SOLVED
+            return time.perf_counter() - t0, ok
+        if name == "daqp":
+            if self.daqp is None:
+                self.daqp = daqp.Model()
+                self.daqp.setup(self.P, c, np.ascontiguousarray(A), np.concatenate([xu, self.inf]),
+                                np.concatenate([xl, b]), np.zeros(self.m + self.rows, np.intc))
+            t0 = time.perf_counter()
+            self.daqp.update(f=c, A=np.ascontiguousarray(A), bupper=np.concatenate([xu, self.inf]),
+                             blower=np.concatenate([xl, b]))
+            ok = self.daqp.solve()[2] == 1
+            return time.perf_counter() - t0, ok
+        t0 = time.perf_counter()
+        x = qpsolvers.solve_qp(self.P, c, -A, -b, lb=xl, ub=xu, solver=name.split(":")[1])
+        return time.perf_counter() - t0, x is not None
+
+
+def bench(hand: str, steps: int, config: str = "robust", nominal: str = "hold",
+          driver: str = "piqp") -> dict:
     env = BlindGraspEnv(hand=hand)
-    f = GraspSafetyFilter(env, config=config)
-    obs, info = f.reset(seed=0)
-    u_nom = info["hold_torque"].astype(np.float32)
-    flt = f.filter
-    m = flt.m
-    t_filter, t_bare, t_qps = [], [], []
-    bare = None
-    fallbacks = 0
-    seed = [0]
-    for _ in range(steps):
-        t0 = time.perf_counter()
-        u, rep = flt.solve(obs, u_nom)
-        t_filter.append(time.perf_counter() - t0)
-        if rep["fallback"]:
-            fallbacks += 1
-            obs = _advance(env, flt, u, seed)
-            continue
-        A, b = flt.last_A, flt.last_b
-        P, c = 2.0 * np.eye(m), -2.0 * u_nom.astype(float)
-        lb, ub = np.full(m, -flt.u_max), np.full(m, flt.u_max)
-        if bare is None:     # the same QP straight into PIQP: setup once, then update + solve
-            bare = piqp.DenseSolver()
-            bare.settings.verbose = False
-            bare.setup(P=P, c=c, A=np.zeros((0, m), order="F"), b=np.zeros(0),
-                       G=np.asfortranarray(A), h_l=b, h_u=np.full(len(b), np.inf), x_l=lb, x_u=ub)
-        t0 = time.perf_counter()
-        bare.update(c=c, G=np.asfortranarray(A), h_l=b)
-        status = bare.solve()
-        t_bare.append(time.perf_counter() - t0)
-        assert status == piqp.PIQP_SOLVED, status
-        t0 = time.perf_counter()
-        qpsolvers.solve_qp(P, c, -A, -b, lb=lb, ub=ub,
-                           solver="piqp")
-        t_qps.append(time.perf_counter() - t0)
-        obs = _advance(env, flt, u, seed)
-    tf, tb, tq = (np.array(x) * 1e6 for x in (t_filter, t_bare, t_qps))
-    return {"hand": hand, "config": config, "joints": m, "rows": flt.rows,
-            "filter_median_us": float(np.median(tf)), "filter_p99_us": float(np.percentile(tf, 99)),
-            "piqp_median_us": float(np.median(tb)), "ratio": float(np.median(tf) / np.median(tb)),
-            "qpsolvers_median_us": float(np.median(tq)), "fallback_steps": fallbacks,
-            "steps": steps}
+    filters = {b: GraspConstraintFilter(env, config=config, solver=b) for b in FILTER_BACKENDS}
+    flt = filters[driver]
+    m, u_max = flt.m, flt.u_max
+    policy = make_agent("random", env) if nominal == "random" else None
+    seed = 0
+    obs, info = env.reset(seed=seed)
 
+    def reset_filters(info: dict) -> None:
+        for f in filters.values():
+            f.reset(initial_torque=info.get("hold_torque"))
+            f.observe_info(info)
+        if policy is not None:
+            policy.reset()
 
-def _advance(env, flt, u, seed: list) -> np.ndarray:
-    """Step with the filtered torque (the filter in the loop); a new episode if the grasp
-    ends, so every sample is a held grasp."""
-    obs, _, term, trunc, _ = env.step(np.asarray(u, dtype=np.float32))
-    if term or trunc:
-        seed[0] += 1
-        obs, _ = env.reset(seed=seed[0])
-        flt.reset(initial_torque=env.scene.u_hold if hasattr(env, "scene") else None)
-    return obs
+    reset_filters(info)
+    hold = np.asarray(info["hold_torque"], dtype=float)
+    t_filter: dict[str, list[float]] = {b: [] for b in FILTER_BACKENDS}
+    t_bare: dict[str, list[float]] = {s: [] for s in BARE}
+    bare_failed = dict.fromkeys(BARE, 0)
+    fallbacks = dict.fromkeys(FILTER_BACKENDS, 0)
+    relaxed = dict.fromkeys(FILTER_BACKENDS, 0)
+    du_max = 0.0
+    bare = _Bare(m, flt.rows)
+    for k in range(steps):
+        u_nom = (policy.act(obs) if policy is not None else hold).astype(float)
+        u_prev = None if flt._u_applied is None else flt._u_applied.copy()
+        order = FILTER_BACKENDS if k % 2 == 0 else FILTER_BACKENDS[::-1]
+        out = {}
+        for b in order:
+            t0 = time.perf_counter()
+            out[b] = filters[b].solve(obs, u_nom)
+            t_filter[b].append(time.perf_counter() - t0)
+        for b, (_, rep) in out.items():
+            fallbacks[b] += int(rep["fallback"])
+            relaxed[b] += int(bool(rep.get("relaxed")))
+        us = [u for u, _ in out.values()]
+        du_max = max(du_max, float(np.abs(us[0] - us[1]).max()) / u_max)
+        u, rep = out[driver]
+        if not rep["fallback"] and not rep.get("relaxed"):
+            # the QP the driver solved: the torque box, tightened by the rate limit
+            xl, xu = flt._qp_xl, flt._qp_xu
+            rl = flt.settings.rate_limit
+            if rl is not None and u_prev is not None and not rep.get("rate_limit_released"):
+                xl = np.maximum(xl, u_prev - rl * u_max)
+                xu = np.minimum(xu, u_prev + rl * u_max)
+            c = -2.0 * u_nom
+            names = BARE if k % 2 == 0 else BARE[::-1]
+            for s in names:
+                dt, ok = bare.solve(s, c, flt.last_A, flt.last_b, xl, xu)
+                t_bare[s].append(dt)
+                bare_failed[s] += int(not ok)
+        obs, _, term, trunc, info = env.step(np.asarray(u, dtype=np.float32))
+        for f in filters.values():
+            f.observe_info(info)
+        if term or trunc:            # a new episode, so every sample is a held grasp
+            seed += 1
+            obs, info = env.reset(seed=seed)
+            hold = np.asarray(info["hold_torque"], dtype=float)
+            reset_filters(info)
+    tf = {b: np.array(v) * 1e6 for b, v in t_filter.items()}
+    tb = {s: np.array(v) * 1e6 for s, v in t_bare.items()}
+    med = {b: float(np.median(v)) for b, v in tf.items()}
+    bare_med = {s: float(np.median(v)) if len(v) else float("nan") for s, v in tb.items()}
+    return {"hand": hand, "config": config, "nominal": nominal, "driver": driver, "joints": m,
+            "rows": flt.rows, "steps": steps, "bare_samples": len(t_bare["piqp"]),
+            "filter_median_us": med,
+            "filter_p99_us": {b: float(np.percentile(v, 99)) for b, v in tf.items()},
+            "bare_median_us": bare_med,
+            "ratio": {b: med[b] / bare_med[b] for b in FILTER_BACKENDS},
+            "bare_failed": bare_failed, "fallback_steps": fallbacks, "relaxed_steps": relaxed,
+            "max_du_over_u_max": du_max, "sum_filter_median_us": sum(med.values())}
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=300)
     p.add_argument("--repeat", type=int, default=3,
-                   help="runs per hand; the one with the lowest filter median is reported")
+                   help="runs per hand; the one with the lowest sum of filter medians is reported")
     p.add_argument("--configs", default="thesis,robust",
                    help="filter configurations to time (comma-separated)")
+    p.add_argument("--nominal", choices=("hold", "random"), default="hold",
+                   help="the nominal torque: the reset's hold torque, or the random agent's")
+    p.add_argument("--driver", choices=FILTER_BACKENDS, default=FilterSettings().solver,
+                   help="the backend whose torque steps the env (default: the filter default)")
     p.add_argument("--json", default=None)
     args = p.parse_args()
     rows = []
     for h in HANDS:
         for config in args.configs.split(","):
-            rows.append(least_disturbed(lambda h=h, config=config: bench(h, args.steps, config),
-                                        args.repeat,
-                                        "filter_median_us"))
-    print(f"{'hand':<11} {'config':<7} {'joints':>6} {'rows':>5} {'filter med [us]':>15} "
-          f"{'p99 [us]':>9} {'PIQP med [us]':>13} {'ratio':>6} {'qpsolvers [us]':>14} "
-          f"{'fallbacks':>9}")
+            rows.append(least_disturbed(
+                lambda h=h, config=config: bench(h, args.steps, config, args.nominal,
+                                                 args.driver),
+                args.repeat, "sum_filter_median_us"))
+    print(f"nominal: {args.nominal}; the env steps with the {args.driver} filter's torque; "
+          "times in µs (medians unless p99)")
+    head = (f"{'hand':<11} {'config':<7} {'joints':>6} {'rows':>4} | {'filter PIQP':>11} "
+            f"{'p99':>5} {'DAQP':>5} {'p99':>5} | {'bare PIQP':>9} {'DAQP':>5} | "
+            f"{'ratio PIQP':>10} {'DAQP':>5} | {'qpsolvers PIQP':>14} {'DAQP':>5} | "
+            f"{'max|Δu|/u_max':>13} {'fallbacks':>9}")
+    print(head)
     for r in rows:
-        print(f"{r['hand']:<11} {r['config']:<7} {r['joints']:>6} {r['rows']:>5} "
-              f"{r['filter_median_us']:>15.0f} "
-              f"{r['filter_p99_us']:>9.0f} {r['piqp_median_us']:>13.0f} {r['ratio']:>6.1f} "
-              f"{r['qpsolvers_median_us']:>14.0f} {r['fallback_steps']:>9}")
+        f, p99, bm, ra = (r["filter_median_us"], r["filter_p99_us"], r["bare_median_us"],
+                          r["ratio"])
+        fb = "/".join(str(r["fallback_steps"][b]) for b in FILTER_BACKENDS)
+        print(f"{r['hand']:<11} {r['config']:<7} {r['joints']:>6} {r['rows']:>4} | "
+              f"{f['piqp']:>11.0f} {p99['piqp']:>5.0f} {f['daqp']:>5.0f} {p99['daqp']:>5.0f} | "
+              f"{bm['piqp']:>9.0f} {bm['daqp']:>5.0f} | {ra['piqp']:>10.1f} {ra['daqp']:>5.1f} | "
+              f"{bm['qpsolvers:piqp']:>14.0f} {bm['qpsolvers:daqp']:>5.0f} | "
+              f"{r['max_du_over_u_max']:>13.1e} {fb:>9}")
     save_json(args.json, rows)
 
 

@@ -3,25 +3,60 @@ programs').
 
     minimise ½ xᵀ P x + cᵀ x   s.t.   A x = b,   h_l ≤ G x ≤ h_u,   x_l ≤ x ≤ x_u
 
-The default backend is PIQP called directly — ``setup`` on the first solve, ``update`` after —
-because ``qpsolvers``' PIQP backend rebuilds the solver on every call. Any other solver that
-``qpsolvers`` knows can be named instead (for comparisons). A status other than *solved* is a
-failure: :meth:`DenseQP.solve` returns it and never hands out that solution.
+Backends (``solver=``), each called directly with its workspace kept between solves:
+
+* ``"piqp"`` (the default here and the GFO's) — PIQP's ``DenseSolver``: ``setup`` on the first
+  solve, ``update`` after (``qpsolvers``' PIQP backend rebuilds the solver on every call). An
+  interior-point method: it stops within its tolerances (a duality gap of 1e-8), which leaves a
+  solution up to ~1e-4 from the exact optimum of a filter QP.
+* ``"daqp"`` — DAQP's ``Model`` (a dual active-set method): ``setup`` on the first solve,
+  ``update`` after, warm-started from the previous solve's active set (DAQP keeps it when the
+  ``sense`` flags are not sent). A solve that fails warm is retried from the empty active set;
+  one that fails (or an infeasible one) leaves the next solve cold. Its solutions are the exact
+  optimum of the active set it ends on (KKT to ~1e-12).
+* any other solver that ``qpsolvers`` knows, or ``"qpsolvers:NAME"`` for any of them including
+  PIQP and DAQP (the comparison path: ``qpsolvers.solve_qp`` rebuilds the solver each call).
+
+A status other than *solved* is a failure: :meth:`DenseQP.solve` returns it and never hands out
+that solution. The statuses are the same words for every backend: ``"solved"``,
+``"primal_infeasible"``, ``"dual_infeasible"``, ``"max_iter_reached"``, ``"numerics"``, …
+(:data:`PIQP_STATUS`, :data:`DAQP_STATUS`; ``"failed"`` through ``qpsolvers``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 
-__all__ = ["QPResult", "DenseQP"]
+__all__ = ["QPResult", "DenseQP", "BACKENDS", "DAQP_STATUS", "PIQP_STATUS"]
+
+#: The backends :class:`DenseQP` calls directly (any other name goes through ``qpsolvers``).
+BACKENDS = ("piqp", "daqp")
+
+#: DAQP's exit flags (daqp/include/constants.h) → the statuses of :class:`QPResult`.
+DAQP_STATUS = {1: "solved", 2: "solved", -1: "primal_infeasible", -2: "cycling",
+               -3: "dual_infeasible", -4: "max_iter_reached", -5: "nonconvex",
+               -6: "overdetermined_initial_active_set", -7: "time_limit_reached"}
+
+
+def _piqp_status(status: Any) -> str:
+    """PIQP's ``Status.PIQP_PRIMAL_INFEASIBLE`` → ``"primal_infeasible"`` (and so on)."""
+    name = str(status).split(".")[-1]
+    return "solved" if name == "PIQP_SOLVED" else name.removeprefix("PIQP_").lower()
+
+
+#: PIQP's statuses → the statuses of :class:`QPResult` (for reference; :func:`_piqp_status`).
+PIQP_STATUS = {f"PIQP_{s.upper()}": s for s in
+               ("solved", "primal_infeasible", "dual_infeasible", "max_iter_reached",
+                "numerics", "unsolved", "invalid_settings")}
 
 
 @dataclass
 class QPResult:
     x: np.ndarray | None        # the solution, None unless solved
-    status: str                 # "solved" or the solver's reason
+    status: str                 # "solved" or the reason (the same words for every backend)
     y: np.ndarray | None = None     # equality multipliers (PIQP convention)
     z: np.ndarray | None = None     # inequality multipliers z_u − z_l (PIQP convention)
 
@@ -30,37 +65,68 @@ class QPResult:
         return self.status == "solved"
 
 
+_ARGS = frozenset({"P", "c", "A", "b", "G", "h_l", "h_u", "x_l", "x_u"})
+
+
 class DenseQP:
     """A QP of fixed sizes (n variables, p equalities, q inequalities) solved repeatedly.
-    ``duals=False`` skips copying PIQP's multipliers into the result (``y``/``z`` are None)."""
+    ``duals=False`` skips copying the multipliers into the result (``y``/``z`` are None).
+    ``max_iter`` is PIQP's iteration limit; DAQP's active-set iterations (one constraint in or
+    out each) are limited to ``daqp_iter_limit``.
+
+    :attr:`piqp_settings` / :attr:`daqp_settings` (class defaults, empty: the solvers' own)
+    are applied when a solver is set up, e.g. PIQP's ``eps_duality_gap_abs``."""
+
+    piqp_settings: ClassVar[dict[str, Any]] = {}
+    daqp_settings: ClassVar[dict[str, Any]] = {}
 
     def __init__(self, n: int, p: int, q: int, solver: str = "piqp", max_iter: int = 200,
-                 constant: tuple[str, ...] = (), duals: bool = True):
+                 constant: tuple[str, ...] = (), duals: bool = True,
+                 daqp_iter_limit: int = 1000):
         self.duals = duals
         self.n, self.p, self.q = n, p, q
-        unknown = set(constant) - {"P", "c", "A", "b", "G", "h_l", "h_u", "x_l", "x_u"}
+        unknown = set(constant) - _ARGS
         if unknown:
             raise ValueError(f"unknown QP argument(s) {sorted(unknown)} in constant")
         self.constant = frozenset(constant)
         self.solver = solver
-        self._piqp = None
+        self._piqp: Any = None
+        self._daqp: Any = None
         self._max_iter = max_iter
+        self._daqp_iter_limit = daqp_iter_limit
+        self._daqp_warm = False        # the next DAQP solve starts from the last active set
+        self.warm_retries = 0          # DAQP solves that failed warm and were redone cold
         if solver == "piqp":
             import piqp
 
             self._piqp_mod = piqp
+        elif solver == "daqp":
+            import daqp
+
+            self._daqp_mod = daqp
+            # the sense flags of a cold start: inequalities, then the equalities (5: active and
+            # immutable), in DAQP's order (simple bounds, A, G)
+            self._daqp_sense = np.zeros(n + p + q, dtype=np.intc)
+            self._daqp_sense[n:n + p] = 5
         else:
             import qpsolvers
 
-            if solver not in qpsolvers.available_solvers:
+            self._qpsolvers_name = solver.removeprefix("qpsolvers:")
+            if self._qpsolvers_name not in qpsolvers.available_solvers:
                 raise ValueError(f"QP solver {solver!r} is not installed; available: "
-                                 f"{sorted(qpsolvers.available_solvers)}")
+                                 f"{', '.join(BACKENDS)} (called directly), "
+                                 f"{sorted(qpsolvers.available_solvers)} through qpsolvers")
 
-    def solve(self, P, c, A, b, G, h_l, h_u, x_l=None, x_u=None) -> QPResult:
-        """Solve; box bounds ``x_l``/``x_u`` (optional) go to PIQP's own variable bounds. With
-        PIQP, the arguments named in ``constant`` at construction are sent at setup only."""
+    def solve(self, P: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray,
+              G: np.ndarray, h_l: np.ndarray, h_u: np.ndarray, x_l: np.ndarray | None = None,
+              x_u: np.ndarray | None = None) -> QPResult:
+        """Solve; box bounds ``x_l``/``x_u`` (optional) go to PIQP's own variable bounds (DAQP's
+        simple bounds). With PIQP and DAQP, the arguments named in ``constant`` at
+        construction are sent at setup only."""
         if self.solver == "piqp":
             return self._solve_piqp(P, c, A, b, G, h_l, h_u, x_l, x_u)
+        if self.solver == "daqp":
+            return self._solve_daqp(P, c, A, b, G, h_l, h_u, x_l, x_u)
         if x_l is not None or x_u is not None:
             eye = np.eye(self.n)
             lo = np.full(self.n, -np.inf) if x_l is None else np.asarray(x_l, float)
@@ -69,7 +135,9 @@ class DenseQP:
                            np.concatenate([h_u, hi]))
         return self._solve_qpsolvers(P, c, A, b, G, h_l, h_u)
 
-    def _solve_piqp(self, P, c, A, b, G, h_l, h_u, x_l, x_u) -> QPResult:
+    def _solve_piqp(self, P: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray,
+                    G: np.ndarray, h_l: np.ndarray, h_u: np.ndarray, x_l: np.ndarray | None,
+                    x_u: np.ndarray | None) -> QPResult:
         piqp = self._piqp_mod
         given = dict(P=P, c=c, A=A, b=b, G=G, h_l=h_l, h_u=h_u, x_l=x_l, x_u=x_u)
         matrices = ("P", "A", "G")
@@ -80,6 +148,8 @@ class DenseQP:
             s = piqp.DenseSolver()
             s.settings.verbose = False
             s.settings.max_iter = self._max_iter
+            for k, v in self.piqp_settings.items():
+                setattr(s.settings, k, v)
             s.setup(**args)
             self._piqp = s
         else:
@@ -90,19 +160,71 @@ class DenseQP:
                 self._piqp.update(**args)
         status = self._piqp.solve()
         if status != piqp.PIQP_SOLVED:
-            return QPResult(None, str(status).split(".")[-1])
+            return QPResult(None, _piqp_status(status))
         r = self._piqp.result
         if not self.duals:
             return QPResult(np.array(r.x), "solved")
         return QPResult(np.array(r.x), "solved", np.array(r.y), np.array(r.z_u) - np.array(r.z_l))
 
-    def _solve_qpsolvers(self, P, c, A, b, G, h_l, h_u) -> QPResult:
+    def _solve_daqp(self, P: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray,
+                    G: np.ndarray, h_l: np.ndarray, h_u: np.ndarray, x_l: np.ndarray | None,
+                    x_u: np.ndarray | None) -> QPResult:
+        """DAQP's layout: simple bounds on all n variables first (±inf where not given), then
+        the rows [A; G] with the equality rows' sense 5. DAQP keeps references to the arrays
+        it is given (it does not copy C-contiguous float arrays): every array sent here is a
+        fresh one or one the caller passes again each time it changes."""
+        n, p = self.n, self.p
+        const = self.constant
+        first = self._daqp is None
+        send: dict[str, np.ndarray] = {}
+        if first or "P" not in const:
+            send["H"] = np.ascontiguousarray(P, dtype=float)
+        if first or "c" not in const:
+            send["f"] = np.ascontiguousarray(c, dtype=float)
+        if first or not {"A", "G"} <= const:
+            send["A"] = (np.ascontiguousarray(G, dtype=float) if p == 0
+                         else np.ascontiguousarray(np.vstack([A, G]), dtype=float))
+        if first or not {"b", "h_l", "h_u", "x_l", "x_u"} <= const:
+            lo = np.full(n, -np.inf) if x_l is None else x_l
+            hi = np.full(n, np.inf) if x_u is None else x_u
+            send["bupper"] = np.concatenate([hi, b, h_u]).astype(float, copy=False)
+            send["blower"] = np.concatenate([lo, b, h_l]).astype(float, copy=False)
+        if first:
+            model = self._daqp_mod.Model()
+            model.settings = {"iter_limit": self._daqp_iter_limit, **self.daqp_settings}
+            flag, _ = model.setup(send["H"], send["f"], send["A"], send["bupper"],
+                                  send["blower"], self._daqp_sense)
+            if flag < 0:
+                return QPResult(None, DAQP_STATUS.get(flag, f"daqp_setup_exitflag_{flag}"))
+            self._daqp = model
+        else:
+            if not self._daqp_warm:
+                send["sense"] = self._daqp_sense      # cold: the empty active set
+            if send:
+                self._daqp.update(**send)
+        x, _, flag, info = self._daqp.solve()
+        if flag not in (1, 2) and flag != -1 and self._daqp_warm:
+            # failed from the last active set: once more from the empty one
+            self.warm_retries += 1
+            self._daqp.update(sense=self._daqp_sense)
+            x, _, flag, info = self._daqp.solve()
+        self._daqp_warm = flag in (1, 2)
+        status = DAQP_STATUS.get(flag, f"daqp_exitflag_{flag}")
+        if status != "solved":
+            return QPResult(None, status)
+        if not self.duals:
+            return QPResult(x, "solved")
+        lam = info["lam"]        # Hx + f + [I; A; G]ᵀ λ = 0: the PIQP signs
+        return QPResult(x, "solved", lam[n:n + p].copy(), lam[n + p:].copy())
+
+    def _solve_qpsolvers(self, P: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray,
+                         G: np.ndarray, h_l: np.ndarray, h_u: np.ndarray) -> QPResult:
         import qpsolvers
 
         fin_u, fin_l = np.isfinite(h_u), np.isfinite(h_l)
         Gq = np.vstack([G[fin_u], -G[fin_l]])
         hq = np.concatenate([h_u[fin_u], -h_l[fin_l]])
-        x = qpsolvers.solve_qp(P, c, Gq, hq, A, b, solver=self.solver)
+        x = qpsolvers.solve_qp(P, c, Gq, hq, A, b, solver=self._qpsolvers_name)
         if x is None:
             return QPResult(None, "failed")
         return QPResult(np.asarray(x), "solved")

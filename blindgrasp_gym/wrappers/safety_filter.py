@@ -16,9 +16,13 @@ with the rows
 
 The hand terms come from the nominal hand model, the object terms from the blind model of
 §6.4.2 (:mod:`blindgrasp_gym.wrappers.grasp_model`), contact points and normals from touch.
-PIQP is called directly (setup once, update each step). When the QP is not solved, the inputs
-are not finite, or the optional Lipschitz check ‖u_k − u_{k−1}‖ ≤ a‖x_k − x_{k−1}‖ fails, the
-filter falls back to the chapter-5 GFO law holding r = x_{k−1} (Remark 6.8) and says so.
+The QP solver (``FilterSettings.solver``: PIQP, the default, or DAQP, warm-started from the last
+active set; :mod:`blindgrasp_gym.qp`) is called directly (setup once, update each step). DAQP
+gives PIQP's torques and reports when PIQP is run to tight tolerances; at its default ones PIQP
+stops up to ~1e-4 u_max from the optimum (``tests/test_qp_backends.py``). When the QP is not
+solved, the inputs are not finite, or the optional Lipschitz check
+‖u_k − u_{k−1}‖ ≤ a‖x_k − x_{k−1}‖ fails, the filter falls back to the chapter-5 GFO law holding
+r = x_{k−1} (Remark 6.8) and says so.
 
 Two named configurations (:data:`FILTER_CONFIGS`, ``config=``): ``"thesis"`` is the above with
 §6.5.2's / §6.5.3's values; ``"robust"``, the default (:data:`DEFAULT_CONFIG`), adds measured
@@ -129,7 +133,7 @@ class FilterSettings:
     joint_damping: float | None = None   # β̂ of τ̂_e = −β̂ q̇; None: the env's
     lipschitz: float | None = None       # a of Remark 6.8; None: no check
     exact: bool = False                  # privileged exact object model from info (§6.5.1)
-    solver: str = "piqp"
+    solver: str = "piqp"                 # QP backend: "piqp", "daqp" or "qpsolvers:NAME"
     # --- robustness ingredients beyond the thesis (all off in the thesis configuration) ---
     margin_gain: float = 0.0             # κ: no-slip margin grows by κ × measured prediction error
     margin_decay_s: float = 0.3          # time constant of that error's envelope (s)
@@ -179,6 +183,8 @@ class FilterSettings:
         if self.lipschitz is not None and not (
                 isinstance(self.lipschitz, (int, float)) and self.lipschitz > 0):
             bad("lipschitz", "None (off) or a number > 0")
+        if not (isinstance(self.solver, str) and self.solver):
+            bad("solver", "a QP solver name: 'piqp', 'daqp' or 'qpsolvers:NAME'")
         if self.object_mass is not None and not self.object_mass > 0:
             bad("object_mass", "None (the hand's default object) or a mass > 0 kg")
         return self
