@@ -19,11 +19,16 @@ which ``tests/test_safety_filter.py`` compares with this path row by row.
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable, Iterable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..compiled import import_extension
+
+if TYPE_CHECKING:
+    from .grasp_model import BlindObjectModel
+    from .safety_filter import FilterSettings
 
 __all__ = ["load_rows_kernel", "CompiledRows", "alpha_code", "MAX_FINGERS", "MAX_JOINTS",
            "MAX_PYRAMID_FACES"]
@@ -39,7 +44,7 @@ def load_rows_kernel() -> tuple[Any, str]:
     return (module.cbf_rows if module is not None else None), why
 
 
-def alpha_code(alpha) -> tuple[int, float] | None:
+def alpha_code(alpha: Any) -> tuple[int, float] | None:
     """(kind, k) of a built-in class-K function (0: linear k h, 1: cubic k h³), else None."""
     kind = getattr(alpha, "kind", None)
     if kind in ("linear", "cubic"):
@@ -47,7 +52,7 @@ def alpha_code(alpha) -> tuple[int, float] | None:
     return None
 
 
-def unsupported(n: int, m: int, l_s: int, settings) -> str:
+def unsupported(n: int, m: int, l_s: int, settings: FilterSettings) -> str:
     """Why the kernel cannot build these rows ('' when it can)."""
     if settings.exact:
         return "exact=True uses the NumPy reference rows"
@@ -68,8 +73,10 @@ class CompiledRows:
     does), Λ and the joint limits once.
     """
 
-    def __init__(self, kernel, *, n: int, m: int, l_s: int, order, gravity, settings, obj,
-                 damping: float, Lambda: np.ndarray, q_min, q_max):
+    def __init__(self, kernel: Callable[..., int], *, n: int, m: int, l_s: int,
+                 order: Iterable[int], gravity: Iterable[float], settings: FilterSettings,
+                 obj: BlindObjectModel, damping: float, Lambda: np.ndarray, q_min: np.ndarray,
+                 q_max: np.ndarray) -> None:
         why = unsupported(n, m, l_s, settings)
         if why:
             raise ValueError(why)
@@ -95,8 +102,11 @@ class CompiledRows:
                          s.joint_margin, s.joint_rate_margin, s.tip_margin, s.tip_rate_margin,
                          s.nu, *a1, *a2], dtype=float)
 
-    def build(self, params, q, qd, touch, loc, normals, xi, p_t, R_pf, Jp, Jr, dJp, dJr, Minv,
-              coriolis) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def build(self, params: np.ndarray, q: np.ndarray, qd: np.ndarray, touch: np.ndarray,
+              loc: np.ndarray, normals: np.ndarray, xi: np.ndarray, p_t: np.ndarray,
+              R_pf: np.ndarray, Jp: np.ndarray, Jr: np.ndarray, dJp: np.ndarray,
+              dJr: np.ndarray, Minv: np.ndarray, coriolis: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(A (rows, m), b, H, B) with A u ≥ b, all entries of A and b finite. Fresh arrays
         each call (A is the transpose view of a C-ordered (m, rows) array, i.e.
         Fortran-ordered, which PIQP takes without a copy). Raises ``np.linalg.LinAlgError``

@@ -38,7 +38,7 @@ import math
 import time
 import warnings
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NoReturn, SupportsFloat, cast
 from collections.abc import Callable
 
 import gymnasium as gym
@@ -49,7 +49,7 @@ from ..grasp.fingertip_surface import flat_contact_coordinate_rates
 from ..grasp.friction import contact_frames, friction_pyramid, inscribed_pyramid_coefficient
 from ..models.nominal import NominalHand
 from ..models.objects import object_spec
-from ..qp import DenseQP
+from ..qp import DenseQP, QPResult
 from .cbf_rows import CompiledRows, load_rows_kernel, unsupported
 from .grasp_model import BlindObjectModel, ObjectState, grasp_dynamics
 
@@ -59,7 +59,7 @@ __all__ = ["linear", "cubic", "FilterSettings", "DEPRECATED_NAMES", "HAND_FILTER
 
 def linear(k: float) -> Callable[[float], float]:
     """α(h) = k h, an extended class-K function."""
-    f = lambda h: k * h  # noqa: E731
+    f: Any = lambda h: k * h  # noqa: E731
     f.derivative = lambda h: k
     f.label = f"linear({k:g})"
     f.kind, f.k = "linear", k
@@ -68,28 +68,28 @@ def linear(k: float) -> Callable[[float], float]:
 
 def cubic(k: float) -> Callable[[float], float]:
     """α(h) = k h³, an extended class-K function."""
-    f = lambda h: k * h ** 3  # noqa: E731
+    f: Any = lambda h: k * h ** 3  # noqa: E731
     f.derivative = lambda h: 3 * k * h * h
     f.label = f"cubic({k:g})"
     f.kind, f.k = "cubic", k
     return f
 
 
-def _vec(alpha, h: np.ndarray) -> np.ndarray:
+def _vec(alpha: Callable[[Any], Any], h: np.ndarray) -> np.ndarray:
     """α applied elementwise (vectorised when ``α`` accepts arrays, as linear/cubic do)."""
     if getattr(alpha, "label", None) is not None:
         return np.asarray(alpha(h), dtype=float)
     return np.array([alpha(v) for v in h], dtype=float)
 
 
-def _vec_derivative(alpha, h: np.ndarray) -> np.ndarray:
+def _vec_derivative(alpha: Callable[[Any], Any], h: np.ndarray) -> np.ndarray:
     d = getattr(alpha, "derivative", None)
     if d is not None and getattr(alpha, "label", None) is not None:
         return np.asarray(d(h), dtype=float) * np.ones_like(h)
     return np.array([_derivative(alpha, v) for v in h])
 
 
-def _derivative(alpha, h: float) -> float:
+def _derivative(alpha: Callable[[float], float], h: float) -> float:
     d = getattr(alpha, "derivative", None)
     if d is not None:
         return float(d(h))
@@ -104,10 +104,10 @@ class BarrierValues(dict):
 
     __slots__ = ()
 
-    def __deepcopy__(self, memo):
+    def __deepcopy__(self, memo: dict[int, Any]) -> BarrierValues:
         return BarrierValues(self)
 
-    def __copy__(self):
+    def __copy__(self) -> BarrierValues:
         return BarrierValues(self)
 
 
@@ -149,7 +149,7 @@ class FilterSettings:
 
     def validate(self) -> FilterSettings:
         """Raise ``ValueError`` naming the first bad setting (and what it accepts)."""
-        def bad(name, what):
+        def bad(name: str, what: str) -> NoReturn:
             raise ValueError(f"safety-filter setting {name}={getattr(self, name)!r}: must be "
                              f"{what}")
         for name in ("mu_hat", "margin_decay_s"):
@@ -233,11 +233,11 @@ def _renamed(settings: dict[str, Any]) -> dict[str, Any]:
 
 
 def _alias(old: str, new: str) -> property:
-    def get(self):
+    def get(self: FilterSettings) -> Any:
         warnings.warn(f"FilterSettings.{old} is now .{new}", DeprecationWarning, stacklevel=2)
         return getattr(self, new)
 
-    def set_(self, value):
+    def set_(self: FilterSettings, value: Any) -> None:
         warnings.warn(f"FilterSettings.{old} is now .{new}", DeprecationWarning, stacklevel=2)
         setattr(self, new, value)
     return property(get, set_, doc=f"Deprecated name of :attr:`{new}`.")
@@ -246,7 +246,7 @@ def _alias(old: str, new: str) -> property:
 _dataclass_init = FilterSettings.__init__
 
 
-def _init_with_old_names(self, *args, **kwargs):
+def _init_with_old_names(self: FilterSettings, *args: Any, **kwargs: Any) -> None:
     _dataclass_init(self, *args, **_renamed(kwargs))
 
 
@@ -310,25 +310,26 @@ class GraspConstraintFilter:
     :attr:`backend` says which.
     """
 
-    def __init__(self, env, settings: FilterSettings | None = None, **overrides: Any):
+    def __init__(self, env: gym.Env, settings: FilterSettings | None = None,
+                 **overrides: Any) -> None:
+        base: Any = env.unwrapped           # a BlindGrasp env (or the hardware env)
         config = overrides.pop("config", DEFAULT_CONFIG)
-        s = settings or FilterSettings.for_hand(env.unwrapped.hand.name, config)
+        s = settings or FilterSettings.for_hand(base.hand.name, config)
         for k, v in _renamed(overrides).items():
             if k not in FilterSettings.__dataclass_fields__:
                 raise TypeError(f"unknown safety-filter setting {k!r}; accepted: "
                                 f"{sorted(FilterSettings.__dataclass_fields__)}")
             setattr(s, k, v)
         self.settings = s.validate()
-        self.control_dt = float(env.unwrapped.control_dt)
+        self.control_dt = float(base.control_dt)
         #: robustness ingredients switched off for this env, with the reason
         self.disabled: dict[str, str] = {}
-        if not getattr(env.unwrapped, "force_sensing", True):
+        if not getattr(base, "force_sensing", True):
             for name, off in (("margin_gain", 0.0), ("mass_observer_s", 0.0)):
                 if getattr(s, name):
                     setattr(s, name, off)
                     self.disabled[name] = ("the environment's touch measures no force (emulated "
                                            "tactile sensing): off")
-        base = env.unwrapped
         if not base.tactile:
             raise ValueError("the safety filter needs touch (contact points and normals): make "
                              "the environment with tactile=True")
@@ -368,7 +369,7 @@ class GraspConstraintFilter:
                          for k in ("a_min", "a_max", "b_min", "b_max")])
         lay = self.layout
 
-        def idx(key):
+        def idx(key: str) -> np.ndarray:
             sl = lay[key]
             return np.arange(sl.start, sl.stop)
 
@@ -414,9 +415,9 @@ class GraspConstraintFilter:
         command that holds the grasp: the env's ``info["hold_torque"]`` at reset, the last
         command on hardware); the rate limit starts from it. Without it the first step is not
         rate limited."""
-        self.prev_u = None
-        self.prev_state = None
-        self.last_x = None
+        self.prev_u: np.ndarray | None = None
+        self.prev_state: np.ndarray | None = None
+        self.last_x: np.ndarray | None = None
         self._u_applied = (None if initial_torque is None
                            else np.clip(np.asarray(initial_torque, dtype=float).reshape(-1),
                                         -self.u_max, self.u_max))
@@ -582,9 +583,9 @@ class GraspConstraintFilter:
         Minv = nom.mass_matrix_inverse()
         touch = obs[self._icontact]
         self._touch = touch > 0.5
-        A, b, H, Bv = rows.build(params, q, qd, touch, obs[self._ilocation], obs[self._inormal],
-                                 obs[self._ixi], nom.tip_positions(), nom.tip_rotations(), Jp,
-                                 Jr, dJp, dJr, Minv, coriolis)
+        A, b, H, Bv = cast(CompiledRows, rows).build(    # rows is not None: params is not
+            params, q, qd, touch, obs[self._ilocation], obs[self._inormal], obs[self._ixi],
+            nom.tip_positions(), nom.tip_rotations(), Jp, Jr, dJp, dJr, Minv, coriolis)
         self._H, self._B = H, Bv
         ns = self.n_slip
         barriers = BarrierValues(zip(self._cbf_names, zip(H[ns:].tolist(), Bv[ns:].tolist())))
@@ -681,7 +682,7 @@ class GraspConstraintFilter:
         return A, b, barriers
 
     # ------------------------------------------------------------------ solve
-    def solve(self, obs, u_nom) -> tuple[np.ndarray, dict]:
+    def solve(self, obs: np.ndarray, u_nom: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
         t0 = time.perf_counter()
         obs = np.asarray(obs, dtype=float)
         u_nom = np.array(u_nom, dtype=float).reshape(-1)   # a copy: the report keeps it
@@ -752,7 +753,8 @@ class GraspConstraintFilter:
                         self.stats["relaxed"] += int(res.solved)
                     report["status"] = res.status
                     if res.solved:
-                        u = np.minimum(np.maximum(res.x, -self.u_max), self.u_max)
+                        x = cast(np.ndarray, res.x)   # a solved QPResult has its x
+                        u = np.minimum(np.maximum(x, -self.u_max), self.u_max)
                         slack = A @ u - b
                         tol = 1e-6 * (1.0 + np.abs(b))
                         names = self.names
@@ -823,7 +825,8 @@ class GraspConstraintFilter:
         st["time_s"] += report["solve_time_s"]
         return u, report
 
-    def _solve_relaxed(self, A, b, u_nom, xl, xu):
+    def _solve_relaxed(self, A: np.ndarray, b: np.ndarray, u_nom: np.ndarray, xl: np.ndarray,
+                       xu: np.ndarray) -> QPResult:
         """``relax`` ρ: the QP of (6.101) when it is infeasible, with every row softened,
         min ‖u − u_nom‖² + ρ Σ_j w_j s_j²  s.t.  Â_j u / ‖Â_j‖ + s_j ≥ b̂_j / ‖Â_j‖, s ≥ 0,
         the slack s_j a torque (N·m, each row scaled by its norm), w_j = 10 on the no-slip rows
@@ -841,7 +844,7 @@ class GraspConstraintFilter:
             self._relaxed_G = np.zeros((rows, m + rows))
             self._relaxed_G[:, m:] = np.eye(rows)
             self._relaxed_Aeq, self._relaxed_hu = np.zeros((0, m + rows)), np.full(rows, np.inf)
-        rho = float(self.settings.relax)
+        rho = float(cast(float, self.settings.relax))     # not None: the caller checks
         P = np.diag(np.concatenate([np.full(m, 2.0), 2.0 * rho * self._relaxed_w]))
         norms = np.sqrt(np.einsum("ij,ij->i", A, A))
         norms[norms < 1e-12] = 1.0
@@ -853,7 +856,7 @@ class GraspConstraintFilter:
         res = self._relaxed_qp.solve(P, c, self._relaxed_Aeq, self._qp_b, G, b / norms,
                                      self._relaxed_hu, lo, hi)
         if res.solved:
-            res.x = res.x[:m]
+            res.x = cast(np.ndarray, res.x)[:m]
         return res
 
     def _fallback(self, obs: np.ndarray) -> np.ndarray:
@@ -881,7 +884,7 @@ class GraspConstraintFilter:
 
 def _check_wrapped(env: gym.Env) -> None:
     """``TypeError`` unless ``env`` exposes the BlindGrasp flat observation and torque actions."""
-    base = env.unwrapped
+    base: Any = env.unwrapped
     layout = getattr(base, "obs_layout", None)
     if layout is None or not hasattr(base, "hand"):
         raise TypeError(f"GraspSafetyFilter wraps a BlindGrasp environment (BlindGrasp/... or "
@@ -915,24 +918,24 @@ class GraspSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
     arguments are recorded (``spec.additional_wrappers`` reproduces the stack).
     """
 
-    def __init__(self, env: gym.Env, **settings: Any):
+    def __init__(self, env: gym.Env, **settings: Any) -> None:
         _check_wrapped(env)
         gym.utils.RecordConstructorArgs.__init__(self, **settings)
         super().__init__(env)
         self.filter = GraspConstraintFilter(env, **settings)
-        self._obs = None
+        self._obs: Any = None               # the last observation (the filter's input)
 
-    def solve(self, obs, u_nom):
+    def solve(self, obs: np.ndarray, u_nom: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
         return self.filter.solve(obs, u_nom)
 
-    def reset(self, **kwargs):
+    def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
         self.filter.reset(initial_torque=info.get("hold_torque"))
         self.filter.observe_info(info)
         self._obs = obs
         return obs, info
 
-    def step(self, action):
+    def step(self, action: np.ndarray) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         u, report = self.filter.solve(self._obs, action)
         obs, reward, terminated, truncated, info = self.env.step(u.astype(np.float32))
         self._obs = obs
