@@ -349,3 +349,25 @@ def test_robust_fallback_keeps_the_rows():
     assert rep["fallback"] and rep["reason"] == "non-finite or mis-shaped u_nom"
     with pytest.raises(ValueError, match="fallback="):
         GraspSafetyFilter(BlindGraspEnv(hand="HandModel1"), fallback="pray")
+
+
+def test_skip_feasible_returns_u_nom_exactly_and_solves_otherwise():
+    """skip_feasible (the product default): a u_nom that meets every row is the QP's solution
+    and is returned as is, without a solve; one that does not is corrected as before."""
+    env = BlindGraspEnv(hand="HandModel1")
+    on = GraspSafetyFilter(env, skip_feasible=True, rate_limit=None)
+    off = GraspSafetyFilter(BlindGraspEnv(hand="HandModel1"), skip_feasible=False,
+                            rate_limit=None)
+    obs, info = on.reset(seed=0)
+    off.reset(seed=0)
+    hold = info["hold_torque"]
+    u1, r1 = on.solve(obs, hold)
+    u2, r2 = off.solve(obs, hold)
+    assert r1.get("skipped") and np.array_equal(u1, hold)
+    assert not r2.get("skipped")
+    np.testing.assert_allclose(u1, u2, atol=1e-5 * env.u_max)
+    bad = np.full(env.n_joints, env.u_max)          # full torque: violates rows
+    u3, r3 = on.solve(obs, bad)
+    assert not r3.get("skipped") and not np.allclose(u3, bad)
+    assert FilterSettings.for_hand("HandModel1").skip_feasible
+    assert not FilterSettings.for_hand("HandModel1", "thesis").skip_feasible

@@ -145,6 +145,7 @@ class FilterSettings:
     relax: float | None = None           # ρ: an infeasible QP is softened, not the GFO fallback
     mass_observer_s: float = 0.0         # τ of the object-mass estimate from touch (0: off)
     fallback: str = "gfo"                # "gfo" (Remark 6.8) or "rows" (the rows around u = 0)
+    skip_feasible: bool = False          # u = u_nom exactly, no solve, when u_nom meets every row
     config: str = "thesis"               # the name of the configuration these came from
 
     def validate(self) -> FilterSettings:
@@ -171,7 +172,7 @@ class FilterSettings:
         if self.rate_limit is not None and not (
                 isinstance(self.rate_limit, (int, float)) and 0 < self.rate_limit <= 2):
             bad("rate_limit", "None (off) or a fraction of u_max per step in (0, 2]")
-        for name in ("measured_rates", "exact"):
+        for name in ("measured_rates", "exact", "skip_feasible"):
             if not isinstance(getattr(self, name), bool):
                 bad(name, "True or False")
         if self.fallback not in ("gfo", "rows"):
@@ -282,7 +283,7 @@ def _robust(hand: str) -> dict[str, Any]:
     Allegro10x, docs/safety_filter.md)."""
     from ..envs.blind_grasp import RANDOM_FRICTION
 
-    return {**ROBUST_SETTINGS, "object_mass": None, "object_size": None,
+    return {**ROBUST_SETTINGS, **ROBUST_SOLVE, "object_mass": None, "object_size": None,
             "mu_hat": RANDOM_FRICTION[0], "alpha1": linear(2.0), "alpha2": cubic(10.0)}
 
 
@@ -292,6 +293,11 @@ ROBUST_SETTINGS: dict[str, Any] = dict(margin_gain=1.0, margin_decay_s=0.3, touc
                                        rate_limit=0.02, measured_rates=True,
                                        joint_observer=0.2, relax=1e4, mass_observer_s=0.2,
                                        fallback="rows")
+#: How the product default solves its QP (not robustness ingredients, so not in the ablation):
+#: DAQP warm-started from the last active set (the exact optimum, 5–8× faster than PIQP's
+#: interior point on these QPs) and no solve at all when u_nom already meets every row. The
+#: thesis configuration keeps PIQP and always solves, so its studies reproduce unchanged.
+ROBUST_SOLVE: dict[str, Any] = dict(solver="daqp", skip_feasible=True)
 
 #: Named filter configurations: ``thesis`` (the §6.5.2 / §6.5.3 values) and ``robust``.
 FILTER_CONFIGS: dict[str, Callable[[str], dict[str, Any]]] = {
@@ -739,6 +745,15 @@ class GraspConstraintFilter:
                 # (the compiled rows are checked in C)
                 if self._rows is None and not math.isfinite(A.sum() + b.sum()):
                     reason = "non-finite constraints"
+                elif (s.skip_feasible and bool(np.all(A @ u_nom >= b))
+                      and bool(np.all(u_nom >= xl)) and bool(np.all(u_nom <= xu))):
+                    # u_nom meets every row and bound: it is the QP's solution, no solve
+                    u = u_nom.copy()
+                    report["skipped"] = True
+                    slack = A @ u - b
+                    report["active"] = [self.names[k] for k in np.flatnonzero(
+                        slack < 1e-6 * (1.0 + np.abs(b))).tolist()]
+                    self.last_A, self.last_b = A, b
                 else:
                     res = self.qp.solve(self._qp_P, -2.0 * u_nom, self._qp_A, self._qp_b, A, b,
                                         self._qp_hu, xl, xu)
