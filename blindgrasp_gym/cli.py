@@ -5,12 +5,27 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
 __all__ = ["main"]
+
+#: Said wherever a command loads a model folder: model.zip and vecnormalize.pkl are pickles.
+TRUST_NOTE = ("loading a model folder unpickles model.zip and vecnormalize.pkl, which can run "
+              "any code: load only model folders you trust")
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """``ArgumentDefaultsHelpFormatter`` that leaves out what says nothing: the default of an
+    on/off flag, and a default of None (no value, or one set elsewhere)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        if action.nargs == 0 or action.default is None:
+            return action.help or ""
+        return super()._get_help_string(action) or ""
 
 
 def _make_policy(name: str, env, **kwargs):
@@ -22,6 +37,58 @@ def _make_policy(name: str, env, **kwargs):
     from .agents import make_agent
 
     return make_agent(name, env, **kwargs)
+
+
+def _agents_help() -> str:
+    """Every agent of the registry, and sb3:DIR, for the --agent help."""
+    from .agents import agent_names
+
+    return ", ".join(agent_names()) + ", or sb3:DIR for a trained model (" + TRUST_NOTE + ")"
+
+
+def _folder_problem(p: Path) -> str | None:
+    """Why ``p`` cannot be a folder this process writes into (None if it can; made, with its
+    parents, if missing)."""
+    if p.exists() and not p.is_dir():
+        return f"{p} is a file, not a folder"
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return f"cannot create the folder {p}: {exc.strerror or exc}"
+    if not os.access(p, os.W_OK | os.X_OK):
+        return f"the folder {p} is not writable"
+    return None
+
+
+def _writable_folder(path: str | Path, flag: str) -> str | None:
+    """None when the output folder ``path`` can be written into, else the error: checked before
+    a run, so that the run does not fail at its end."""
+    why = _folder_problem(Path(path))
+    return None if why is None else f"{flag} {path}: {why}"
+
+
+def _writable_file(path: str | Path, flag: str) -> str | None:
+    """None when the output file ``path`` can be written (its folder made if missing), else the
+    error."""
+    p = Path(path)
+    if p.is_dir():
+        return f"{flag} {p} is a folder: give a file name"
+    why = _folder_problem(p.parent)
+    if why is None and p.exists() and not os.access(p, os.W_OK):
+        why = "the file is not writable"
+    return None if why is None else f"{flag} {p}: {why}"
+
+
+def _check_positive(**values) -> str | None:
+    """Why the first of ``flag=value`` that is not > 0 is refused (None if all are)."""
+    for flag, value in values.items():
+        if value is not None and not value > 0:
+            return f"--{flag.replace('_', '-')} must be > 0, got {value}"
+    return None
+
+
+def _check_seed(seed: int) -> str | None:
+    return None if seed >= 0 else f"--seed must be ≥ 0, got {seed}"
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
@@ -69,15 +136,23 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     from .agents import SqueezeHoldPolicy
 
+    why = (_check_positive(seconds=args.seconds, print_every=args.print_every)
+           or _check_seed(args.seed) or _writable_folder(args.out, "--out"))
+    if why:
+        return _fail(why)
     try:
         env_kwargs = _parse_json(args.env_kwargs, "--env-kwargs")
         env = gym.make(args.env, **env_kwargs)
     except (gym.error.Error, ValueError, TypeError) as exc:
         return _fail(f"cannot make {args.env!r}: {exc}")
-    policy = SqueezeHoldPolicy(env, k_f=args.k_f)
-    obs, info = env.reset(seed=args.seed)
     base = env.unwrapped
     steps = int(round(args.seconds / base.control_dt))
+    if steps < 1:
+        env.close()
+        return _fail(f"--seconds {args.seconds:g} is less than one control period "
+                     f"({base.control_dt:g} s)")
+    policy = SqueezeHoldPolicy(env, k_f=args.k_f)
+    obs, info = env.reset(seed=args.seed)
     every = max(1, int(round(args.print_every / base.control_dt)))
     rows = []
     print(f"{args.env}: {base.hand.name} holding {info['object_name']} "
@@ -172,6 +247,11 @@ def _fail(message: str) -> int:
     return 2
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """``warnings.showwarning`` for the command line: ``warning: MESSAGE`` on stderr."""
+    print(f"warning: {message}", file=sys.stderr if file is None else file)
+
+
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     import gymnasium as gym
     from tqdm import tqdm
@@ -190,7 +270,15 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     agents = [a.strip() for a in args.agent.split(",") if a.strip()]
     unknown = [a for a in agents if a not in agent_names() and not a.startswith("sb3:")]
     if unknown:
-        return _fail(f"unknown agent(s) {unknown}; choose from {agent_names()}")
+        return _fail(f"unknown agent(s) {unknown}; choose from {agent_names()} or sb3:DIR")
+    if not agents:
+        return _fail("--agent names no agent")
+    why = (_check_positive(episodes=args.episodes, max_steps=args.max_steps)
+           or _check_seed(args.seed)
+           or (_writable_folder(args.out, "--out") if args.out else None)
+           or (_writable_file(args.json, "--json") if args.json else None))
+    if why:
+        return _fail(why)
     try:
         env = gym.make(args.env, **env_kwargs)
     except (gym.error.Error, ValueError, TypeError) as exc:
@@ -201,16 +289,20 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         try:
             env = GraspSafetyFilter(env, **{"config": args.filter_config, **filter_kwargs})
         except (TypeError, ValueError) as exc:
+            env.close()
             return _fail(f"cannot build the safety filter: {exc}")
     out = {"env": args.env, "env_kwargs": env_kwargs,
            "filter": {"config": args.filter_config, **filter_kwargs} if args.filter else None,
            "agents": {}}
     rows = []
-    for name in agents:
+    policies = {}
+    for name in agents:      # every agent is built (every model loaded) before any episode runs
         try:
-            policy = _make_policy(name, env, **agent_kwargs)
-        except (ValueError, TypeError, OSError) as exc:
+            policies[name] = _make_policy(name, env, **agent_kwargs)
+        except (ValueError, TypeError, OSError, ImportError) as exc:
+            env.close()
             return _fail(str(exc))
+    for name, policy in policies.items():
         results = []
         for ep in tqdm(range(args.episodes), desc=name, unit="ep", leave=False,
                        disable=None if args.progress else True):
@@ -443,7 +535,7 @@ def _add_filter_arguments(s, flag: bool = True) -> None:
         s.add_argument("--filter", action="store_true",
                        help="pass every action through the chapter-6 safety filter")
     s.add_argument("--filter-config", default=DEFAULT_CONFIG, choices=sorted(FILTER_CONFIGS),
-                   help=f"named filter configuration (default {DEFAULT_CONFIG!r}: the thesis "
+                   help="named filter configuration (default %(default)r: the thesis "
                         "rows with the robustness ingredients; 'thesis': §6.5.2 / §6.5.3 as "
                         "published)")
     s.add_argument("--filter-kwargs", default="{}",
@@ -468,6 +560,14 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     bad = [x for x in policies if x not in POLICIES]
     if bad:
         return _fail(f"unknown policy(ies) {bad}; choose from {sorted(POLICIES)}")
+    empty = [f for f, v in (("--hand", hands), ("--policies", policies), ("--filters", filters))
+             if not v]
+    why = ((f"{empty[0]} names nothing" if empty else None)
+           or _check_positive(episodes=args.episodes, horizon_s=args.horizon_s,
+                              workers=args.workers)
+           or _check_seed(args.seed) or _writable_folder(args.out, "--out"))
+    if why:
+        return _fail(why)
     try:
         records = run_grid(hands, policies, filters, args.episodes, args.horizon_s, args.seed,
                            workers=args.workers, progress=args.progress)
@@ -522,9 +622,16 @@ def _cmd_train(args: argparse.Namespace) -> int:
                 setattr(args, flag, _parse_json(getattr(args, flag), "--" + flag.replace("_", "-")))
         cfg = config_from_args(args, base)
         cfg.validate()
-    except (ValueError, TypeError, OSError) as exc:
+    except (ValueError, TypeError, OSError, ImportError) as exc:
         return _fail(str(exc))
-    final = train(cfg, progress=args.progress)
+    why = _writable_folder(cfg.out, "--out")
+    if why:
+        return _fail(why)
+    import warnings
+
+    with warnings.catch_warnings():      # a warning is one line, "warning: ...", on stderr
+        warnings.showwarning = _show_warning
+        final = train(cfg, progress=args.progress)
     print(f"trained {cfg.algo} for {final['timesteps']} steps on {cfg.env}"
           f"{' with the safety filter' if cfg.safety_filter else ''}: evaluation success "
           f"{final['success_rate']:.2f}, mean episode {final['mean_steps']:.0f} steps, "
@@ -535,35 +642,58 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def add_train_arguments(s: argparse.ArgumentParser) -> None:
+    """The flags of ``blindgrasp train``. Their argparse default is None (so that a --config
+    file's values stand unless a flag is given); the help shows :class:`TrainConfig`'s."""
+    from .training import ALGOS, TRAIN_ON, TrainConfig
+
+    d = TrainConfig()
+
+    def default(name: str) -> str:
+        return f" (default: {getattr(d, name)})"
+
     s.add_argument("--config", default=None, help="YAML (.yaml/.yml) or JSON file of settings, "
                                                   "keys as the flags with _ (flags override it)")
-    s.add_argument("--env", default=None, help="environment id (default BlindGrasp/HandModel1-"
-                                                "SetPoint-v0)")
+    s.add_argument("--env", default=None, help="environment id; see `blindgrasp list`"
+                                               + default("env"))
     s.add_argument("--env-kwargs", default=None, help="JSON keyword arguments for the env")
-    s.add_argument("--algo", default=None, help="ppo | sac | td3 (default sac)")
-    s.add_argument("--total-timesteps", type=int, default=None)
-    s.add_argument("--n-envs", type=int, default=None, help="parallel envs (SubprocVecEnv > 1)")
+    s.add_argument("--algo", default=None, help=" | ".join(ALGOS) + default("algo"))
+    s.add_argument("--total-timesteps", type=int, default=None,
+                   help="environment steps to train" + default("total_timesteps"))
+    s.add_argument("--n-envs", type=int, default=None,
+                   help="parallel envs (SubprocVecEnv > 1)" + default("n_envs"))
     s.add_argument("--safety-filter", action="store_true", default=None,
                    help="train with the chapter-6 filter in the loop")
     s.add_argument("--filter-kwargs", default=None, help="JSON settings of the filter")
     s.add_argument("--correction-penalty", type=float, default=None,
-                   help="reward penalty per normalised filter correction")
-    s.add_argument("--train-on", default=None, choices=["executed", "proposed"],
+                   help="reward penalty per normalised filter correction"
+                        + default("correction_penalty"))
+    s.add_argument("--train-on", default=None, choices=list(TRAIN_ON),
                    help="with the filter: store the executed (filtered) action in the "
-                        "transitions (default) or the proposed one")
+                        "transitions or the proposed one" + default("train_on"))
     s.add_argument("--no-tensorboard", dest="tensorboard", action="store_false", default=None,
                    help="log only to logs/progress.csv, not TensorBoard")
     s.add_argument("--residual", default=None, help="learn a residual on this agent, e.g. "
                                                     "robust-pid")
-    s.add_argument("--residual-scale", type=float, default=None)
-    s.add_argument("--seed", type=int, default=None)
-    s.add_argument("--out", default=None, help="output folder (default runs/train)")
-    s.add_argument("--eval-every", type=int, default=None)
-    s.add_argument("--eval-episodes", type=int, default=None)
-    s.add_argument("--device", default=None, choices=["auto", "cpu", "cuda"])
-    s.add_argument("--resume", default=None, help="continue from a previous --out folder")
-    s.add_argument("--algo-kwargs", default=None, help="JSON keyword arguments for the algorithm")
-    s.add_argument("--no-progress", dest="progress", action="store_false")
+    s.add_argument("--residual-scale", type=float, default=None,
+                   help="residual torque range as a fraction of u_max" + default("residual_scale"))
+    s.add_argument("--seed", type=int, default=None, help="seed" + default("seed"))
+    s.add_argument("--out", default=None, help="output folder" + default("out"))
+    s.add_argument("--eval-every", type=int, default=None,
+                   help="evaluate and save a checkpoint every this many steps"
+                        + default("eval_every"))
+    s.add_argument("--eval-episodes", type=int, default=None,
+                   help="episodes per evaluation" + default("eval_episodes"))
+    s.add_argument("--device", default=None, choices=["auto", "cpu", "cuda"],
+                   help="PyTorch device; cuda without a CUDA device warns and runs on the CPU"
+                        + default("device"))
+    s.add_argument("--resume", default=None,
+                   help="continue from a previous --out folder (same algo and hand; "
+                        + TRUST_NOTE + ")")
+    s.add_argument("--algo-kwargs", default=None,
+                   help="JSON keyword arguments for the algorithm (SB3's names, e.g. "
+                        '\'{"learning_rate": 1e-4, "batch_size": 64}\'; unknown keys are refused)')
+    s.add_argument("--no-progress", dest="progress", action="store_false",
+                   help="no progress bar")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -571,62 +701,68 @@ def build_parser() -> argparse.ArgumentParser:
         prog="blindgrasp",
         description="blindgrasp-gym: tactile-based blind grasping environments (MuJoCo).")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
-    s = sub.add_parser("list", help="list the registered environment ids")
+    fmt = {"formatter_class": _HelpFormatter}   # every sub-command below shows its defaults
+    s = sub.add_parser("list", help="list the registered environment ids", **fmt)
     s.set_defaults(func=_cmd_list)
-    s = sub.add_parser("info", help="print versions and whether the compiled kernels are in use")
+    s = sub.add_parser("info", help="print versions and whether the compiled kernels are in use",
+                       **fmt)
     s.add_argument("--require-compiled", action="store_true",
                    help="exit 1 unless both C kernels are in use")
     s.set_defaults(func=_cmd_info)
     s = sub.add_parser("demo", help="hold an object with the centroid squeeze (4.21), print a "
-                                    "per-step summary and save a plot/CSV")
+                                    "per-step summary and save a plot/CSV", **fmt)
     s.add_argument("--env", default="BlindGrasp/HandModel1-SetPoint-v0",
                    help="environment id (default: %(default)s); see `blindgrasp list`")
     s.add_argument("--env-kwargs", default="{}", help="JSON keyword arguments for gymnasium.make")
-    s.add_argument("--seconds", type=float, default=3.0, help="simulated seconds (default 3)")
-    s.add_argument("--k-f", type=float, default=None, help="squeeze gain k_f in N/m")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seconds", type=float, default=3.0, help="simulated seconds")
+    s.add_argument("--k-f", type=float, default=None,
+                   help="squeeze gain k_f in N/m (default: the hand's value)")
+    s.add_argument("--seed", type=int, default=0, help="seed of the reset")
     s.add_argument("--print-every", type=float, default=0.25, help="seconds between rows")
-    s.add_argument("--out", default="runs/demo", help="output folder (default %(default)s)")
-    s.add_argument("--no-progress", dest="progress", action="store_false")
+    s.add_argument("--out", default="runs/demo", help="output folder (default: %(default)s)")
+    s.add_argument("--no-progress", dest="progress", action="store_false",
+                   help="no progress bar")
     s.set_defaults(func=_cmd_demo)
     s = sub.add_parser("evaluate", help="run baseline policies and print a comparison table",
                        description="Run each agent for N seeded episodes; print success rate, "
                                    "final errors, settling time, failures, max required "
                                    "friction, constraint-violation steps, torque saturation "
-                                   "and compute time per step.")
-    s.add_argument("--env", default="BlindGrasp/HandModel1-SetPoint-v0")
+                                   "and compute time per step.", **fmt)
+    s.add_argument("--env", default="BlindGrasp/HandModel1-SetPoint-v0",
+                   help="environment id; see `blindgrasp list`")
     s.add_argument("--env-kwargs", default="{}", help="JSON keyword arguments for gymnasium.make")
     s.add_argument("--agent", default="robust-pid",
-                   help="agent name or comma-separated names: zero, random, push-away, squeeze, "
-                        "robust-pid, robust-tracking, conventional-centroid, gfo, passivity, "
-                        "computed-torque, or sb3:DIR for a trained model")
+                   help="agent name or comma-separated names: " + _agents_help())
     s.add_argument("--agent-kwargs", default="{}", help="JSON keyword arguments for the agent")
-    s.add_argument("--episodes", type=int, default=1)
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--max-steps", type=int, default=None, help="cap on steps per episode")
+    s.add_argument("--episodes", type=int, default=1, help="seeded episodes per agent")
+    s.add_argument("--seed", type=int, default=0, help="seed of the first episode")
+    s.add_argument("--max-steps", type=int, default=None,
+                   help="cap on steps per episode (default: the env's horizon)")
     _add_filter_arguments(s)
     s.add_argument("--out", default=None, help="folder for error/torque/β plots (PNG)")
     s.add_argument("--json", default=None, help="write per-episode results here")
-    s.add_argument("--no-progress", dest="progress", action="store_false")
+    s.add_argument("--no-progress", dest="progress", action="store_false",
+                   help="no progress bar")
     s.set_defaults(func=_cmd_evaluate)
     s = sub.add_parser("robustness", help="hostile policies with and without the safety filter",
                        description="Run policies (default: the robust PID, random torques and "
                                    "the adversarial push-away) on randomised objects with and "
                                    "without the safety filter; print grasp failures and "
                                    "violation steps per cell, save robustness.{csv,json} and a "
-                                   "plot of grasps kept over time.")
+                                   "plot of grasps kept over time.", **fmt)
     s.add_argument("--hand", default="HandModel1", help="hand or comma-separated hands")
     s.add_argument("--policies", default="robust-pid,random,push-away",
                    help="comma-separated: zero, random, random-0.3, push-away, sac-init, "
                         "robust-pid, robust-pid-hold, gfo-hold")
     s.add_argument("--filters", default="none,robust",
                    help="comma-separated: none, thesis, robust (or robust-no-<setting>)")
-    s.add_argument("--episodes", type=int, default=4)
-    s.add_argument("--horizon-s", type=float, default=3.0)
+    s.add_argument("--episodes", type=int, default=4, help="episodes per cell")
+    s.add_argument("--horizon-s", type=float, default=3.0, help="simulated seconds per episode")
     s.add_argument("--seed", type=int, default=1000, help="first episode seed")
     s.add_argument("--workers", type=int, default=1, help="processes")
-    s.add_argument("--out", default="runs/robustness")
-    s.add_argument("--no-progress", dest="progress", action="store_false")
+    s.add_argument("--out", default="runs/robustness", help="output folder")
+    s.add_argument("--no-progress", dest="progress", action="store_false",
+                   help="no progress bar")
     s.set_defaults(func=_cmd_robustness)
     s = sub.add_parser("reproduce", help="run a thesis simulation study and check its claims",
                        description="Run a thesis study, print its claims with holds/FAILS and "
@@ -693,7 +829,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Train PPO/SAC/TD3 on a BlindGrasp task, optionally with the "
                                    "safety filter in the loop and/or as a residual on a thesis "
                                    "controller; writes model.zip, config.json, eval.json and a "
-                                   "learning curve.")
+                                   "learning curve. Needs the [train] extra: pip install "
+                                   "'blindgrasp-gym[train]'.", **fmt)
     add_train_arguments(s)
     s.set_defaults(func=_cmd_train)
     return p

@@ -31,8 +31,11 @@ running totals ``safety/violation_steps``, ``safety/filter_interventions``,
 from __future__ import annotations
 
 import functools
+import importlib.util
+import inspect
 import json
 import time
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, SupportsFloat
@@ -54,14 +57,60 @@ if TYPE_CHECKING:
     from .agents.base import Policy
 
 __all__ = ["TrainConfig", "train", "make_env", "SB3Agent", "load_sb3_agent", "load_config_file",
-           "ALGOS", "TRAIN_ON", "action_to_torque", "torque_to_action", "residual_to_torque",
-           "torque_to_residual"]
+           "ALGOS", "TRAIN_ON", "TRAIN_EXTRA", "action_to_torque", "torque_to_action",
+           "residual_to_torque", "torque_to_residual", "require_train_extra", "cuda_warning",
+           "env_hand"]
 # ``TrainingProgress`` (an SB3 ``BaseCallback``) is public too; it is left out of ``__all__``
 # because it is built on first access (see ``__getattr__`` below), so that importing this module
 # does not import Stable-Baselines3 and torch.
 
 ALGOS = ("ppo", "sac", "td3")
 TRAIN_ON = ("executed", "proposed")
+#: The command that installs what training and ``sb3:DIR`` need (Stable-Baselines3, PyTorch,
+#: TensorBoard, PyYAML).
+TRAIN_EXTRA = "pip install 'blindgrasp-gym[train]'"
+# Keyword arguments of the SB3 algorithms that :func:`train` sets from other settings.
+_ALGO_KWARGS_SET_BY_TRAIN = {"policy": "the MLP policy", "env": "--env", "seed": "--seed",
+                             "device": "--device", "verbose": "the progress bar",
+                             "_init_setup_model": "SB3 itself"}
+
+
+def require_train_extra() -> None:
+    """Raise ``ImportError`` with the install command when Stable-Baselines3 or PyTorch is
+    missing (training and ``sb3:DIR`` agents need both)."""
+    missing = [name for name in ("stable_baselines3", "torch")
+               if importlib.util.find_spec(name) is None]
+    if missing:
+        raise ImportError(f"training and sb3:DIR agents need {' and '.join(missing)} "
+                          f"(the [train] extra): {TRAIN_EXTRA}")
+
+
+def cuda_warning(device: str) -> str | None:
+    """Why ``device`` will not be used, when it asks for CUDA and PyTorch finds none
+    (Stable-Baselines3 then runs on the CPU without a word); None otherwise."""
+    if not str(device).startswith("cuda"):
+        return None
+    import torch
+
+    if torch.cuda.is_available():
+        return None
+    return (f"--device {device}: PyTorch finds no CUDA device (torch.cuda.is_available() is "
+            "False), so this runs on the CPU; install a CUDA build of PyTorch, or pass "
+            "--device cpu to silence this")
+
+
+def env_hand(env_id: str, env_kwargs: dict | None = None) -> str | None:
+    """The hand of the registered ``env_id`` made with ``env_kwargs`` (None if unknown)."""
+    import blindgrasp_gym  # noqa: F401  (registers the ids)
+
+    try:
+        spec = gym.spec(env_id)
+    except gym.error.Error:
+        return None
+    hand = {**(spec.kwargs or {}), **(env_kwargs or {})}.get("hand")
+    if hand is None and env_id.endswith("AllegroHardware-v0"):
+        return "Allegro"
+    return None if hand is None else str(hand)
 # A wrapper's step result, as Gymnasium's ``Wrapper.step`` declares it (reward SupportsFloat)
 _WrapperStep = tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]
 
@@ -112,6 +161,60 @@ class TrainConfig:
             if self.residual not in agent_names():
                 raise ValueError(f"unknown residual agent {self.residual!r}; choose from "
                                  f"{agent_names()}")
+        if self.eval_every < 1:
+            raise ValueError(f"--eval-every must be ≥ 1 step, got {self.eval_every} (a value "
+                             "above --total-timesteps evaluates only at the end)")
+        if self.eval_episodes < 1:
+            raise ValueError(f"--eval-episodes must be ≥ 1, got {self.eval_episodes}")
+        if Path(self.out).exists() and not Path(self.out).is_dir():
+            raise ValueError(f"--out {self.out} is a file, not a folder: choose another --out")
+        if self.tensorboard and importlib.util.find_spec("tensorboard") is None:
+            raise ValueError("TensorBoard logging needs the tensorboard package: "
+                             f"{TRAIN_EXTRA} (or pip install tensorboard), or pass "
+                             "--no-tensorboard")
+        require_train_extra()
+        if self.algo_kwargs:
+            self._validate_algo_kwargs()
+        if self.resume is not None:
+            self._validate_resume()
+
+    def _validate_algo_kwargs(self) -> None:
+        """Every key of ``algo_kwargs`` is a keyword argument of the algorithm's constructor."""
+        params = inspect.signature(_algo_class(self.algo).__init__).parameters
+        accepted = sorted(k for k in params if k != "self" and k not in _ALGO_KWARGS_SET_BY_TRAIN)
+        fixed = sorted(k for k in self.algo_kwargs if k in _ALGO_KWARGS_SET_BY_TRAIN)
+        if fixed:
+            raise ValueError(f"--algo-kwargs cannot set {fixed}: "
+                             + ", ".join(f"{k} comes from {_ALGO_KWARGS_SET_BY_TRAIN[k]}"
+                                         for k in fixed))
+        unknown = sorted(set(self.algo_kwargs) - set(accepted))
+        if unknown:
+            raise ValueError(f"unknown --algo-kwargs key(s) {unknown} for {self.algo}; "
+                             f"accepted: {accepted}")
+
+    def _validate_resume(self) -> None:
+        """``resume`` is the ``out`` folder of a run of the same algorithm on the same hand."""
+        d = Path(str(self.resume))
+        if not d.is_dir():
+            raise ValueError(f"--resume {d}: no such folder; pass the --out folder of a previous "
+                             "run (it holds model.zip and vecnormalize.pkl)")
+        missing = [f for f in ("model.zip", "vecnormalize.pkl") if not (d / f).is_file()]
+        if missing:
+            raise ValueError(f"--resume {d} has no {' or '.join(missing)}: pass the --out "
+                             "folder of a finished run")
+        if (d / "config.json").is_file():
+            try:
+                saved = json.loads((d / "config.json").read_text())
+            except json.JSONDecodeError as exc:
+                raise ValueError(f"--resume {d}: config.json is not valid JSON: {exc}") from None
+            if saved.get("algo", self.algo) != self.algo:
+                raise ValueError(f"--resume {d} holds a {saved['algo']} model; pass --algo "
+                                 f"{saved['algo']} (got {self.algo})")
+            hand, was = env_hand(self.env, self.env_kwargs), env_hand(
+                saved.get("env", self.env), saved.get("env_kwargs"))
+            if hand != was:
+                raise ValueError(f"--resume {d} was trained on {saved.get('env')} ({was}); "
+                                 f"{self.env} is {hand}: resume on a {was} env")
 
 
 def action_to_torque(action: ArrayLike, u_max: float) -> np.ndarray:
@@ -318,13 +421,46 @@ def _load_vecnormalize(path: str | Path, env: gym.Env) -> VecNormalize:
     return vn
 
 
+def _spaces_text(obs_shape: Any, act_shape: Any) -> str:
+    n_obs = "?" if not obs_shape else obs_shape[0]
+    n_act = "?" if not act_shape else act_shape[0]
+    return f"{n_obs} observations, {n_act} torques"
+
+
 def load_sb3_agent(path: str | Path, env: gym.Env) -> SB3Agent:
-    """Load ``DIR`` (``model.zip``, ``vecnormalize.pkl``, ``config.json``) as a policy for ``env``."""
+    """Load ``DIR`` (``model.zip``, ``vecnormalize.pkl``, ``config.json``) as a policy for ``env``.
+
+    ``config.json`` names the env the model was trained on; a model of another hand, or of
+    other observation or action sizes, is refused with a ``ValueError`` that says so.
+
+    Loading unpickles ``model.zip`` and ``vecnormalize.pkl``, which can run arbitrary code: load
+    only model folders you trust."""
     d = Path(path)
+    if not d.is_dir():
+        raise ValueError(f"sb3:{d}: no such folder; train one with `blindgrasp train --out {d}`")
     if not (d / "model.zip").exists():
         raise ValueError(f"{d} has no model.zip; train one with `blindgrasp train --out {d}`")
-    cfg = TrainConfig(**json.loads((d / "config.json").read_text()))
+    if not (d / "config.json").exists():
+        raise ValueError(f"{d} has no config.json (the settings the model was trained with)")
+    try:
+        cfg = TrainConfig(**json.loads((d / "config.json").read_text()))
+    except (json.JSONDecodeError, TypeError) as exc:
+        raise ValueError(f"{d}/config.json is not a training configuration: {exc}") from None
+    require_train_extra()
+    base: Any = env.unwrapped
+    env_id = env.spec.id if env.spec is not None else type(base).__name__
+    trained_hand, hand = env_hand(cfg.env, cfg.env_kwargs), getattr(base.hand, "name", None)
+    if trained_hand is not None and hand is not None and trained_hand != hand:
+        raise ValueError(f"{d} holds a model trained on {cfg.env} (hand {trained_hand}); "
+                         f"{env_id} is the {hand} hand: evaluate it on a {trained_hand} env, "
+                         f"e.g. --env {cfg.env}")
     model = _algo_class(cfg.algo).load(d / "model.zip", device="cpu")
+    want = (model.observation_space.shape, model.action_space.shape)
+    have = (env.observation_space.shape, env.action_space.shape)
+    if want != have:
+        raise ValueError(f"{d} holds a model trained on {cfg.env} with env_kwargs "
+                         f"{cfg.env_kwargs} ({_spaces_text(*want)}); {env_id} has "
+                         f"{_spaces_text(*have)}: evaluate it on the env it was trained on")
     vecnorm = None
     if (d / "vecnormalize.pkl").exists():
         vecnorm = _load_vecnormalize(d / "vecnormalize.pkl", env)
@@ -470,8 +606,14 @@ def __getattr__(name: str) -> Any:
 
 
 def train(cfg: TrainConfig, progress: bool = True) -> dict:
-    """Train, evaluate, save; returns the final evaluation summary."""
+    """Train, evaluate, save; returns the final evaluation summary.
+
+    Warns (``RuntimeWarning``) when ``cfg.device`` asks for CUDA that PyTorch does not find
+    (:func:`cuda_warning`): Stable-Baselines3 then trains on the CPU."""
     cfg.validate()
+    device_note = cuda_warning(cfg.device)
+    if device_note is not None:
+        warnings.warn(device_note, RuntimeWarning, stacklevel=2)
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
@@ -540,9 +682,9 @@ def _make_logger(folder: Path, tensorboard: bool) -> Logger:
         try:
             import tensorboard as _tensorboard  # noqa: F401  (not the flag of the same name)
         except ImportError:
-            raise ValueError("TensorBoard logging needs the tensorboard package: pip install "
-                             "'blindgrasp-gym[train]' (or tensorboard), or pass --no-tensorboard"
-                             ) from None
+            raise ValueError("TensorBoard logging needs the tensorboard package: "
+                             f"{TRAIN_EXTRA} (or pip install tensorboard), or pass "
+                             "--no-tensorboard") from None
         formats.append("tensorboard")
     return configure(str(folder), formats)
 
