@@ -416,29 +416,49 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_hardware(args: argparse.Namespace) -> int:
+    import contextlib
     import time
 
     from .hardware import protocol as P
-    from .hardware.bus import from_message, open_bus, to_message
+    from .hardware.bus import (bus_options, from_message, open_bus, socketcand_options,
+                               to_message)
 
+    socketcand = args.interface == "socketcand"
+    # python-can's socketcand client needs host and port; the env opens its bus from interface
+    # and channel alone, so they go through python-can's runtime configuration.
+    options = socketcand_options(args.host, args.port) if socketcand else {}
     if args.action == "sim-device":
+        import signal
+        import threading
+
         from .hardware.sim_device import SimulatedAllegro
 
-        dev = SimulatedAllegro(interface=args.interface, channel=args.channel,
-                               device_id=args.device_id).start()
-        print(f"simulated Allegro on {args.interface}:{args.channel} (device {args.device_id}); "
-              "Ctrl-C to stop")
         try:
-            while True:
-                time.sleep(0.5)
+            dev = SimulatedAllegro(interface=args.interface, channel=args.channel,
+                                   device_id=args.device_id, host=args.host, port=args.port,
+                                   pacing=args.pacing, spin_s=args.spin_us * 1e-6,
+                                   log=lambda text: print(text, flush=True))
+        except (ValueError, OSError) as exc:
+            return _fail(f"cannot serve the simulated Allegro: {exc}")
+        stop = threading.Event()
+        previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        dev.start()
+        where = (f"socketcand {dev.address[0]}:{dev.address[1]} channel {args.channel}"
+                 if socketcand else f"{args.interface}:{args.channel}")
+        print(f"simulated Allegro on {where} (device {args.device_id}, {args.pacing} pacing); "
+              "Ctrl-C to stop", flush=True)
+        try:
+            while not stop.wait(0.1) and dev.running:
+                pass
         except KeyboardInterrupt:
             pass
         finally:
             dev.stop()
+            signal.signal(signal.SIGTERM, previous)
         return 0
     if args.action == "check":
         try:
-            bus = open_bus(args.interface, args.channel)
+            bus = open_bus(args.interface, args.channel, **options)
         except Exception as exc:  # noqa: BLE001 - any bus problem is reported the same way
             return _fail(f"cannot open {args.interface}:{args.channel}: {exc}")
         try:
@@ -468,17 +488,21 @@ def _cmd_hardware(args: argparse.Namespace) -> int:
               f"serial {got.get('serial', '?')}")
         return 0
     # run
-    from .envs.allegro_hardware import AllegroHardwareEnv
+    from .envs.allegro_hardware import AllegroHardwareEnv, HardwareFault
     from .wrappers import GraspSafetyFilter
-
-    from .envs.allegro_hardware import HardwareFault
 
     device = None
     if args.sim_device:
         from .hardware.sim_device import SimulatedAllegro
 
-        device = SimulatedAllegro(interface=args.interface, channel=args.channel,
-                                  device_id=args.device_id).start()
+        try:
+            device = SimulatedAllegro(interface=args.interface, channel=args.channel,
+                                      device_id=args.device_id, host=args.host, port=args.port,
+                                      pacing=args.pacing, spin_s=args.spin_us * 1e-6).start()
+        except (ValueError, OSError) as exc:
+            return _fail(f"cannot serve the simulated Allegro: {exc}")
+        if socketcand:
+            options = socketcand_options(*device.address)
     wait = args.wait if args.wait == "key" else float(args.wait)
     env = AllegroHardwareEnv(interface=args.interface, channel=args.channel,
                              device_id=args.device_id, wait_for_object=wait,
@@ -494,6 +518,9 @@ def _cmd_hardware(args: argparse.Namespace) -> int:
         return _fail(f"cannot build the safety filter: {exc}")
     rows = []                  # log rows, built only with --log (off the 3 ms path otherwise)
     periods = 0
+    config = contextlib.ExitStack()    # the env opens its bus on the first reset()
+    if options:
+        config.enter_context(bus_options(**options))
     try:
         policy = _make_policy(args.agent, env)
         obs, info = wrapped.reset(seed=0)
@@ -517,6 +544,7 @@ def _cmd_hardware(args: argparse.Namespace) -> int:
         env.close()
         if device is not None:
             device.stop()
+        config.close()
     if args.log and rows:
         with open(args.log, "w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=list(rows[0]))
@@ -807,11 +835,22 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("hardware", help="run on an Allegro Hand over CAN, or simulate one",
                        description="check: print the hand's info/serial/status (no motor moves); "
                                    "run: a policy on the hand; sim-device: a simulated Allegro on "
-                                   "a python-can bus for a manual session.")
+                                   "a python-can bus for a manual session, or in its own process "
+                                   "as a socketcand server on 127.0.0.1 (--interface socketcand).")
     s.add_argument("action", choices=["check", "run", "sim-device"])
     s.add_argument("--interface", default="socketcan", help="python-can interface (default "
-                   "socketcan; 'virtual' for the simulated device)")
+                   "socketcan; 'virtual' for the simulated device in this process, "
+                   "'socketcand' for a socketcand server at --host/--port)")
     s.add_argument("--channel", default="can0")
+    s.add_argument("--host", default="127.0.0.1",
+                   help="socketcand server (default 127.0.0.1; sim-device serves 127.0.0.1 only)")
+    s.add_argument("--port", type=int, default=29536,
+                   help="socketcand port (default 29536; sim-device --port 0 picks a free one "
+                        "and prints it)")
+    s.add_argument("--pacing", default="sleep", choices=["sleep", "absolute", "spin"],
+                   help="sim-device: how a period waits for its deadline (default sleep)")
+    s.add_argument("--spin-us", type=float, default=200.0,
+                   help="sim-device --pacing spin: busy-wait this long before each deadline")
     s.add_argument("--device-id", type=int, default=0)
     s.add_argument("--agent", default="robust-pid")
     s.add_argument("--filter", action="store_true", help="run through the safety filter")
@@ -823,7 +862,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--status-convention", default="w4", choices=["w4", "fb"])
     s.add_argument("--sim-device", action="store_true",
                    help="run against a simulated Allegro started in this process (use with "
-                        "--interface virtual; python-can's virtual bus does not cross processes)")
+                        "--interface virtual; python-can's virtual bus does not cross processes; "
+                        "for another process: sim-device --interface socketcand)")
     s.set_defaults(func=_cmd_hardware)
     s = sub.add_parser("train", help="train a Stable-Baselines3 policy (optionally filtered)",
                        description="Train PPO/SAC/TD3 on a BlindGrasp task, optionally with the "

@@ -8,12 +8,18 @@ the object is held by the environment's settling torque, standing in for the ope
 that places it), steps the
 physics every period (3 ms) and broadcasts the four position frames. Faults can be injected for
 tests: dropped, delayed or corrupted frames, silence, a temperature fault in the status byte.
+
+``interface="socketcand"`` serves it in its own process on 127.0.0.1 (``host``, ``port``; see
+:mod:`.socketcand`) to python-can's socketcand client; any other interface is a python-can bus
+(``virtual`` for the tests, in one process). ``pacing`` chooses how a period waits for its
+deadline (:func:`pace`).
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import mujoco
@@ -31,7 +37,42 @@ from ..models.scene import SceneOptions
 from . import protocol as P
 from .bus import from_message, open_bus, to_message
 
-__all__ = ["Faults", "SimulatedAllegro"]
+__all__ = ["Faults", "SimulatedAllegro", "PACINGS", "pace"]
+
+#: how a period waits for its deadline (:func:`pace`)
+PACINGS = ("sleep", "absolute", "spin")
+
+
+def pace(deadline: float, period: float, pacing: str = "sleep", spin_s: float = 2e-4) -> float:
+    """Wait for ``deadline`` (``time.perf_counter`` s); return the time the schedule counts the
+    next period from (the next deadline is that + ``period``).
+
+    * ``"sleep"``: ``time.sleep`` to the deadline; a period that ends after its deadline starts a
+      new schedule from now (the simulated hand's pacing until now).
+    * ``"absolute"``: the deadlines stay on the grid t₀ + kT whatever happens; a late period
+      skips the slots already past instead of moving the grid.
+    * ``"spin"``: as ``"absolute"``, but sleeps only to ``spin_s`` before the deadline and
+      busy-waits the rest, which takes the operating system's wake-up latency, up to
+      ``spin_s``, off the deadline.
+    """
+    now = time.perf_counter()
+    if pacing == "sleep":
+        dt = deadline - now
+        if dt > 0:
+            time.sleep(dt)
+            return deadline
+        return time.perf_counter()
+    if pacing not in ("absolute", "spin"):
+        raise ValueError(f"pacing must be one of {PACINGS}, got {pacing!r}")
+    if now >= deadline:                    # late: count from the last grid point passed
+        return deadline + period * int((now - deadline) // period)
+    lead = spin_s if pacing == "spin" else 0.0
+    if deadline - lead - now > 0:
+        time.sleep(deadline - lead - now)
+    if pacing == "spin":
+        while time.perf_counter() < deadline:
+            pass
+    return deadline
 
 
 @dataclass
@@ -50,7 +91,11 @@ class SimulatedAllegro:
                  seed: int = 0, period_s: float = 0.003,
                  torque_constant: float = P.TORQUE_CONSTANT_V4, serial: str = "SIM00001",
                  faults: Faults | None = None, object: str | ObjectSpec | None = None,  # noqa: A002
-                 object_mass: float | None = None, options: SceneOptions | None = None):
+                 object_mass: float | None = None, options: SceneOptions | None = None,
+                 host: str = "127.0.0.1", port: int = 29536, pacing: str = "sleep",
+                 spin_s: float = 2e-4, log: Callable[[str], None] | None = None):
+        if pacing not in PACINGS:
+            raise ValueError(f"pacing must be one of {PACINGS}, got {pacing!r}")
         hand = hand_spec("Allegro")
         self.options = options or SceneOptions()
         skip = period_s / self.options.timestep
@@ -72,7 +117,22 @@ class SimulatedAllegro:
         c = self.data.xipos[self.scene.obj_body]
         self._rel0 = tuple(float(c[k] - x0[k]) for k in range(3))
         self._drop_distance = float(np.max(obj.half_extent()))
-        self.bus = open_bus(interface, channel)
+        if interface == "socketcand":
+            from .socketcand import SocketcandServer
+
+            # socketcand's < send > has no remote flag: a 0-length frame to a request id is the
+            # request (info, serial, position, temperature).
+            requests = [P.MSG_INFO, P.MSG_SERIAL] + [m + f for m in (P.MSG_POSITION,
+                                                                     P.MSG_TEMPERATURE)
+                                                     for f in range(4)]
+            self.bus = SocketcandServer(channel, host, port,
+                                        remote_ids=[P.wire_id(m, device_id) for m in requests],
+                                        on_client=self._on_client)
+        else:
+            self.bus = open_bus(interface, channel)
+        self.interface, self.channel = interface, channel
+        self.pacing, self.spin_s = pacing, float(spin_s)
+        self.log = log
         self.device_id = device_id
         self.period = float(period_s)
         self.torque_constant = float(torque_constant)
@@ -102,6 +162,16 @@ class SimulatedAllegro:
             self._thread.join(timeout=2.0)
         self.bus.shutdown()
 
+    @property
+    def address(self) -> tuple[str, int] | None:
+        """(host, port) served with ``interface="socketcand"`` (None otherwise)."""
+        port = getattr(self.bus, "port", None)
+        return None if port is None else (self.bus.host, port)
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
     def __enter__(self):
         return self.start()
 
@@ -125,6 +195,19 @@ class SimulatedAllegro:
                                       self._rel0, self._drop_distance)
             com = self.data.xipos[sc.obj_body].copy()
         return {"contact_found": list(smp.found), "dropped": bool(dropped), "object_com": com}
+
+    def _on_client(self, event: str, peer: str) -> None:
+        """A socketcand client came or went: say so, and when one leaves, the object's state
+        as its last frames left it (they are handled before the next physics step)."""
+        if self.log is None:
+            return
+        text = f"client {peer} {event}"
+        if event == "left":
+            g = self.grasp_state()
+            text += (f": contact {g['contact_found']}, dropped {g['dropped']}, servo "
+                     f"{'on' if self.servo else 'off'}, {self.frames_in} frames in, "
+                     f"{self.malformed_in} malformed")
+        self.log(text)
 
     def _task_state(self) -> list[float]:
         p = self.data.site_xpos[self.scene.frame_sites].tolist()
@@ -160,12 +243,7 @@ class SimulatedAllegro:
             if self.faults.delay_s:
                 time.sleep(self.faults.delay_s)
             self._send_positions()
-        dt = t_next - time.perf_counter()
-        if dt > 0:
-            time.sleep(dt)
-        else:
-            t_next = time.perf_counter()
-        return t_next
+        return pace(t_next, self.period, self.pacing, self.spin_s)
 
     _ever_commanded = False
 
