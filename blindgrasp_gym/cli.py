@@ -420,7 +420,7 @@ def _cmd_hardware(args: argparse.Namespace) -> int:
     import time
 
     from .hardware import protocol as P
-    from .hardware.bus import (bus_options, from_message, open_bus, socketcand_options,
+    from .hardware.bus import (from_message, open_bus, socketcand_options,
                                to_message)
 
     socketcand = args.interface == "socketcand"
@@ -504,9 +504,14 @@ def _cmd_hardware(args: argparse.Namespace) -> int:
         if socketcand:
             options = socketcand_options(*device.address)
     wait = args.wait if args.wait == "key" else float(args.wait)
+    if wait == "key" and not sys.stdin.isatty():
+        if device is not None:
+            device.stop()
+        return _fail("--wait key needs a terminal to press Enter in (stdin is not one); "
+                     "pass --wait SECONDS to wait that long for the object instead")
     env = AllegroHardwareEnv(interface=args.interface, channel=args.channel,
                              device_id=args.device_id, wait_for_object=wait,
-                             horizon_s=args.duration)
+                             horizon_s=args.duration, bus_kwargs=options or None)
     try:
         filter_kwargs = _parse_json(args.filter_kwargs, "--filter-kwargs")
         wrapped = (GraspSafetyFilter(env, **{"config": args.filter_config, **filter_kwargs})
@@ -518,11 +523,15 @@ def _cmd_hardware(args: argparse.Namespace) -> int:
         return _fail(f"cannot build the safety filter: {exc}")
     rows = []                  # log rows, built only with --log (off the 3 ms path otherwise)
     periods = 0
-    config = contextlib.ExitStack()    # the env opens its bus on the first reset()
-    if options:
-        config.enter_context(bus_options(**options))
+    config = contextlib.ExitStack()
     try:
         policy = _make_policy(args.agent, env)
+    except (ImportError, ValueError, TypeError) as exc:
+        env.close()
+        if device is not None:
+            device.stop()
+        return _fail(f"cannot make the policy {args.agent!r}: {exc}")
+    try:
         obs, info = wrapped.reset(seed=0)
         while True:
             u, _ = policy.predict(obs)

@@ -215,3 +215,16 @@ def test_readme_says_model_folders_are_unpickled():
 
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     assert "load only model folders you trust" in " ".join(readme.lower().split())
+
+
+def test_hardware_run_wait_key_without_a_terminal_is_one_line(capsys, monkeypatch):
+    """The default --wait key reads Enter from stdin; without a terminal that was an EOFError."""
+    import io
+
+    from blindgrasp_gym.cli import main
+
+    monkeypatch.setattr("sys.stdin", io.StringIO(""))
+    code = main(["hardware", "run", "--interface", "virtual", "--channel", "no-stdin-test",
+                 "--sim-device", "--agent", "zero", "--duration", "0.1"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "--wait SECONDS" in err[0]

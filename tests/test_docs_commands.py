@@ -117,6 +117,8 @@ def _skip_reason(tokens: list[str]) -> str | None:
     if tokens[0] in ("python", "python3") and len(tokens) > 1 and \
             tokens[1].startswith("benchmarks/"):
         return f"benchmark {tokens[1]}: minutes at its documented size, timings not a walk"
+    if tokens[:3] == ["blindgrasp", "hardware", "sim-device"]:
+        return "a server that runs until stopped (tests/test_hardware_process.py runs it)"
     if any(t in ("socketcan", "can0") for t in tokens):
         return "needs a real CAN bus (socketcan / can0)"
     if tokens[:3] in (["blindgrasp", "hardware", "run"], ["blindgrasp", "hardware", "check"]) \

@@ -201,12 +201,25 @@ def test_killing_the_device_process_ends_the_episode_with_a_hardware_failure(dev
             assert stops and stops[0][0] == ZERO[0]
             assert all(f in ZERO or f == P.servo_off() for f, _ in stops)
             # the dead transport refuses the frames, and the env goes on (no exception above);
-            # _safe_stop sends them in one try, so the first refused frame ends the attempt
-            refused = [i for i, (_, e) in enumerate(stops) if e is not None]
-            assert P.servo_off() in [f for f, _ in stops] or refused
+            # every frame is attempted on its own: all four zero torques, then servo off
+            assert [f for f, _ in stops[:5]] == ZERO + [P.servo_off()]
+            assert "\n" not in info["failure"]
             env.close()                 # again zero torque and servo off, and no exception
             assert env.bus is None
         finally:
             killer.cancel()
             env.close()
     assert proc.wait(10) == -signal.SIGKILL
+
+
+def test_bus_kwargs_reach_the_bus_without_runtime_configuration(device):
+    """``AllegroHardwareEnv(bus_kwargs=...)``: socketcand's host and port go to python-can
+    directly (no ``can.rc`` context needed)."""
+    env = AllegroHardwareEnv(interface="socketcand", channel="can0", timeout_s=0.2,
+                             bus_kwargs=socketcand_options(HOST, device.port))
+    try:
+        obs, _ = env.reset(seed=0)
+        obs, _, term, _, info = env.step(np.zeros(16, np.float32))
+        assert not term, info["failure"]
+    finally:
+        env.close()

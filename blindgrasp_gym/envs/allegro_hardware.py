@@ -76,7 +76,8 @@ class AllegroHardwareEnv(gym.Env):
                  pregrasp_gains: Sequence[float] = (0.5, 0.02),
                  pregrasp_timeout_s: float = 3.0, task: str = "setpoint",
                  delta_r: Sequence[float] | None = None, horizon_s: float = 15.0,
-                 task_kwargs: dict | None = None) -> None:
+                 task_kwargs: dict | None = None,
+                 bus_kwargs: dict[str, Any] | None = None) -> None:
         if object_surface not in ("flat", "round"):
             raise ValueError(f"object_surface must be 'flat' or 'round', got {object_surface!r}")
         if not 0 < velocity_alpha <= 1:
@@ -105,6 +106,8 @@ class AllegroHardwareEnv(gym.Env):
         self.nominal = NominalHand(self.hand)
         self.grasp_idx = [self.nominal.fingers.index(f) for f in self.fingers]
         self.interface, self.channel, self.device_id = interface, channel, device_id
+        #: extra python-can bus options, e.g. socketcand's host and port
+        self.bus_kwargs = dict(bus_kwargs or {})
         self.torque_constant, self.surface = float(torque_constant), object_surface
         self.timeout_s, self.alpha = float(timeout_s), float(velocity_alpha)
         self.wait_for_object, self.status_convention = wait_for_object, status_convention
@@ -133,12 +136,12 @@ class AllegroHardwareEnv(gym.Env):
         """Zero torque on every finger, then servo off. Never raises."""
         if self.bus is None:
             return
-        try:
-            for f in range(4):
-                self._send(P.encode_torque(f, np.zeros(4), self.device_id)[0])
-            self._send(P.servo_off(self.device_id))
-        except Exception:  # noqa: BLE001 - the bus may be the fault
-            pass
+        frames = [P.encode_torque(f, np.zeros(4), self.device_id)[0] for f in range(4)]
+        for frame in [*frames, P.servo_off(self.device_id)]:
+            try:                     # each frame on its own: a refused one stops none of the rest
+                self._send(frame)
+            except Exception:  # noqa: BLE001 - the bus may be the fault
+                pass
 
     def _recv(self, deadline: float) -> P.Frame | None:
         assert self.bus is not None, "reset() opens the bus"
@@ -192,7 +195,7 @@ class AllegroHardwareEnv(gym.Env):
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         if self.bus is None:
-            self.bus = open_bus(self.interface, self.channel)
+            self.bus = open_bus(self.interface, self.channel, **self.bus_kwargs)
         while self.bus.recv(0.0) is not None:       # flush
             pass
         self._send(P.servo_off(self.device_id))
@@ -274,7 +277,8 @@ class AllegroHardwareEnv(gym.Env):
         except HardwareFault as exc:
             failure = f"hardware: {exc}"
         except Exception as exc:  # bus errors (can.CanError) and anything else
-            failure = f"hardware: {type(exc).__name__}: {exc}"
+            first = (str(exc).splitlines() or [""])[0]     # python-can appends a traceback
+            failure = f"hardware: {type(exc).__name__}: {first}"
         if failure is not None:
             self._safe_stop()
             obs, _ = self._observe()
