@@ -26,6 +26,7 @@ from ..sensing.snapshot import StepSnapshot, load_kernel
 from ..sensing.tactile import TACTILE_FIELDS, TACTILE_WIDTH, TactileSample
 from ..sensing.tactile_noise import noisy_rows
 from .arguments import parse_arguments
+from .copying import deepcopy_env
 from .tasks import Task
 
 __all__ = ["BlindGraspEnv", "TACTILE_FIELDS", "FAILURE_REASONS", "RANDOM_FRICTION"]
@@ -168,10 +169,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
         self.control_dt, self.frame_skip = a.control_dt, a.frame_skip
         self.horizon_s, self.contact_grace_s = a.horizon_s, a.contact_grace_s
         self.slip_speed, self.tactile, self.randomize = a.slip_speed, a.tactile, a.randomize
-        #: whether the tactile force channels measure force (the hardware env's emulated touch
-        #: has none); the safety filter's force-based observers need it
-        self.force_sensing = self.tactile
-        self._noise = a.noise
+        self.force_sensing, self._noise = self.tactile, a.noise  # touch measures force (filter)
         self.options, self.object_base = a.options, a.object_base
         self.scene = sc = GraspScene(self.hand, self.options, self.object_base)
         self.fingers, self.radii, self.joint_names = sc.fingers, sc.radii, self.hand.joint_names
@@ -185,7 +183,6 @@ class BlindGraspEnv(gym.Env, EzPickle):
         self.obs_layout, self.obs_size = observation_layout(self.hand, self.tactile)
         self.observation_space = spaces.Box(-np.inf, np.inf, (self.obs_size,), np.float32)
         self.action_space = spaces.Box(-self.u_max, self.u_max, (m,), np.float32)
-
         self.render_mode, self.width, self.height = a.render_mode, a.width, a.height
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_dt))}
         self.time, self._rel0 = 0.0, (0.0, 0.0, 0.0)
@@ -213,8 +210,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
     _frame_sites = property(lambda self: self.scene.frame_sites)
 
     def _touch_for(self, shape: str) -> Touch | None:
-        """How settling reads touch on the model of ``shape``: the compiled snapshot's touch
-        (the same sensor values the tactile reader returns) or None (the reader)."""
+        """Settling's touch: the compiled snapshot's (the reader's values) or None (the reader)."""
         snap = self._snapshot_for_model(shape)
         return snap.touch if snap is not None else None
 
@@ -393,6 +389,9 @@ class BlindGraspEnv(gym.Env, EzPickle):
         if self._view is None:
             self._view = SceneView(self.render_mode, self.hand, self.width, self.height)
         return self._view.render(self.model, self.data)
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> BlindGraspEnv:  # a copy that steps alike
+        return deepcopy_env(self, memo)
 
     def close(self) -> None:
         if self._view is not None:

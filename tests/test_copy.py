@@ -1,0 +1,47 @@
+"""``copy.deepcopy`` of an env steps identically to the original; pickling gives a fresh env."""
+
+import copy
+import pickle
+
+import numpy as np
+import pytest
+
+from blindgrasp_gym.envs.blind_grasp import BlindGraspEnv
+
+
+@pytest.mark.parametrize("kwargs", [dict(hand="HandModel1", randomize=True, tactile_noise=0.02),
+                                    dict(hand="Allegro", task="disturbance"),
+                                    dict(hand="Allegro10x", contact="ideal")])
+def test_deepcopy_steps_identically(kwargs):
+    env = BlindGraspEnv(horizon_s=1.0, **kwargs)
+    obs, info = env.reset(seed=5)
+    rng = np.random.default_rng(0)
+    u = info["hold_torque"]
+    for _ in range(20):          # into the episode first: timers, task time, warm start
+        env.step((u + 0.05 * env.u_max * rng.standard_normal(u.shape)).astype(np.float32))
+    twin = copy.deepcopy(env)
+    assert twin.data is not env.data and twin.model is not env.model
+    assert twin.snapshot_backend == env.snapshot_backend
+    for _ in range(40):
+        a = (u + 0.05 * env.u_max * rng.standard_normal(u.shape)).astype(np.float32)
+        o1, r1, t1, tr1, i1 = env.step(a)
+        o2, r2, t2, tr2, i2 = twin.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        assert (r1, t1, tr1) == (r2, t2, tr2)
+        np.testing.assert_array_equal(i1["object_pos"], i2["object_pos"])
+        if t1 or tr1:
+            break
+    # the copy is independent: stepping it does not move the original
+    q = env.data.qpos.copy()
+    twin.step(np.zeros(env.n_joints, np.float32))
+    np.testing.assert_array_equal(env.data.qpos, q)
+
+
+def test_pickle_gives_a_fresh_env_with_the_same_arguments():
+    env = BlindGraspEnv(hand="HandModel1", horizon_s=0.5, tactile_noise=0.01)
+    env.reset(seed=1)
+    back = pickle.loads(pickle.dumps(env))
+    assert back.horizon_s == 0.5 and back._noisy
+    o1, _ = back.reset(seed=1)
+    o2, _ = BlindGraspEnv(hand="HandModel1", horizon_s=0.5, tactile_noise=0.01).reset(seed=1)
+    np.testing.assert_array_equal(o1, o2)
