@@ -21,8 +21,7 @@ _REBUILT = ("_snapshots", "_snap", "_view", "_kernel")
 
 def deepcopy_env(env: Any, memo: dict[int, Any]) -> Any:
     """The deep copy of ``env`` (a :class:`~blindgrasp_gym.envs.blind_grasp.BlindGraspEnv`)."""
-    cls = type(env)
-    new = cls.__new__(cls)
+    new = object.__new__(type(env))
     memo[id(env)] = new
     for k, v in env.__dict__.items():
         if k not in _REBUILT:
