@@ -45,3 +45,22 @@ def test_pickle_gives_a_fresh_env_with_the_same_arguments():
     o1, _ = back.reset(seed=1)
     o2, _ = BlindGraspEnv(hand="HandModel1", horizon_s=0.5, tactile_noise=0.01).reset(seed=1)
     np.testing.assert_array_equal(o1, o2)
+
+
+def test_the_safety_filter_pickles_with_its_settings_and_refuses_deepcopy():
+    import gymnasium as gym
+
+    from blindgrasp_gym.wrappers import GraspSafetyFilter, cubic, linear
+
+    assert pickle.loads(pickle.dumps(cubic(3.0))) == cubic(3.0)
+    assert cubic(3.0)(2.0) == 24.0 and linear(2.0).derivative(5.0) == 2.0
+    env = gym.make("BlindGrasp/HandModel1-SetPoint-v0", horizon_s=0.1)
+    f = GraspSafetyFilter(env, config="thesis", alpha2=cubic(3.0), slip_margin=0.05)
+    f.reset(seed=0)
+    back = pickle.loads(pickle.dumps(f))
+    assert isinstance(back, GraspSafetyFilter)
+    assert back.filter.settings.alpha2 == cubic(3.0) and back.filter.settings.slip_margin == 0.05
+    obs, info = back.reset(seed=0)
+    obs, *_ = back.step(info["hold_torque"].astype(np.float32))
+    with pytest.raises(TypeError, match="deep-copied"):
+        copy.deepcopy(f)

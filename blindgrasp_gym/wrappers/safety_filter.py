@@ -53,26 +53,52 @@ from ..qp import DenseQP, QPResult
 from .cbf_rows import CompiledRows, load_rows_kernel, unsupported
 from .grasp_model import BlindObjectModel, ObjectState, grasp_dynamics
 
-__all__ = ["linear", "cubic", "FilterSettings", "DEPRECATED_NAMES", "HAND_FILTER_DEFAULTS", "ROBUST_SETTINGS",
+__all__ = ["ClassK", "linear", "cubic", "FilterSettings", "DEPRECATED_NAMES", "HAND_FILTER_DEFAULTS", "ROBUST_SETTINGS",
            "FILTER_CONFIGS", "DEFAULT_CONFIG", "GraspConstraintFilter", "GraspSafetyFilter"]
 
 
-def linear(k: float) -> Callable[[float], float]:
+class ClassK:
+    """An extended class-K function α(h) = k h (``"linear"``) or k h³ (``"cubic"``), with its
+    derivative: a named, picklable value (the compiled rows read ``kind`` and ``k``)."""
+
+    __slots__ = ("kind", "k")
+
+    def __init__(self, kind: str, k: float):
+        if kind not in ("linear", "cubic"):
+            raise ValueError(f"class-K kind {kind!r}: 'linear' or 'cubic'")
+        self.kind, self.k = kind, k
+
+    def __call__(self, h: Any) -> Any:
+        return self.k * h if self.kind == "linear" else self.k * h ** 3
+
+    def derivative(self, h: Any) -> Any:
+        return self.k if self.kind == "linear" else 3 * self.k * h * h
+
+    @property
+    def label(self) -> str:
+        return f"{self.kind}({self.k:g})"
+
+    def __repr__(self) -> str:
+        return self.label
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, ClassK) and (self.kind, self.k) == (other.kind, other.k)
+
+    def __hash__(self) -> int:
+        return hash((self.kind, self.k))
+
+    def __reduce__(self) -> tuple[Any, tuple[str, float]]:
+        return ClassK, (self.kind, self.k)
+
+
+def linear(k: float) -> ClassK:
     """α(h) = k h, an extended class-K function."""
-    f: Any = lambda h: k * h  # noqa: E731
-    f.derivative = lambda h: k
-    f.label = f"linear({k:g})"
-    f.kind, f.k = "linear", k
-    return f
+    return ClassK("linear", k)
 
 
-def cubic(k: float) -> Callable[[float], float]:
+def cubic(k: float) -> ClassK:
     """α(h) = k h³, an extended class-K function."""
-    f: Any = lambda h: k * h ** 3  # noqa: E731
-    f.derivative = lambda h: 3 * k * h * h
-    f.label = f"cubic({k:g})"
-    f.kind, f.k = "cubic", k
-    return f
+    return ClassK("cubic", k)
 
 
 def _vec(alpha: Callable[[Any], Any], h: np.ndarray) -> np.ndarray:
@@ -933,6 +959,17 @@ class GraspSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
     arguments are recorded (``spec.additional_wrappers`` reproduces the stack).
     """
 
+    def __reduce__(self) -> tuple[Any, tuple[Any, dict[str, Any]]]:
+        """Pickling: the wrapped env (for BlindGrasp, ``EzPickle``: a fresh env) and this
+        filter's arguments; the unpickled filter is fresh too and must be reset."""
+        return _rebuild_filter, (self.env, dict(self._saved_kwargs))
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> GraspSafetyFilter:
+        raise TypeError("a GraspSafetyFilter is not deep-copied: its QP solvers keep native "
+                        "state (warm starts) that a copy would not step alike with. Wrap a copy "
+                        "of the env instead, GraspSafetyFilter(copy.deepcopy(f.env), "
+                        "**f._saved_kwargs), and reset it")
+
     def __init__(self, env: gym.Env, **settings: Any) -> None:
         _check_wrapped(env)
         gym.utils.RecordConstructorArgs.__init__(self, **settings)
@@ -959,3 +996,7 @@ class GraspSafetyFilter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if terminated or truncated:
             info["safety_filter_episode"] = dict(self.filter.stats)
         return obs, reward, terminated, truncated, info
+
+
+def _rebuild_filter(env: gym.Env, settings: dict[str, Any]) -> GraspSafetyFilter:
+    return GraspSafetyFilter(env, **settings)
