@@ -273,7 +273,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         return _fail(f"unknown agent(s) {unknown}; choose from {agent_names()} or sb3:DIR")
     if not agents:
         return _fail("--agent names no agent")
-    why = (_check_positive(episodes=args.episodes, max_steps=args.max_steps)
+    why = (_check_positive(episodes=args.episodes, max_steps=args.max_steps, workers=args.workers)
            or _check_seed(args.seed)
            or (_writable_folder(args.out, "--out") if args.out else None)
            or (_writable_file(args.json, "--json") if args.json else None))
@@ -303,10 +303,16 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             env.close()
             return _fail(str(exc))
     for name, policy in policies.items():
-        results = []
-        for ep in tqdm(range(args.episodes), desc=name, unit="ep", leave=False,
-                       disable=None if args.progress else True):
-            results.append(run_episode(env, policy, args.seed + ep, max_steps=args.max_steps))
+        seeds = [args.seed + ep for ep in range(args.episodes)]
+        if args.workers > 1:
+            job = _EvalJob(args.env, env_kwargs, ({"config": args.filter_config, **filter_kwargs}
+                                                  if args.filter else None),
+                           name, agent_kwargs, args.max_steps)
+            results = _parallel_episodes(job, seeds, args.workers, name, args.progress)
+        else:
+            results = [run_episode(env, policy, sd, max_steps=args.max_steps) for sd in
+                       tqdm(seeds, desc=name, unit="ep", leave=False,
+                            disable=None if args.progress else True)]
         summary = summarise(results)
         out["agents"][name] = {"summary": summary, "episodes": [r.to_json() for r in results]}
         rows.append((name, summary))
@@ -321,6 +327,46 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.out:
         print(f"saved plots in {args.out}")
     return 0
+
+
+class _EvalJob:
+    """One evaluate episode in a worker process: the env, filter and agent rebuilt from their
+    arguments (a picklable description), so a pool's results equal the serial run's."""
+
+    def __init__(self, env_id, env_kwargs, filter_kwargs, agent, agent_kwargs, max_steps):
+        self.args = (env_id, env_kwargs, filter_kwargs, agent, agent_kwargs, max_steps)
+
+    def __call__(self, seed: int):
+        import gymnasium as gym
+
+        import blindgrasp_gym  # noqa: F401  (registers the ids in the worker)
+
+        from .evaluation import run_episode
+
+        env_id, env_kwargs, filter_kwargs, agent, agent_kwargs, max_steps = self.args
+        env = gym.make(env_id, **env_kwargs)
+        if filter_kwargs is not None:
+            from .wrappers import GraspSafetyFilter
+
+            env = GraspSafetyFilter(env, **filter_kwargs)
+        try:
+            return run_episode(env, _make_policy(agent, env, **agent_kwargs), seed,
+                               max_steps=max_steps)
+        finally:
+            env.close()
+
+
+def _parallel_episodes(job: _EvalJob, seeds: list[int], workers: int, desc: str,
+                       progress: bool) -> list:
+    """``job(seed)`` for every seed on a spawn pool of ``workers`` processes, in seed order."""
+    import multiprocessing as mp
+
+    from tqdm import tqdm
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    with mp.get_context("spawn").Pool(workers) as pool:
+        return list(tqdm(pool.imap(job, seeds), total=len(seeds), desc=desc, unit="ep",
+                         leave=False, disable=None if progress else True))
 
 
 def _print_table(rows, filtered: bool = False) -> None:
@@ -773,6 +819,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--agent-kwargs", default="{}", help="JSON keyword arguments for the agent")
     s.add_argument("--episodes", type=int, default=1, help="seeded episodes per agent")
     s.add_argument("--seed", type=int, default=0, help="seed of the first episode")
+    s.add_argument("--workers", type=int, default=1,
+                   help="processes for the episodes (a local spawn pool; the results equal the "
+                        "serial run's, timings aside)")
     s.add_argument("--max-steps", type=int, default=None,
                    help="cap on steps per episode (default: the env's horizon)")
     _add_filter_arguments(s)

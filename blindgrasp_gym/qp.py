@@ -117,6 +117,11 @@ class DenseQP:
                                  f"{', '.join(BACKENDS)} (called directly), "
                                  f"{sorted(qpsolvers.available_solvers)} through qpsolvers")
 
+    def cold_start(self) -> None:
+        """Forget the last active set: the next DAQP solve starts cold (an episode's solves
+        then do not depend on the episode before). PIQP keeps no warm start."""
+        self._daqp_warm = False
+
     def solve(self, P: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray,
               G: np.ndarray, h_l: np.ndarray, h_u: np.ndarray, x_l: np.ndarray | None = None,
               x_u: np.ndarray | None = None) -> QPResult:

@@ -454,6 +454,10 @@ class GraspConstraintFilter:
                            else np.clip(np.asarray(initial_torque, dtype=float).reshape(-1),
                                         -self.u_max, self.u_max))
         self.fallback_policy.reset()
+        # each episode's solves start cold: its torques do not depend on the episode before
+        self.qp.cold_start()
+        if getattr(self, "_relaxed_qp", None) is not None:
+            self._relaxed_qp.cold_start()
         self.stats = {"steps": 0, "interventions": 0, "fallbacks": 0, "relaxed": 0,
                       "time_s": 0.0}
         n = self.n

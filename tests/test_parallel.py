@@ -1,0 +1,33 @@
+"""``evaluate --workers N``: the episodes on a local process pool give the serial run's results,
+in the same order (timings aside)."""
+
+import json
+
+from blindgrasp_gym.cli import main
+
+TIMING = ("compute_us_per_step", "filter_us_per_step")
+
+
+def _strip(d):
+    if isinstance(d, dict):
+        return {k: _strip(v) for k, v in d.items() if k not in TIMING}
+    if isinstance(d, list):
+        return [_strip(v) for v in d]
+    return d
+
+
+def test_evaluate_workers_equal_the_serial_run(tmp_path, capsys):
+    base = ["evaluate", "--agent", "random,robust-pid", "--episodes", "3", "--seed", "4",
+            "--env-kwargs", '{"horizon_s": 0.2, "randomize": true}', "--filter",
+            "--no-progress"]
+    assert main(base + ["--json", str(tmp_path / "serial.json")]) == 0
+    assert main(base + ["--workers", "2", "--json", str(tmp_path / "pool.json")]) == 0
+    serial = json.loads((tmp_path / "serial.json").read_text())
+    pool = json.loads((tmp_path / "pool.json").read_text())
+    assert _strip(serial) == _strip(pool)
+    assert [e["seed"] for e in pool["agents"]["random"]["episodes"]] == [4, 5, 6]
+
+
+def test_evaluate_workers_must_be_positive(capsys):
+    assert main(["evaluate", "--workers", "0"]) == 2
+    assert "--workers must be > 0" in capsys.readouterr().err
