@@ -370,15 +370,18 @@ def _parallel_episodes(job: _EvalJob, seeds: list[int], workers: int, desc: str,
 
 
 def _print_table(rows, filtered: bool = False) -> None:
-    head = (f"{'agent':<22} {'success':>7} {'|e_p| [m]':>10} {'|e_g| [rad]':>11} "
+    head = (f"{'agent':<22} {'held':>5} {'reached':>7} {'|e_p| [m]':>10} {'|e_g| [rad]':>11} "
             f"{'rms e_p':>8} "
             f"{'settle [s]':>10} {'max beta':>8} {'mu':>5} {'cost':>6} {'sat':>5} "
             f"{'us/step':>8}  failures")
     print(head)
+    print("held: the grasp kept for the whole run; reached: held and, at the end, within "
+          "0.08 L m and 0.06 rad of the reference (§4.4.2's tolerances, L the hand's length scale)")
     for name, s in rows:
         settle = f"{s['settling_time']:.2f}" if s["settling_time"] is not None else "-"
         fails = ", ".join(f"{k}×{v}" for k, v in s["failures"].items()) or "-"
-        print(f"{name:<22} {s['success_rate']:>7.2f} {s['final_pos_error']:>10.4f} "
+        print(f"{name:<22} {s['success_rate']:>5.2f} {s['reached_rate']:>7.2f} "
+              f"{s['final_pos_error']:>10.4f} "
               f"{s['final_ori_error']:>11.4f} {s['rms_pos_error']:>8.4f} {settle:>10} {s['max_required_friction']:>8.3f} "
               f"{s['friction']:>5.2f} {s['cost_steps']:>6.0f} {s['saturation_fraction']:>5.2f} "
               f"{s['compute_us_per_step']:>8.0f}  {fails}"

@@ -39,6 +39,8 @@ class EpisodeResult:
     filter_us_per_step: float = 0.0
     mean_correction: float = 0.0        # mean ‖u − u_nom‖ of the filter (N·m)
     mean_nominal_torque: float = 0.0    # mean ‖u_nom‖ the filter was given (N·m)
+    #: held (no failure) and, at the end, within the reference tolerance of :func:`reach_tolerance`
+    reached: bool = False
     trace: dict = field(default_factory=dict, repr=False)
 
     def to_json(self) -> dict:
@@ -130,7 +132,19 @@ def run_episode(env, policy, seed: int, *, max_steps: int | None = None,
         filter_us_per_step=filter_time / steps * 1e6,
         mean_correction=correction / max(1, filtered),
         mean_nominal_torque=nominal / max(1, filtered),
+        reached=failure is None and ep[-1] <= reach_tolerance(L)[0]
+        and eg[-1] <= reach_tolerance(L)[1],
         trace=trace)
+
+
+#: The reference tolerance of "reached": §4.4.2's ±0.008 m on the real-scale Allegro (length
+#: scale L = 0.1), so 0.08 L, and ±0.06 rad.
+REACH_POSITION_PER_LENGTH, REACH_ORIENTATION = 0.08, 0.06
+
+
+def reach_tolerance(length_scale: float) -> tuple[float, float]:
+    """(‖e_p‖ tolerance (m), ‖e_γ‖ tolerance (rad)) of "reached" for a hand of length scale L."""
+    return REACH_POSITION_PER_LENGTH * length_scale, REACH_ORIENTATION
 
 
 def summarise(results: list[EpisodeResult]) -> dict:
@@ -142,7 +156,8 @@ def summarise(results: list[EpisodeResult]) -> dict:
     settle = [r.settling_time for r in results if r.settling_time is not None]
     return {
         "episodes": len(results),
-        "success_rate": float(np.mean([r.success for r in results])),
+        "success_rate": float(np.mean([r.success for r in results])),   # the grasp held
+        "reached_rate": float(np.mean([r.reached for r in results])),
         "final_pos_error": float(np.mean([r.final_pos_error for r in results])),
         "final_ori_error": float(np.mean([r.final_ori_error for r in results])),
         "rms_pos_error": float(np.mean([r.rms_pos_error for r in results])),

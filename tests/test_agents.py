@@ -83,7 +83,7 @@ def test_evaluate_cli(tmp_path, capsys):
                "--out", str(out), "--json", str(out / "ev.json"), "--no-progress"])
     assert rc == 0
     text = capsys.readouterr().out
-    assert "robust-pid" in text and "zero" in text and "success" in text
+    assert "robust-pid" in text and "zero" in text and "held" in text and "reached" in text
     data = json.loads((out / "ev.json").read_text())
     assert set(data["agents"]) == {"robust-pid", "zero"}
     assert (out / "robust-pid.png").stat().st_size > 1000
@@ -180,3 +180,18 @@ def test_computed_torque_is_privileged_and_converges():
         pol.predict(obs)
     res = run_episode(env, pol, seed=0)
     assert res.success and res.final_pos_error < 0.01 and res.final_ori_error < 0.05
+
+
+def test_held_is_not_reached():
+    """Filtered zero torque keeps the grasp (held) without going to the reference (not
+    reached); the robust PID does both."""
+    from blindgrasp_gym.evaluation import reach_tolerance
+    from blindgrasp_gym.wrappers import GraspSafetyFilter
+
+    env = GraspSafetyFilter(BlindGraspEnv(hand="HandModel1", horizon_s=1.0))
+    zero = run_episode(env, make_agent("zero", env), seed=0)
+    assert zero.success and not zero.reached
+    assert zero.final_pos_error > reach_tolerance(1.0)[0] or zero.final_ori_error > 0.06
+    pid_env = BlindGraspEnv(hand="HandModel1", horizon_s=3.0)
+    pid = run_episode(pid_env, make_agent("robust-pid", pid_env), seed=0)
+    assert pid.success and pid.reached

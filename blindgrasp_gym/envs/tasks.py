@@ -4,7 +4,9 @@ Each task is a small object with ``reference(t) -> (r, ṙ, r̈)`` (6-vectors in
 x = (p_a, γ_a): m and rad) and ``wrench(t) -> w_e`` (N, N·m, applied at the object's centre of
 mass in 𝒫). ``reset(x0, rng)`` fixes the initial state x(0) and draws any random targets.
 Lengths in the thesis studies are for the 1×-scale hands; ``length_scale`` (0.1 for the real
-Allegro) scales them.
+Allegro) scales them. Every task's reference counts as *reached* (``evaluate``'s column,
+:func:`blindgrasp_gym.evaluation.reach_tolerance`) when, at the end, ‖e_p‖ ≤ 0.08 L and
+‖e_γ‖ ≤ 0.06 rad: §4.4.2's ±0.008 m and ±0.06 rad on the real-scale Allegro (L = 0.1).
 """
 
 from __future__ import annotations
