@@ -224,7 +224,7 @@ def _plot_demo(rows, fingers, mu, path: Path, title: str) -> None:
     ax[1].set_ylabel("normal force f_n [N]")
     ax[1].legend()
     ax[2].axhline(mu, color="k", ls="--", lw=1, label="μ")
-    ax[2].set_ylabel("required friction β_i")
+    ax[2].set_ylabel("required friction\nβ_i = ‖f_t‖ / f_n (slips at μ)")
     ax[2].set_xlabel("t [s]")
     ax[2].legend()
     fig.tight_layout()
@@ -400,17 +400,27 @@ def _plot_episode(result, name: str, out: Path, base) -> None:
     fig, ax = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
     ax[0].plot(tr["t"], tr["e_p"], label="‖e_p‖ [m]")
     ax[0].plot(tr["t"], tr["e_gamma"], label="‖e_γ‖ [rad]")
+    ax[0].set_ylabel("error to the reference")
     ax[0].legend()
     ax[0].set_title(f"{name} (seed {result.seed})"
                     + (f": {result.failure} at {result.failure_time:.2f} s" if result.failure
                        else ""))
     if len(tr["torque"]):
-        ax[1].plot(tr["t"][:len(tr["torque"])], tr["torque"])
-    ax[1].set_ylabel("torque [N·m]")
+        torque = np.asarray(tr["torque"])
+        t = tr["t"][:len(torque)]
+        k = 0
+        for i, f in enumerate(base.hand.fingers):        # one colour per finger, joints dashed
+            for j in range(len(f.joints)):
+                ax[1].plot(t, torque[:, k], color=f"C{i}", ls=("-", "--", ":", "-.")[j % 4],
+                           lw=1, label=f.name if j == 0 else None)
+                k += 1
+        ax[1].legend(fontsize=7, ncol=4, title="finger (joint 0 solid, 1 dashed, 2 dotted, "
+                     "3 dash-dot)", title_fontsize=7)
+    ax[1].set_ylabel(f"applied torque [N·m]\n(limit ±{base.u_max:g})")
     for i, f in enumerate(base.fingers):
         ax[2].plot(tr["t"][:len(tr["beta"])], tr["beta"][:, i], label=f)
     ax[2].axhline(result.friction, color="k", ls="--", lw=1, label="μ")
-    ax[2].set_ylabel("required friction β_i")
+    ax[2].set_ylabel("required friction\nβ_i = ‖f_t‖ / f_n (slips at μ)")
     ax[2].set_xlabel("t [s]")
     ax[2].legend()
     fig.tight_layout()
