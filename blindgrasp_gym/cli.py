@@ -254,12 +254,12 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     import gymnasium as gym
-    from tqdm import tqdm
 
     import blindgrasp_gym  # noqa: F401  (registers the ids)
 
     from .agents import agent_names
     from .evaluation import run_episode, summarise
+    from .parallel import map_in_order
 
     try:
         env_kwargs = _parse_json(args.env_kwargs, "--env-kwargs")
@@ -308,11 +308,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             job = _EvalJob(args.env, env_kwargs, ({"config": args.filter_config, **filter_kwargs}
                                                   if args.filter else None),
                            name, agent_kwargs, args.max_steps)
-            results = _parallel_episodes(job, seeds, args.workers, name, args.progress)
+            results = map_in_order(job, seeds, args.workers, desc=name, leave=False,
+                                   progress=args.progress)
         else:
-            results = [run_episode(env, policy, sd, max_steps=args.max_steps) for sd in
-                       tqdm(seeds, desc=name, unit="ep", leave=False,
-                            disable=None if args.progress else True)]
+            results = map_in_order(
+                lambda sd, p=policy: run_episode(env, p, sd, max_steps=args.max_steps),
+                seeds, desc=name, leave=False, progress=args.progress)
         summary = summarise(results)
         out["agents"][name] = {"summary": summary, "episodes": [r.to_json() for r in results]}
         rows.append((name, summary))
@@ -354,19 +355,6 @@ class _EvalJob:
                                max_steps=max_steps)
         finally:
             env.close()
-
-
-def _parallel_episodes(job: _EvalJob, seeds: list[int], workers: int, desc: str,
-                       progress: bool) -> list:
-    """``job(seed)`` for every seed on a spawn pool of ``workers`` processes, in seed order."""
-    import multiprocessing as mp
-
-    from tqdm import tqdm
-
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    with mp.get_context("spawn").Pool(workers) as pool:
-        return list(tqdm(pool.imap(job, seeds), total=len(seeds), desc=desc, unit="ep",
-                         leave=False, disable=None if progress else True))
 
 
 def _print_table(rows, filtered: bool = False) -> None:

@@ -31,3 +31,18 @@ def test_evaluate_workers_equal_the_serial_run(tmp_path, capsys):
 def test_evaluate_workers_must_be_positive(capsys):
     assert main(["evaluate", "--workers", "0"]) == 2
     assert "--workers must be > 0" in capsys.readouterr().err
+
+
+def test_map_in_order_keeps_the_order_of_its_items_on_a_pool():
+    from blindgrasp_gym.parallel import map_in_order
+
+    items = [5, 1, 4, 2, 3, 0]
+    assert map_in_order(_slow_square, items, 2, progress=False) == [x * x for x in items]
+    assert map_in_order(_slow_square, items, 1, progress=False) == [x * x for x in items]
+
+
+def _slow_square(x):
+    import time
+
+    time.sleep(0.02 * x)      # later items finish first on the pool
+    return x * x

@@ -219,23 +219,12 @@ def run_config(cfg: EnvelopeConfig, progress: bool = True) -> dict[str, dict[str
     cells = [EnvelopeCell(cfg.hand, a, c, axis, m, size, cfg.horizon_s)
              for a in cfg.agents for c in cfg.contacts for axis, sizes in cfg.grids.items()
              for m in cfg.masses for size in sizes]
-    from tqdm import tqdm
+    from ..parallel import map_in_order
 
     t0 = time.perf_counter()
-    records: list[dict[str, Any]] = []
-    with tqdm(total=len(cells), desc=f"envelope {cfg.hand}", unit="cell",
-              disable=None if progress else True) as bar:
-        if cfg.workers > 1:
-            import multiprocessing as mp
-
-            with mp.get_context("spawn").Pool(cfg.workers) as pool:
-                for rec in pool.imap(run_cell, cells):     # in the order of ``cells``
-                    records.append(rec)
-                    bar.update()
-        else:
-            for c in cells:
-                records.append(run_cell(c))
-                bar.update()
+    records: list[dict[str, Any]] = map_in_order(run_cell, cells, cfg.workers,
+                                                 desc=f"envelope {cfg.hand}", unit="cell",
+                                                 progress=progress)
     elapsed = time.perf_counter() - t0
     grids = {k: list(v) for k, v in cfg.grids.items()}
     out = {}

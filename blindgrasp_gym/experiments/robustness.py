@@ -175,26 +175,10 @@ def run_grid(hands: Iterable[str], policies: Iterable[str], filters: Iterable[st
              for h in hands for p in policies for f in filters for k in range(episodes)]
     for f in set(filters):
         _filter_kwargs(f, "HandModel1")          # validate the names before any work
-    from tqdm import tqdm
+    from ..parallel import map_in_order
 
-    bar = tqdm(total=len(cells), desc="episodes", disable=not progress, unit="ep")
-    out = []
-    if workers > 1:
-        import multiprocessing as mp
-
-        with mp.get_context("spawn").Pool(workers) as pool:
-            for rec in pool.imap_unordered(run_cell_episode, cells):
-                out.append(rec)
-                bar.update()
-    else:
-        for c in cells:
-            out.append(run_cell_episode(c))
-            bar.update()
-    bar.close()
-    key = {c: i for i, c in enumerate(cells)}
-    out.sort(key=lambda r: key[Cell(r["hand"], r["policy"], r["filter"], r["seed"],
-                                    r["horizon_s"])])
-    return out
+    return map_in_order(run_cell_episode, cells, workers, desc="episodes",
+                        progress=progress)
 
 
 def summarise(records: list[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -1,0 +1,30 @@
+"""Episodes on a local process pool, in the order given: the one place the package fans work
+out (``evaluate --workers``, the robustness grid, the envelope map)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterable
+from typing import Any
+
+__all__ = ["map_in_order"]
+
+
+def map_in_order(fn: Callable[[Any], Any], items: Iterable[Any], workers: int = 1, *,
+                 desc: str = "", unit: str = "ep", progress: bool = True,
+                 leave: bool = True) -> list[Any]:
+    """``[fn(x) for x in items]`` with a progress bar; with ``workers`` > 1 on a spawn pool of
+    that many processes (``fn`` and the items must pickle), the results still in the order of
+    ``items``, so a pool's run equals the serial one."""
+    from tqdm import tqdm
+
+    items = list(items)
+    bar = dict(total=len(items), desc=desc, unit=unit, leave=leave,
+               disable=None if progress else True)
+    if workers <= 1:
+        return [fn(x) for x in tqdm(items, **bar)]
+    import multiprocessing as mp
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    with mp.get_context("spawn").Pool(workers) as pool:
+        return list(tqdm(pool.imap(fn, items), **bar))
