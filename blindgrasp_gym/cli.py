@@ -130,11 +130,11 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     import gymnasium as gym
-    from tqdm import tqdm
 
     import blindgrasp_gym  # noqa: F401  (registers the ids)
 
     from .agents import SqueezeHoldPolicy
+    from .progress import progress_bar
 
     why = (_check_positive(seconds=args.seconds, print_every=args.print_every)
            or _check_seed(args.seed) or _writable_folder(args.out, "--out"))
@@ -162,8 +162,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
           f"{'f_n [N]':>22} {'max beta':>8} {'cost':>4}")
     z0 = info["object_com"].copy()
     failure = None
-    for k in tqdm(range(steps), desc="demo", unit="step", leave=False,
-                  disable=None if args.progress else True):
+    bar = progress_bar(range(steps), desc="demo", unit="step", leave=False,
+                       disable=not args.progress)
+    for k in bar:
         u, _ = policy.predict(obs)
         obs, reward, terminated, truncated, info = env.step(u)
         e = obs[base.obs_layout["e"]]
@@ -180,11 +181,12 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         rows.append(row)
         if (k + 1) % every == 0 or terminated or truncated:
             fns = " ".join(f"{v:6.2f}" for v in fn)
-            tqdm.write(f"{row['t']:7.3f} {row['e_p']:10.4f} {row['e_gamma']:11.4f} "
-                       f"{row['sag']:9.4f} {fns:>22} {row['max_beta']:8.3f} {int(row['cost']):4d}")
+            bar.write(f"{row['t']:7.3f} {row['e_p']:10.4f} {row['e_gamma']:11.4f} "
+                      f"{row['sag']:9.4f} {fns:>22} {row['max_beta']:8.3f} {int(row['cost']):4d}")
         if terminated or truncated:
             failure = info["failure"]
             break
+    bar.close()
     env.close()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -695,16 +697,25 @@ def _hardware_log_row(env, u_policy, info: dict) -> dict:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from .training import config_from_args, load_config_file, train
+    from .training import (TrainConfig, TrainingInterrupted, config_from_args,
+                           load_config_file, resume_config, train)
 
     base = {}
     try:
-        if args.config:
-            base = load_config_file(args.config)
         for flag in ("env_kwargs", "filter_kwargs", "algo_kwargs"):
             if getattr(args, flag) is not None:
                 setattr(args, flag, _parse_json(getattr(args, flag), "--" + flag.replace("_", "-")))
-        cfg = config_from_args(args, base)
+        if args.resume is not None:
+            if args.config:
+                return _fail(f"--config with --resume: a resumed run takes its settings from "
+                             f"{args.resume}/config.json; drop --config")
+            given = {k: v for k, v in vars(args).items()
+                     if k in TrainConfig.__dataclass_fields__ and v is not None}
+            cfg = resume_config(args.resume, given)
+        else:
+            if args.config:
+                base = load_config_file(args.config)
+            cfg = config_from_args(args, base)
         cfg.validate()
     except (ValueError, TypeError, OSError, ImportError) as exc:
         return _fail(str(exc))
@@ -713,15 +724,23 @@ def _cmd_train(args: argparse.Namespace) -> int:
         return _fail(why)
     import warnings
 
-    with warnings.catch_warnings():      # a warning is one line, "warning: ...", on stderr
-        warnings.showwarning = _show_warning
-        final = train(cfg, progress=args.progress)
+    try:
+        with warnings.catch_warnings():      # a warning is one line, "warning: ...", on stderr
+            warnings.showwarning = _show_warning
+            final = train(cfg, progress=args.progress)
+    except TrainingInterrupted as exc:
+        print(str(exc), file=sys.stderr)
+        return 128 + exc.signum
+    except KeyboardInterrupt:
+        print("training interrupted before it started: nothing to save", file=sys.stderr)
+        return 130
     print(f"trained {cfg.algo} for {final['timesteps']} steps on {cfg.env}"
           f"{' with the safety filter' if cfg.safety_filter else ''}: evaluation success "
           f"{final['success_rate']:.2f}, mean episode {final['mean_steps']:.0f} steps, "
           f"violation steps during training {final['train_cost']:.0f}, filter interventions "
           f"{final['interventions']}, fallbacks {final['fallbacks']}")
-    print(f"saved {cfg.out}/model.zip, config.json, eval.json, learning_curve.png")
+    print(f"saved {cfg.out}/model.zip, config.json, eval.json, learning_curve.png and the "
+          f"checkpoint {final['checkpoint']}")
     return 0
 
 
@@ -763,21 +782,31 @@ def add_train_arguments(s: argparse.ArgumentParser) -> None:
     s.add_argument("--seed", type=int, default=None, help="seed" + default("seed"))
     s.add_argument("--out", default=None, help="output folder" + default("out"))
     s.add_argument("--eval-every", type=int, default=None,
-                   help="evaluate and save a checkpoint every this many steps"
-                        + default("eval_every"))
+                   help="evaluate every this many steps" + default("eval_every"))
+    s.add_argument("--checkpoint-every", type=int, default=None,
+                   help="save a checkpoint (model, VecNormalize statistics, SAC/TD3 replay "
+                        "buffer, step count) in checkpoints/step_<N>/ every this many steps; "
+                        "also at the end and on Ctrl-C/SIGTERM (default: at each evaluation)")
+    s.add_argument("--no-replay-buffer", dest="save_replay_buffer", action="store_false",
+                   default=None, help="SAC/TD3: checkpoints without the replay buffer (it is "
+                                      "large; only the newest checkpoint keeps one anyway)")
     s.add_argument("--eval-episodes", type=int, default=None,
                    help="episodes per evaluation" + default("eval_episodes"))
     s.add_argument("--device", default=None, choices=["auto", "cpu", "cuda"],
                    help="PyTorch device; cuda without a CUDA device warns and runs on the CPU"
                         + default("device"))
-    s.add_argument("--resume", default=None,
-                   help="continue from a previous --out folder (same algo and hand; "
-                        + TRUST_NOTE + ")")
+    s.add_argument("--resume", default=None, metavar="DIR",
+                   help="continue the run in DIR (its --out) from its newest complete "
+                        "checkpoint, with the settings of DIR/config.json, up to "
+                        "--total-timesteps in all; beside it only --total-timesteps, "
+                        "--eval-every, --eval-episodes, --checkpoint-every, --no-replay-buffer, "
+                        "--device, --no-tensorboard and --out may change (" + TRUST_NOTE + ")")
     s.add_argument("--algo-kwargs", default=None,
                    help="JSON keyword arguments for the algorithm (SB3's names, e.g. "
                         '\'{"learning_rate": 1e-4, "batch_size": 64}\'; unknown keys are refused)')
     s.add_argument("--no-progress", dest="progress", action="store_false",
-                   help="no progress bar")
+                   help="no progress (a bar on a terminal, else a line every "
+                        "$BLINDGRASP_PROGRESS_EVERY seconds, 30 by default)")
 
 
 def build_parser() -> argparse.ArgumentParser:

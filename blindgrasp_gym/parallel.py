@@ -13,18 +13,19 @@ __all__ = ["map_in_order"]
 def map_in_order(fn: Callable[[Any], Any], items: Iterable[Any], workers: int = 1, *,
                  desc: str = "", unit: str = "ep", progress: bool = True,
                  leave: bool = True) -> list[Any]:
-    """``[fn(x) for x in items]`` with a progress bar; with ``workers`` > 1 on a spawn pool of
+    """``[fn(x) for x in items]`` with a progress bar (:func:`~blindgrasp_gym.progress.progress_bar`:
+    tqdm on a terminal, a line every 30 s in a log); with ``workers`` > 1 on a spawn pool of
     that many processes (``fn`` and the items must pickle), the results still in the order of
     ``items``, so a pool's run equals the serial one."""
-    from tqdm import tqdm
+    from .progress import progress_bar
 
     items = list(items)
-    bar = dict(total=len(items), desc=desc, unit=unit, leave=leave,
-               disable=None if progress else True)
+    bar: dict[str, Any] = dict(total=len(items), desc=desc, unit=unit, leave=leave,
+                               disable=not progress)
     if workers <= 1:
-        return [fn(x) for x in tqdm(items, **bar)]
+        return [fn(x) for x in progress_bar(items, **bar)]
     import multiprocessing as mp
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     with mp.get_context("spawn").Pool(workers) as pool:
-        return list(tqdm(pool.imap(fn, items), **bar))
+        return list(progress_bar(pool.imap(fn, items), **bar))

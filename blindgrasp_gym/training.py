@@ -4,8 +4,15 @@
 residual learning on top of a thesis controller and the chapter-6 filter, normalises observations
 with ``VecNormalize`` and actions to [−1, 1], trains PPO, SAC or TD3, evaluates every
 ``eval_every`` steps, keeps the best model and writes ``model.zip``, ``vecnormalize.pkl``,
-``config.json``, ``eval.json``, ``learning_curve.png``, ``best_model.zip`` and a checkpoint per
-evaluation (``checkpoints/``) in ``out``. ``resume`` continues from a previous ``out``.
+``config.json``, ``eval.json``, ``learning_curve.png`` and ``best_model.zip`` in ``out``.
+
+Checkpoints: every ``checkpoint_every`` steps (default: at each evaluation), at the end, and on
+Ctrl-C or SIGTERM, :func:`save_checkpoint` writes ``out/checkpoints/step_<N>/`` (``model.zip``,
+``vecnormalize.pkl``, for SAC/TD3 ``replay_buffer.pkl``, and ``state.json`` with the step count
+and the callback's totals and curve) into a temporary folder renamed into place, so a checkpoint
+folder is complete or absent. ``resume`` continues from the newest complete one
+(:func:`find_resume_checkpoint`) up to ``total_timesteps`` in all; :func:`resume_config` rebuilds
+the configuration from a run's ``config.json``.
 
 One definition of each mapping, shared by training and evaluation: observations go through the
 saved ``VecNormalize`` (``VecNormalize.save`` / ``VecNormalize.load`` / ``normalize_obs``), and
@@ -30,12 +37,21 @@ running totals ``safety/violation_steps``, ``safety/filter_interventions``,
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import importlib.util
 import inspect
 import json
+import os
+import re
+import shutil
+import signal
+import sys
+import threading
 import time
 import warnings
+import zipfile
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, SupportsFloat
@@ -52,14 +68,14 @@ if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
     from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.vec_env import VecNormalize
-    from tqdm import tqdm
-
     from .agents.base import Policy
+    from .progress import ProgressBar
 
 __all__ = ["TrainConfig", "train", "make_env", "SB3Agent", "load_sb3_agent", "load_config_file",
            "ALGOS", "TRAIN_ON", "TRAIN_EXTRA", "action_to_torque", "torque_to_action",
            "residual_to_torque", "torque_to_residual", "require_train_extra", "cuda_warning",
-           "env_hand"]
+           "env_hand", "Checkpoint", "list_checkpoints", "find_resume_checkpoint",
+           "save_checkpoint", "resume_config", "TrainingInterrupted", "RESUME_MAY_CHANGE"]
 # ``TrainingProgress`` (an SB3 ``BaseCallback``) is public too; it is left out of ``__all__``
 # because it is built on first access (see ``__getattr__`` below), so that importing this module
 # does not import Stable-Baselines3 and torch.
@@ -142,6 +158,13 @@ class TrainConfig:
     device: str = "auto"
     resume: str | None = None
     algo_kwargs: dict = field(default_factory=dict)
+    checkpoint_every: int | None = None  # steps between checkpoints; None: at each evaluation
+    save_replay_buffer: bool = True      # SAC/TD3: checkpoints carry the replay buffer
+
+    @property
+    def checkpoint_interval(self) -> int:
+        """Steps between two checkpoints (``checkpoint_every``, else ``eval_every``)."""
+        return int(self.checkpoint_every or self.eval_every)
 
     def validate(self) -> None:
         if self.algo not in ALGOS:
@@ -166,6 +189,9 @@ class TrainConfig:
                              "above --total-timesteps evaluates only at the end)")
         if self.eval_episodes < 1:
             raise ValueError(f"--eval-episodes must be ≥ 1, got {self.eval_episodes}")
+        if self.checkpoint_every is not None and self.checkpoint_every < 1:
+            raise ValueError(f"--checkpoint-every must be ≥ 1 step, got {self.checkpoint_every} "
+                             "(leave it out to save a checkpoint at each evaluation)")
         if Path(self.out).exists() and not Path(self.out).is_dir():
             raise ValueError(f"--out {self.out} is a file, not a folder: choose another --out")
         if self.tensorboard and importlib.util.find_spec("tensorboard") is None:
@@ -193,28 +219,264 @@ class TrainConfig:
                              f"accepted: {accepted}")
 
     def _validate_resume(self) -> None:
-        """``resume`` is the ``out`` folder of a run of the same algorithm on the same hand."""
+        """``resume`` is the ``out`` folder of a run of the same algorithm on the same hand, with
+        a complete checkpoint short of ``total_timesteps``."""
         d = Path(str(self.resume))
-        if not d.is_dir():
-            raise ValueError(f"--resume {d}: no such folder; pass the --out folder of a previous "
-                             "run (it holds model.zip and vecnormalize.pkl)")
-        missing = [f for f in ("model.zip", "vecnormalize.pkl") if not (d / f).is_file()]
-        if missing:
-            raise ValueError(f"--resume {d} has no {' or '.join(missing)}: pass the --out "
-                             "folder of a finished run")
-        if (d / "config.json").is_file():
-            try:
-                saved = json.loads((d / "config.json").read_text())
-            except json.JSONDecodeError as exc:
-                raise ValueError(f"--resume {d}: config.json is not valid JSON: {exc}") from None
+        saved = _saved_config(d, need_config=False)
+        if saved:
             if saved.get("algo", self.algo) != self.algo:
                 raise ValueError(f"--resume {d} holds a {saved['algo']} model; pass --algo "
-                                 f"{saved['algo']} (got {self.algo})")
+                                 f"{saved['algo']} or leave --algo out (got {self.algo})")
             hand, was = env_hand(self.env, self.env_kwargs), env_hand(
                 saved.get("env", self.env), saved.get("env_kwargs"))
             if hand != was:
                 raise ValueError(f"--resume {d} was trained on {saved.get('env')} ({was}); "
                                  f"{self.env} is {hand}: resume on a {was} env")
+        start = find_resume_checkpoint(d)
+        if start.step >= self.total_timesteps:
+            raise ValueError(f"--resume {d}: its newest checkpoint ({start.path}) is already at "
+                             f"step {start.step} of --total-timesteps {self.total_timesteps}: "
+                             f"pass --total-timesteps above {start.step} to train further")
+
+
+#: The settings a resumed run may change (the flags given beside ``--resume``); any other flag
+#: that differs from the run's ``config.json`` is refused by :func:`resume_config`.
+RESUME_MAY_CHANGE = ("total_timesteps", "eval_every", "eval_episodes", "checkpoint_every",
+                     "save_replay_buffer", "device", "tensorboard", "out")
+
+
+def _saved_config(d: Path, need_config: bool = True) -> dict[str, Any]:
+    """The settings in ``d/config.json`` ({} when there is none and ``need_config`` is False);
+    ``ValueError`` with the fix when ``d`` is no folder or the file is no configuration."""
+    if not d.is_dir():
+        raise ValueError(f"--resume {d}: no such folder; pass the --out folder of a previous "
+                         "run (it holds config.json and checkpoints/)")
+    f = d / "config.json"
+    if not f.is_file():
+        if not need_config:
+            return {}
+        raise ValueError(f"--resume {d} has no config.json: pass the --out folder of a previous "
+                         "training run (it holds config.json and checkpoints/)")
+    try:
+        saved = json.loads(f.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--resume {d}: config.json is not valid JSON: {exc}") from None
+    if not isinstance(saved, dict):
+        raise ValueError(f"--resume {d}: config.json holds no mapping of settings; pass the "
+                         "--out folder of a training run")
+    unknown = sorted(set(saved) - set(TrainConfig.__dataclass_fields__))
+    if unknown:
+        raise ValueError(f"--resume {d}: config.json has unknown setting(s) {unknown} (written by "
+                         "another version of blindgrasp-gym?); remove them to resume")
+    return saved
+
+
+def _flag(name: str) -> str:
+    return "--no-tensorboard" if name == "tensorboard" else "--" + name.replace("_", "-")
+
+
+def resume_config(resume: str | Path, overrides: dict[str, Any] | None = None) -> TrainConfig:
+    """The configuration of the run in ``resume`` (its ``config.json``) to continue it:
+    ``resume`` set, ``out`` the same folder unless ``overrides`` names another. ``overrides``
+    (the flags given beside ``--resume``) may change only :data:`RESUME_MAY_CHANGE`; another
+    setting that differs from the saved one is a ``ValueError`` naming both values."""
+    d = Path(resume)
+    saved = _saved_config(d)
+    defaults = asdict(TrainConfig())
+    given = {k: v for k, v in (overrides or {}).items() if k != "resume"}
+    unknown = sorted(set(given) - set(defaults))
+    if unknown:
+        raise ValueError(f"unknown setting(s) {unknown}; accepted: {sorted(defaults)}")
+    for k, v in given.items():
+        was = saved.get(k, defaults[k])
+        if k in RESUME_MAY_CHANGE or json.dumps(v, sort_keys=True) == json.dumps(
+                was, sort_keys=True):
+            continue
+        if k == "algo":
+            raise ValueError(f"--resume {d} holds a {was} model; pass --algo {was} or leave "
+                             f"--algo out (got {v})")
+        raise ValueError(f"--resume {d} was trained with {k}={json.dumps(was)} (its config.json) "
+                         f"and {_flag(k)} gives {json.dumps(v)}: leave {_flag(k)} out to resume, "
+                         f"or start a new run in another --out; a resumed run may change only "
+                         f"{', '.join(_flag(n) for n in RESUME_MAY_CHANGE)}")
+    values = {**saved, **given, "resume": str(d)}
+    values["out"] = str(given.get("out", d))
+    return TrainConfig(**values)
+
+
+_CHECKPOINT_NAME = re.compile(r"step_(\d+)(?:\.(\d+))?")
+_CHECKPOINT_FILES = ("model.zip", "vecnormalize.pkl", "state.json")
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """A saved training state: ``path`` holds ``model.zip`` and ``vecnormalize.pkl`` (and,
+    for SAC/TD3, ``replay_buffer.pkl``); ``state`` is ``state.json`` ({} for the ``model.zip``
+    of a finished run written before checkpoints carried one)."""
+
+    path: Path
+    step: int
+    seq: int = 0                   # step_<N>.<seq>: a second checkpoint at the same step
+    state: dict = field(default_factory=dict, compare=False)
+
+    @property
+    def model(self) -> Path:
+        return self.path / "model.zip"
+
+    @property
+    def vecnormalize(self) -> Path:
+        return self.path / "vecnormalize.pkl"
+
+    @property
+    def replay_buffer(self) -> Path | None:
+        p = self.path / "replay_buffer.pkl"
+        return p if p.is_file() else None
+
+
+def list_checkpoints(folder: str | Path) -> list[Checkpoint]:
+    """The complete checkpoints in ``folder/checkpoints``, oldest first (by step, then by
+    ``.<seq>``). A folder being written (``.tmp-*``) or missing a file is not one."""
+    ck = Path(folder) / "checkpoints"
+    found = []
+    if ck.is_dir():
+        for p in ck.iterdir():
+            m = _CHECKPOINT_NAME.fullmatch(p.name)
+            if not m or not all((p / f).is_file() for f in _CHECKPOINT_FILES):
+                continue
+            try:
+                state = json.loads((p / "state.json").read_text())
+            except (OSError, json.JSONDecodeError):
+                continue
+            found.append(Checkpoint(p, int(m[1]), int(m[2] or 0), state))
+    return sorted(found, key=lambda c: (c.step, c.seq))
+
+
+def _model_timesteps(path: Path) -> int:
+    """``num_timesteps`` of an SB3 ``model.zip``, read from its JSON ``data`` without
+    unpickling anything."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            return int(json.loads(z.read("data"))["num_timesteps"])
+    except (zipfile.BadZipFile, KeyError, ValueError, OSError) as exc:
+        raise ValueError(f"{path} is not a model saved by Stable-Baselines3 ({exc}): resume from "
+                         "another folder or start a new run") from None
+
+
+def find_resume_checkpoint(folder: str | Path) -> Checkpoint:
+    """The newest complete checkpoint of ``folder`` (``checkpoints/step_<N>/``), else the
+    finished run's ``model.zip`` and ``vecnormalize.pkl``; ``ValueError`` when it has neither."""
+    d = Path(folder)
+    found = list_checkpoints(d)
+    if found:
+        return found[-1]
+    missing = [f for f in ("model.zip", "vecnormalize.pkl") if not (d / f).is_file()]
+    if missing:
+        raise ValueError(f"--resume {d} has no {' or '.join(missing)} and no complete checkpoint "
+                         "(checkpoints/step_<N>/): pass the --out folder of a run that saved one")
+    return Checkpoint(d, _model_timesteps(d / "model.zip"), -1)
+
+
+def _save_atomically(path: Path, write: Callable[[Path], object]) -> None:
+    """``write(tmp)`` into a temporary file beside ``path``, then rename it to ``path``."""
+    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def save_checkpoint(out: str | Path, model: BaseAlgorithm, venv: VecNormalize,
+                    state: dict[str, Any] | None = None, replay_buffer: bool = True) -> Path:
+    """Save ``model``, the ``venv`` normaliser, the replay buffer (off-policy models, with
+    ``replay_buffer``) and ``state`` (plus the step count) as ``out/checkpoints/step_<N>/``, via a
+    temporary folder renamed into place: a checkpoint folder is complete or absent. An existing
+    checkpoint is never overwritten (a second one at step N is ``step_<N>.1``). Only the newest
+    checkpoint keeps a replay buffer: this removes the older ones' (they are large)."""
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+    ck = Path(out) / "checkpoints"
+    ck.mkdir(parents=True, exist_ok=True)
+    for stale in ck.glob(".tmp-*"):        # left by a save that was killed
+        shutil.rmtree(stale, ignore_errors=True)
+    step = int(model.num_timesteps)
+    name, seq = f"step_{step}", 0
+    while (ck / name).exists():
+        seq += 1
+        name = f"step_{step}.{seq}"
+    tmp = ck / f".tmp-{os.getpid()}-{name}"
+    tmp.mkdir()
+    try:
+        model.save(tmp / "model.zip")
+        venv.save(str(tmp / "vecnormalize.pkl"))
+        with_buffer = False
+        if (replay_buffer and isinstance(model, OffPolicyAlgorithm)
+                and model.replay_buffer is not None):
+            model.save_replay_buffer(tmp / "replay_buffer.pkl")
+            with_buffer = True
+        (tmp / "state.json").write_text(json.dumps(
+            {**(state or {}), "timesteps": step, "replay_buffer": bool(with_buffer),
+             "saved": time.strftime("%Y-%m-%dT%H:%M:%S%z")}, indent=2, default=float))
+        os.replace(tmp, ck / name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    final = ck / name
+    if with_buffer:
+        for older in list_checkpoints(out):
+            if older.path != final and older.replay_buffer is not None:
+                older.replay_buffer.unlink(missing_ok=True)
+    return final
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Training stopped by Ctrl-C (SIGINT) or SIGTERM after :func:`train` saved a checkpoint;
+    ``checkpoint`` is its folder (None if none could be saved), ``signum`` the signal."""
+
+    def __init__(self, signum: int, checkpoint: Path | None, out: Path, step: int) -> None:
+        self.signum, self.checkpoint, self.out, self.step = signum, checkpoint, out, step
+        name = signal.Signals(signum).name
+        saved = (f"saved {checkpoint}; continue with: blindgrasp train --resume {out}"
+                 if checkpoint is not None else "no checkpoint could be saved")
+        super().__init__(f"training interrupted ({name}) at step {step}: {saved}")
+
+
+class _Signalled(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread like SIGINT's KeyboardInterrupt."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _sigterm_interrupts() -> Iterator[None]:
+    """SIGTERM raises :class:`_Signalled` (a ``KeyboardInterrupt``) inside the block, so that
+    it saves a checkpoint as Ctrl-C does (main thread only: elsewhere signals cannot be set)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def raise_(signum: int, frame: object) -> None:
+        raise _Signalled(signum)
+    old = signal.signal(signal.SIGTERM, raise_)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """Ignore SIGINT and SIGTERM inside the block (while the interrupt's checkpoint is saved)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 def action_to_torque(action: ArrayLike, u_max: float) -> np.ndarray:
@@ -330,8 +592,10 @@ class CorrectionPenalty(gym.Wrapper):
         return obs, r, term, trunc, info
 
 
-def make_env(cfg: TrainConfig, rank: int = 0) -> Callable[[], gym.Env]:
-    """A thunk building one training env: base env → filter → residual → [−1, 1] actions."""
+def make_env(cfg: TrainConfig, rank: int = 0, seed_offset: int = 0) -> Callable[[], gym.Env]:
+    """A thunk building one training env: base env → filter → residual → [−1, 1] actions,
+    reset with seed ``cfg.seed + rank + seed_offset`` (a resumed run offsets by its step count,
+    so that it does not replay the first episodes)."""
     def thunk() -> gym.Env:
         import blindgrasp_gym  # noqa: F401  (registers the ids in subprocesses)
         from stable_baselines3.common.monitor import Monitor
@@ -348,7 +612,7 @@ def make_env(cfg: TrainConfig, rank: int = 0) -> Callable[[], gym.Env]:
         else:
             env = NormalizedTorque(env)
         env = Monitor(env, info_keywords=("cost",))
-        env.reset(seed=cfg.seed + rank)
+        env.reset(seed=cfg.seed + rank + seed_offset)
         return env
     return thunk
 
@@ -468,16 +732,20 @@ def load_sb3_agent(path: str | Path, env: gym.Env) -> SB3Agent:
 
 
 def _evaluate(model: BaseAlgorithm, vecnorm: VecNormalize | None, cfg: TrainConfig,
-              episodes: int) -> dict:
+              episodes: int, progress: bool = False) -> dict:
     """``episodes`` episodes (seeds 10 000, 10 001, …) of ``model`` as an :class:`SB3Agent` with
-    the training normaliser ``vecnorm`` (its current statistics; not updated)."""
+    the training normaliser ``vecnorm`` (its current statistics; not updated); ``progress``
+    shows a bar over the episodes."""
     from .evaluation import run_episode, summarise
+    from .progress import progress_bar
     from .wrappers import GraspSafetyFilter
 
     env = gym.make(cfg.env, **cfg.env_kwargs)
     agent = SB3Agent(model, vecnorm, cfg, env)
     wrapped = GraspSafetyFilter(env, **cfg.filter_kwargs) if cfg.safety_filter else env
-    res = [run_episode(wrapped, agent, seed=10_000 + k, keep_trace=False) for k in range(episodes)]
+    res = [run_episode(wrapped, agent, seed=10_000 + k, keep_trace=False)
+           for k in progress_bar(range(episodes), desc="final evaluation", unit="ep",
+                                 disable=not progress)]
     env.close()
     s = summarise(res)
     s["mean_steps"] = float(np.mean([r.steps for r in res]))
@@ -500,17 +768,23 @@ def _training_progress_class() -> Any:
         ``rollout/ep_fallbacks_mean`` and ``rollout/success_rate`` (no ``info["failure"]`` at the
         end), and the totals are logged as ``safety/*``. Every ``cfg.eval_every`` steps it calls
         ``evaluate(model)`` (a summary as from :func:`blindgrasp_gym.evaluation.summarise` with
-        ``mean_steps``), appends a row to :attr:`curve`, saves ``out/best_model.zip`` when the
-        score ``mean_steps − 100 · rms_pos_error`` beats :attr:`best_score`, and saves
-        ``out/checkpoints/model_<timesteps>.zip``."""
+        ``mean_steps``), appends a row to :attr:`curve` and saves ``out/best_model.zip`` when the
+        score ``mean_steps − 100 · rms_pos_error`` beats :attr:`best_score`. Every
+        ``cfg.checkpoint_interval`` steps it calls ``save_checkpoint()`` (:func:`train` passes
+        one that writes a complete checkpoint with :func:`save_checkpoint` and :meth:`state`);
+        without one it saves the model alone as ``out/checkpoints/model_<timesteps>.zip``.
+        A resumed run :meth:`restore` s the totals, the curve and the best score first; the
+        schedules continue from the model's step count."""
 
         def __init__(self, cfg: TrainConfig, out: str | Path,
                      evaluate: Callable[[BaseAlgorithm], dict[str, Any]],
-                     progress: bool = True) -> None:
+                     progress: bool = True,
+                     save_checkpoint: Callable[[], object] | None = None) -> None:
             super().__init__()
             from collections import deque
 
             self.cfg, self.out, self.evaluate, self.progress = cfg, Path(out), evaluate, progress
+            self.save_checkpoint = save_checkpoint
             self.cost = 0.0
             self.interventions = 0
             self.fallbacks = 0
@@ -520,13 +794,43 @@ def _training_progress_class() -> Any:
             self.curve: list[dict] = []
             self.best_score = -np.inf
             self.t0 = time.perf_counter()
+            self.start_timesteps = 0
             self.next_eval = cfg.eval_every
-            self.bar: tqdm | None = None
+            self.next_checkpoint = cfg.checkpoint_interval
+            self.bar: ProgressBar | None = None
+
+        def state(self) -> dict[str, Any]:
+            """What a checkpoint keeps of this callback (JSON), for :meth:`restore`."""
+            return {"algo": self.cfg.algo, "cost": self.cost,
+                    "interventions": self.interventions, "fallbacks": self.fallbacks,
+                    "episodes": self.episodes, "curve": self.curve,
+                    "best_score": None if not np.isfinite(self.best_score) else self.best_score}
+
+        def restore(self, state: dict[str, Any]) -> None:
+            """Continue from a checkpoint's :meth:`state` (missing keys keep their start)."""
+            self.cost = float(state.get("cost", self.cost))
+            self.interventions = int(state.get("interventions", self.interventions))
+            self.fallbacks = int(state.get("fallbacks", self.fallbacks))
+            self.episodes = int(state.get("episodes", self.episodes))
+            self.curve = list(state.get("curve", self.curve))
+            best = state.get("best_score")
+            self.best_score = -np.inf if best is None else float(best)
 
         def _on_training_start(self) -> None:
-            from tqdm import tqdm
-            self.bar = tqdm(total=self.cfg.total_timesteps, unit="step",
-                            desc=f"train {self.cfg.algo}", disable=None if self.progress else True)
+            from .progress import progress_bar
+
+            n = int(self.model.num_timesteps)
+            self.start_timesteps, self.t0 = n, time.perf_counter()
+            self.next_eval = (n // self.cfg.eval_every + 1) * self.cfg.eval_every
+            every = self.cfg.checkpoint_interval
+            self.next_checkpoint = (n // every + 1) * every
+            self.bar = progress_bar(total=self.cfg.total_timesteps, initial=n, unit="step",
+                                    desc=f"train {self.cfg.algo}", disable=not self.progress)
+
+        def close_bar(self) -> None:
+            if self.bar is not None:
+                self.bar.close()
+                self.bar = None
 
         def _on_step(self) -> bool:
             infos = self.locals.get("infos", [])
@@ -560,11 +864,19 @@ def _training_progress_class() -> Any:
             if self.bar is not None:
                 self.bar.update(self.cfg.n_envs)
             if self.num_timesteps >= self.next_eval:
-                self.next_eval += self.cfg.eval_every
+                self.next_eval = (self.num_timesteps // self.cfg.eval_every + 1) * \
+                    self.cfg.eval_every
                 self._eval()
-                ck = self.out / "checkpoints"
-                ck.mkdir(exist_ok=True)
-                self.model.save(ck / f"model_{self.num_timesteps}.zip")
+            if self.num_timesteps >= self.next_checkpoint:
+                every = self.cfg.checkpoint_interval
+                self.next_checkpoint = (self.num_timesteps // every + 1) * every
+                if self.save_checkpoint is not None:
+                    if self.num_timesteps < self.cfg.total_timesteps:  # else: train's last one
+                        self.save_checkpoint()
+                else:
+                    ck = self.out / "checkpoints"
+                    ck.mkdir(exist_ok=True)
+                    self.model.save(ck / f"model_{self.num_timesteps}.zip")
             return True
 
         def _eval(self) -> None:
@@ -573,7 +885,8 @@ def _training_progress_class() -> Any:
                    "success_rate": s["success_rate"], "mean_steps": s["mean_steps"],
                    "rms_pos_error": s["rms_pos_error"], "train_cost": self.cost,
                    "interventions": self.interventions, "fallbacks": self.fallbacks,
-                   "fps": self.num_timesteps / (time.perf_counter() - self.t0)}
+                   "fps": (self.num_timesteps - self.start_timesteps)
+                   / max(time.perf_counter() - self.t0, 1e-9)}
             self.curve.append(row)
             self.logger.record("eval/success_rate", s["success_rate"])
             self.logger.record("eval/mean_steps", s["mean_steps"])
@@ -589,8 +902,7 @@ def _training_progress_class() -> Any:
             self.logger.record("safety/violation_steps", self.cost)
             self.logger.record("safety/filter_interventions", self.interventions)
             self.logger.record("safety/filter_fallbacks", self.fallbacks)
-            if self.bar is not None:
-                self.bar.close()
+            self.close_bar()
 
     TrainingProgress.__module__ = __name__
     TrainingProgress.__qualname__ = "TrainingProgress"
@@ -608,6 +920,11 @@ def __getattr__(name: str) -> Any:
 def train(cfg: TrainConfig, progress: bool = True) -> dict:
     """Train, evaluate, save; returns the final evaluation summary.
 
+    With ``cfg.resume`` it continues from that folder's newest complete checkpoint
+    (:func:`find_resume_checkpoint`; printed) up to ``cfg.total_timesteps`` steps in all.
+    Checkpoints go to ``cfg.out/checkpoints`` (see :func:`save_checkpoint`); Ctrl-C or SIGTERM
+    saves one and raises :class:`TrainingInterrupted`.
+
     Warns (``RuntimeWarning``) when ``cfg.device`` asks for CUDA that PyTorch does not find
     (:func:`cuda_warning`): Stable-Baselines3 then trains on the CPU."""
     cfg.validate()
@@ -615,15 +932,23 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict:
     if device_note is not None:
         warnings.warn(device_note, RuntimeWarning, stacklevel=2)
     from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
-    thunks = [make_env(cfg, k) for k in range(cfg.n_envs)]
+    start = find_resume_checkpoint(cfg.resume) if cfg.resume else None
+    _save_atomically(out / "config.json",
+                     lambda p: p.write_text(json.dumps(asdict(cfg), indent=2)))
+    if start is not None:
+        which = "the newest complete checkpoint" if start.seq >= 0 else "the finished run's model"
+        print(f"resuming from {start.path} ({which}, step {start.step} of "
+              f"{cfg.total_timesteps})", flush=True)
+    offset = 0 if start is None else start.step
+    thunks = [make_env(cfg, k, offset) for k in range(cfg.n_envs)]
     envs = SubprocVecEnv(thunks) if cfg.n_envs > 1 else DummyVecEnv(thunks)
-    if cfg.resume:     # the saved normaliser, statistics and settings, on the new envs
-        venv = VecNormalize.load(str(Path(cfg.resume) / "vecnormalize.pkl"), envs)
+    if start is not None:     # the saved normaliser, statistics and settings, on the new envs
+        venv = VecNormalize.load(str(start.vecnormalize), envs)
     else:
         venv = VecNormalize(envs, norm_obs=True, norm_reward=False, clip_obs=10.0)
     algo = _algo_class(cfg.algo)
@@ -637,30 +962,66 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict:
             custom["rollout_buffer_class"] = ExecutedActionRolloutBuffer
         else:
             algo = executed_action_algorithm(algo)
-    if cfg.resume:
-        model = algo.load(Path(cfg.resume) / "model.zip", env=venv, device=cfg.device,
+    if start is not None:
+        model = algo.load(start.model, env=venv, device=cfg.device,
                           custom_objects=custom or None)
+        if isinstance(model, OffPolicyAlgorithm):
+            if start.replay_buffer is not None:
+                model.load_replay_buffer(start.replay_buffer)
+            else:
+                warnings.warn(f"{start.path} holds no replay buffer (only the newest checkpoint "
+                              f"keeps one, and none with --no-replay-buffer): {cfg.algo} "
+                              "continues with an empty one", RuntimeWarning, stacklevel=2)
     else:
         model = algo("MlpPolicy", venv, seed=cfg.seed, device=cfg.device, verbose=0, **kwargs)
-    model.set_logger(_make_logger(out / "logs", cfg.tensorboard))
+    model.set_logger(_make_logger(out / "logs", cfg.tensorboard,
+                                  _csv_suffix(out / "logs", None if start is None else start.step)))
 
-    cb = _training_progress_class()(cfg, out, lambda m: _evaluate(m, venv, cfg, cfg.eval_episodes),
-                                    progress=progress)
+    cb: Any = _training_progress_class()(
+        cfg, out, lambda m: _evaluate(m, venv, cfg, cfg.eval_episodes), progress=progress)
+    cb.save_checkpoint = lambda: save_checkpoint(out, model, venv, cb.state(),
+                                                 cfg.save_replay_buffer)
+    if start is not None:
+        cb.restore(start.state)
     callbacks = [cb]
     if relabel and cfg.algo == "ppo":
         from .executed_actions import ExecutedActionCallback
         callbacks.append(ExecutedActionCallback())
+    steps_before = int(model.num_timesteps)
     t_learn = time.perf_counter()
-    model.learn(total_timesteps=cfg.total_timesteps, callback=CallbackList(callbacks),
-                reset_num_timesteps=cfg.resume is None)
+    try:
+        with _sigterm_interrupts():
+            model.learn(total_timesteps=cfg.total_timesteps - steps_before,
+                        callback=CallbackList(callbacks), reset_num_timesteps=start is None)
+    except KeyboardInterrupt as exc:
+        cb.close_bar()
+        signum = getattr(exc, "signum", signal.SIGINT)
+        saved: Path | None = None
+        with _signals_held():
+            try:
+                saved = save_checkpoint(out, model, venv, cb.state(), cfg.save_replay_buffer)
+            except Exception as save_exc:  # noqa: BLE001  (report it; the interrupt goes on)
+                print(f"warning: could not save a checkpoint: {save_exc}", file=sys.stderr)
+            with contextlib.suppress(Exception):
+                model.logger.dump(model.num_timesteps)
+                venv.close()
+        raise TrainingInterrupted(signum, saved, out, int(model.num_timesteps)) from None
     t_learn = time.perf_counter() - t_learn
     model.logger.dump(model.num_timesteps)       # the last values, whatever SB3's log interval
-    model.save(out / "model.zip")
-    venv.save(str(out / "vecnormalize.pkl"))
-    final = _evaluate(model, venv, cfg, cfg.eval_episodes)
+    with _signals_held():
+        last = save_checkpoint(out, model, venv, cb.state(), cfg.save_replay_buffer)
+        _save_atomically(out / "model.zip", lambda p: model.save(p))
+        _save_atomically(out / "vecnormalize.pkl", lambda p: venv.save(str(p)))
+    try:
+        with _sigterm_interrupts():
+            final = _evaluate(model, venv, cfg, cfg.eval_episodes, progress=progress)
+    except KeyboardInterrupt as exc:
+        raise TrainingInterrupted(getattr(exc, "signum", signal.SIGINT), last, out,
+                                  int(model.num_timesteps)) from None
     final.update(train_cost=cb.cost, interventions=cb.interventions, fallbacks=cb.fallbacks,
                  timesteps=int(model.num_timesteps), train_episodes=cb.episodes,
-                 train_steps_per_s=cfg.total_timesteps / t_learn)
+                 train_steps_per_s=(model.num_timesteps - steps_before) / t_learn,
+                 checkpoint=str(last), resumed_from=None if start is None else str(start.path))
     curve = cb.curve
     curve.append({"timesteps": int(model.num_timesteps), "success_rate": final["success_rate"],
                   "mean_steps": final["mean_steps"], "rms_pos_error": final["rms_pos_error"],
@@ -673,10 +1034,23 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict:
     return final
 
 
-def _make_logger(folder: Path, tensorboard: bool) -> Logger:
-    """SB3 logger writing ``progress.csv`` and, if asked, TensorBoard event files."""
-    from stable_baselines3.common.logger import configure
+def _csv_suffix(folder: Path, resumed_at: int | None) -> str:
+    """"" for ``progress.csv``; a resumed run keeps an earlier one and writes
+    ``progress_from_<N>.csv`` (``_from_<N>.<k>`` if that is taken too)."""
+    if resumed_at is None or not (folder / "progress.csv").exists():
+        return ""
+    suffix, k = f"_from_{resumed_at}", 0
+    while (folder / f"progress{suffix}.csv").exists():
+        k += 1
+        suffix = f"_from_{resumed_at}.{k}"
+    return suffix
 
+
+def _make_logger(folder: Path, tensorboard: bool, csv_suffix: str = "") -> Logger:
+    """SB3 logger writing ``progress<csv_suffix>.csv`` and, if asked, TensorBoard event files."""
+    from stable_baselines3.common.logger import Logger, make_output_format
+
+    folder.mkdir(parents=True, exist_ok=True)
     formats = ["csv"]
     if tensorboard:
         try:
@@ -686,7 +1060,7 @@ def _make_logger(folder: Path, tensorboard: bool) -> Logger:
                              f"{TRAIN_EXTRA} (or pip install tensorboard), or pass "
                              "--no-tensorboard") from None
         formats.append("tensorboard")
-    return configure(str(folder), formats)
+    return Logger(str(folder), [make_output_format(f, str(folder), csv_suffix) for f in formats])
 
 
 def _plot_curve(curve: list[dict], path: Path, cfg: TrainConfig) -> None:

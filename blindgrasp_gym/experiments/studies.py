@@ -650,11 +650,11 @@ def run_study(name: str, out: Path | None = None, progress: bool = True,
     Each claim is rerun with its controls (``controls=False`` skips them). ``horizon_s``
     overrides every run's simulated time and ``max_episodes`` caps multi-episode runs (both
     for quick checks; the claims are then about the shortened runs)."""
-    from tqdm import tqdm
+    from ..progress import progress_bar
 
     study = STUDIES[name]
     mode = contact or study.contact
-    bar = tqdm(desc=name, unit="run", disable=None if progress else True)
+    bar = progress_bar(desc=name, unit="run", disable=not progress)
     results: dict[str, Any] = {}
     for run in study.runs:
         results[run.label] = _run(run, mode, horizon_s, max_episodes)
