@@ -12,6 +12,8 @@ allows.
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import blindgrasp_gym  # noqa: F401
 from blindgrasp_gym.agents import make_agent
@@ -228,3 +230,42 @@ def test_solver_choice():
         assert rep["status"] == "solved" and not rep["fallback"]
     with pytest.raises(ValueError, match="daqp"):
         DenseQP(2, 0, 1, solver="no-such-solver")
+
+
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 16), q=st.integers(1, 40),
+       infeasible=st.booleans())
+def test_daqp_and_piqp_agree_on_generated_filter_qps(seed, n, q, infeasible):
+    """Generated QPs of the filter's shape, min ‖x − x_nom‖² s.t. G x ≥ h, −1 ≤ x ≤ 1: made
+    feasible by construction (h = G x₀ − s with x₀ inside the box and s ≥ 0, a third of the
+    rows tight at x₀), both backends return the same x (DAQP exact, PIQP at tight tolerances)
+    and it is feasible. Made infeasible (a row x₀ ≥ 2 beyond the box), neither hands out a
+    solution and both say ``primal_infeasible``."""
+    rng = np.random.default_rng(seed)
+    G = rng.normal(size=(q, n))
+    x0 = rng.uniform(-0.8, 0.8, size=n)
+    s = rng.uniform(0.0, 0.5, size=q) * (rng.uniform(size=q) > 1 / 3)
+    h = G @ x0 - s
+    if infeasible:
+        G[0] = 0.0
+        G[0, 0] = 1.0
+        h[0] = 2.0
+    P, c = 2.0 * np.eye(n), -2.0 * rng.normal(scale=2.0, size=n)
+    A0, b0 = np.zeros((0, n)), np.zeros(0)
+    lo, hi = -np.ones(n), np.ones(n)
+    out = {}
+    for solver in ("daqp", "piqp"):
+        qp = DenseQP(n, 0, q, solver=solver, duals=False)
+        if solver == "piqp":
+            qp.piqp_settings = TIGHT_PIQP
+        out[solver] = qp.solve(P, c, A0, b0, G, h, np.full(q, np.inf), lo, hi)
+    d, p = out["daqp"], out["piqp"]
+    if infeasible:
+        assert not d.solved and not p.solved
+        assert d.status == p.status == "primal_infeasible" and d.x is None and p.x is None
+        return
+    assert d.solved and p.solved, (d.status, p.status)
+    assert np.all(G @ d.x >= h - 1e-8) and np.all(np.abs(d.x) <= 1 + 1e-9)
+    np.testing.assert_allclose(d.x, p.x, atol=1e-6)
