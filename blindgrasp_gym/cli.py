@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .distributed import with_ray_scope
+
 __all__ = ["main"]
 
 #: Said wherever a command loads a model folder: model.zip and vecnormalize.pkl are pickles.
@@ -254,6 +256,7 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
     print(f"warning: {message}", file=sys.stderr if file is None else file)
 
 
+@with_ray_scope      # --ray: one Ray session for the command (blindgrasp_gym/distributed.py)
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     import gymnasium as gym
 
@@ -306,12 +309,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             return _fail(str(exc))
     for name, policy in policies.items():
         seeds = [args.seed + ep for ep in range(args.episodes)]
-        if args.workers > 1:
+        if args.workers > 1 or args.ray:
             job = _EvalJob(args.env, env_kwargs, ({"config": args.filter_config, **filter_kwargs}
                                                   if args.filter else None),
                            name, agent_kwargs, args.max_steps)
             results = map_in_order(job, seeds, args.workers, desc=name, leave=False,
-                                   progress=args.progress)
+                                   progress=args.progress, ray_address=args.ray)
         else:
             results = map_in_order(
                 lambda sd, p=policy: run_episode(env, p, sd, max_steps=args.max_steps),
@@ -419,6 +422,17 @@ def _plot_episode(result, name: str, out: Path, base) -> None:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from .distributed import LOCAL
+    from .experiments import STUDIES
+
+    if args.study is None and args.ray in (*STUDIES, "envelope"):
+        # `reproduce --ray ch5-slip`: argparse gave the study to --ray's optional ADDRESS
+        args.study, args.ray = args.ray, LOCAL
+    return _reproduce(args)
+
+
+@with_ray_scope      # --ray: one Ray session for every study of the command
+def _reproduce(args: argparse.Namespace) -> int:
     from .experiments import STUDIES, envelope, run_study
 
     if args.study != "envelope":
@@ -434,15 +448,24 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             config = envelope.config_from_args(args)
         except ValueError as exc:
             return _fail(str(exc))
-        return envelope.run_from_config(config, Path(args.out), progress=args.progress)
+        return envelope.run_from_config(config, Path(args.out), progress=args.progress,
+                                        ray_address=args.ray)
     names = list(STUDIES) if args.all else [args.study]
     if args.study and args.study not in STUDIES:
         return _fail(f"unknown study {args.study!r}; see `blindgrasp reproduce --list`")
+    workers = "1" if args.workers is None else str(args.workers).strip()
+    if not workers.isdigit() or int(workers) < 1:
+        return _fail(f"--workers must be a positive integer, got {args.workers!r}")
+    why = (_check_positive(horizon_s=args.horizon_s, max_episodes=args.max_episodes)
+           or _writable_folder(args.out, "--out"))
+    if why:
+        return _fail(why)
     held = total = vacuous = 0
     for name in names:
         report = run_study(name, Path(args.out), progress=args.progress,
                            horizon_s=args.horizon_s, max_episodes=args.max_episodes,
-                           controls=not args.no_controls)
+                           controls=not args.no_controls, workers=int(workers),
+                           ray_address=args.ray)
         print(f"{report['study']} ({report['section']}, {report['contact']} contact): "
               f"{report['description']}")
         for c in report["claims"]:
@@ -462,6 +485,18 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     print(f"{held}/{total} claims hold" + (f" ({vacuous} also hold for a control and do not "
                                            "count)" if vacuous else ""))
     return 0
+
+
+def _add_ray_argument(s: argparse.ArgumentParser, what: str) -> None:
+    """``--ray [ADDRESS]`` of ``evaluate`` and ``reproduce``."""
+    s.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help=f"run the {what} as tasks on a Ray cluster, with the serial run's "
+                        "results in its order: at ADDRESS (HOST:PORT of `ray start --head`, or "
+                        "auto) or, without one, on a Ray instance started on 127.0.0.1 for this "
+                        "command (dashboard off) and stopped at its end; at most --workers at "
+                        "once when it is > 1, else one per CPU of the cluster. Needs the "
+                        "[distributed] extra: pip install -e \".[distributed]\" "
+                        "(docs/scaling.md)")
 
 
 def _cmd_hardware(args: argparse.Namespace) -> int:
@@ -852,6 +887,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--workers", type=int, default=1,
                    help="processes for the episodes (a local spawn pool; the results equal the "
                         "serial run's, timings aside)")
+    _add_ray_argument(s, "episodes")
     s.add_argument("--max-steps", type=int, default=None,
                    help="cap on steps per episode (default: the env's horizon)")
     _add_filter_arguments(s)
@@ -896,6 +932,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override the simulated time (s) of every run (default: the study's)")
     s.add_argument("--max-episodes", type=int, default=None,
                    help="cap the episodes of multi-episode runs (ch6-random has 100)")
+    s.add_argument("--workers", default=None,
+                   help="processes for the episodes of the runs (a spawn pool) or the cells of "
+                        "the envelope; the results are the serial run's (default 1)")
+    _add_ray_argument(s, "episodes of the runs (the cells of the envelope)")
     s.add_argument("--no-progress", dest="progress", action="store_false")
     g = s.add_argument_group(
         "envelope", "`blindgrasp reproduce envelope`: one set-point episode per cell of object "
@@ -917,8 +957,6 @@ def build_parser() -> argparse.ArgumentParser:
                         "0.8; 'none': no rotation map)")
     g.add_argument("--contact", default=None,
                    help="comma-separated contact modes: physical, ideal (default both)")
-    g.add_argument("--workers", default=None,
-                   help="processes (a spawn pool; the cells are the same as serial; default 1)")
     s.set_defaults(func=_cmd_reproduce)
     s = sub.add_parser("hardware", help="run on an Allegro Hand over CAN, or simulate one",
                        description="check: print the hand's info/serial/status (no motor moves); "

@@ -213,8 +213,10 @@ def run_envelope(hand: str, agents: Iterable[str], masses: Sequence[float] | Non
                                       horizon_s, workers), progress=progress)
 
 
-def run_config(cfg: EnvelopeConfig, progress: bool = True) -> dict[str, dict[str, Any]]:
-    """:func:`run_envelope` of a checked setting."""
+def run_config(cfg: EnvelopeConfig, progress: bool = True,
+               ray_address: str | None = None) -> dict[str, dict[str, Any]]:
+    """:func:`run_envelope` of a checked setting; with ``ray_address`` the cells are Ray tasks on
+    that cluster (:func:`blindgrasp_gym.parallel.map_in_order`), the same cells as serial."""
     setting = envelope_setting(cfg.hand)
     cells = [EnvelopeCell(cfg.hand, a, c, axis, m, size, cfg.horizon_s)
              for a in cfg.agents for c in cfg.contacts for axis, sizes in cfg.grids.items()
@@ -224,7 +226,7 @@ def run_config(cfg: EnvelopeConfig, progress: bool = True) -> dict[str, dict[str
     t0 = time.perf_counter()
     records: list[dict[str, Any]] = map_in_order(run_cell, cells, cfg.workers,
                                                  desc=f"envelope {cfg.hand}", unit="cell",
-                                                 progress=progress)
+                                                 progress=progress, ray_address=ray_address)
     elapsed = time.perf_counter() - t0
     grids = {k: list(v) for k, v in cfg.grids.items()}
     out = {}
@@ -247,7 +249,7 @@ def run_config(cfg: EnvelopeConfig, progress: bool = True) -> dict[str, dict[str
 # ------------------------------------------------------------------ `blindgrasp reproduce envelope`
 #: the reproduce sub-parser's flags that belong to the envelope (argparse dest names; a study
 #: with any of them set is an error)
-CLI_FLAGS = ("hand", "agent", "masses", "translations", "rotations", "contact", "workers")
+CLI_FLAGS = ("hand", "agent", "masses", "translations", "rotations", "contact")
 
 
 def _float_list(text: str, flag: str) -> list[float]:
@@ -284,9 +286,10 @@ def config_from_args(args) -> EnvelopeConfig:
                            15.0 if args.horizon_s is None else args.horizon_s, int(workers))
 
 
-def run_from_config(cfg: EnvelopeConfig, out: str | Path, progress: bool = True) -> int:
+def run_from_config(cfg: EnvelopeConfig, out: str | Path, progress: bool = True,
+                    ray_address: str | None = None) -> int:
     """Run, print the text maps and save every agent's files; the exit status."""
-    for report in run_config(cfg, progress=progress).values():
+    for report in run_config(cfg, progress=progress, ray_address=ray_address).values():
         print(format_envelope(report))
         paths = save_envelope(report, out)
         print(f"saved {paths['json']}, {paths['csv'].name} and {paths['png'].name}")

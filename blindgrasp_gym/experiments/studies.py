@@ -608,65 +608,164 @@ def _run(run: Run, contact: str, horizon_s: float | None, max_episodes: int | No
     return eps if run.episodes > 1 else eps[0]
 
 
-def _with_controls(study: Study, results: dict, contact: str, horizon_s, max_episodes,
-                   bar) -> list[dict]:
-    """The study's claims, each with ``control_holds`` and the controls' verdicts."""
-    claims = study.claims(results)
+def _episode(item: tuple) -> EpisodeResult | RuntimeError:
+    """Episode ``seed`` of a run as :func:`_run` runs it, alone (in a worker process or a Ray
+    task): ``item`` is ``(run, contact, horizon_s, agent, use_filter, seed)``. A RuntimeError
+    (e.g. no grasp settles at reset) is returned, to be raised where :func:`_run` raises it."""
+    run, contact, horizon_s, agent, use_filter, seed = item
+    kwargs = dict(run.env_kwargs)
+    if horizon_s is not None:
+        kwargs["horizon_s"] = horizon_s
+    if contact != "physical":
+        kwargs["contact"] = contact
+    env = None
+    try:
+        env = gym.make(run.env_id, **kwargs)
+        filt = run.filter if use_filter else None
+        wrapped = GraspSafetyFilter(env, **filt) if filt is not None else env
+        name = agent or run.agent
+        akw = run.agent_kwargs if agent is None else {}
+        policy = make_agent(name, env, **{**akw, **({"seed": seed} if name == "random" else {})})
+        return run_episode(wrapped, policy, seed=seed, keep_trace=run.episodes == 1)
+    except RuntimeError as exc:
+        return exc
+    finally:
+        if env is not None:
+            env.close()
+
+
+class _Runner:
+    """:func:`_run` for a study, with the runs it is told of in advance (:meth:`fetch`) run
+    episode by episode on a process pool (``workers`` > 1) or as Ray tasks (``ray_address``),
+    each episode as the serial run runs it, the results in the serial order."""
+
+    def __init__(self, name: str, horizon_s: float | None, max_episodes: int | None,
+                 workers: int = 1, ray_address: str | None = None, progress: bool = True):
+        self.name, self.horizon_s, self.max_episodes = name, horizon_s, max_episodes
+        self.workers, self.ray_address, self.progress = workers, ray_address, progress
+        self.done: dict[tuple, Any] = {}
+
+    @property
+    def parallel(self) -> bool:
+        return self.workers > 1 or self.ray_address is not None
+
+    def fetch(self, calls: list[tuple[Run, str, str | None, bool]]) -> None:
+        """Run ``(run, contact, agent, use_filter)`` calls now, all their episodes at once."""
+        if not self.parallel:
+            return
+        todo = list(dict.fromkeys((run.label, contact, agent, use_filter)
+                                  for run, contact, agent, use_filter in calls))
+        todo = [k for k in todo if k not in self.done]
+        if not todo:
+            return
+        runs = {run.label: run for run, *_ in calls}
+        items = []
+        for label, contact, agent, use_filter in todo:
+            run = runs[label]
+            n_eps = (run.episodes if self.max_episodes is None
+                     else min(run.episodes, self.max_episodes))
+            items += [(run, contact, self.horizon_s, agent, use_filter, seed)
+                      for seed in range(n_eps)]
+        from ..parallel import map_in_order
+
+        episodes = map_in_order(_episode, items, self.workers, desc=f"{self.name} episodes",
+                                leave=False, progress=self.progress,
+                                ray_address=self.ray_address)
+        for key in todo:
+            mine = [e for item, e in zip(items, episodes)
+                    if (item[0].label, item[1], item[3], item[4]) == key]
+            error = next((e for e in mine if isinstance(e, RuntimeError)), None)
+            self.done[key] = (error if error is not None
+                              else mine if runs[key[0]].episodes > 1 else mine[0])
+
+    def __call__(self, run: Run, contact: str, agent: str | None = None,
+                 use_filter: bool = True):
+        key = (run.label, contact, agent, use_filter)
+        if key not in self.done:
+            return _run(run, contact, self.horizon_s, self.max_episodes, agent, use_filter)
+        result = self.done[key]
+        if isinstance(result, RuntimeError):
+            raise result
+        return result
+
+
+def _controls_of(study: Study, claims: list[dict]):
+    """``(claim, run, control name, agent, use_filter, twin)`` for every control of every
+    claim, in order; ``twin``: the label of a run of the study that is the control already."""
     runs = {r.label: r for r in study.runs}
-    cache: dict[tuple, Any] = {}
     for c in claims:
-        verdicts = {}
         for subject in c.get("about", []):
             label, _, part = subject.partition(":")
             run = runs[label]
             controls = ([("no filter", None, False)] if part == "filter"
                         else [(a, a, True) for a in CONTROL_AGENTS])
             for cname, agent, use_filter in controls:
-                key = (label, cname)
                 twin = next((r.label for r in study.runs if not use_filter and r.filter is None
                              and (r.env_id, r.env_kwargs, r.agent, r.agent_kwargs, r.episodes)
                              == (run.env_id, run.env_kwargs, run.agent, run.agent_kwargs,
                                  run.episodes)), None)
-                if twin is not None:            # the study already ran it without the filter
-                    cache[key] = results[twin]
-                elif key not in cache:
-                    cache[key] = _run(run, contact, horizon_s, max_episodes, agent, use_filter)
-                    bar.update()
-                alt = study.claims({**results, label: cache[key]})
-                same = [a for a in alt if a["claim"] == c["claim"]]
-                verdicts[f"{label} → {cname}"] = bool(same and same[0]["holds"])
-        c["controls"] = verdicts
-        c["control_holds"] = any(verdicts.values())
+                yield c, run, cname, agent, use_filter, twin
+
+
+def _with_controls(study: Study, results: dict, contact: str, runner: _Runner,
+                   bar) -> list[dict]:
+    """The study's claims, each with ``control_holds`` and the controls' verdicts."""
+    claims = study.claims(results)
+    plan = list(_controls_of(study, claims))
+    runner.fetch([(run, contact, agent, use_filter)
+                  for _, run, _, agent, use_filter, twin in plan if twin is None])
+    cache: dict[tuple, Any] = {}
+    verdicts: dict[int, dict[str, bool]] = {id(c): {} for c in claims}
+    for c, run, cname, agent, use_filter, twin in plan:
+        key = (run.label, cname)
+        if twin is not None:            # the study already ran it without the filter
+            cache[key] = results[twin]
+        elif key not in cache:
+            cache[key] = runner(run, contact, agent, use_filter)
+            bar.update()
+        alt = study.claims({**results, run.label: cache[key]})
+        same = [a for a in alt if a["claim"] == c["claim"]]
+        verdicts[id(c)][f"{run.label} → {cname}"] = bool(same and same[0]["holds"])
+    for c in claims:
+        c["controls"] = verdicts[id(c)]
+        c["control_holds"] = any(verdicts[id(c)].values())
     return claims
 
 
 def run_study(name: str, out: Path | None = None, progress: bool = True,
               horizon_s: float | None = None, max_episodes: int | None = None,
-              contact: str | None = None, controls: bool = True) -> dict:
+              contact: str | None = None, controls: bool = True, workers: int = 1,
+              ray_address: str | None = None) -> dict:
     """Run every run of study ``name``; return (and save under ``out``) the report.
 
     The runs use the study's contact mode (the thesis's assumptions; ``contact`` overrides
     it); an ``"ideal"`` study also reports its claims in the physical mode (``"physical"``).
     Each claim is rerun with its controls (``controls=False`` skips them). ``horizon_s``
     overrides every run's simulated time and ``max_episodes`` caps multi-episode runs (both
-    for quick checks; the claims are then about the shortened runs)."""
+    for quick checks; the claims are then about the shortened runs). ``workers`` > 1 runs the
+    episodes on a process pool and ``ray_address`` as Ray tasks on that cluster
+    (:func:`blindgrasp_gym.parallel.map_in_order`), each as the serial run runs it: the report
+    is the serial one (timings aside)."""
     from ..progress import progress_bar
 
     study = STUDIES[name]
     mode = contact or study.contact
     bar = progress_bar(desc=name, unit="run", disable=not progress)
     results: dict[str, Any] = {}
+    runner = _Runner(name, horizon_s, max_episodes, workers, ray_address, progress)
+    runner.fetch([(run, m, None, True) for m in dict.fromkeys((mode, "physical"))
+                  for run in study.runs])       # the physical mode's runs too, if not mode
     for run in study.runs:
-        results[run.label] = _run(run, mode, horizon_s, max_episodes)
+        results[run.label] = runner(run, mode)
         bar.update()
-    claims = (_with_controls(study, results, mode, horizon_s, max_episodes, bar) if controls
+    claims = (_with_controls(study, results, mode, runner, bar) if controls
               else study.claims(results))
     physical = None
     if mode != "physical":
         phys, errors = {}, {}
         for run in study.runs:
             try:
-                phys[run.label] = _run(run, "physical", horizon_s, max_episodes)
+                phys[run.label] = runner(run, "physical")
             except RuntimeError as exc:     # e.g. no grasp of this object settles at reset
                 errors[run.label] = str(exc)
             bar.update()
