@@ -258,6 +258,15 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
 
 @with_ray_scope      # --ray: one Ray session for the command (blindgrasp_gym/distributed.py)
 def _cmd_evaluate(args: argparse.Namespace) -> int:
+    if args.video:       # before anything imports mujoco: the backend is chosen at its import
+        from .rendering import choose_offscreen_backend
+        from .video import VideoDependencyError, require_video
+
+        try:
+            require_video()
+        except VideoDependencyError as exc:
+            return _fail(f"--video: {exc}")
+        choose_offscreen_backend()
     import gymnasium as gym
 
     import blindgrasp_gym  # noqa: F401  (registers the ids)
@@ -278,16 +287,29 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         return _fail(f"unknown agent(s) {unknown}; choose from {agent_names()} or sb3:DIR")
     if not agents:
         return _fail("--agent names no agent")
-    why = (_check_positive(episodes=args.episodes, max_steps=args.max_steps, workers=args.workers)
+    why = (_check_positive(episodes=args.episodes, max_steps=args.max_steps, workers=args.workers,
+                           video_fps=args.video_fps, video_episodes=args.video_episodes)
            or _check_seed(args.seed)
            or (_writable_folder(args.out, "--out") if args.out else None)
+           or (_writable_folder(args.video, "--video") if args.video else None)
            or (_writable_file(args.json, "--json") if args.json else None))
     if why:
         return _fail(why)
+    if args.video and env_kwargs.get("render_mode", "rgb_array") != "rgb_array":
+        return _fail(f"--video renders offscreen (render_mode 'rgb_array'); drop render_mode="
+                     f"{env_kwargs['render_mode']!r} from --env-kwargs")
+    make_kwargs = {**env_kwargs, "render_mode": "rgb_array"} if args.video else env_kwargs
     try:
-        env = gym.make(args.env, **env_kwargs)
+        env = gym.make(args.env, **make_kwargs)
     except (gym.error.Error, ValueError, TypeError) as exc:
         return _fail(f"cannot make {args.env!r}: {exc}")
+    if args.video:
+        from .video import probe_render
+
+        why = probe_render(env, args.seed)
+        if why:
+            env.close()
+            return _fail(f"--video: {why}")
     if args.filter:
         from .wrappers import GraspSafetyFilter
 
@@ -307,24 +329,46 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         except (ValueError, TypeError, OSError, ImportError) as exc:
             env.close()
             return _fail(str(exc))
+    recorder = None
+    if args.video:
+        from .video import EpisodeVideo, video_file, video_name
+
+        if args.workers <= 1 and not getattr(args, "ray", None):   # else each worker records
+            recorder = EpisodeVideo(env, args.video, fps=args.video_fps)
+    videos: list[str] = []
     for name, policy in policies.items():
         seeds = [args.seed + ep for ep in range(args.episodes)]
+        recorded = seeds[:args.video_episodes] if args.video else []
         if args.workers > 1 or args.ray:
             job = _EvalJob(args.env, env_kwargs, ({"config": args.filter_config, **filter_kwargs}
                                                   if args.filter else None),
-                           name, agent_kwargs, args.max_steps)
+                           name, agent_kwargs, args.max_steps,
+                           video=(args.video, args.video_fps, recorded) if args.video else None)
             results = map_in_order(job, seeds, args.workers, desc=name, leave=False,
                                    progress=args.progress, ray_address=args.ray)
         else:
-            results = map_in_order(
-                lambda sd, p=policy: run_episode(env, p, sd, max_steps=args.max_steps),
-                seeds, desc=name, leave=False, progress=args.progress)
+            def episode(sd: int, p=policy, name=name, recorded=recorded):
+                if recorder is None or sd not in recorded:
+                    return run_episode(env, p, sd, max_steps=args.max_steps)
+                recorder.name = video_name(args.env, name, sd, args.filter)
+                try:
+                    return run_episode(recorder, p, sd, max_steps=args.max_steps)
+                finally:
+                    recorder.finish()
+
+            results = map_in_order(episode, seeds, desc=name, leave=False,
+                                   progress=args.progress)
         summary = summarise(results)
         out["agents"][name] = {"summary": summary, "episodes": [r.to_json() for r in results]}
+        if args.video:
+            paths = [video_file(args.video, video_name(args.env, name, sd, args.filter))
+                     for sd in recorded]
+            out["agents"][name]["videos"] = paths
+            videos += paths
         rows.append((name, summary))
         if args.out:
             _plot_episode(results[0], name, Path(args.out), env.unwrapped)
-    env.close()
+    (env if recorder is None else recorder).close()
     _print_table(rows, filtered=args.filter)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
@@ -332,6 +376,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         print(f"saved {args.json}")
     if args.out:
         print(f"saved plots in {args.out}")
+    if args.video:
+        missing = [v for v in videos if not Path(v).is_file()]
+        if missing:
+            return _fail(f"--video: {len(missing)} of {len(videos)} videos were not written "
+                         f"(first: {missing[0]})")
+        print(f"saved {len(videos)} video(s) in {args.video}")
     return 0
 
 
@@ -339,10 +389,18 @@ class _EvalJob:
     """One evaluate episode in a worker process: the env, filter and agent rebuilt from their
     arguments (a picklable description), so a pool's results equal the serial run's."""
 
-    def __init__(self, env_id, env_kwargs, filter_kwargs, agent, agent_kwargs, max_steps):
+    def __init__(self, env_id, env_kwargs, filter_kwargs, agent, agent_kwargs, max_steps,
+                 video=None):
         self.args = (env_id, env_kwargs, filter_kwargs, agent, agent_kwargs, max_steps)
+        #: (folder, fps, seeds to record) for --video: the worker renders and writes its files
+        self.video = video
 
     def __call__(self, seed: int):
+        record = self.video is not None and seed in self.video[2]
+        if record:       # the parent chose MUJOCO_GL; a spawned worker inherits it
+            from .rendering import choose_offscreen_backend
+
+            choose_offscreen_backend()
         import gymnasium as gym
 
         import blindgrasp_gym  # noqa: F401  (registers the ids in the worker)
@@ -350,11 +408,17 @@ class _EvalJob:
         from .evaluation import run_episode
 
         env_id, env_kwargs, filter_kwargs, agent, agent_kwargs, max_steps = self.args
-        env = gym.make(env_id, **env_kwargs)
+        env = gym.make(env_id, **({**env_kwargs, "render_mode": "rgb_array"} if record
+                                  else env_kwargs))
         if filter_kwargs is not None:
             from .wrappers import GraspSafetyFilter
 
             env = GraspSafetyFilter(env, **filter_kwargs)
+        if record:
+            from .video import EpisodeVideo, video_name
+
+            env = EpisodeVideo(env, self.video[0], fps=self.video[1],
+                               name=video_name(env_id, agent, seed, filter_kwargs is not None))
         try:
             return run_episode(env, _make_policy(agent, env, **agent_kwargs), seed,
                                max_steps=max_steps)
@@ -871,6 +935,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-progress", dest="progress", action="store_false",
                    help="no progress bar")
     s.set_defaults(func=_cmd_demo)
+    # evaluate --video renders offscreen, and the agents' help below imports mujoco, which
+    # fixes its OpenGL backend at import: on a headless Linux machine (GLFW cannot work there),
+    # with MUJOCO_GL unset, choose EGL or OSMesa now (rendering.choose_offscreen_backend).
+    from .rendering import choose_offscreen_backend
+
+    choose_offscreen_backend()
     s = sub.add_parser("evaluate", help="run baseline policies and print a comparison table",
                        description="Run each agent for N seeded episodes; print success rate, "
                                    "final errors, settling time, failures, max required "
@@ -893,6 +963,17 @@ def build_parser() -> argparse.ArgumentParser:
     _add_filter_arguments(s)
     s.add_argument("--out", default=None, help="folder for error/torque/β plots (PNG)")
     s.add_argument("--json", default=None, help="write per-episode results here")
+    s.add_argument("--video", default=None, metavar="FOLDER",
+                   help="write a video of each episode here, one per agent and seed, named "
+                        "<task>_<agent>_<filtered|unfiltered>_seed<N>.mp4 (GIF where no ffmpeg "
+                        "is found); rendered offscreen (EGL or OSMesa without a display), in "
+                        "each worker with --workers. Needs the [video] extra: pip install -e "
+                        "\".[video]\"")
+    s.add_argument("--video-fps", type=int, default=30,
+                   help="frames per second of the videos: one frame every "
+                        "round(1 / (fps · control_dt)) steps, so they play in real time")
+    s.add_argument("--video-episodes", type=int, default=None,
+                   help="record only the first N episodes of each agent (default: all)")
     s.add_argument("--no-progress", dest="progress", action="store_false",
                    help="no progress bar")
     s.set_defaults(func=_cmd_evaluate)

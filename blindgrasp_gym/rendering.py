@@ -35,17 +35,27 @@ def has_display() -> bool:
 
 
 def choose_offscreen_backend() -> str | None:
-    """Select EGL for offscreen rendering when nothing else can work, and only then.
+    """Select an offscreen backend when nothing else can work, and only then.
 
-    Sets ``MUJOCO_GL=egl`` and returns ``"egl"`` only on Linux, only when ``MUJOCO_GL`` is unset,
+    Sets ``MUJOCO_GL`` and returns its value only on Linux, only when ``MUJOCO_GL`` is unset,
     only when there is no display (neither ``DISPLAY`` nor ``WAYLAND_DISPLAY``), and only when
-    ``mujoco`` is not imported yet. Setting it later would not change MuJoCo's backend. In every
-    other case it changes nothing and returns None.
+    ``mujoco`` is not imported yet. Setting it later would not change MuJoCo's backend. The
+    value is ``"egl"`` (a GPU's or Mesa's), or ``"osmesa"`` where libEGL cannot be found but
+    libOSMesa can. Where neither can be found it sets nothing (MuJoCo then keeps GLFW, which
+    imports without a display, and :func:`check_render_mode` says what to install). In every
+    other case it changes nothing and returns None. So a program that may render can call it
+    first thing, whether it renders or not.
     """
     if not _linux() or "MUJOCO_GL" in os.environ or has_display() or "mujoco" in sys.modules:
         return None
-    os.environ["MUJOCO_GL"] = "egl"
-    return "egl"
+    if ctypes.util.find_library("EGL") is not None:
+        backend = "egl"
+    elif ctypes.util.find_library("OSMesa") is not None:
+        backend = "osmesa"
+    else:
+        return None
+    os.environ["MUJOCO_GL"] = backend
+    return backend
 
 
 def _backend() -> str:
@@ -70,7 +80,8 @@ def check_render_mode(mode: str | None) -> None:
     * ``"rgb_array"`` with the OSMesa backend when the OSMesa library cannot be found, or with
       EGL when libEGL cannot be found: name the package to install, or the other backend.
     * ``"rgb_array"`` on Linux without a display when MuJoCo uses (or will use) GLFW: choose EGL
-      with :func:`choose_offscreen_backend` if ``mujoco`` is not imported yet. Otherwise say to set
+      (or OSMesa) with :func:`choose_offscreen_backend` if ``mujoco`` is not imported yet (and
+      name the packages when neither library is installed). Otherwise say to set
       ``MUJOCO_GL=egl`` before ``mujoco`` is imported.
 
     ``None`` (no rendering) always passes. An unknown mode raises ValueError.
@@ -91,8 +102,15 @@ def check_render_mode(mode: str | None) -> None:
         raise RuntimeError(f"MUJOCO_GL={backend} turns MuJoCo's rendering off; unset it, or set "
                            "it to egl or osmesa for offscreen frames")
     if backend in _GLFW_VALUES and _linux() and not has_display():
-        if choose_offscreen_backend() is not None:
-            backend = "egl"
+        chosen = choose_offscreen_backend()
+        if chosen is not None:
+            backend = chosen
+        elif "mujoco" not in sys.modules and "MUJOCO_GL" not in os.environ:
+            raise RuntimeError(
+                "render_mode='rgb_array' without a display needs an offscreen OpenGL library, "
+                "and neither libEGL nor libOSMesa is installed. Install one (Debian/Ubuntu: apt "
+                "install libegl1, or libosmesa6; Fedora: dnf install libglvnd-egl, or "
+                "mesa-libOSMesa).")
         else:
             raise RuntimeError(
                 "render_mode='rgb_array' without a display needs an offscreen OpenGL backend, but "
