@@ -967,8 +967,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write a video of each episode here, one per agent and seed, named "
                         "<task>_<agent>_<filtered|unfiltered>_seed<N>.mp4 (GIF where no ffmpeg "
                         "is found); rendered offscreen (EGL or OSMesa without a display), in "
-                        "each worker with --workers. Needs the [video] extra: pip install -e "
-                        "\".[video]\"")
+                        "each worker with --workers or --ray (with a Ray cluster, on the node "
+                        "that runs the episode: give a folder they share). Needs the [video] "
+                        "extra: pip install -e \".[video]\"")
     s.add_argument("--video-fps", type=int, default=30,
                    help="frames per second of the videos: one frame every "
                         "round(1 / (fps · control_dt)) steps, so they play in real time")

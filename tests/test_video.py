@@ -227,6 +227,23 @@ def test_cli_video_with_workers_and_a_cap(tmp_path, capsys):
     assert len(decode_mp4(files[0])) == 11                 # every 3rd step of 30, and the reset
 
 
+def test_cli_video_headless_in_a_fresh_process(tmp_path):
+    """No display, MUJOCO_GL unset: the command itself picks the offscreen backend before its
+    parser imports mujoco (the in-process tests run under conftest's choice)."""
+    import os
+    import subprocess
+
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("DISPLAY", "WAYLAND_DISPLAY", "MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    proc = subprocess.run(
+        [sys.executable, "-m", "blindgrasp_gym.cli", "evaluate", "--agent", "hold",
+         "--max-steps", "12", "--env-kwargs", json.dumps(SMALL), "--no-progress",
+         "--video", str(tmp_path)], env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    path = tmp_path / "HandModel1-SetPoint-v0_hold_unfiltered_seed0.mp4"
+    assert len(decode_mp4(path)) == 2                       # steps 0 and 11
+
+
 @pytest.mark.parametrize("extra, message", [
     (["--video-fps", "0"], "--video-fps must be > 0"),
     (["--video-episodes", "0"], "--video-episodes must be > 0"),
