@@ -137,11 +137,12 @@ class LineProgress:
         return f"{self.desc}: " * bool(self.desc) + ", ".join(parts)
 
     def final_line(self) -> str:
-        """The line :meth:`close` prints."""
+        """The line :meth:`close` prints ("stopped" instead of "done" short of ``total``)."""
         elapsed = time.monotonic() - self.start
         rate = self._rate(elapsed)
         count = f"{_number(self.n)}" + (f"/{_number(self.total)}" if self.total else "")
-        text = (f"done, {count} {self.unit} in {_duration(elapsed)}"
+        word = "stopped" if self.total and self.n < self.total else "done"
+        text = (f"{word}, {count} {self.unit} in {_duration(elapsed)}"
                 + ("" if rate is None else f" ({rate:.3g} {self.unit}/s)")
                 + (f", {self.postfix}" if self.postfix else ""))
         return f"{self.desc}: " * bool(self.desc) + text

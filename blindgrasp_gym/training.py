@@ -692,7 +692,8 @@ def _spaces_text(obs_shape: Any, act_shape: Any) -> str:
 
 
 def load_sb3_agent(path: str | Path, env: gym.Env) -> SB3Agent:
-    """Load ``DIR`` (``model.zip``, ``vecnormalize.pkl``, ``config.json``) as a policy for ``env``.
+    """Load ``DIR`` (``model.zip``, ``vecnormalize.pkl``, ``config.json``) as a policy for ``env``;
+    a checkpoint ``RUN/checkpoints/step_<N>`` is loaded with ``RUN/config.json``.
 
     ``config.json`` names the env the model was trained on; a model of another hand, or of
     other observation or action sizes, is refused with a ``ValueError`` that says so.
@@ -704,12 +705,15 @@ def load_sb3_agent(path: str | Path, env: gym.Env) -> SB3Agent:
         raise ValueError(f"sb3:{d}: no such folder; train one with `blindgrasp train --out {d}`")
     if not (d / "model.zip").exists():
         raise ValueError(f"{d} has no model.zip; train one with `blindgrasp train --out {d}`")
-    if not (d / "config.json").exists():
+    config = d / "config.json"
+    if not config.exists() and d.parent.name == "checkpoints":     # a checkpoint of a run
+        config = d.parent.parent / "config.json"
+    if not config.exists():
         raise ValueError(f"{d} has no config.json (the settings the model was trained with)")
     try:
-        cfg = TrainConfig(**json.loads((d / "config.json").read_text()))
+        cfg = TrainConfig(**json.loads(config.read_text()))
     except (json.JSONDecodeError, TypeError) as exc:
-        raise ValueError(f"{d}/config.json is not a training configuration: {exc}") from None
+        raise ValueError(f"{config} is not a training configuration: {exc}") from None
     require_train_extra()
     base: Any = env.unwrapped
     env_id = env.spec.id if env.spec is not None else type(base).__name__

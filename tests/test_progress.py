@@ -107,6 +107,15 @@ def test_leave_false_prints_no_final_line_and_disable_prints_nothing(clock):
         assert stream.getvalue() == ""
 
 
+def test_a_bar_closed_short_of_its_total_says_stopped(clock):
+    log = io.StringIO()
+    bar = progress_bar(total=10, desc="train", unit="step", file=log, every=100)
+    clock.t += 2
+    bar.update(4)
+    bar.close()
+    assert log.getvalue() == "train: stopped, 4/10 step in 0:00:02 (2 step/s)\n"
+
+
 def test_a_resumed_count_starts_at_initial(clock):
     log = io.StringIO()
     bar = progress_bar(total=100, initial=60, desc="train", unit="step", file=log, every=0)

@@ -140,6 +140,9 @@ def test_resuming_a_finished_run_without_algo_loads_its_algo(tmp_path, capsys, o
     assert f"resuming from {d / 'checkpoints' / 'step_64'}" in out, out
     assert "trained ppo for 128 steps" in out
     assert json.loads((d / "eval.json").read_text())["final"]["timesteps"] == 128
+    # a checkpoint is an agent too, with its run's config.json
+    assert main(["evaluate", "--agent", f"sb3:{d / 'checkpoints' / 'step_64'}", "--env-kwargs",
+                 '{"horizon_s": 0.05}', "--no-progress"]) == 0
     # finished at 128 of 128: nothing to do, said in one line
     assert main(["train", "--resume", str(d), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
