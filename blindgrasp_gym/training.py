@@ -38,6 +38,7 @@ running totals ``safety/violation_steps``, ``safety/filter_interventions``,
 from __future__ import annotations
 
 import contextlib
+import copy
 import functools
 import importlib.util
 import inspect
@@ -67,6 +68,7 @@ if TYPE_CHECKING:
     from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.base_class import BaseAlgorithm
     from stable_baselines3.common.logger import Logger
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
     from stable_baselines3.common.vec_env import VecNormalize
     from .agents.base import Policy
     from .progress import ProgressBar
@@ -386,12 +388,54 @@ def _save_atomically(path: Path, write: Callable[[Path], object]) -> None:
         tmp.unlink(missing_ok=True)
 
 
+_BUFFER_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+def _save_replay_buffer(model: OffPolicyAlgorithm, path: Path) -> None:
+    """Pickle ``model``'s replay buffer with only its filled rows (SB3's ``save_replay_buffer``
+    writes all ``buffer_size`` of them, 0.7 GB by default here, however few are filled);
+    :func:`_load_replay_buffer` gives it back its full size. A full buffer, or one of another
+    kind than SB3's ``ReplayBuffer``, is saved as SB3 saves it."""
+    from stable_baselines3.common.buffers import ReplayBuffer
+    from stable_baselines3.common.save_util import save_to_pkl
+
+    rb = model.replay_buffer
+    if type(rb) is not ReplayBuffer or rb.full or rb.optimize_memory_usage:
+        model.save_replay_buffer(path)
+        return
+    trimmed = copy.copy(rb)
+    for name in _BUFFER_ARRAYS:
+        a = getattr(rb, name, None)
+        if isinstance(a, np.ndarray) and a.shape[:1] == (rb.buffer_size,):
+            setattr(trimmed, name, a[:rb.pos])
+    trimmed.blindgrasp_capacity = rb.buffer_size  # type: ignore[attr-defined]
+    save_to_pkl(path, trimmed)
+
+
+def _load_replay_buffer(model: OffPolicyAlgorithm, path: Path) -> None:
+    """``model.load_replay_buffer(path)``, and a buffer saved by :func:`_save_replay_buffer`
+    back at its full size (the filled rows first, as they were)."""
+    model.load_replay_buffer(path)
+    rb: Any = model.replay_buffer
+    capacity = getattr(rb, "blindgrasp_capacity", None)
+    if capacity is None:
+        return
+    for name in _BUFFER_ARRAYS:
+        a = getattr(rb, name, None)
+        if isinstance(a, np.ndarray) and a.shape[0] < capacity:
+            full = np.zeros((capacity, *a.shape[1:]), dtype=a.dtype)
+            full[:len(a)] = a
+            setattr(rb, name, full)
+    del rb.blindgrasp_capacity
+
+
 def save_checkpoint(out: str | Path, model: BaseAlgorithm, venv: VecNormalize,
                     state: dict[str, Any] | None = None, replay_buffer: bool = True) -> Path:
     """Save ``model``, the ``venv`` normaliser, the replay buffer (off-policy models, with
     ``replay_buffer``) and ``state`` (plus the step count) as ``out/checkpoints/step_<N>/``, via a
     temporary folder renamed into place: a checkpoint folder is complete or absent. An existing
-    checkpoint is never overwritten (a second one at step N is ``step_<N>.1``). Only the newest
+    checkpoint is never overwritten (a second one at step N is ``step_<N>.1``). The replay
+    buffer is written with its filled rows only (:func:`_save_replay_buffer`). Only the newest
     checkpoint keeps a replay buffer: this removes the older ones' (they are large)."""
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
@@ -412,7 +456,7 @@ def save_checkpoint(out: str | Path, model: BaseAlgorithm, venv: VecNormalize,
         with_buffer = False
         if (replay_buffer and isinstance(model, OffPolicyAlgorithm)
                 and model.replay_buffer is not None):
-            model.save_replay_buffer(tmp / "replay_buffer.pkl")
+            _save_replay_buffer(model, tmp / "replay_buffer.pkl")
             with_buffer = True
         (tmp / "state.json").write_text(json.dumps(
             {**(state or {}), "timesteps": step, "replay_buffer": bool(with_buffer),
@@ -971,7 +1015,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict:
                           custom_objects=custom or None)
         if isinstance(model, OffPolicyAlgorithm):
             if start.replay_buffer is not None:
-                model.load_replay_buffer(start.replay_buffer)
+                _load_replay_buffer(model, start.replay_buffer)
             else:
                 warnings.warn(f"{start.path} holds no replay buffer (only the newest checkpoint "
                               f"keeps one, and none with --no-replay-buffer): {cfg.algo} "

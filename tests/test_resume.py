@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from blindgrasp_gym.cli import main
@@ -246,6 +247,15 @@ def test_a_failed_save_leaves_no_checkpoint(tmp_path):
 
 def test_sac_checkpoints_carry_the_replay_buffer_in_the_newest_only(tmp_path, capsys,
                                                                    one_thread):
+    from stable_baselines3 import SAC
+
+    from blindgrasp_gym.training import _load_replay_buffer
+
+    def buffer_of(c):
+        model = SAC.load(c.model, device="cpu")
+        _load_replay_buffer(model, c.replay_buffer)
+        return model.replay_buffer
+
     d = tmp_path / "sac"
     kw = '{"learning_starts": 32, "batch_size": 32, "buffer_size": 1000}'
     assert main(["train", "--algo", "sac", "--total-timesteps", "96", "--algo-kwargs", kw,
@@ -253,12 +263,16 @@ def test_sac_checkpoints_carry_the_replay_buffer_in_the_newest_only(tmp_path, ca
     cks = list_checkpoints(d)
     assert [c.step for c in cks] == [32, 64, 96]
     assert [c.replay_buffer is not None for c in cks] == [False, False, True]
+    # only the 96 filled rows of 1000 are written (~0.7 kB each)
+    assert cks[-1].replay_buffer.stat().st_size < 96_000
+    first = buffer_of(cks[-1])
+    assert (first.buffer_size, first.pos, first.observations.shape[0]) == (1000, 96, 1000)
     capsys.readouterr()
     assert main(["train", "--resume", str(d), "--total-timesteps", "128", "--no-progress"]) == 0
     captured = capsys.readouterr()
     assert "resuming from" in captured.out and "replay buffer" not in captured.err
-    from stable_baselines3 import SAC
-
-    model = SAC.load(list_checkpoints(d)[-1].model, device="cpu")
-    model.load_replay_buffer(list_checkpoints(d)[-1].replay_buffer)
-    assert model.replay_buffer.size() == 128         # the 96 saved transitions and 32 new ones
+    rb = buffer_of(list_checkpoints(d)[-1])
+    assert (rb.buffer_size, rb.size()) == (1000, 128)   # the 96 saved transitions, 32 new ones
+    np.testing.assert_array_equal(rb.observations[:96], first.observations[:96])
+    np.testing.assert_array_equal(rb.actions[:96], first.actions[:96])
+    assert not rb.observations[128:].any()
