@@ -26,6 +26,10 @@ def _one_error_line(capsys, *needles):
 def no_episode(monkeypatch):
     """Fail the test if a command runs an episode or resets an env (the check comes first)."""
     import blindgrasp_gym.evaluation as ev
+    # imported before the patch: a module that does ``from ..evaluation import run_episode``
+    # on its first import would otherwise keep the patched function for the whole session
+    import blindgrasp_gym.experiments  # noqa: F401
+    import blindgrasp_gym.experiments.studies  # noqa: F401
 
     def boom(*a, **k):
         raise AssertionError("an episode ran before the arguments were checked")
