@@ -59,7 +59,7 @@ def test_the_default_is_the_robust_configuration_and_the_thesis_one_stays():
     assert s.mu_hat == RANDOM_FRICTION[0]          # Assumption 5.10: μ̂ ≤ μ
     t = GraspSafetyFilter(env, config="thesis").filter.settings
     assert (t.margin_gain, t.touch_hold_s, t.rate_limit, t.measured_rates, t.joint_observer,
-            t.relax, t.mu_hat) == (0.0, 0.0, None, False, 0.0, None, 0.9)
+            t.relax, t.mu_hat, t.backup) == (0.0, 0.0, None, False, 0.0, None, 0.9, None)
     a = FilterSettings.for_hand("Allegro", "thesis")
     assert (a.slip_margin, a.mu_hat, a.object_mass) == (0.15, 1.06, 0.05)     # §6.5.3
     with pytest.raises(ValueError, match="unknown safety-filter configuration 'bold'"):
@@ -72,6 +72,7 @@ def test_the_default_is_the_robust_configuration_and_the_thesis_one_stays():
     ("joint_observer", 1.5), ("location_observer", -0.1), ("fallback", 3), ("relax", 0.0), ("relax", float("inf")), ("slip_margin", -0.1),
     ("mu_hat", 0.0), ("l_s", 2), ("lipschitz", -1.0), ("object_mass", 0.0),
     ("mass_observer_s", -0.2), ("measured_rates", "yes"), ("exact", 1),
+    ("backup", "pray"), ("backup_trigger", float("nan")), ("backup_hold_s", 0.0),
 ])
 def test_bad_settings_raise_a_value_error_naming_them(name, value):
     with pytest.raises(ValueError, match=f"safety-filter setting {name}="):
@@ -371,3 +372,46 @@ def test_skip_feasible_returns_u_nom_exactly_and_solves_otherwise():
     assert not r3.get("skipped") and not np.allclose(u3, bad)
     assert FilterSettings.for_hand("HandModel1").skip_feasible
     assert not FilterSettings.for_hand("HandModel1", "thesis").skip_feasible
+
+
+def test_backup_takes_over_when_a_contact_enters_its_margin_and_hands_back():
+    """The simplex switch: on the real-scale Allegro under ``push-away`` (seed 112) the index
+    contact rolls into the δ_r margin of its b_min row although the CBF row is active (the
+    blind model's rolling prediction is wrong there), and without the backup the contact
+    leaves the fingertip at 2.5 s. With it, the first step whose measured location barrier is
+    below ``backup_trigger`` switches the nominal to the robust PID for ``backup_hold_s``,
+    then back to the policy, and the grasp is kept."""
+    def run(backup):
+        env = gym.make(f"BlindGrasp/Allegro-SetPoint-v{VERSIONS['Allegro']}", randomize=True,
+                       horizon_s=3.0)
+        f = GraspSafetyFilter(env, backup=backup)
+        policy = make_agent("push-away", env)
+        obs, info = f.reset(seed=112)
+        policy.reset()
+        policy.seed_episode(112)
+        flags, low = [], []
+        for _ in range(1000):
+            u_policy, _ = policy.predict(obs)
+            obs, _, term, trunc, info = f.step(u_policy)
+            rep = info["safety_filter"]
+            flags.append(bool(rep.get("backup")))
+            h = [v[0] for k, v in rep["barriers"].items() if k[:2] in ("a_", "b_")]
+            low.append(bool(np.nanmin(h) < f.filter.settings.backup_trigger))
+            if rep.get("backup"):
+                # the report keeps the policy's torque: the correction counts the takeover
+                assert np.allclose(rep["u_nom"], u_policy)
+            if term or trunc:
+                break
+        return info, flags, low, f.filter
+
+    info, flags, low, _ = run(None)
+    assert info["failure"] == "off_fingertip" and not any(flags)
+    info, flags, low, flt = run("robust-pid")
+    assert info["failure"] is None and info["time"] >= 3.0 - 1e-9
+    first = flags.index(True)
+    assert low[first] and not any(low[:first])        # switched on the first low step
+    hold = int(round(flt.settings.backup_hold_s / flt.control_dt))
+    last_low = max(k for k, v in enumerate(low) if v)
+    on = [k for k, v in enumerate(flags) if v]
+    assert on[-1] == last_low + hold - 1               # held for backup_hold_s, then handed back
+    assert flt.stats["backup_switches"] >= 1 and flt.stats["backup_steps"] == len(on)

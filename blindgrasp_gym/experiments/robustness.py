@@ -53,6 +53,7 @@ ABLATIONS: dict[str, dict[str, Any]] = {
     "robust-thesis_object": {"object_mass": "thesis", "object_size": "thesis"},
     "robust-thesis_mu_hat": {"mu_hat": "thesis"},
     "robust-thesis_alpha": {"alpha1": "thesis", "alpha2": "thesis"},
+    "robust-no-backup": {"backup": None},
 }
 
 

@@ -44,7 +44,7 @@ from collections.abc import Callable
 import gymnasium as gym
 import numpy as np
 
-from ..agents.registry import make_agent
+from ..agents.registry import AGENTS, make_agent
 from ..grasp.fingertip_surface import flat_contact_coordinate_rates
 from ..grasp.friction import contact_frames, friction_pyramid, inscribed_pyramid_coefficient
 from ..models.nominal import NominalHand
@@ -172,6 +172,9 @@ class FilterSettings:
     mass_observer_s: float = 0.0         # τ of the object-mass estimate from touch (0: off)
     fallback: str = "gfo"                # "gfo" (Remark 6.8) or "rows" (the rows around u = 0)
     skip_feasible: bool = False          # u = u_nom exactly, no solve, when u_nom meets every row
+    backup: str | None = None            # agent that replaces u_nom while a trigger holds (simplex)
+    backup_trigger: float = 0.0          # a contact-location barrier h below this triggers (rad)
+    backup_hold_s: float = 0.5           # the backup stays on this long after the last trigger (s)
     config: str = "thesis"               # the name of the configuration these came from
 
     def validate(self) -> FilterSettings:
@@ -214,6 +217,15 @@ class FilterSettings:
             bad("solver", "a QP solver name: 'piqp', 'daqp' or 'qpsolvers:NAME'")
         if self.object_mass is not None and not self.object_mass > 0:
             bad("object_mass", "None (the hand's default object) or a mass > 0 kg")
+        if self.backup is not None:
+            if self.backup not in AGENTS:
+                bad("backup", f"None (off) or an agent name: {', '.join(sorted(AGENTS))}")
+        if not (isinstance(self.backup_trigger, (int, float))
+                and math.isfinite(self.backup_trigger)):
+            bad("backup_trigger", "a finite barrier value (rad; 0: at the margin δ_r)")
+        if not (isinstance(self.backup_hold_s, (int, float))
+                and math.isfinite(self.backup_hold_s) and self.backup_hold_s > 0):
+            bad("backup_hold_s", "a finite time > 0 s")
         return self
 
     @classmethod
@@ -318,7 +330,7 @@ def _robust(hand: str) -> dict[str, Any]:
 ROBUST_SETTINGS: dict[str, Any] = dict(margin_gain=1.0, margin_decay_s=0.3, touch_hold_s=0.1,
                                        rate_limit=0.02, measured_rates=True,
                                        joint_observer=0.2, relax=1e4, mass_observer_s=0.2,
-                                       fallback="rows")
+                                       fallback="rows", backup="robust-pid")
 #: How the product default solves its QP (not robustness ingredients, so not in the ablation):
 #: DAQP warm-started from the last active set (the exact optimum, 5–8× faster than PIQP's
 #: interior point on these QPs) and no solve at all when u_nom already meets every row. The
@@ -394,6 +406,8 @@ class GraspConstraintFilter:
         self._qp_hu = np.full(self.rows, np.inf)
         self._qp_xl, self._qp_xu = np.full(self.m, -self.u_max), np.full(self.m, self.u_max)
         self.fallback_policy = make_agent("gfo", env)     # per-hand gains (registry)
+        self.backup_policy = make_agent(s.backup, env) if s.backup is not None else None
+        self._backup_steps = max(1, int(round(s.backup_hold_s / self.control_dt)))
         self.names = ([f"slip/{f}/{j}" for f in self.fingers for j in range(s.l_s)]
                       + [f"q_max/{j}" for j in base.joint_names]
                       + [f"q_min/{j}" for j in base.joint_names]
@@ -454,12 +468,16 @@ class GraspConstraintFilter:
                            else np.clip(np.asarray(initial_torque, dtype=float).reshape(-1),
                                         -self.u_max, self.u_max))
         self.fallback_policy.reset()
+        self._backup_left = 0                    # steps the backup stays on
+        self._was_relaxed = False                # last step's QP was infeasible
+        if self.backup_policy is not None:
+            self.backup_policy.reset()
         # each episode's solves start cold: its torques do not depend on the episode before
         self.qp.cold_start()
         if getattr(self, "_relaxed_qp", None) is not None:
             self._relaxed_qp.cold_start()
         self.stats = {"steps": 0, "interventions": 0, "fallbacks": 0, "relaxed": 0,
-                      "time_s": 0.0}
+                      "backup_steps": 0, "backup_switches": 0, "time_s": 0.0}
         n = self.n
         self.error_envelope = np.zeros(n)        # E_i (N): measured no-slip prediction error
         self._pred_rows = None                   # (n, l_s) L f̂(u) predicted last step
@@ -767,6 +785,8 @@ class GraspConstraintFilter:
                 if s.margin_gain > 0:       # robust margin: ε + κ E_i on finger i's rows
                     b[:ns] += np.repeat(s.margin_gain * self.error_envelope * self._touch,
                                         s.l_s)
+                if self.backup_policy is not None:
+                    u_nom = self._backup_nominal(obs, u_nom, report)
                 xl, xu = self._qp_xl, self._qp_xu
                 if s.rate_limit is not None and self._u_applied is not None:
                     du = s.rate_limit * self.u_max
@@ -831,6 +851,7 @@ class GraspConstraintFilter:
             self.last_x = obs[self.layout["x"]].copy()
         self.prev_u, self.prev_state = u, state
         self._u_applied = u
+        self._was_relaxed = bool(report.get("relaxed"))
         if report["barriers"]:           # no-slip rows: predicted pyramid margin at u (N)
             margin = np.where(np.repeat(self._touch, s.l_s), slack[:ns], math.nan)
             report["barriers"].update(zip(self._slip_names, zip(margin.tolist(), self._slip_nan)))
@@ -857,7 +878,7 @@ class GraspConstraintFilter:
                 self._qdd_pred = -(A[r:r + m] @ u) + q0
         report["u"] = u.copy()
         if nom_ok:
-            d = u - u_nom
+            d = u - report["u_nom"]
             report["correction"] = math.sqrt(float(d @ d))
         else:
             report["correction"] = math.inf
@@ -869,6 +890,39 @@ class GraspConstraintFilter:
         st["interventions"] += int(report["intervened"])
         st["time_s"] += report["solve_time_s"]
         return u, report
+
+    def _backup_nominal(self, obs: np.ndarray, u_nom: np.ndarray, report: dict[str, Any]
+                        ) -> np.ndarray:
+        """``backup`` (a simplex switch): the nominal the QP filters, this step. The backup
+        agent's torque replaces the policy's while a trigger holds and for ``backup_hold_s``
+        after the last one; the policy's again after that. Triggers, from this step's
+        measurements: a contact-location barrier h of (6.89)–(6.91) below ``backup_trigger``
+        (the contact has entered the margin δ_r the CBF should have kept it out of: the
+        blind model's rolling prediction was wrong), or last step's QP infeasible (the
+        ``relax`` solution violates some row). The report's ``u_nom`` stays the policy's, so
+        its correction counts what the backup changed."""
+        s = self.settings
+        r0 = self.n_slip + 2 * self.m
+        h = self._H[r0:r0 + 4 * self.n]
+        with np.errstate(invalid="ignore"):
+            low = bool(np.any(h < s.backup_trigger))   # NaN rows (no touch) do not trigger
+        if low or self._was_relaxed:
+            if self._backup_left == 0:
+                self.backup_policy.reset()        # type: ignore[union-attr]
+                self.stats["backup_switches"] += 1
+            self._backup_left = self._backup_steps
+        if self._backup_left == 0:
+            return u_nom
+        self._backup_left -= 1
+        self.stats["backup_steps"] += 1
+        try:
+            u = np.asarray(self.backup_policy.act(obs), dtype=float)  # type: ignore[union-attr]
+        except (np.linalg.LinAlgError, ValueError):
+            return u_nom
+        if u.shape != (self.m,) or not math.isfinite(float(u.sum())):
+            return u_nom
+        report["backup"] = True
+        return np.clip(u, -self.u_max, self.u_max)
 
     def _solve_relaxed(self, A: np.ndarray, b: np.ndarray, u_nom: np.ndarray, xl: np.ndarray,
                        xu: np.ndarray) -> QPResult:
