@@ -94,10 +94,14 @@ def _check_seed(seed: int) -> str | None:
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
-    from .registration import env_ids
+    from .registration import HARDWARE_ID, env_ids, legacy_env_ids
 
     for env_id in env_ids():
         print(env_id)
+    print(f"{HARDWARE_ID}  (hardware: a real Allegro Hand over CAN; see `blindgrasp hardware`)")
+    for env_id in legacy_env_ids():
+        print(f"{env_id}  (legacy: the old behaviour, kept for old results; see "
+              f"blindgrasp_gym.registration)")
     return 0
 
 

@@ -109,3 +109,20 @@ def test_gymnasium_vector_env_stacks_observations_and_infos():
     assert reward.shape == (2,) and info["contact_found"].shape == (2, 3)
     assert info["contact_found"].dtype == bool and info["object_pos"].shape == (2, 3)
     env.close()
+
+
+def test_list_shows_every_registered_id_and_marks_hardware_and_legacy(capsys):
+    """`blindgrasp list` prints the 15 current ids, then the hardware id and the legacy ids,
+    each marked, and every one of them is registered."""
+    from blindgrasp_gym.cli import main
+    from blindgrasp_gym.registration import HARDWARE_ID, legacy_env_ids
+
+    assert main(["list"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[:15] == env_ids()
+    marked = {line.split()[0]: line for line in lines[15:]}
+    assert "(hardware" in marked[HARDWARE_ID]
+    for env_id in legacy_env_ids():
+        assert "(legacy" in marked[env_id]
+    assert set(marked) == {HARDWARE_ID, *legacy_env_ids()}
+    assert all(line.split()[0] in gym.registry for line in lines)
