@@ -567,13 +567,49 @@ def _add_ray_argument(s: argparse.ArgumentParser, what: str) -> None:
                         "(docs/scaling.md)")
 
 
-def _cmd_hardware(args: argparse.Namespace) -> int:
-    import contextlib
+def _hardware_check(args: argparse.Namespace, options: dict) -> int:
+    """`hardware check`: ask the device for its info and serial frames, print them."""
     import time
 
     from .hardware import protocol as P
-    from .hardware.bus import (from_message, open_bus, socketcand_options,
-                               to_message)
+    from .hardware.bus import from_message, open_bus, to_message
+
+    try:
+        bus = open_bus(args.interface, args.channel, **options)
+    except Exception as exc:  # noqa: BLE001 - any bus problem is reported the same way
+        return _fail(f"cannot open {args.interface}:{args.channel}: {exc}")
+    try:
+        bus.send(to_message(P.info_request(args.device_id)))
+        bus.send(to_message(P.serial_request(args.device_id)))
+        got: dict = {}
+        deadline = time.time() + 1.0
+        while time.time() < deadline and len(got) < 2:
+            m = bus.recv(0.1)
+            if m is None or m.is_remote_frame:
+                continue
+            try:
+                kind = P.decode(from_message(m))
+            except P.ProtocolError:
+                continue
+            if kind[0] in ("info", "serial"):
+                got[kind[0]] = kind[1]
+    finally:
+        bus.shutdown()
+    if "info" not in got:
+        return _fail(f"no reply from device {args.device_id} on {args.interface}:"
+                     f"{args.channel}: check power, wiring, bitrate (1 Mbit/s) and device id")
+    info = got["info"]
+    print(f"hardware {info.hardware_version:#06x}, firmware {info.firmware_version:#06x}, "
+          f"{'left' if info.left_hand else 'right'} hand, {info.temperature_c} °C, "
+          f"status {P.decode_status(info.status, args.status_convention)}, "
+          f"serial {got.get('serial', '?')}")
+    return 0
+
+
+def _cmd_hardware(args: argparse.Namespace) -> int:
+    import contextlib
+
+    from .hardware.bus import socketcand_options
 
     socketcand = args.interface == "socketcand"
     # python-can's socketcand client needs host and port; the env opens its bus from interface
@@ -608,41 +644,6 @@ def _cmd_hardware(args: argparse.Namespace) -> int:
             dev.stop()
             signal.signal(signal.SIGTERM, previous)
         return 0
-    if args.action == "check":
-        try:
-            bus = open_bus(args.interface, args.channel, **options)
-        except Exception as exc:  # noqa: BLE001 - any bus problem is reported the same way
-            return _fail(f"cannot open {args.interface}:{args.channel}: {exc}")
-        try:
-            bus.send(to_message(P.info_request(args.device_id)))
-            bus.send(to_message(P.serial_request(args.device_id)))
-            got: dict = {}
-            deadline = time.time() + 1.0
-            while time.time() < deadline and len(got) < 2:
-                m = bus.recv(0.1)
-                if m is None or m.is_remote_frame:
-                    continue
-                try:
-                    kind = P.decode(from_message(m))
-                except P.ProtocolError:
-                    continue
-                if kind[0] in ("info", "serial"):
-                    got[kind[0]] = kind[1]
-        finally:
-            bus.shutdown()
-        if "info" not in got:
-            return _fail(f"no reply from device {args.device_id} on {args.interface}:"
-                         f"{args.channel}: check power, wiring, bitrate (1 Mbit/s) and device id")
-        info = got["info"]
-        print(f"hardware {info.hardware_version:#06x}, firmware {info.firmware_version:#06x}, "
-              f"{'left' if info.left_hand else 'right'} hand, {info.temperature_c} °C, "
-              f"status {P.decode_status(info.status, args.status_convention)}, "
-              f"serial {got.get('serial', '?')}")
-        return 0
-    # run
-    from .envs.allegro_hardware import AllegroHardwareEnv, HardwareFault
-    from .wrappers import GraspSafetyFilter
-
     device = None
     if args.sim_device:
         from .hardware.sim_device import SimulatedAllegro
@@ -655,6 +656,16 @@ def _cmd_hardware(args: argparse.Namespace) -> int:
             return _fail(f"cannot serve the simulated Allegro: {exc}")
         if socketcand:
             options = socketcand_options(*device.address)
+    if args.action == "check":
+        try:
+            return _hardware_check(args, options)
+        finally:
+            if device is not None:
+                device.stop()
+    # run
+    from .envs.allegro_hardware import AllegroHardwareEnv, HardwareFault
+    from .wrappers import GraspSafetyFilter
+
     wait = args.wait if args.wait == "key" else float(args.wait)
     if wait == "key" and not sys.stdin.isatty():
         if device is not None:

@@ -256,3 +256,25 @@ def test_env_checker_accepts_the_hardware_env(rig):
     from stable_baselines3.common.env_checker import check_env
     dev, env = rig
     check_env(env, warn=False)
+
+
+def test_hardware_check_with_sim_device_starts_the_device_and_stops_it(capsys):
+    """`hardware check --sim-device` talks to the simulated device it starts (its info and
+    serial frames) and stops it afterwards; without a device the same check is one line."""
+    import threading
+
+    from blindgrasp_gym.cli import main
+
+    before = threading.active_count()
+    ch = next(_channels)
+    assert main(["hardware", "check", "--interface", "virtual", "--channel", ch,
+                 "--sim-device"]) == 0
+    out = capsys.readouterr().out
+    assert "firmware" in out and "serial SIM" in out
+    deadline = time.time() + 2.0
+    while threading.active_count() > before and time.time() < deadline:
+        time.sleep(0.02)
+    assert threading.active_count() <= before
+    assert main(["hardware", "check", "--interface", "virtual", "--channel", next(_channels)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no reply from device 0" in err[0]
