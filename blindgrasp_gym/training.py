@@ -1075,8 +1075,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict:
                   "mean_steps": final["mean_steps"], "rms_pos_error": final["rms_pos_error"],
                   "train_cost": cb.cost, "interventions": cb.interventions,
                   "fallbacks": cb.fallbacks})
-    (out / "eval.json").write_text(json.dumps({"final": final, "curve": curve}, indent=2,
-                                              default=float))
+    text = json.dumps({"final": final, "curve": curve}, indent=2, default=float)
+    _save_atomically(out / "eval.json", lambda p: p.write_text(text))
     _plot_curve(curve, out / "learning_curve.png", cfg)
     venv.close()
     return final

@@ -135,7 +135,7 @@ def test_resuming_a_finished_run_without_algo_loads_its_algo(tmp_path, capsys, o
     d = tmp_path / "ppo-run"
     assert main(["train", "--algo", "ppo", "--total-timesteps", "64", "--algo-kwargs",
                  '{"n_steps": 32, "batch_size": 32}', *TINY, "--out", str(d)]) == 0
-    capsys.readouterr()
+    assert "train ppo" not in capsys.readouterr().err          # --no-progress: no lines
     assert main(["train", "--resume", str(d), "--total-timesteps", "128", "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert f"resuming from {d / 'checkpoints' / 'step_64'}" in out, out
