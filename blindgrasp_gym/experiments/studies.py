@@ -833,24 +833,35 @@ def _plot(study: Study, results: dict, path: Path) -> None:
         fig.savefig(path, dpi=110)
         plt.close(fig)
         return
-    fig, ax = plt.subplots(3, 1, figsize=(8, 8.5), sharex=True)
-    for label, r in single.items():
+    fig, ax = plt.subplots(4, 1, figsize=(8, 10.5), sharex=True)
+    for i, (label, r) in enumerate(single.items()):
         t = r.trace["t"]
-        ax[0].plot(t, r.trace["e_p"], label=label)
-        ax[1].plot(t[:len(r.trace["beta"])], r.trace["beta"].max(axis=1), label=label)
-        ax[2].plot(t[:len(r.trace["contact_margin"])], r.trace["contact_margin"], label=label)
+        color = f"C{i % 10}"
+        end = "kept" if r.success else f"{r.failure} at {r.failure_time:.2f} s"
+        name = f"{label} ({end})"
+        series = (r.trace["e_p"], r.trace["e_gamma"], r.trace["beta"].max(axis=1),
+                  r.trace["contact_margin"])
+        for a, y in zip(ax, series):
+            tt = t[:len(y)]
+            a.plot(tt, y, color=color, label=name if a is ax[0] else None)
+            if not r.success and len(y):
+                # a run that failed at once is one point: the ✗ keeps it visible
+                a.plot(tt[-1], y[-1], "x", color=color, ms=9, mew=2)
     mu = next(iter(single.values())).friction
-    ax[1].axhline(mu, color="k", ls="--", lw=1, label="μ")
-    ax[1].axhspan(mu, max(mu * 1.1, ax[1].get_ylim()[1]), color="0.85", zorder=0)
-    ax[2].axhspan(min(-0.1, ax[2].get_ylim()[0]), 0.0, color="0.85", zorder=0)
-    ax[0].set_ylabel("‖e_p‖ [m]")
-    ax[1].set_ylabel("max_i β_i")
-    ax[2].set_ylabel("min fingertip margin [rad]")
-    ax[2].set_xlabel("t [s]")
-    ax[2].legend(fontsize=8)
+    ax[2].axhline(mu, color="k", ls="--", lw=1, label=f"μ = {mu:g}")
+    ax[2].axhspan(mu, max(mu * 1.1, ax[2].get_ylim()[1]), color="0.85", zorder=0,
+                  label="grey: β ≥ μ, the contact slips")
+    ax[3].axhspan(min(-0.1, ax[3].get_ylim()[0]), 0.0, color="0.85", zorder=0,
+                  label="grey: a contact off the fingertip surface")
+    ax[0].set_ylabel("position error\n‖e_p‖ [m]")
+    ax[1].set_ylabel("orientation error\n‖e_γ‖ [rad]")
+    ax[2].set_ylabel("required friction\nmax_i β_i = ‖f_t‖ / f_n")
+    ax[3].set_ylabel("min fingertip margin [rad]\n(contact to the edge of\nthe fingertip workspace)")
+    ax[3].set_xlabel("t [s]   (✗: the run ended with a failure there)")
     ax[0].set_title(f"{study.name} ({study.section})")
     ax[0].legend(fontsize=8)
-    ax[1].legend(fontsize=8)
+    ax[2].legend(fontsize=8, loc="upper left")
+    ax[3].legend(fontsize=8, loc="lower left")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
