@@ -71,9 +71,10 @@ def test_resume_continues_training(tmp_path):
     train(cfg, progress=False)
     assert any((first / "checkpoints").iterdir())
     second = tmp_path / "b"
-    cfg2 = TrainConfig(**{**cfg.__dict__, "out": str(second), "resume": str(first)})
+    cfg2 = TrainConfig(**{**cfg.__dict__, "out": str(second), "resume": str(first),
+                          "total_timesteps": 128})
     final = train(cfg2, progress=False)
-    assert final["timesteps"] == 128          # 64 before + 64 after resuming
+    assert final["timesteps"] == 128          # --total-timesteps is the whole run's: 64 + 64
 
 
 def test_tensorboard_and_csv_logs_carry_the_safety_metrics(tmp_path):
