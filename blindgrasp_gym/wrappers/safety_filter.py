@@ -42,6 +42,7 @@ from typing import Any, NoReturn, SupportsFloat, cast
 from collections.abc import Callable
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 
 from ..agents.registry import AGENTS, make_agent
@@ -126,15 +127,82 @@ def _derivative(alpha: Callable[[float], float], h: float) -> float:
 class BarrierValues(dict):
     """{row name: (h, B)} of one filter step. The values are tuples of floats (immutable), so a
     deep copy is a plain copy — SB3's ``DummyVecEnv`` deep-copies every step's info, and copying
-    ~50 tuples one by one cost more than the filter step itself."""
+    ~50 tuples one by one cost more than the filter step itself.
 
-    __slots__ = ()
+    Built lazily: :meth:`deferred` keeps the step's arrays of h and B (and the row names), and
+    the ~50 tuples are made on first use (a read, iteration, ``len``, a copy or pickling), so a
+    step whose report nobody reads does not pay for them."""
+
+    __slots__ = ("_parts",)
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._parts: list[tuple[Any, np.ndarray, Any]] | None = None
+
+    @classmethod
+    def deferred(cls, names: list[str], h: np.ndarray, B: np.ndarray) -> BarrierValues:
+        """{names[k]: (h[k], B[k])}, made when first used (``h``, ``B`` are not changed
+        after)."""
+        out = cls()
+        out._parts = [(names, h, B)]
+        return out
+
+    def defer(self, names: list[str], h: np.ndarray, B: Any) -> None:
+        """Add {names[k]: (h[k], B[k])} (``B`` an array or a tuple), when first used."""
+        if self._parts is None:
+            if dict.__len__(self):              # already made: add now
+                self._parts = [(names, h, B)]
+                self._fill()
+                return
+            self._parts = []
+        self._parts.append((names, h, B))
+
+    def _fill(self) -> None:
+        parts = self._parts
+        if parts is not None:
+            self._parts = None
+            for names, h, B in parts:
+                dict.update(self, zip(names, zip(h.tolist(), B if isinstance(B, tuple)
+                                                 else B.tolist())))
+
+    def __eq__(self, other: object) -> bool:
+        self._fill()
+        if isinstance(other, BarrierValues):
+            other._fill()
+        return dict.__eq__(self, other)
+
+    def __ne__(self, other: object) -> bool:
+        return not self == other
 
     def __deepcopy__(self, memo: dict[int, Any]) -> BarrierValues:
+        self._fill()
         return BarrierValues(self)
 
     def __copy__(self) -> BarrierValues:
+        self._fill()
         return BarrierValues(self)
+
+    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]:
+        self._fill()
+        return BarrierValues, (dict(self),)
+
+
+def _filled(name: str) -> Callable[..., Any]:
+    method = getattr(dict, name)
+
+    def call(self: BarrierValues, *args: Any, **kwargs: Any) -> Any:
+        self._fill()
+        return method(self, *args, **kwargs)
+    call.__name__ = name
+    call.__doc__ = method.__doc__
+    return call
+
+
+for _name in ("__getitem__", "__contains__", "__iter__", "__len__", "__repr__", "__or__", "__ror__", "__ior__", "__reversed__", "__setitem__",
+              "__delitem__", "keys", "values", "items", "get", "copy", "update", "setdefault",
+              "pop", "popitem", "clear"):
+    setattr(BarrierValues, _name, _filled(_name))
+BarrierValues.__hash__ = None  # type: ignore[assignment]
 
 
 @dataclass
@@ -439,6 +507,8 @@ class GraspConstraintFilter:
         self._cbf_names = self.names[self.n_slip:]
         self._slip_names = self.names[:self.n_slip]
         self._slip_nan = (math.nan,) * self.n_slip
+        self._nominal_buffers: dict[str, Any] | None = None
+        self._site_ids = np.asarray(self.nominal.site_ids)
         kernel, self.backend_reason = load_rows_kernel()
         self._rows = None
         if kernel is not None:
@@ -630,20 +700,62 @@ class GraspConstraintFilter:
             return self.constraints_reference(obs)
         obs = np.asarray(obs, dtype=float)
         q, qd = obs[self._iq], obs[self._iqd]
-        nom = self.nominal
-        nom.update(q, qd)
-        Jp, Jr, dJp, dJr = nom.site_jacobians_and_rates()
-        coriolis = nom.coriolis_torque()
-        Minv = nom.mass_matrix_inverse()
+        p_t, R_pf, Jp, Jr, dJp, dJr, Minv, coriolis = self._nominal_terms(q, qd)
         touch = obs[self._icontact]
         self._touch = touch > 0.5
         A, b, H, Bv = cast(CompiledRows, rows).build(    # rows is not None: params is not
             params, q, qd, touch, obs[self._ilocation], obs[self._inormal], obs[self._ixi],
-            nom.tip_positions(), nom.tip_rotations(), Jp, Jr, dJp, dJr, Minv, coriolis)
+            p_t, R_pf, Jp, Jr, dJp, dJr, Minv, coriolis)
         self._H, self._B = H, Bv
         ns = self.n_slip
-        barriers = BarrierValues(zip(self._cbf_names, zip(H[ns:].tolist(), Bv[ns:].tolist())))
-        return A, b, barriers
+        return A, b, BarrierValues.deferred(self._cbf_names, H[ns:], Bv[ns:])
+
+    def _nominal_terms(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The nominal hand's terms the compiled rows take, at (q, q̇): fingertip positions and
+        rotations, site Jacobians and their rates, M⁻¹ and C q̇ — what
+        :meth:`NominalHand.update`, ``site_jacobians_and_rates``, ``mass_matrix_inverse``,
+        ``coriolis_torque``, ``tip_positions`` and ``tip_rotations`` give (the same MuJoCo
+        calls on the same inputs, so the same numbers), in one pass: one ``mj_comVel`` for the
+        Jacobian rates and the bias force instead of three, and arrays kept between steps
+        (the caller uses them before the next call)."""
+        nom = self.nominal
+        mm, d = nom.model, nom.data
+        buf = self._nominal_buffers
+        if buf is None:
+            n, nv = self.n, nom.nv
+            buf = self._nominal_buffers = dict(
+                jac=tuple(np.zeros((n, 3, nv)) for _ in range(4)), Minv=np.empty((nv, nv)),
+                bias=np.zeros(nv), grav=np.zeros(nv), cor=np.empty(nv), p_t=np.empty((n, 3)),
+                R_pf=np.empty((n, 9)), sites=nom.site_ids.tolist(),
+                bodies=[int(mm.site_bodyid[k]) for k in nom.site_ids], qvel=d.qvel)
+        d.qpos[:] = q
+        qvel = buf["qvel"]
+        qvel[:] = qd
+        mujoco.mj_kinematics(mm, d)
+        mujoco.mj_comPos(mm, d)
+        mujoco.mj_comVel(mm, d)
+        jp, jr, djp, djr = buf["jac"]
+        xpos = d.site_xpos
+        for i, (sid, body) in enumerate(zip(buf["sites"], buf["bodies"])):
+            mujoco.mj_jacSite(mm, d, jp[i], jr[i], sid)
+            mujoco.mj_jacDot(mm, d, djp[i], djr[i], xpos[sid], body)
+        bias, grav, cor = buf["bias"], buf["grav"], buf["cor"]
+        mujoco.mj_rne(mm, d, 0, bias)
+        mujoco.mj_crb(mm, d)
+        mujoco.mj_factorM(mm, d)
+        Minv = buf["Minv"]
+        mujoco.mj_solveM(mm, d, Minv, nom._eye)
+        # gravity alone: the bias force at q̇ = 0 (NominalHand.gravity_torque)
+        qvel[:] = 0.0
+        mujoco.mj_comVel(mm, d)
+        mujoco.mj_rne(mm, d, 0, grav)
+        qvel[:] = qd
+        mujoco.mj_comVel(mm, d)
+        np.subtract(bias, grav, out=cor)
+        p_t, R_pf = buf["p_t"], buf["R_pf"]
+        np.take(xpos, self._site_ids, axis=0, out=p_t)
+        np.take(d.site_xmat, self._site_ids, axis=0, out=R_pf)
+        return p_t, R_pf, jp, jr, djp, djr, Minv, cor
 
     def constraints_reference(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
         """:meth:`constraints` in NumPy: the reference the compiled rows are tested against,
@@ -759,6 +871,7 @@ class GraspConstraintFilter:
         u = None
         ns = self.n_slip
         b_model = None
+        built = False             # the rows were built this step (report["barriers"] holds them)
         if reason is None:
             o_rows, remembered = (self._remember_touch(obs) if s.touch_hold_s > 0
                                   else (obs, None))
@@ -774,6 +887,7 @@ class GraspConstraintFilter:
                 reason = "non-finite constraints"
             else:
                 report["barriers"] = barriers
+                built = True
                 if remembered is not None and remembered.any():
                     report["remembered"] = [f for f, r in zip(self.fingers, remembered) if r]
                 b_model = b[:ns].copy()
@@ -845,16 +959,16 @@ class GraspConstraintFilter:
             report["fallback"] = True
             report["reason"] = reason
             self.stats["fallbacks"] += 1
-            if report["barriers"]:
+            if built:
                 slack = A @ u - b
         else:
             self.last_x = obs[self.layout["x"]].copy()
         self.prev_u, self.prev_state = u, state
         self._u_applied = u
         self._was_relaxed = bool(report.get("relaxed"))
-        if report["barriers"]:           # no-slip rows: predicted pyramid margin at u (N)
+        if built:                        # no-slip rows: predicted pyramid margin at u (N)
             margin = np.where(np.repeat(self._touch, s.l_s), slack[:ns], math.nan)
-            report["barriers"].update(zip(self._slip_names, zip(margin.tolist(), self._slip_nan)))
+            report["barriers"].defer(self._slip_names, margin, self._slip_nan)
             if s.margin_gain > 0:        # L f̂(u) per row, for next step's measured error
                 self._pred_rows = (A[:ns] @ u - b_model + s.slip_margin).reshape(self.n, s.l_s)
                 normals = np.where(self._touch[:, None], o_rows[self._inormal], self._ez)
@@ -865,12 +979,12 @@ class GraspConstraintFilter:
             self._pred_rows = None
         if s.location_observer > 0 and s.measured_rates:
             self._loc_pred = None
-            if report["barriers"] and self._loc_c0 is not None:
+            if built and self._loc_c0 is not None:
                 r0 = ns + 2 * self.m
                 self._loc_pred = A[r0:r0 + 4 * self.n] @ u + self._loc_c0
         if s.joint_observer > 0:
             self._qdd_pred = None
-            if report["barriers"]:       # q̈ = Q u + q0 from the q_max rows: A = −Q, b = ν + q0 − c
+            if built:                    # q̈ = Q u + q0 from the q_max rows: A = −Q, b = ν + q0 − c
                 r, m = ns, self.m
                 h, Bv = self._H[r:r + m], self._B[r:r + m]
                 # q_max rows: s = −1, so q0 = −s q̈₀ = the drift term itself
