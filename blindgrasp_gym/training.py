@@ -915,7 +915,8 @@ def _training_progress_class() -> Any:
             if self.num_timesteps >= self.next_eval:
                 self.next_eval = (self.num_timesteps // self.cfg.eval_every + 1) * \
                     self.cfg.eval_every
-                self._eval()
+                if self.num_timesteps < self.cfg.total_timesteps:  # the last one: train's
+                    self._eval()
             if self.num_timesteps >= self.next_checkpoint:
                 every = self.cfg.checkpoint_interval
                 self.next_checkpoint = (self.num_timesteps // every + 1) * every
@@ -931,7 +932,8 @@ def _training_progress_class() -> Any:
         def _eval(self) -> None:
             s = self.evaluate(self.model)
             row = {"timesteps": int(self.num_timesteps), "eval_reward_tracking": None,
-                   "success_rate": s["success_rate"], "mean_steps": s["mean_steps"],
+                   "success_rate": s["success_rate"], "reached_rate": s.get("reached_rate"),
+                   "mean_steps": s["mean_steps"],
                    "rms_pos_error": s["rms_pos_error"], "train_cost": self.cost,
                    "interventions": self.interventions, "fallbacks": self.fallbacks,
                    "fps": (self.num_timesteps - self.start_timesteps)
@@ -1071,9 +1073,14 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict:
                  timesteps=int(model.num_timesteps), train_episodes=cb.episodes,
                  train_steps_per_s=(model.num_timesteps - steps_before) / t_learn,
                  checkpoint=str(last), resumed_from=None if start is None else str(start.path))
+    # the final evaluation competes for best_model.zip like the ones during training
+    score = final["mean_steps"] - 100 * final["rms_pos_error"]
+    if score > cb.best_score:
+        cb.best_score = score
+        _save_atomically(out / "best_model.zip", lambda p: model.save(p))
     curve = cb.curve
     curve.append({"timesteps": int(model.num_timesteps), "success_rate": final["success_rate"],
-                  "mean_steps": final["mean_steps"], "rms_pos_error": final["rms_pos_error"],
+                  "reached_rate": final["reached_rate"], "mean_steps": final["mean_steps"], "rms_pos_error": final["rms_pos_error"],
                   "train_cost": cb.cost, "interventions": cb.interventions,
                   "fallbacks": cb.fallbacks})
     text = json.dumps({"final": final, "curve": curve}, indent=2, default=float)
@@ -1119,16 +1126,27 @@ def _plot_curve(curve: list[dict], path: Path, cfg: TrainConfig) -> None:
     import matplotlib.pyplot as plt
 
     t = [c["timesteps"] for c in curve]
-    fig, ax = plt.subplots(1, 3, figsize=(12, 3.5))
-    ax[0].plot(t, [c["mean_steps"] for c in curve], "o-")
-    ax[0].set_ylabel("evaluation episode length [steps]")
+    fig, ax = plt.subplots(1, 4, figsize=(15, 3.7))
+    ax[0].plot(t, [c["success_rate"] for c in curve], "o-", label="held (grasp kept)")
+    ax[0].plot(t, [np.nan if c.get("reached_rate") is None else c["reached_rate"]
+                   for c in curve], "s--",
+               label="reached (held, and at the reference at the end)")
+    ax[0].set_ylim(-0.05, 1.05)
+    ax[0].set_ylabel("share of evaluation episodes")
+    ax[0].legend(fontsize=7)
     ax[1].plot(t, [c["rms_pos_error"] for c in curve], "o-")
     ax[1].set_ylabel("evaluation RMS ‖e_p‖ [m]")
-    ax[2].plot(t, [c["train_cost"] for c in curve], "o-", label="violation steps")
-    ax[2].plot(t, [c["interventions"] for c in curve], "s-", label="filter interventions")
-    ax[2].legend()
+    ax[2].plot(t, [c["mean_steps"] for c in curve], "o-")
+    ax[2].set_ylabel("evaluation episode length [steps]")
+    ax[3].plot(t, [c["train_cost"] for c in curve], "o-", label="violation steps")
+    ax[3].plot(t, [c["interventions"] for c in curve], "s-", label="filter interventions")
+    ax[3].set_ylabel("cumulative count in training\n(all steps so far)")
+    ax[3].legend(fontsize=7)
     for a in ax:
         a.set_xlabel("timesteps")
+    if len(curve) == 1:
+        ax[0].annotate("one evaluation (the final one): pass --eval-every N\nfor points "
+                       "during training", (0.02, 0.04), xycoords="axes fraction", fontsize=7)
     fig.suptitle(f"{cfg.algo} on {cfg.env}" + (" with the safety filter" if cfg.safety_filter
                                                else "") + (f", residual on {cfg.residual}"
                                                            if cfg.residual else ""))

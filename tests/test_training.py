@@ -280,3 +280,16 @@ def test_normaliser_saved_by_pickle_dump_loads_and_matches_the_old_formula(tmp_p
             np.testing.assert_array_equal(agent.normalize(o), ref)
     with pytest.raises(ValueError, match="another shape"):
         _load_vecnormalize(tmp_path / "new.pkl", BlindGraspEnv(hand="Allegro"))
+
+
+def test_the_last_step_is_evaluated_once_and_competes_for_the_best_model(tmp_path):
+    """eval_every dividing the total: evaluations at 64 and 128 steps, not 128 twice; the final
+    evaluation (which holds held and reached rates) is in the curve and best_model.zip exists."""
+    cfg = TrainConfig(env_kwargs={"horizon_s": 0.1}, algo="ppo", total_timesteps=128,
+                      eval_every=64, eval_episodes=1, out=str(tmp_path), tensorboard=False,
+                      algo_kwargs={"n_steps": 64, "batch_size": 32, "n_epochs": 1})
+    train(cfg, progress=False)
+    curve = json.loads((tmp_path / "eval.json").read_text())["curve"]
+    assert [c["timesteps"] for c in curve] == [64, 128]
+    assert all(0.0 <= c["reached_rate"] <= c["success_rate"] for c in curve)
+    assert (tmp_path / "best_model.zip").exists() and (tmp_path / "learning_curve.png").exists()

@@ -146,7 +146,7 @@ def test_counts_what_a_real_filtered_ppo_run_reports(tmp_path):
     model.learn(64, callback=CallbackList([cb, rec]))
     assert rec.dones > 0 and rec.interventions > 0
     assert (cb.cost, cb.interventions, cb.episodes) == (rec.cost, rec.interventions, rec.dones)
-    assert evaluated == [32, 64]
+    assert evaluated == [32]          # the last step's evaluation is train()'s final one
     assert sorted(p.name for p in (tmp_path / "checkpoints").iterdir()) == [
         "model_32.zip", "model_64.zip"]
     assert (tmp_path / "best_model.zip").exists()
