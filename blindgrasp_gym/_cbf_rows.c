@@ -534,8 +534,203 @@ done:
   return result;
 }
 
+
+/* ------------------------------------------------------------------------------------------
+ * The robust configuration's per-step ingredients on the rows (GraspConstraintFilter.solve):
+ * the same arithmetic, in the same order, as the NumPy reference methods
+ * _measured_location_rows (location_observer = 0), _joint_rows_with_bias, the no-slip margin
+ * eps + kappa E_i, the backup trigger, _row_drift for next step's joint prediction and
+ * contact_frames for next step's error envelope. Only elementwise IEEE operations are done
+ * here; the cubic class-K terms k h^3 are evaluated by the ``power`` callable the caller passes
+ * (numpy.power, which the reference uses: its vectorised pow is not the C library's), and the
+ * dot products stay in NumPy, so both paths give the same bits. */
+
+static int get_bool(PyObject *obj, Buf *buf, Py_ssize_t len, const char *name, int writable) {
+  buf->held = 0;
+  if (PyObject_GetBuffer(obj, &buf->b,
+                         PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
+    return -1;
+  buf->held = 1;
+  if (buf->b.format == NULL || strcmp(buf->b.format, "?") != 0 || buf->b.len != len) {
+    PyErr_Format(PyExc_ValueError, "%s: expected a C-contiguous bool array of %zd items", name,
+                 len);
+    return -1;
+  }
+  return 0;
+}
+
+PyDoc_STRVAR(robust_terms_doc,
+"robust_terms(n, m, ls, flags, params, power, cube_in, cube_out, xi, touch, qd, H, Bv, b,\n"
+"             xi_prev, xi_prev_touch, xi_rate, qd_prev, qdd_pred, joint_bias, E, normals,\n"
+"             b_model, q0, frames) -> int\n\n"
+"flags (measured_rates, has_xi_prev, joint_observer, has_joint_prediction, margin, backup);\n"
+"params (dt, beta_r, nu, joint gain, margin gain kappa, backup trigger, alpha2 kind, alpha2 k,\n"
+"alpha1 k) with alpha1 linear. Updates b, the observers' state and the outputs in place;\n"
+"returns 1 when a contact-location barrier is below the backup trigger, else 0.");
+
+static PyObject *robust_terms(PyObject *self, PyObject *args) {
+  int n, m, ls, f_meas, f_prev, f_joint, f_jpred, f_margin, f_backup;
+  PyObject *power, *objs[20];
+  if (!PyArg_ParseTuple(args, "iii(iiiiii)OOOOOOOOOOOOOOOOOOOOO", &n, &m, &ls, &f_meas, &f_prev,
+                        &f_joint, &f_jpred, &f_margin, &f_backup, &objs[0], &power, &objs[1],
+                        &objs[2], &objs[3], &objs[4], &objs[5], &objs[6], &objs[7], &objs[8],
+                        &objs[9], &objs[10], &objs[11], &objs[12], &objs[13], &objs[14],
+                        &objs[15], &objs[16], &objs[17], &objs[18], &objs[19]))
+    return NULL;
+  if (n < 1 || n > MAXN || m < 1 || m > MAXM || ls < 1 || ls > MAXLS) {
+    PyErr_SetString(PyExc_ValueError, "robust_terms: sizes out of range");
+    return NULL;
+  }
+  const int rows = ls * n + 2 * m + 4 * n, ns = ls * n, nl = 4 * n, ncube = 2 * nl + m;
+  enum { PAR, CIN, COUT, XI, TOUCH, QD, HH, BV, BB, XIP, XIPT, XIR, QDP, QDDP, JB, EE, NRM, BM,
+         Q0, FR };
+  const Py_ssize_t len[20] = {9, ncube, ncube, 2 * n, n, m, rows, rows, rows, 2 * n, n, 2 * n,
+                              m, m, m, n, 3 * n, ns, m, 9 * n};
+  static const char *names[20] = {"params", "cube_in", "cube_out", "xi", "touch", "qd", "H",
+                                  "Bv", "b", "xi_prev", "xi_prev_touch", "xi_rate", "qd_prev",
+                                  "qdd_pred", "joint_bias", "E", "normals", "b_model", "q0",
+                                  "frames"};
+  /* written: cube_in, cube_out, b, xi_prev, xi_prev_touch, xi_rate, qd_prev, joint_bias,
+   * b_model, q0, frames */
+  static const int writable[20] = {0, 1, 1, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 0, 1, 0, 0, 1, 1, 1};
+  Buf buf[20];
+  memset(buf, 0, sizeof(buf));
+  PyObject *result = NULL;
+  void *p[20];
+  for (int k = 0; k < 20; k++) {
+    int rc = (k == TOUCH || k == XIPT) ? get_bool(objs[k], &buf[k], len[k], names[k], writable[k])
+                                       : get_buf(objs[k], &buf[k], len[k], names[k], writable[k]);
+    if (rc < 0) goto done;
+    p[k] = buf[k].b.buf;
+  }
+  {
+    const double *par = p[PAR], *xi = p[XI], *qd = p[QD], *H = p[HH], *Bv = p[BV],
+                 *qddp = p[QDDP], *E = p[EE], *nrm = p[NRM];
+    const unsigned char *touch = p[TOUCH];
+    unsigned char *xipt = p[XIPT];
+    double *cin = p[CIN], *cout = p[COUT], *b = p[BB], *xip = p[XIP], *xir = p[XIR],
+           *qdp = p[QDP], *jb = p[JB], *bm = p[BM], *q0 = p[Q0], *fr = p[FR];
+    const double dt = par[0], beta_r = par[1], nu = par[2], jgain = par[3], kappa = par[4],
+                 trigger = par[5], a2k = par[7], a1k = par[8];
+    const int a2cubic = (int)par[6] != 0;
+    static const int comp[4] = {0, 0, 1, 1};
+    static const double sg[4] = {1.0, -1.0, 1.0, -1.0};
+    const int r0 = ns + 2 * m;          /* the contact-location rows */
+    double a1h[4 * MAXN], dhm[4 * MAXN], dhs[4 * MAXN], Bm[4 * MAXN];
+    int on[4 * MAXN], any_on = 0, loc = 0;
+
+    for (int r = 0; r < ns; r++) bm[r] = b[r];                  /* b_model: before the margin */
+    /* measured contact-location rates (_measured_location_rows) */
+    if (f_meas) {
+      if (f_prev) {
+        for (int i = 0; i < n; i++)
+          for (int c = 0; c < 2; c++) {
+            const int k = 2 * i + c;
+            double rate = (xi[k] - xip[k]) / dt;
+            xir[k] = (touch[i] && xipt[i]) ? xir[k] + 0.35 * (rate - xir[k]) : 0.0;
+          }
+      }
+      for (int k = 0; k < 2 * n; k++) xip[k] = xi[k];
+      for (int i = 0; i < n; i++) xipt[i] = touch[i];
+      if (f_prev) {
+        for (int r = 0; r < nl; r++) {
+          const double h = H[r0 + r];
+          on[r] = touch[r / 4] && isfinite(h);
+          any_on |= on[r];
+        }
+      }
+      if (any_on) {
+        loc = 1;
+        for (int r = 0; r < nl; r++) {
+          const double h = H[r0 + r], B = Bv[r0 + r];
+          a1h[r] = a1k * h;
+          dhm[r] = B - a1h[r] + beta_r;
+          dhs[r] = sg[r % 4] * xir[2 * (r / 4) + comp[r % 4]];
+          Bm[r] = dhs[r] + a1h[r] - beta_r;
+          cin[r] = B;
+          cin[nl + r] = Bm[r];
+        }
+      }
+    }
+    /* joint-acceleration bias observer (_joint_rows_with_bias) and last step's q0 rows */
+    double bj[MAXM];
+    if (f_joint) {
+      for (int j = 0; j < m; j++) bj[j] = b[ns + j];           /* the model's own q_max rows */
+      if (f_jpred)
+        for (int j = 0; j < m; j++) {
+          double meas = (qd[j] - qdp[j]) / dt;
+          jb[j] = jb[j] + jgain * (meas - qddp[j] - jb[j]);
+        }
+      for (int j = 0; j < m; j++) qdp[j] = qd[j];
+      for (int j = 0; j < m; j++) b[ns + j] = b[ns + j] + jb[j];
+      for (int j = 0; j < m; j++) b[ns + m + j] = b[ns + m + j] - jb[j];
+      for (int j = 0; j < m; j++) cin[2 * nl + j] = Bv[ns + j];
+    }
+    /* alpha2 of B (location rows, measured location rows, q_max rows) */
+    if (a2cubic && (loc || f_joint)) {
+      PyObject *three = PyLong_FromLong(3);
+      if (three == NULL) goto done;
+      PyObject *r = PyObject_CallFunctionObjArgs(power, objs[CIN], three, objs[COUT], NULL);
+      Py_DECREF(three);
+      if (r == NULL) goto done;
+      Py_DECREF(r);
+      for (int k = 0; k < ncube; k++) cout[k] = a2k * cout[k];
+    } else {
+      for (int k = 0; k < ncube; k++) cout[k] = a2k * cin[k];
+    }
+    if (loc)
+      for (int r = 0; r < nl; r++) {
+        if (!on[r]) continue;
+        double bb = b[r0 + r];
+        double bmeas = bb + a1k * (dhm[r] - dhs[r]) + cout[r] - cout[nl + r];
+        b[r0 + r] = (bb >= bmeas || isnan(bb)) ? bb : bmeas;   /* np.maximum */
+      }
+    if (f_joint) /* _row_drift(b_joint, h, -qd, B): the model's q0 of the q_max rows */
+      for (int j = 0; j < m; j++) q0[j] = bj[j] - nu + a1k * -qd[j] + cout[2 * nl + j];
+    /* the no-slip margin eps + kappa E_i on finger i's rows, and its contact frames */
+    if (f_margin) {
+      for (int i = 0; i < n; i++) {
+        const double add = kappa * E[i] * (touch[i] ? 1.0 : 0.0);
+        for (int f = 0; f < ls; f++) b[i * ls + f] = b[i * ls + f] + add;
+      }
+      for (int i = 0; i < n; i++) { /* contact_frames of the normals (e_z where no touch) */
+        double x = touch[i] ? nrm[3 * i] : 0.0, y = touch[i] ? nrm[3 * i + 1] : 0.0,
+               z = touch[i] ? nrm[3 * i + 2] : 1.0;
+        double k = 1.0 / sqrt(x * x + y * y + z * z);
+        x = x * k;
+        y = y * k;
+        z = z * k;
+        double t1[3];
+        if (fabs(x) < 0.9) {
+          t1[0] = 0.0; t1[1] = -z; t1[2] = y;
+        } else {
+          t1[0] = z; t1[1] = 0.0; t1[2] = -x;
+        }
+        k = 1.0 / sqrt(t1[0] * t1[0] + t1[1] * t1[1] + t1[2] * t1[2]);
+        t1[0] = t1[0] * k;
+        t1[1] = t1[1] * k;
+        t1[2] = t1[2] * k;
+        double t2[3] = {y * t1[2] - z * t1[1], z * t1[0] - x * t1[2], x * t1[1] - y * t1[0]};
+        double *F = fr + 9 * i;
+        F[0] = t1[0]; F[1] = t2[0]; F[2] = x;
+        F[3] = t1[1]; F[4] = t2[1]; F[5] = y;
+        F[6] = t1[2]; F[7] = t2[2]; F[8] = z;
+      }
+    }
+    int low = 0;
+    if (f_backup)
+      for (int r = 0; r < nl; r++) low |= H[r0 + r] < trigger;      /* NaN rows do not */
+    result = PyLong_FromLong(low);
+  }
+done:
+  for (int k = 0; k < 20; k++)
+    if (buf[k].held) PyBuffer_Release(&buf[k].b);
+  return result;
+}
+
 static PyMethodDef methods[] = {
     {"cbf_rows", cbf_rows, METH_VARARGS, cbf_rows_doc},
+    {"robust_terms", robust_terms, METH_VARARGS, robust_terms_doc},
     {NULL, NULL, 0, NULL},
 };
 

@@ -20,7 +20,7 @@ which ``tests/test_safety_filter.py`` compares with this path row by row.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -30,7 +30,8 @@ if TYPE_CHECKING:
     from .grasp_model import BlindObjectModel
     from .safety_filter import FilterSettings
 
-__all__ = ["load_rows_kernel", "CompiledRows", "alpha_code", "MAX_FINGERS", "MAX_JOINTS",
+__all__ = ["load_rows_kernel", "load_robust_kernel", "CompiledRows", "CompiledRobustTerms",
+           "alpha_code", "MAX_FINGERS", "MAX_JOINTS",
            "MAX_PYRAMID_FACES"]
 
 # The kernel's fixed array sizes (MAXN, MAXM, MAXLS in _cbf_rows.c); larger problems use the
@@ -42,6 +43,13 @@ def load_rows_kernel() -> tuple[Any, str]:
     """(the compiled ``cbf_rows`` function or None, why not)."""
     module, why = import_extension("_cbf_rows")
     return (module.cbf_rows if module is not None else None), why
+
+
+def load_robust_kernel() -> Any:
+    """The compiled ``robust_terms`` function, or None (not built, an older build, or
+    ``BLINDGRASP_PURE_PYTHON``)."""
+    module, _ = import_extension("_cbf_rows")
+    return getattr(module, "robust_terms", None) if module is not None else None
 
 
 def alpha_code(alpha: Any) -> tuple[int, float] | None:
@@ -124,3 +132,57 @@ class CompiledRows:
         if code == 2:
             raise FloatingPointError("non-finite constraint rows")
         return At.T, b, H, B
+
+
+class CompiledRobustTerms:
+    """The robust configuration's per-step ingredients on the rows in one compiled call
+    (``robust_terms`` in ``_cbf_rows.c``), for one filter: the measured contact-location rows
+    (``measured_rates`` with ``location_observer`` = 0), the joint-acceleration bias observer,
+    the no-slip margin ε + κE_i, the backup trigger, and what the next step's predictions
+    need (the model's q0 of the q_max rows, the contact frames of the error envelope). The
+    same elementwise arithmetic in the same order as the NumPy reference methods of
+    :class:`~blindgrasp_gym.wrappers.safety_filter.GraspConstraintFilter`, with the cubic
+    class-K terms evaluated by ``numpy.power`` (as the reference does), so both give the same
+    bits (``tests/test_compiled_rows_robust.py``). The dot products stay in NumPy.
+
+    The output arrays (:attr:`b_model`, :attr:`q0`, :attr:`frames`) are reused by the next
+    call."""
+
+    def __init__(self, kernel: Callable[..., int], *, n: int, m: int, l_s: int) -> None:
+        self.kernel = kernel
+        self.n, self.m, self.l_s = n, m, l_s
+        nl = 4 * n
+        self.cube_in = np.zeros(2 * nl + m)
+        self.cube_out = np.zeros(2 * nl + m)
+        self.b_model = np.empty(l_s * n)
+        self.q0 = np.empty(m)
+        self.frames = np.empty((n, 3, 3))
+        self.params = np.zeros(9)
+        self._none_m = np.zeros(m)
+
+    @staticmethod
+    def applies(settings: FilterSettings) -> bool:
+        """Whether these settings are what the kernel covers: α₁ linear, α₂ linear or cubic
+        (built-in), no contact-location ḧ observer."""
+        a1, a2 = alpha_code(settings.alpha1), alpha_code(settings.alpha2)
+        return (a1 is not None and a1[0] == 0 and a2 is not None
+                and not settings.location_observer > 0)
+
+    def __call__(self, flags: tuple[int, int, int, int, int, int], dt: float,
+                 settings: FilterSettings, xi: np.ndarray, touch: np.ndarray, qd: np.ndarray,
+                 H: np.ndarray, B: np.ndarray, b: np.ndarray, xi_prev: np.ndarray,
+                 xi_prev_touch: np.ndarray, xi_rate: np.ndarray, qd_prev: np.ndarray,
+                 qdd_pred: np.ndarray | None, joint_bias: np.ndarray, E: np.ndarray,
+                 normals: np.ndarray) -> bool:
+        """Update ``b`` and the observers' state in place; True when the backup triggers."""
+        s = settings
+        a2 = cast(tuple[int, float], alpha_code(s.alpha2))
+        a1 = cast(tuple[int, float], alpha_code(s.alpha1))
+        p = self.params
+        p[0], p[1], p[2], p[3], p[4] = dt, s.tip_rate_margin, s.nu, s.joint_observer, s.margin_gain
+        p[5], p[6], p[7], p[8] = s.backup_trigger, a2[0], a2[1], a1[1]
+        return bool(self.kernel(
+            self.n, self.m, self.l_s, flags, p, np.power, self.cube_in, self.cube_out, xi, touch,
+            qd, H, B, b, xi_prev, xi_prev_touch, xi_rate, qd_prev,
+            self._none_m if qdd_pred is None else qdd_pred, joint_bias, E, normals,
+            self.b_model, self.q0, self.frames))

@@ -51,7 +51,8 @@ from ..grasp.friction import contact_frames, friction_pyramid, inscribed_pyramid
 from ..models.nominal import NominalHand
 from ..models.objects import object_spec
 from ..qp import DenseQP, QPResult
-from .cbf_rows import CompiledRows, load_rows_kernel, unsupported
+from .cbf_rows import (MAX_FINGERS, MAX_JOINTS, MAX_PYRAMID_FACES, CompiledRobustTerms,
+                       CompiledRows, load_robust_kernel, load_rows_kernel, unsupported)
 from .grasp_model import BlindObjectModel, ObjectState, grasp_dynamics
 
 __all__ = ["ClassK", "linear", "cubic", "FilterSettings", "DEPRECATED_NAMES", "HAND_FILTER_DEFAULTS", "ROBUST_SETTINGS",
@@ -508,6 +509,11 @@ class GraspConstraintFilter:
         self._slip_names = self.names[:self.n_slip]
         self._slip_nan = (math.nan,) * self.n_slip
         self._nominal_buffers: dict[str, Any] | None = None
+        robust = load_robust_kernel()
+        #: the robustness ingredients' compiled path (None: the NumPy reference methods)
+        self._robust = (CompiledRobustTerms(robust, n=self.n, m=self.m, l_s=s.l_s)
+                        if robust is not None and self.n <= MAX_FINGERS and self.m <= MAX_JOINTS
+                        and s.l_s <= MAX_PYRAMID_FACES else None)
         self._site_ids = np.asarray(self.nominal.site_ids)
         kernel, self.backend_reason = load_rows_kernel()
         self._rows = None
@@ -551,19 +557,20 @@ class GraspConstraintFilter:
         n = self.n
         self.error_envelope = np.zeros(n)        # E_i (N): measured no-slip prediction error
         self._pred_rows = None                   # (n, l_s) L f̂(u) predicted last step
-        self._pred_L = None                      # (n, l_s, 3) the rows' L = Λ R_cpᵀ then
+        self._pred_L: np.ndarray | None = None   # (n, l_s, 3) the rows' L = Λ R_cpᵀ then
         self._pred_on = np.zeros(n, dtype=bool)
         self._touch_rows = np.zeros((n, self._itouchrow.shape[1]))
         self._lost_s = np.full(n, math.inf)      # time since each finger last touched
-        self._xi_prev = None                     # (n, 2) ξ touch measured last step
+        self._xi_prev: np.ndarray | None = None  # (n, 2) ξ touch measured last step
+        self._xi_prev_touch = np.zeros(n, dtype=bool)    # and which fingers touched then
         self._xi_rate = np.zeros((n, 2))         # its low-passed rate (rad/s)
         self.location_bias = np.zeros(4 * n)     # ḧ bias of the contact-location rows
         self._loc_pred = None
-        self._loc_c0 = None
+        self._loc_c0: np.ndarray | None = None
         self.joint_bias = np.zeros(self.m)       # d̂: measured − predicted q̈ (rad/s²)
         self.object.mass = self.mass_guess       # m̂_o (the mass observer moves it)
-        self._qdd_pred = None                    # q̈ = Q u + q0 predicted last step
-        self._qd_prev = None
+        self._qdd_pred: np.ndarray | None = None  # q̈ = Q u + q0 predicted last step
+        self._qd_prev: np.ndarray | None = None
 
     # ------------------------------------------------------------------ robustness
     def _remember_touch(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -623,6 +630,32 @@ class GraspConstraintFilter:
         b[rows] = np.where(on, np.maximum(b[rows], b_meas), b[rows])
         if s.location_observer > 0:
             b[rows] -= np.where(on, self.location_bias, 0.0)
+
+    def _robust_terms(self, o_rows: np.ndarray, obs: np.ndarray, b: np.ndarray) -> bool:
+        """:meth:`_measured_location_rows`, :meth:`_joint_rows_with_bias`, the no-slip margin,
+        the backup trigger of :meth:`_backup_nominal` and what the post-solve predictions
+        need, by the compiled :class:`CompiledRobustTerms` (the same bits): ``b`` updated in
+        place; returns the backup trigger."""
+        s = self.settings
+        n, m = self.n, self.m
+        meas = bool(s.measured_rates)
+        joint = s.joint_observer > 0
+        has_prev = self._xi_prev is not None
+        if meas and not has_prev:
+            self._xi_prev = np.zeros((n, 2))
+            self._xi_prev_touch = np.zeros(n, dtype=bool)
+        jpred = self._qdd_pred is not None and self._qd_prev is not None
+        if joint and self._qd_prev is None:
+            self._qd_prev = np.zeros(m)
+        xp = cast(np.ndarray, self._xi_prev) if meas else self._xi_rate
+        xpt = self._xi_prev_touch if meas else self._touch
+        qp = cast(np.ndarray, self._qd_prev) if joint else self.joint_bias
+        flags = (int(meas), int(has_prev), int(joint), int(jpred), int(s.margin_gain > 0),
+                 int(self.backup_policy is not None))
+        return cast(CompiledRobustTerms, self._robust)(
+            flags, self.control_dt, s, o_rows[self._ixi], self._touch, obs[self._iqd],
+            self._H, self._B, b, xp, xpt, self._xi_rate, qp, self._qdd_pred, self.joint_bias,
+            self.error_envelope, o_rows[self._inormal])
 
     def _observe_mass(self, obs: np.ndarray) -> None:
         """``mass_observer_s`` τ: the blind model's object mass from touch. With every
@@ -890,17 +923,25 @@ class GraspConstraintFilter:
                 built = True
                 if remembered is not None and remembered.any():
                     report["remembered"] = [f for f, r in zip(self.fingers, remembered) if r]
-                b_model = b[:ns].copy()
-                if s.measured_rates:
-                    self._measured_location_rows(o_rows, b)
-                if s.joint_observer > 0:
-                    b_joint = b[ns:ns + self.m].copy()   # the model's own q_max rows
-                    self._joint_rows_with_bias(obs, b)
-                if s.margin_gain > 0:       # robust margin: ε + κ E_i on finger i's rows
-                    b[:ns] += np.repeat(s.margin_gain * self.error_envelope * self._touch,
-                                        s.l_s)
+                low = None
+                fast = (self._robust is not None and (
+                    s.measured_rates or s.joint_observer > 0 or s.margin_gain > 0
+                    or self.backup_policy is not None) and CompiledRobustTerms.applies(s))
+                if fast:        # the same as the reference lines below, in one compiled call
+                    low = self._robust_terms(o_rows, obs, b)
+                    b_model = cast(CompiledRobustTerms, self._robust).b_model
+                else:
+                    b_model = b[:ns].copy()
+                    if s.measured_rates:
+                        self._measured_location_rows(o_rows, b)
+                    if s.joint_observer > 0:
+                        b_joint = b[ns:ns + self.m].copy()   # the model's own q_max rows
+                        self._joint_rows_with_bias(obs, b)
+                    if s.margin_gain > 0:       # robust margin: ε + κ E_i on finger i's rows
+                        b[:ns] += np.repeat(s.margin_gain * self.error_envelope * self._touch,
+                                            s.l_s)
                 if self.backup_policy is not None:
-                    u_nom = self._backup_nominal(obs, u_nom, report)
+                    u_nom = self._backup_nominal(obs, u_nom, report, low)
                 xl, xu = self._qp_xl, self._qp_xu
                 if s.rate_limit is not None and self._u_applied is not None:
                     du = s.rate_limit * self.u_max
@@ -971,8 +1012,12 @@ class GraspConstraintFilter:
             report["barriers"].defer(self._slip_names, margin, self._slip_nan)
             if s.margin_gain > 0:        # L f̂(u) per row, for next step's measured error
                 self._pred_rows = (A[:ns] @ u - b_model + s.slip_margin).reshape(self.n, s.l_s)
-                normals = np.where(self._touch[:, None], o_rows[self._inormal], self._ez)
-                self._pred_L = self.Lambda @ contact_frames(normals).transpose(0, 2, 1)
+                if fast:
+                    frames = cast(CompiledRobustTerms, self._robust).frames
+                else:
+                    normals = np.where(self._touch[:, None], o_rows[self._inormal], self._ez)
+                    frames = contact_frames(normals)
+                self._pred_L = self.Lambda @ frames.transpose(0, 2, 1)
                 self._pred_on = self._touch.copy()
                 report["error_envelope"] = self.error_envelope.copy()
         else:
@@ -986,9 +1031,12 @@ class GraspConstraintFilter:
             self._qdd_pred = None
             if built:                    # q̈ = Q u + q0 from the q_max rows: A = −Q, b = ν + q0 − c
                 r, m = ns, self.m
-                h, Bv = self._H[r:r + m], self._B[r:r + m]
-                # q_max rows: s = −1, so q0 = −s q̈₀ = the drift term itself
-                q0 = self._row_drift(b_joint, h, -obs[self._iqd], Bv)
+                if fast:
+                    q0 = cast(CompiledRobustTerms, self._robust).q0
+                else:
+                    h, Bv = self._H[r:r + m], self._B[r:r + m]
+                    # q_max rows: s = −1, so q0 = −s q̈₀ = the drift term itself
+                    q0 = self._row_drift(b_joint, h, -obs[self._iqd], Bv)
                 self._qdd_pred = -(A[r:r + m] @ u) + q0
         report["u"] = u.copy()
         if nom_ok:
@@ -1005,8 +1053,8 @@ class GraspConstraintFilter:
         st["time_s"] += report["solve_time_s"]
         return u, report
 
-    def _backup_nominal(self, obs: np.ndarray, u_nom: np.ndarray, report: dict[str, Any]
-                        ) -> np.ndarray:
+    def _backup_nominal(self, obs: np.ndarray, u_nom: np.ndarray, report: dict[str, Any],
+                        low: bool | None = None) -> np.ndarray:
         """``backup`` (a simplex switch): the nominal the QP filters, this step. The backup
         agent's torque replaces the policy's while a trigger holds and for ``backup_hold_s``
         after the last one; the policy's again after that. Triggers, from this step's
@@ -1014,12 +1062,14 @@ class GraspConstraintFilter:
         (the contact has entered the margin δ_r the CBF should have kept it out of: the
         blind model's rolling prediction was wrong), or last step's QP infeasible (the
         ``relax`` solution violates some row). The report's ``u_nom`` stays the policy's, so
-        its correction counts what the backup changed."""
+        its correction counts what the backup changed. ``low``: the barrier trigger when the
+        caller has it (the compiled robust terms)."""
         s = self.settings
-        r0 = self.n_slip + 2 * self.m
-        h = self._H[r0:r0 + 4 * self.n]
-        with np.errstate(invalid="ignore"):
-            low = bool(np.any(h < s.backup_trigger))   # NaN rows (no touch) do not trigger
+        if low is None:
+            r0 = self.n_slip + 2 * self.m
+            h = self._H[r0:r0 + 4 * self.n]
+            with np.errstate(invalid="ignore"):
+                low = bool(np.any(h < s.backup_trigger))   # NaN rows (no touch) do not trigger
         if low or self._was_relaxed:
             if self._backup_left == 0:
                 self.backup_policy.reset()        # type: ignore[union-attr]
