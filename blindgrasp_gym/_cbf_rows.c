@@ -728,9 +728,112 @@ done:
   return result;
 }
 
+PyDoc_STRVAR(robust_pre_doc,
+"robust_pre(n, w, ls, flags, params, obs, icontact, itouchrow, touch, remembered, o_rows,\n"
+"           touch_rows, lost_s, E, pred_rows, measured, pred_on) -> int\n\n"
+"Touch memory and the no-slip error envelope (GraspConstraintFilter._remember_touch,\n"
+"_update_error_envelope) in place. flags (touch_hold, envelope, has_prediction); params\n"
+"(dt, touch_hold_s + 1e-12, decay). touch: obs contact > 0.5. Returns how many fingers are\n"
+"only remembered (o_rows then holds obs with their rows restored).");
+
+static PyObject *robust_pre(PyObject *self, PyObject *args) {
+  int n, w, ls, f_hold, f_env, f_pred;
+  PyObject *objs[13];
+  if (!PyArg_ParseTuple(args, "iii(iii)OOOOOOOOOOOOO", &n, &w, &ls, &f_hold, &f_env, &f_pred,
+                        &objs[0], &objs[1], &objs[2], &objs[3], &objs[4], &objs[5], &objs[6],
+                        &objs[7], &objs[8], &objs[9], &objs[10], &objs[11], &objs[12]))
+    return NULL;
+  if (n < 1 || n > MAXN || w < 1 || w > 16 || ls < 1 || ls > MAXLS) {
+    PyErr_SetString(PyExc_ValueError, "robust_pre: sizes out of range");
+    return NULL;
+  }
+  Py_ssize_t nobs = PyObject_Length(objs[1]);
+  if (nobs < 0) return NULL;
+  enum { PAR, OBS, IC, ITR, TOUCH, REM, OROWS, TROWS, LOST, EE, PR, ME, PON };
+  const Py_ssize_t len[13] = {3, nobs, n, n * w, n, n, nobs, n * w, n, n, n * ls, n * ls, n};
+  static const char *names[13] = {"params", "obs", "icontact", "itouchrow", "touch",
+                                  "remembered", "o_rows", "touch_rows", "lost_s", "E",
+                                  "pred_rows", "measured", "pred_on"};
+  static const int writable[13] = {0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 0, 0, 0};
+  Buf buf[13];
+  memset(buf, 0, sizeof(buf));
+  PyObject *result = NULL;
+  void *p[13];
+  for (int k = 0; k < 13; k++) {
+    p[k] = NULL;
+    if (!f_pred && (k == PR || k == ME || k == PON)) continue;   /* no prediction: unused */
+    int rc = (k == TOUCH || k == REM || k == PON)
+                 ? get_bool(objs[k], &buf[k], len[k], names[k], writable[k])
+                 : get_buf(objs[k], &buf[k], len[k], names[k], writable[k]);
+    if (rc < 0) goto done;
+    p[k] = buf[k].b.buf;
+  }
+  {
+    const double *par = p[PAR], *obs = p[OBS], *ic = p[IC], *itr = p[ITR], *pr = p[PR],
+                 *me = p[ME];
+    unsigned char *touch = p[TOUCH], *rem = p[REM];
+    const unsigned char *pon = p[PON];
+    double *orows = p[OROWS], *trows = p[TROWS], *lost = p[LOST], *E = p[EE];
+    const double dt = par[0], hold = par[1], decay = par[2];
+    for (int i = 0; i < n; i++) {
+      Py_ssize_t c = (Py_ssize_t)ic[i];
+      if (c < 0 || c >= nobs) {
+        PyErr_SetString(PyExc_IndexError, "robust_pre: index out of range");
+        goto done;
+      }
+      touch[i] = obs[c] > 0.5;
+      for (int k = 0; k < w; k++) {
+        Py_ssize_t j = (Py_ssize_t)itr[i * w + k];
+        if (j < 0 || j >= nobs) {
+          PyErr_SetString(PyExc_IndexError, "robust_pre: index out of range");
+          goto done;
+        }
+      }
+    }
+    int nrem = 0;
+    if (f_hold) {  /* _remember_touch */
+      for (int i = 0; i < n; i++) {
+        if (touch[i])
+          for (int k = 0; k < w; k++) trows[i * w + k] = obs[(Py_ssize_t)itr[i * w + k]];
+        lost[i] = touch[i] ? 0.0 : lost[i] + dt;
+        rem[i] = !touch[i] && lost[i] <= hold;
+        nrem += rem[i];
+      }
+      if (nrem) {
+        memcpy(orows, obs, sizeof(double) * nobs);
+        for (int i = 0; i < n; i++)
+          if (rem[i])
+            for (int k = 0; k < w; k++) orows[(Py_ssize_t)itr[i * w + k]] = trows[i * w + k];
+      }
+    } else {
+      for (int i = 0; i < n; i++) rem[i] = 0;
+    }
+    if (f_env) {  /* _update_error_envelope, with measured = L f of this step's force */
+      for (int i = 0; i < n; i++) {
+        double Ei = E[i] * decay;
+        if (f_pred) {
+          double e = pr[i * ls] - me[i * ls];
+          for (Py_ssize_t k = 1; k < ls; k++) {
+            double d = pr[i * ls + k] - me[i * ls + k];
+            e = (e >= d || isnan(e)) ? e : d;                 /* np.max */
+          }
+          if (pon[i]) Ei = (Ei >= e || isnan(Ei)) ? Ei : e;    /* np.maximum */
+        }
+        E[i] = (Ei >= 0.0 || isnan(Ei)) ? Ei : 0.0;
+      }
+    }
+    result = PyLong_FromLong(nrem);
+  }
+done:
+  for (int k = 0; k < 13; k++)
+    if (buf[k].held) PyBuffer_Release(&buf[k].b);
+  return result;
+}
+
 static PyMethodDef methods[] = {
     {"cbf_rows", cbf_rows, METH_VARARGS, cbf_rows_doc},
     {"robust_terms", robust_terms, METH_VARARGS, robust_terms_doc},
+    {"robust_pre", robust_pre, METH_VARARGS, robust_pre_doc},
     {NULL, NULL, 0, NULL},
 };
 

@@ -77,3 +77,27 @@ def test_the_compiled_robust_terms_cover_only_their_settings():
     assert not CompiledRobustTerms.applies(s)
     s.alpha1 = lambda h: 2.0 * h               # a custom α: the reference
     assert not CompiledRobustTerms.applies(s)
+
+
+@pytest.mark.compiled
+def test_compiled_touch_memory_matches_the_reference_through_a_loss_of_touch():
+    env = BlindGraspEnv(hand="HandModel1")
+    runs = []
+    for reference in (False, True):
+        f = GraspSafetyFilter(env)
+        obs, _ = f.reset(seed=0)
+        flt = f.filter
+        if reference:
+            flt._robust = None
+        out = [flt.solve(obs, np.zeros(9))[0]]
+        o = np.array(obs, dtype=float)
+        o[flt._itouchrow[0]] = 0.0              # finger 0 loses touch
+        for _ in range(int(round(flt.settings.touch_hold_s / env.control_dt)) + 3):
+            u, rep = flt.solve(o, np.full(9, 0.05))
+            out.append(u)
+            out.append(np.array(rep.get("remembered") == ["f0"], dtype=float))
+        out.append(flt._lost_s.copy())
+        out.append(flt.error_envelope.copy())
+        runs.append(out)
+    for a, b in zip(*runs):
+        np.testing.assert_array_equal(a, b)

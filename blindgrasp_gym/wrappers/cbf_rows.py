@@ -45,11 +45,12 @@ def load_rows_kernel() -> tuple[Any, str]:
     return (module.cbf_rows if module is not None else None), why
 
 
-def load_robust_kernel() -> Any:
-    """The compiled ``robust_terms`` function, or None (not built, an older build, or
-    ``BLINDGRASP_PURE_PYTHON``)."""
+def load_robust_kernel() -> tuple[Any, Any] | None:
+    """The compiled ``(robust_terms, robust_pre)`` functions, or None (not built, an older
+    build, or ``BLINDGRASP_PURE_PYTHON``)."""
     module, _ = import_extension("_cbf_rows")
-    return getattr(module, "robust_terms", None) if module is not None else None
+    terms, pre = (getattr(module, k, None) for k in ("robust_terms", "robust_pre"))
+    return (terms, pre) if terms is not None and pre is not None else None
 
 
 def alpha_code(alpha: Any) -> tuple[int, float] | None:
@@ -148,9 +149,19 @@ class CompiledRobustTerms:
     The output arrays (:attr:`b_model`, :attr:`q0`, :attr:`frames`) are reused by the next
     call."""
 
-    def __init__(self, kernel: Callable[..., int], *, n: int, m: int, l_s: int) -> None:
-        self.kernel = kernel
+    def __init__(self, kernels: tuple[Callable[..., int], Callable[..., int]], *, n: int, m: int,
+                 l_s: int, n_obs: int, icontact: np.ndarray, itouchrow: np.ndarray) -> None:
+        self.kernel, self.pre_kernel = kernels
         self.n, self.m, self.l_s = n, m, l_s
+        # the observation indices of each finger's contact flag and of the rows touch memory
+        # keeps (exact small integers as float64)
+        self.icontact = np.ascontiguousarray(icontact, dtype=float)
+        self.itouchrow = np.ascontiguousarray(itouchrow, dtype=float).reshape(-1)
+        self.width = int(np.shape(itouchrow)[1])
+        self.touch = np.zeros(n, dtype=bool)
+        self.remembered = np.zeros(n, dtype=bool)
+        self.o_rows = np.zeros(n_obs)
+        self.pre_params = np.zeros(3)
         nl = 4 * n
         self.cube_in = np.zeros(2 * nl + m)
         self.cube_out = np.zeros(2 * nl + m)
@@ -186,3 +197,19 @@ class CompiledRobustTerms:
             qd, H, B, b, xi_prev, xi_prev_touch, xi_rate, qd_prev,
             self._none_m if qdd_pred is None else qdd_pred, joint_bias, E, normals,
             self.b_model, self.q0, self.frames))
+
+    def pre(self, obs: np.ndarray, hold: bool, envelope: bool, dt: float, hold_s: float,
+            decay: float, touch_rows: np.ndarray, lost_s: np.ndarray, E: np.ndarray,
+            pred_rows: np.ndarray | None, measured: np.ndarray | None,
+            pred_on: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Touch memory and the error envelope (``robust_pre``), state updated in place:
+        (the observation the rows are built from, which fingers are only remembered, which
+        touch in ``obs``). ``measured``: this step's L f of the last prediction's rows."""
+        p = self.pre_params
+        p[0], p[1], p[2] = dt, hold_s + 1e-12, decay
+        have = pred_rows is not None
+        nrem = self.pre_kernel(self.n, self.width, self.l_s, (int(hold), int(envelope), int(have)),
+                               p, obs, self.icontact, self.itouchrow, self.touch,
+                               self.remembered, self.o_rows, touch_rows, lost_s, E,
+                               pred_rows if have else p, measured if have else p, pred_on)
+        return (self.o_rows if nrem else obs), self.remembered, self.touch

@@ -511,7 +511,10 @@ class GraspConstraintFilter:
         self._nominal_buffers: dict[str, Any] | None = None
         robust = load_robust_kernel()
         #: the robustness ingredients' compiled path (None: the NumPy reference methods)
-        self._robust = (CompiledRobustTerms(robust, n=self.n, m=self.m, l_s=s.l_s)
+        self._robust = (CompiledRobustTerms(robust, n=self.n, m=self.m, l_s=s.l_s,
+                                            n_obs=int(getattr(base, "obs_size", None)
+                                                      or base.observation_space.shape[0]), icontact=self._icontact,
+                                            itouchrow=self._itouchrow)
                         if robust is not None and self.n <= MAX_FINGERS and self.m <= MAX_JOINTS
                         and s.l_s <= MAX_PYRAMID_FACES else None)
         self._site_ids = np.asarray(self.nominal.site_ids)
@@ -657,7 +660,24 @@ class GraspConstraintFilter:
             self._H, self._B, b, xp, xpt, self._xi_rate, qp, self._qdd_pred, self.joint_bias,
             self.error_envelope, o_rows[self._inormal])
 
-    def _observe_mass(self, obs: np.ndarray) -> None:
+    def _robust_pre(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_remember_touch` and :meth:`_update_error_envelope` by the compiled
+        :meth:`CompiledRobustTerms.pre` (the same bits; the einsum stays in NumPy): (the
+        observation the rows are built from, which fingers are only remembered, which touch
+        in ``obs``)."""
+        s = self.settings
+        envelope = s.margin_gain > 0
+        measured = None
+        if envelope and self._pred_rows is not None:
+            f = obs[self._iforce] * (obs[self._icontact] > 0.5)[:, None]
+            measured = np.einsum("nkj,nj->nk", self._pred_L, f)
+        return cast(CompiledRobustTerms, self._robust).pre(
+            obs, s.touch_hold_s > 0, envelope, self.control_dt, s.touch_hold_s,
+            math.exp(-self.control_dt / s.margin_decay_s), self._touch_rows, self._lost_s,
+            self.error_envelope, self._pred_rows if envelope else None, measured,
+            self._pred_on)
+
+    def _observe_mass(self, obs: np.ndarray, touch: np.ndarray | None = None) -> None:
         """``mass_observer_s`` τ: the blind model's object mass from touch. With every
         fingertip touching, the object's weight is what the measured contact forces hold up
         on average, m = −(Σ_i f_i)·g / ‖g‖² (3.5) with the object's acceleration averaged
@@ -667,7 +687,8 @@ class GraspConstraintFilter:
         largest error on randomised objects: a 0.11 kg guess for a 0.77 kg box."""
         g = self.gravity
         gg = float(g @ g)
-        if gg == 0.0 or not bool(np.all(obs[self._icontact] > 0.5)):
+        if gg == 0.0 or not bool(np.all(obs[self._icontact] > 0.5) if touch is None
+                                 else touch.all()):
             return
         m = -float(obs[self._iforce].sum(axis=0) @ g) / gg
         m = min(max(m, 0.2 * self.mass_guess), 5.0 * self.mass_guess)
@@ -906,12 +927,21 @@ class GraspConstraintFilter:
         b_model = None
         built = False             # the rows were built this step (report["barriers"] holds them)
         if reason is None:
-            o_rows, remembered = (self._remember_touch(obs) if s.touch_hold_s > 0
-                                  else (obs, None))
-            if s.mass_observer_s > 0:
-                self._observe_mass(obs)
-            if s.margin_gain > 0:
-                self._update_error_envelope(obs)
+            remembered: np.ndarray | None
+            if self._robust is not None and (s.touch_hold_s > 0 or s.margin_gain > 0):
+                # the same as the reference lines below, touch memory and the envelope compiled
+                o_rows, remembered, touch_obs = self._robust_pre(obs)
+                if s.touch_hold_s <= 0:
+                    remembered = None
+                if s.mass_observer_s > 0:
+                    self._observe_mass(obs, touch_obs)
+            else:
+                o_rows, remembered = (self._remember_touch(obs) if s.touch_hold_s > 0
+                                      else (obs, None))
+                if s.mass_observer_s > 0:
+                    self._observe_mass(obs)
+                if s.margin_gain > 0:
+                    self._update_error_envelope(obs)
             try:
                 A, b, barriers = self.constraints(o_rows)
             except np.linalg.LinAlgError as exc:
