@@ -31,11 +31,15 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
 
 def _make_policy(name: str, env, **kwargs):
-    """A baseline agent by name, or a trained model with ``sb3:DIR``."""
+    """A baseline agent by name, or a trained model with ``sb3:DIR`` / ``rllib:DIR``."""
     if name.startswith("sb3:"):
         from .training import load_sb3_agent
 
         return load_sb3_agent(name[4:], env)
+    if name.startswith("rllib:"):
+        from .training_rllib import load_rllib_agent
+
+        return load_rllib_agent(name[6:], env)
     from .agents import make_agent
 
     return make_agent(name, env, **kwargs)
@@ -45,7 +49,8 @@ def _agents_help() -> str:
     """Every agent of the registry, and sb3:DIR, for the --agent help."""
     from .agents import agent_names
 
-    return ", ".join(agent_names()) + ", or sb3:DIR for a trained model (" + TRUST_NOTE + ")"
+    return (", ".join(agent_names()) + ", or sb3:DIR / rllib:DIR for a model trained with "
+            "--engine sb3 / rllib (" + TRUST_NOTE + "; an RLlib checkpoint is pickled too)")
 
 
 def _folder_problem(p: Path) -> str | None:
@@ -286,9 +291,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     except ValueError as exc:
         return _fail(str(exc))
     agents = [a.strip() for a in args.agent.split(",") if a.strip()]
-    unknown = [a for a in agents if a not in agent_names() and not a.startswith("sb3:")]
+    unknown = [a for a in agents
+               if a not in agent_names() and not a.startswith(("sb3:", "rllib:"))]
     if unknown:
-        return _fail(f"unknown agent(s) {unknown}; choose from {agent_names()} or sb3:DIR")
+        return _fail(f"unknown agent(s) {unknown}; choose from {agent_names()}, sb3:DIR or "
+                     "rllib:DIR")
     if not agents:
         return _fail("--agent names no agent")
     why = (_check_positive(episodes=args.episodes, max_steps=args.max_steps, workers=args.workers,
@@ -815,6 +822,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
                            load_config_file, resume_config, train)
 
     base = {}
+    engine = args.engine
     try:
         for flag in ("env_kwargs", "filter_kwargs", "algo_kwargs"):
             if getattr(args, flag) is not None:
@@ -823,14 +831,44 @@ def _cmd_train(args: argparse.Namespace) -> int:
             if args.config:
                 return _fail(f"--config with --resume: a resumed run takes its settings from "
                              f"{args.resume}/config.json; drop --config")
+            from .training_rllib import saved_engine
+
+            was = saved_engine(args.resume)
+            if engine is not None and was is not None and engine != was:
+                return _fail(f"--resume {args.resume} was trained with --engine {was}: pass "
+                             f"--engine {was} or leave --engine out (got {engine})")
+            engine = engine or was or "sb3"
             given = {k: v for k, v in vars(args).items()
                      if k in TrainConfig.__dataclass_fields__ and v is not None}
-            cfg = resume_config(args.resume, given)
+            if engine == "rllib":
+                from .training_rllib import require_rllib_extra, resume_config_rllib
+
+                require_rllib_extra()
+                cfg = resume_config_rllib(args.resume, given)
+            else:
+                cfg = resume_config(args.resume, given)
         else:
             if args.config:
                 base = load_config_file(args.config)
+                file_engine = base.pop("engine", None)
+                engine = engine or file_engine
+            engine = engine or "sb3"
+            if engine not in ("sb3", "rllib"):
+                return _fail(f"unknown engine {engine!r}; choose sb3 or rllib")
+            if engine == "rllib":
+                from .training_rllib import require_rllib_extra
+
+                require_rllib_extra()
+                if args.algo is None and "algo" not in base:
+                    args.algo = "ppo"       # RLlib's engine trains PPO (TrainConfig's: sac)
             cfg = config_from_args(args, base)
-        cfg.validate()
+        if engine == "rllib":
+            from .training_rllib import train_rllib, validate_rllib
+
+            validate_rllib(cfg)
+            train = train_rllib
+        else:
+            cfg.validate()
     except (ValueError, TypeError, OSError, ImportError) as exc:
         return _fail(str(exc))
     why = _writable_folder(cfg.out, "--out")
@@ -848,12 +886,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print("training interrupted before it started: nothing to save", file=sys.stderr)
         return 130
-    print(f"trained {cfg.algo} for {final['timesteps']} steps on {cfg.env}"
+    print(f"trained {cfg.algo}{' (RLlib)' if engine == 'rllib' else ''} for "
+          f"{final['timesteps']} steps on {cfg.env}"
           f"{' with the safety filter' if cfg.safety_filter else ''}: evaluation success "
           f"{final['success_rate']:.2f}, mean episode {final['mean_steps']:.0f} steps, "
           f"violation steps during training {final['train_cost']:.0f}, filter interventions "
           f"{final['interventions']}, fallbacks {final['fallbacks']}")
-    print(f"saved {cfg.out}/model.zip, config.json, eval.json, learning_curve.png and the "
+    saved = "" if engine == "rllib" else "model.zip, "
+    print(f"saved {cfg.out}/{saved}config.json, eval.json, learning_curve.png and the "
           f"checkpoint {final['checkpoint']}")
     return 0
 
@@ -870,14 +910,21 @@ def add_train_arguments(s: argparse.ArgumentParser) -> None:
 
     s.add_argument("--config", default=None, help="YAML (.yaml/.yml) or JSON file of settings, "
                                                   "keys as the flags with _ (flags override it)")
+    s.add_argument("--engine", default=None, choices=["sb3", "rllib"],
+                   help="sb3: Stable-Baselines3 (default); rllib: Ray RLlib's PPO (new API "
+                        "stack; --n-envs > 1 gives that many env runners; checkpoints are "
+                        "RLlib's, the model loads as rllib:DIR; needs the [rllib] extra: pip "
+                        "install -e \".[rllib]\", see docs/scaling.md)")
     s.add_argument("--env", default=None, help="environment id; see `blindgrasp list`"
                                                + default("env"))
     s.add_argument("--env-kwargs", default=None, help="JSON keyword arguments for the env")
-    s.add_argument("--algo", default=None, help=" | ".join(ALGOS) + default("algo"))
+    s.add_argument("--algo", default=None, help=" | ".join(ALGOS) + default("algo")
+                   + "; --engine rllib: ppo only, its default")
     s.add_argument("--total-timesteps", type=int, default=None,
                    help="environment steps to train" + default("total_timesteps"))
     s.add_argument("--n-envs", type=int, default=None,
-                   help="parallel envs (SubprocVecEnv > 1)" + default("n_envs"))
+                   help="parallel envs (SubprocVecEnv > 1; --engine rllib: env runners, 1 "
+                        "samples in the main process)" + default("n_envs"))
     s.add_argument("--safety-filter", action="store_true", default=None,
                    help="train with the chapter-6 filter in the loop")
     s.add_argument("--filter-kwargs", default=None, help="JSON settings of the filter")
@@ -917,7 +964,9 @@ def add_train_arguments(s: argparse.ArgumentParser) -> None:
                         "--device, --no-tensorboard and --out may change (" + TRUST_NOTE + ")")
     s.add_argument("--algo-kwargs", default=None,
                    help="JSON keyword arguments for the algorithm (SB3's names, e.g. "
-                        '\'{"learning_rate": 1e-4, "batch_size": 64}\'; unknown keys are refused)')
+                        '\'{"learning_rate": 1e-4, "batch_size": 64}\'; --engine rllib: '
+                        'PPOConfig.training\'s, e.g. \'{"lr": 1e-4, '
+                        '"train_batch_size_per_learner": 512}\'; unknown keys are refused)')
     s.add_argument("--no-progress", dest="progress", action="store_false",
                    help="no progress (a bar on a terminal, else a line every "
                         "$BLINDGRASP_PROGRESS_EVERY seconds, 30 by default)")
