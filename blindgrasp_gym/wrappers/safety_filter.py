@@ -45,6 +45,11 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+try:        # what np.einsum(..., optimize=False) calls, without its Python wrapper: the same result
+    from numpy._core.multiarray import c_einsum as _c_einsum
+except ImportError:                                # pragma: no cover (another NumPy layout)
+    _c_einsum = np.einsum
+
 from ..agents.registry import AGENTS, make_agent
 from ..grasp.fingertip_surface import flat_contact_coordinate_rates
 from ..grasp.friction import contact_frames, friction_pyramid, inscribed_pyramid_coefficient
@@ -163,6 +168,8 @@ class BarrierValues(dict):
         if parts is not None:
             self._parts = None
             for names, h, B in parts:
+                if isinstance(h, _SlipMargin):
+                    h = h()
                 dict.update(self, zip(names, zip(h.tolist(), B if isinstance(B, tuple)
                                                  else B.tolist())))
 
@@ -186,6 +193,19 @@ class BarrierValues(dict):
     def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]:
         self._fill()
         return BarrierValues, (dict(self),)
+
+
+class _SlipMargin:
+    """The no-slip rows' predicted pyramid margin at u, the slack A u − b̂ where the finger
+    touches and NaN where not, computed when the report's barrier values are first read."""
+
+    __slots__ = ("touch", "l_s", "slack")
+
+    def __init__(self, touch: np.ndarray, l_s: int, slack: np.ndarray) -> None:
+        self.touch, self.l_s, self.slack = touch, l_s, slack
+
+    def __call__(self) -> np.ndarray:
+        return np.where(np.repeat(self.touch, self.l_s), self.slack, math.nan)
 
 
 def _filled(name: str) -> Callable[..., Any]:
@@ -493,6 +513,11 @@ class GraspConstraintFilter:
         self._ilocation = np.stack([idx(f"{f}/location") for f in self.fingers])
         self._inormal = np.stack([idx(f"{f}/normal") for f in self.fingers])
         self._ixi = np.stack([idx(f"{f}/xi") for f in self.fingers])
+        self._sq, self._sqd = lay["q"], lay["qdot"]
+        # contact flags, locations, normals and ξ of every finger, in that order (one gather)
+        self._igather = np.concatenate([self._icontact, self._ilocation.ravel(),
+                                        self._inormal.ravel(), self._ixi.ravel()])
+        self._rows_obs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._iforce = np.stack([idx(f"{f}/force") for f in self.fingers])
         self._ez = np.array([0.0, 0.0, 1.0])      # a unit normal for rows that are off
         # what touch memory restores: the contact flag, location, ξ and normal of each finger
@@ -655,10 +680,15 @@ class GraspConstraintFilter:
         qp = cast(np.ndarray, self._qd_prev) if joint else self.joint_bias
         flags = (int(meas), int(has_prev), int(joint), int(jpred), int(s.margin_gain > 0),
                  int(self.backup_policy is not None))
+        ro = self._rows_obs            # what the compiled rows gathered from o_rows
+        if ro is not None and ro[0] is o_rows:
+            normals, xi = ro[1], ro[2]
+        else:
+            normals, xi = o_rows[self._inormal], o_rows[self._ixi]
         return cast(CompiledRobustTerms, self._robust)(
-            flags, self.control_dt, s, o_rows[self._ixi], self._touch, obs[self._iqd],
+            flags, self.control_dt, s, xi, self._touch, obs[self._iqd],
             self._H, self._B, b, xp, xpt, self._xi_rate, qp, self._qdd_pred, self.joint_bias,
-            self.error_envelope, o_rows[self._inormal])
+            self.error_envelope, normals)
 
     def _robust_pre(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`_remember_touch` and :meth:`_update_error_envelope` by the compiled
@@ -670,7 +700,7 @@ class GraspConstraintFilter:
         measured = None
         if envelope and self._pred_rows is not None:
             f = obs[self._iforce] * (obs[self._icontact] > 0.5)[:, None]
-            measured = np.einsum("nkj,nj->nk", self._pred_L, f)
+            measured = _c_einsum("nkj,nj->nk", self._pred_L, f)
         return cast(CompiledRobustTerms, self._robust).pre(
             obs, s.touch_hold_s > 0, envelope, self.control_dt, s.touch_hold_s,
             math.exp(-self.control_dt / s.margin_decay_s), self._touch_rows, self._lost_s,
@@ -750,15 +780,19 @@ class GraspConstraintFilter:
         and :meth:`solve` checks)."""
         rows = self._rows
         params = rows.params() if rows is not None else None
+        self._rows_obs = None
         if params is None:
             return self.constraints_reference(obs)
         obs = np.asarray(obs, dtype=float)
-        q, qd = obs[self._iq], obs[self._iqd]
+        q, qd = obs[self._sq], obs[self._sqd]          # views (slices of the layout)
         p_t, R_pf, Jp, Jr, dJp, dJr, Minv, coriolis = self._nominal_terms(q, qd)
-        touch = obs[self._icontact]
+        n = self.n
+        g = obs[self._igather]        # the touch readings in one gather, then views of it
+        touch, normals, xi = g[:n], g[4 * n:7 * n].reshape(n, 3), g[7 * n:].reshape(n, 2)
         self._touch = touch > 0.5
+        self._rows_obs = (obs, normals, xi)
         A, b, H, Bv = cast(CompiledRows, rows).build(    # rows is not None: params is not
-            params, q, qd, touch, obs[self._ilocation], obs[self._inormal], obs[self._ixi],
+            params, q, qd, touch, g[n:4 * n].reshape(n, 3), normals, xi,
             p_t, R_pf, Jp, Jr, dJp, dJr, Minv, coriolis)
         self._H, self._B = H, Bv
         ns = self.n_slip
@@ -980,8 +1014,8 @@ class GraspConstraintFilter:
                 # (the compiled rows are checked in C)
                 if self._rows is None and not math.isfinite(A.sum() + b.sum()):
                     reason = "non-finite constraints"
-                elif (s.skip_feasible and bool(np.all(A @ u_nom >= b))
-                      and bool(np.all(u_nom >= xl)) and bool(np.all(u_nom <= xu))):
+                elif (s.skip_feasible and bool(np.all(u_nom >= xl)) and bool(np.all(u_nom <= xu))
+                      and bool(np.all(A @ u_nom >= b))):
                     # u_nom meets every row and bound: it is the QP's solution, no solve
                     u = u_nom.copy()
                     report["skipped"] = True
@@ -1038,8 +1072,8 @@ class GraspConstraintFilter:
         self._u_applied = u
         self._was_relaxed = bool(report.get("relaxed"))
         if built:                        # no-slip rows: predicted pyramid margin at u (N)
-            margin = np.where(np.repeat(self._touch, s.l_s), slack[:ns], math.nan)
-            report["barriers"].defer(self._slip_names, margin, self._slip_nan)
+            report["barriers"].defer(self._slip_names,
+                                     _SlipMargin(self._touch, s.l_s, slack[:ns]), self._slip_nan)
             if s.margin_gain > 0:        # L f̂(u) per row, for next step's measured error
                 self._pred_rows = (A[:ns] @ u - b_model + s.slip_margin).reshape(self.n, s.l_s)
                 if fast:
