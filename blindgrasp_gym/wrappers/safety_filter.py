@@ -803,46 +803,55 @@ class GraspConstraintFilter:
         rotations, site Jacobians and their rates, M⁻¹ and C q̇ — what
         :meth:`NominalHand.update`, ``site_jacobians_and_rates``, ``mass_matrix_inverse``,
         ``coriolis_torque``, ``tip_positions`` and ``tip_rotations`` give (the same MuJoCo
-        calls on the same inputs, so the same numbers), in one pass: one ``mj_comVel`` for the
-        Jacobian rates and the bias force instead of three, and arrays kept between steps
-        (the caller uses them before the next call)."""
+        calls on the same inputs, so the same numbers), in one pass: the gravity torque first
+        (q̇ = 0), then one ``mj_comVel`` for the Jacobian rates and the bias force, instead of
+        four, and arrays kept between steps (the caller uses them before the next call; the
+        fingertip positions and rotations are views of MuJoCo's arrays when the sites are
+        consecutive)."""
         nom = self.nominal
         mm, d = nom.model, nom.data
         buf = self._nominal_buffers
         if buf is None:
             n, nv = self.n, nom.nv
+            jac = tuple(np.zeros((n, 3, nv)) for _ in range(4))
+            sites = nom.site_ids.tolist()
+            ids = self._site_ids
+            # the fingertip sites' rows of MuJoCo's own arrays: views when they are
+            # consecutive, else gathered each step
+            seq = bool(np.all(np.diff(ids) == 1))
+            k0, k1 = int(ids[0]), int(ids[-1]) + 1
             buf = self._nominal_buffers = dict(
-                jac=tuple(np.zeros((n, 3, nv)) for _ in range(4)), Minv=np.empty((nv, nv)),
-                bias=np.zeros(nv), grav=np.zeros(nv), cor=np.empty(nv), p_t=np.empty((n, 3)),
-                R_pf=np.empty((n, 9)), sites=nom.site_ids.tolist(),
-                bodies=[int(mm.site_bodyid[k]) for k in nom.site_ids], qvel=d.qvel)
-        d.qpos[:] = q
+                jac=jac, Minv=np.empty((nv, nv)), bias=np.zeros(nv), grav=np.zeros(nv),
+                cor=np.empty(nv), qvel=d.qvel, qpos=d.qpos,
+                p_t=d.site_xpos[k0:k1] if seq else np.empty((n, 3)),
+                R_pf=d.site_xmat[k0:k1] if seq else np.empty((n, 9)), gather=not seq,
+                fingers=[(jac[0][i], jac[1][i], jac[2][i], jac[3][i], sid, d.site_xpos[sid],
+                          int(mm.site_bodyid[sid])) for i, sid in enumerate(sites)])
         qvel = buf["qvel"]
-        qvel[:] = qd
+        buf["qpos"][:] = q
+        qvel[:] = 0.0
         mujoco.mj_kinematics(mm, d)
         mujoco.mj_comPos(mm, d)
-        mujoco.mj_comVel(mm, d)
-        jp, jr, djp, djr = buf["jac"]
-        xpos = d.site_xpos
-        for i, (sid, body) in enumerate(zip(buf["sites"], buf["bodies"])):
-            mujoco.mj_jacSite(mm, d, jp[i], jr[i], sid)
-            mujoco.mj_jacDot(mm, d, djp[i], djr[i], xpos[sid], body)
-        bias, grav, cor = buf["bias"], buf["grav"], buf["cor"]
-        mujoco.mj_rne(mm, d, 0, bias)
-        mujoco.mj_crb(mm, d)
-        mujoco.mj_factorM(mm, d)
-        Minv = buf["Minv"]
-        mujoco.mj_solveM(mm, d, Minv, nom._eye)
         # gravity alone: the bias force at q̇ = 0 (NominalHand.gravity_torque)
-        qvel[:] = 0.0
         mujoco.mj_comVel(mm, d)
+        grav = buf["grav"]
         mujoco.mj_rne(mm, d, 0, grav)
         qvel[:] = qd
         mujoco.mj_comVel(mm, d)
+        for jp, jr, djp, djr, sid, xpos, body in buf["fingers"]:
+            mujoco.mj_jacSite(mm, d, jp, jr, sid)
+            mujoco.mj_jacDot(mm, d, djp, djr, xpos, body)
+        bias, cor, Minv = buf["bias"], buf["cor"], buf["Minv"]
+        mujoco.mj_rne(mm, d, 0, bias)
+        mujoco.mj_crb(mm, d)
+        mujoco.mj_factorM(mm, d)
+        mujoco.mj_solveM(mm, d, Minv, nom._eye)
         np.subtract(bias, grav, out=cor)
         p_t, R_pf = buf["p_t"], buf["R_pf"]
-        np.take(xpos, self._site_ids, axis=0, out=p_t)
-        np.take(d.site_xmat, self._site_ids, axis=0, out=R_pf)
+        if buf["gather"]:
+            np.take(d.site_xpos, self._site_ids, axis=0, out=p_t)
+            np.take(d.site_xmat, self._site_ids, axis=0, out=R_pf)
+        jp, jr, djp, djr = buf["jac"]
         return p_t, R_pf, jp, jr, djp, djr, Minv, cor
 
     def constraints_reference(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
