@@ -1,7 +1,7 @@
 """Safety-filter step time per QP backend against the bare QP solves it makes, per hand, in one run.
 
     python benchmarks/bench_filter.py [--steps 300] [--repeat 3] [--configs thesis,robust]
-        [--nominal hold|random] [--driver piqp|daqp] [--json PATH]
+        [--nominal hold|random|robust-pid|random0.3[,...]] [--driver piqp|daqp] [--json PATH]
 
 One filter per backend the filter calls directly (PIQP, DAQP; ``FilterSettings.solver``) sees
 the same observation and nominal torque every step; the ``--driver``'s torque (the default
@@ -10,8 +10,12 @@ per backend (build the constraints of (6.101) and solve), the bare solve of the 
 each solver (PIQP: DenseSolver update + solve; DAQP: Model update + solve, warm-started; both
 with the torque bounds as their box), the filter / bare ratio, the same QP through
 ``qpsolvers.solve_qp`` with PIQP and DAQP (which rebuild the solver every call), and the
-largest difference of the backends' filtered torques (× u_max). The backends run in turn, in
-an order that alternates step by step. Each hand is run ``--repeat`` times and the
+largest difference of the backends' filtered torques (× u_max). The nominal torque is the
+reset's hold torque, the random agent's (±u_max), the robust PID's (``robust-pid``) or uniform
+±0.3 u_max (``random0.3``); several, comma-separated, are timed in turn. Steps that fell back
+(``report["fallback"]``) are timed apart (``fallback_median_us``), so ``filter_median_us`` and
+``filter_p99_us`` are the filter's own QP steps; ``<solver>_median_us`` is the bare solve. The
+backends run in turn, in an order that alternates step by step. Each hand is run ``--repeat`` times and the
 least-disturbed run (lowest sum of the filter medians) is reported, as ``timeit`` reports its
 minimum; every run's sum is in the JSON.
 """
@@ -36,6 +40,7 @@ from _common import least_disturbed, save_json  # benchmarks/_common.py (this fo
 HANDS = ("HandModel1", "Allegro10x", "Allegro")
 FILTER_BACKENDS = ("piqp", "daqp")                      # what the filter calls directly
 BARE = ("piqp", "daqp", "qpsolvers:piqp", "qpsolvers:daqp")
+NOMINALS = ("hold", "random", "robust-pid", "random0.3")
 
 
 class _Bare:
@@ -83,7 +88,8 @@ def bench(hand: str, steps: int, config: str = "robust", nominal: str = "hold",
     filters = {b: GraspConstraintFilter(env, config=config, solver=b) for b in FILTER_BACKENDS}
     flt = filters[driver]
     m, u_max = flt.m, flt.u_max
-    policy = make_agent("random", env) if nominal == "random" else None
+    policy = (make_agent(nominal, env) if nominal in ("random", "robust-pid") else None)
+    rng = np.random.default_rng(0)
     seed = 0
     obs, info = env.reset(seed=seed)
 
@@ -97,6 +103,7 @@ def bench(hand: str, steps: int, config: str = "robust", nominal: str = "hold",
     reset_filters(info)
     hold = np.asarray(info["hold_torque"], dtype=float)
     t_filter: dict[str, list[float]] = {b: [] for b in FILTER_BACKENDS}
+    t_fallback: dict[str, list[float]] = {b: [] for b in FILTER_BACKENDS}
     t_bare: dict[str, list[float]] = {s: [] for s in BARE}
     bare_failed = dict.fromkeys(BARE, 0)
     fallbacks = dict.fromkeys(FILTER_BACKENDS, 0)
@@ -104,15 +111,20 @@ def bench(hand: str, steps: int, config: str = "robust", nominal: str = "hold",
     du_max = 0.0
     bare = _Bare(m, flt.rows)
     for k in range(steps):
-        u_nom = (policy.act(obs) if policy is not None else hold).astype(float)
+        if nominal == "random0.3":
+            u_nom = rng.uniform(-0.3, 0.3, m) * u_max
+        else:
+            u_nom = np.asarray(policy.act(obs) if policy is not None else hold, dtype=float)
         u_prev = None if flt._u_applied is None else flt._u_applied.copy()
         order = FILTER_BACKENDS if k % 2 == 0 else FILTER_BACKENDS[::-1]
         out = {}
+        dt = {}
         for b in order:
             t0 = time.perf_counter()
             out[b] = filters[b].solve(obs, u_nom)
-            t_filter[b].append(time.perf_counter() - t0)
+            dt[b] = time.perf_counter() - t0
         for b, (_, rep) in out.items():
+            (t_fallback if rep["fallback"] else t_filter)[b].append(dt[b])
             fallbacks[b] += int(rep["fallback"])
             relaxed[b] += int(bool(rep.get("relaxed")))
         us = [u for u, _ in out.values()]
@@ -141,12 +153,19 @@ def bench(hand: str, steps: int, config: str = "robust", nominal: str = "hold",
             reset_filters(info)
     tf = {b: np.array(v) * 1e6 for b, v in t_filter.items()}
     tb = {s: np.array(v) * 1e6 for s, v in t_bare.items()}
-    med = {b: float(np.median(v)) for b, v in tf.items()}
-    bare_med = {s: float(np.median(v)) if len(v) else float("nan") for s, v in tb.items()}
+
+    def stat(v: np.ndarray, q: float | None = None) -> float:
+        if not len(v):
+            return float("nan")
+        return float(np.median(v) if q is None else np.percentile(v, q))
+    med = {b: stat(v) for b, v in tf.items()}
+    bare_med = {s: stat(v) for s, v in tb.items()}
     return {"hand": hand, "config": config, "nominal": nominal, "driver": driver, "joints": m,
             "rows": flt.rows, "steps": steps, "bare_samples": len(t_bare["piqp"]),
             "filter_median_us": med,
-            "filter_p99_us": {b: float(np.percentile(v, 99)) for b, v in tf.items()},
+            "filter_p99_us": {b: stat(v, 99) for b, v in tf.items()},
+            "fallback_median_us": {b: stat(np.array(v) * 1e6) for b, v in t_fallback.items()},
+            **{f"{s}_median_us": bare_med[s] for s in FILTER_BACKENDS},
             "bare_median_us": bare_med,
             "ratio": {b: med[b] / bare_med[b] for b in FILTER_BACKENDS},
             "bare_failed": bare_failed, "fallback_steps": fallbacks, "relaxed_steps": relaxed,
@@ -160,35 +179,45 @@ def main() -> None:
                    help="runs per hand; the one with the lowest sum of filter medians is reported")
     p.add_argument("--configs", default="thesis,robust",
                    help="filter configurations to time (comma-separated)")
-    p.add_argument("--nominal", choices=("hold", "random"), default="hold",
-                   help="the nominal torque: the reset's hold torque, or the random agent's")
+    p.add_argument("--nominal", default="hold",
+                   help="the nominal torque (comma-separated to time several): hold (the "
+                        "reset's hold torque), random (the random agent, ±u_max), robust-pid, "
+                        "random0.3 (uniform ±0.3 u_max)")
     p.add_argument("--driver", choices=FILTER_BACKENDS, default=FilterSettings().solver,
                    help="the backend whose torque steps the env (default: the filter default)")
     p.add_argument("--json", default=None)
     args = p.parse_args()
+    nominals = args.nominal.split(",")
+    for nom in nominals:
+        if nom not in NOMINALS:
+            p.error(f"--nominal {nom!r}: choose from {', '.join(NOMINALS)}")
     rows = []
     for h in HANDS:
         for config in args.configs.split(","):
-            rows.append(least_disturbed(
-                lambda h=h, config=config: bench(h, args.steps, config, args.nominal,
-                                                 args.driver),
-                args.repeat, "sum_filter_median_us"))
-    print(f"nominal: {args.nominal}; the env steps with the {args.driver} filter's torque; "
-          "times in µs (medians unless p99)")
-    head = (f"{'hand':<11} {'config':<7} {'joints':>6} {'rows':>4} | {'filter PIQP':>11} "
+            for nom in nominals:
+                rows.append(least_disturbed(
+                    lambda h=h, config=config, nom=nom: bench(h, args.steps, config, nom,
+                                                              args.driver),
+                    args.repeat, "sum_filter_median_us"))
+    print(f"the env steps with the {args.driver} filter's torque; times in µs (medians unless "
+          "p99; fallback steps apart)")
+    head = (f"{'hand':<11} {'config':<7} {'nominal':<10} {'joints':>6} {'rows':>4} | "
+            f"{'filter PIQP':>11} "
             f"{'p99':>5} {'DAQP':>5} {'p99':>5} | {'bare PIQP':>9} {'DAQP':>5} | "
             f"{'ratio PIQP':>10} {'DAQP':>5} | {'qpsolvers PIQP':>14} {'DAQP':>5} | "
-            f"{'max|Δu|/u_max':>13} {'fallbacks':>9}")
+            f"{'max|Δu|/u_max':>13} {'fallbacks':>9} {'fb median':>9}")
     print(head)
     for r in rows:
         f, p99, bm, ra = (r["filter_median_us"], r["filter_p99_us"], r["bare_median_us"],
                           r["ratio"])
         fb = "/".join(str(r["fallback_steps"][b]) for b in FILTER_BACKENDS)
-        print(f"{r['hand']:<11} {r['config']:<7} {r['joints']:>6} {r['rows']:>4} | "
+        fbm = "/".join(f"{r['fallback_median_us'][b]:.0f}" for b in FILTER_BACKENDS)
+        print(f"{r['hand']:<11} {r['config']:<7} {r['nominal']:<10} {r['joints']:>6} "
+              f"{r['rows']:>4} | "
               f"{f['piqp']:>11.0f} {p99['piqp']:>5.0f} {f['daqp']:>5.0f} {p99['daqp']:>5.0f} | "
               f"{bm['piqp']:>9.0f} {bm['daqp']:>5.0f} | {ra['piqp']:>10.1f} {ra['daqp']:>5.1f} | "
               f"{bm['qpsolvers:piqp']:>14.0f} {bm['qpsolvers:daqp']:>5.0f} | "
-              f"{r['max_du_over_u_max']:>13.1e} {fb:>9}")
+              f"{r['max_du_over_u_max']:>13.1e} {fb:>9} {fbm:>9}")
     save_json(args.json, rows)
 
 
