@@ -41,6 +41,7 @@ import os
 import re
 import shutil
 import signal
+import sys
 import time
 import warnings
 from collections.abc import Iterator
@@ -452,7 +453,7 @@ def load_rllib_agent(path: str | Path, env: gym.Env) -> RLlibAgent:
         raise ValueError(f"{ck} has no RLModule (learner_group/learner/rl_module/"
                          "default_policy): not a checkpoint of `blindgrasp train --engine rllib`")
     with _quiet_rllib():
-        module = RLModule.from_checkpoint(str(module_dir))
+        module: Any = RLModule.from_checkpoint(str(module_dir))   # a TorchRLModule
     module.eval()
     want = (module.observation_space.shape, module.action_space.shape)
     have = (env.observation_space.shape, env.action_space.shape)
@@ -487,9 +488,15 @@ def _evaluate(checkpoint: Path, cfg: TrainConfig, episodes: int) -> dict[str, An
 # --------------------------------------------------------------------------------------------
 # training
 
+def _mean_std_filter(env: Any, spaces: Any = None, device: Any = None) -> Any:
+    """The env-to-module connector of the runs: RLlib's ``MeanStdFilter`` (clip ±10)."""
+    from ray.rllib.connectors.env_to_module import MeanStdFilter
+
+    return MeanStdFilter()
+
+
 def _algo_config(cfg: TrainConfig) -> Any:
     from ray.rllib.algorithms.ppo import PPOConfig
-    from ray.rllib.connectors.env_to_module import MeanStdFilter
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 
     runners = cfg.n_envs if cfg.n_envs > 1 else 0
@@ -508,8 +515,7 @@ def _algo_config(cfg: TrainConfig) -> Any:
             .framework("torch")
             .env_runners(num_env_runners=runners, num_envs_per_env_runner=1,
                          rollout_fragment_length="auto",
-                         env_to_module_connector=lambda env, spaces=None, device=None:
-                         MeanStdFilter())
+                         env_to_module_connector=_mean_std_filter)
             .training(**training)
             .rl_module(model_config=DefaultModelConfig(fcnet_hiddens=[64, 64],
                                                        fcnet_activation="tanh"))
@@ -523,13 +529,15 @@ def _algo_config(cfg: TrainConfig) -> Any:
 def _local_ray(num_cpus: int) -> Any:
     """A local Ray session (127.0.0.1, no dashboard) for the block, shut down after it; an
     existing session of the process is used as it is."""
+    import logging
+
     import ray
 
     if ray.is_initialized():
         yield
         return
     ray.init(address="local", include_dashboard=False, num_cpus=num_cpus,
-             _node_ip_address="127.0.0.1", log_to_driver=False, logging_level="ERROR",
+             _node_ip_address="127.0.0.1", log_to_driver=False, logging_level=logging.ERROR,
              configure_logging=True)
     try:
         yield
@@ -676,7 +684,7 @@ def train_rllib(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
                     try:
                         saved = save_rllib_checkpoint(out, algo, steps, state())
                     except Exception as save_exc:  # noqa: BLE001  (report it; go on)
-                        print(f"warning: could not save a checkpoint: {save_exc}")
+                        print(f"warning: could not save a checkpoint: {save_exc}", file=sys.stderr)
                 raise TrainingInterrupted(getattr(exc, "signum", signal.SIGINT), saved, out,
                                           steps) from None
             t_learn = time.perf_counter() - t_learn
