@@ -103,12 +103,18 @@ def _quiet_rllib() -> Iterator[None]:
 def require_rllib_extra() -> None:
     """``ImportError`` with the install command when Ray RLlib or PyTorch cannot be imported
     (Ray core alone, the [distributed] extra, has no RLlib dependencies)."""
+    from .distributed import LOCAL, RayError, import_ray
+
+    need = "--engine rllib and rllib:DIR agents need Ray RLlib and PyTorch"
+    try:     # imports Ray as --ray does: a local instance then stays on 127.0.0.1
+        import_ray(LOCAL)
+    except RayError:
+        raise ImportError(f"{need} (Ray is not installed): {RLLIB_EXTRA}") from None
     try:
         import ray.rllib  # noqa: F401
         import torch  # noqa: F401
     except ImportError as exc:
-        raise ImportError(f"--engine rllib and rllib:DIR agents need Ray RLlib and PyTorch "
-                          f"({exc}): {RLLIB_EXTRA}") from None
+        raise ImportError(f"{need} ({exc}): {RLLIB_EXTRA}") from None
 
 
 def saved_engine(folder: str | Path) -> str | None:
@@ -525,26 +531,6 @@ def _algo_config(cfg: TrainConfig) -> Any:
             .debugging(seed=cfg.seed, log_level="ERROR"))
 
 
-@contextlib.contextmanager
-def _local_ray(num_cpus: int) -> Any:
-    """A local Ray session (127.0.0.1, no dashboard) for the block, shut down after it; an
-    existing session of the process is used as it is."""
-    import logging
-
-    import ray
-
-    if ray.is_initialized():
-        yield
-        return
-    ray.init(address="local", include_dashboard=False, num_cpus=num_cpus,
-             _node_ip_address="127.0.0.1", log_to_driver=False, logging_level=logging.ERROR,
-             configure_logging=True)
-    try:
-        yield
-    finally:
-        ray.shutdown()
-
-
 def _metric(result: dict[str, Any], key: str) -> float:
     v = result.get("env_runners", {}).get(key, 0.0)
     try:
@@ -624,7 +610,11 @@ def train_rllib(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
     bar = progress_bar(total=cfg.total_timesteps, initial=steps, unit="step",
                        desc=f"train {cfg.algo} (rllib)", disable=not progress)
     last: Path | None = None
-    with _local_ray(num_cpus=max(cfg.n_envs, 1) + 1):
+    from .distributed import LOCAL, ray_session
+
+    # a local Ray instance on 127.0.0.1, dashboard off, shut down at the end (as --ray starts
+    # one); one CPU for the driver and one per env runner
+    with ray_session(LOCAL, num_cpus=max(cfg.n_envs, 1) + 1):
         with _quiet_rllib():
             algo = _algo_config(cfg).build_algo()
         try:
