@@ -487,3 +487,31 @@ def test_old_setting_names_still_work_with_a_deprecation_warning():
             assert getattr(s, old) == 0.08
     with pytest.raises(TypeError, match="same setting"), pytest.warns(DeprecationWarning):
         GraspConstraintFilter(env, eps=0.1, slip_margin=0.2)
+
+
+def test_barrier_values_are_made_when_first_read():
+    """The report's barrier values keep the step's arrays and make the (h, B) tuples on first
+    use; every way of reading them sees the same dict."""
+    import copy
+    import json
+    import pickle
+
+    from blindgrasp_gym.wrappers.safety_filter import BarrierValues
+
+    want = {"a": (1.0, 3.0), "b": (2.0, 4.0), "c": (5.0, 6.0)}
+
+    def made():
+        v = BarrierValues.deferred(["a", "b"], np.array([1.0, 2.0]), np.array([3.0, 4.0]))
+        v.defer(["c"], np.array([5.0]), (6.0,))
+        return v
+
+    assert made() == want and want == made() and dict(made()) == want and {**made()} == want
+    assert len(made()) == 3 and bool(made()) and list(made()) == ["a", "b", "c"]
+    assert made()["b"] == (2.0, 4.0) and "c" in made() and made().get("z") is None
+    assert json.loads(json.dumps(made())) == {k: list(v) for k, v in want.items()}
+    for twin in (pickle.loads(pickle.dumps(made())), copy.deepcopy(made()), copy.copy(made())):
+        assert type(twin) is BarrierValues and twin == want
+    v = made()
+    v.update(d=(7.0, 8.0))
+    assert list(v.items())[-1] == ("d", (7.0, 8.0)) and len(v) == 4
+    assert not BarrierValues()

@@ -201,10 +201,12 @@ class CompiledRobustTerms:
     def pre(self, obs: np.ndarray, hold: bool, envelope: bool, dt: float, hold_s: float,
             decay: float, touch_rows: np.ndarray, lost_s: np.ndarray, E: np.ndarray,
             pred_rows: np.ndarray | None, measured: np.ndarray | None,
-            pred_on: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            pred_on: np.ndarray
+            ) -> tuple[tuple[np.ndarray, np.ndarray | None], np.ndarray]:
         """Touch memory and the error envelope (``robust_pre``), state updated in place:
-        (the observation the rows are built from, which fingers are only remembered, which
-        touch in ``obs``). ``measured``: this step's L f of the last prediction's rows."""
+        ((the observation the rows are built from, which fingers are only remembered: None
+        when none is), which touch in ``obs``). ``measured``: this step's L f of the last
+        prediction's rows."""
         p = self.pre_params
         p[0], p[1], p[2] = dt, hold_s + 1e-12, decay
         have = pred_rows is not None
@@ -212,4 +214,4 @@ class CompiledRobustTerms:
                                p, obs, self.icontact, self.itouchrow, self.touch,
                                self.remembered, self.o_rows, touch_rows, lost_s, E,
                                pred_rows if have else p, measured if have else p, pred_on)
-        return (self.o_rows if nrem else obs), self.remembered, self.touch
+        return (self.o_rows, self.remembered) if nrem else (obs, None), self.touch

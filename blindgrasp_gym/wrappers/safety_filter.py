@@ -130,6 +130,9 @@ def _derivative(alpha: Callable[[float], float], h: float) -> float:
     return (alpha(h + eps) - alpha(h - eps)) / (2 * eps)
 
 
+_PENDING = "(barrier values not made yet)"
+
+
 class BarrierValues(dict):
     """{row name: (h, B)} of one filter step. The values are tuples of floats (immutable), so a
     deep copy is a plain copy — SB3's ``DummyVecEnv`` deep-copies every step's info, and copying
@@ -151,22 +154,27 @@ class BarrierValues(dict):
         after)."""
         out = cls()
         out._parts = [(names, h, B)]
+        # a placeholder until made, so that code reading the dict's C storage directly sees it
+        # is not empty (the json encoder then asks .items(), which makes it)
+        dict.__setitem__(out, _PENDING, None)
         return out
 
     def defer(self, names: list[str], h: np.ndarray, B: Any) -> None:
         """Add {names[k]: (h[k], B[k])} (``B`` an array or a tuple), when first used."""
         if self._parts is None:
-            if dict.__len__(self):              # already made: add now
+            if dict.__len__(self):              # already made (or a plain dict): add now
                 self._parts = [(names, h, B)]
                 self._fill()
                 return
             self._parts = []
+            dict.__setitem__(self, _PENDING, None)
         self._parts.append((names, h, B))
 
     def _fill(self) -> None:
         parts = self._parts
         if parts is not None:
             self._parts = None
+            dict.pop(self, _PENDING, None)
             for names, h, B in parts:
                 if isinstance(h, _SlipMargin):
                     h = h()
@@ -690,11 +698,12 @@ class GraspConstraintFilter:
             self._H, self._B, b, xp, xpt, self._xi_rate, qp, self._qdd_pred, self.joint_bias,
             self.error_envelope, normals)
 
-    def _robust_pre(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _robust_pre(self, obs: np.ndarray
+                    ) -> tuple[tuple[np.ndarray, np.ndarray | None], np.ndarray]:
         """:meth:`_remember_touch` and :meth:`_update_error_envelope` by the compiled
-        :meth:`CompiledRobustTerms.pre` (the same bits; the einsum stays in NumPy): (the
-        observation the rows are built from, which fingers are only remembered, which touch
-        in ``obs``)."""
+        :meth:`CompiledRobustTerms.pre` (the same bits; the einsum stays in NumPy): ((the
+        observation the rows are built from, which fingers are only remembered or None),
+        which touch in ``obs``)."""
         s = self.settings
         envelope = s.margin_gain > 0
         measured = None
@@ -716,9 +725,10 @@ class GraspConstraintFilter:
         uses m̂ (and the cuboid inertia (6.103) of m̂). A wrong mass is the blind model's
         largest error on randomised objects: a 0.11 kg guess for a 0.77 kg box."""
         g = self.gravity
+        if touch is not None and not touch.all():
+            return
         gg = float(g @ g)
-        if gg == 0.0 or not bool(np.all(obs[self._icontact] > 0.5) if touch is None
-                                 else touch.all()):
+        if gg == 0.0 or (touch is None and not bool(np.all(obs[self._icontact] > 0.5))):
             return
         m = -float(obs[self._iforce].sum(axis=0) @ g) / gg
         m = min(max(m, 0.2 * self.mass_guess), 5.0 * self.mass_guess)
@@ -973,7 +983,7 @@ class GraspConstraintFilter:
             remembered: np.ndarray | None
             if self._robust is not None and (s.touch_hold_s > 0 or s.margin_gain > 0):
                 # the same as the reference lines below, touch memory and the envelope compiled
-                o_rows, remembered, touch_obs = self._robust_pre(obs)
+                (o_rows, remembered), touch_obs = self._robust_pre(obs)
                 if s.touch_hold_s <= 0:
                     remembered = None
                 if s.mass_observer_s > 0:
