@@ -105,9 +105,10 @@ def test_bad_flags_exit_2_with_one_line(flags, match, capsys, tmp_path):
 
 
 def test_envelope_flags_on_a_study_are_an_error(capsys):
-    assert main(["reproduce", "ch5-slip", "--hand", "Allegro10x", "--workers", "2"]) == 2
+    # (--workers applies to the studies too: their episodes on a process pool)
+    assert main(["reproduce", "ch5-slip", "--hand", "Allegro10x", "--masses", "0.1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["error: --hand, --workers apply only to `blindgrasp reproduce envelope`"]
+    assert err == ["error: --hand, --masses apply only to `blindgrasp reproduce envelope`"]
 
 
 def test_unknown_flag_is_argparse_exit_2():
