@@ -37,6 +37,12 @@ class Run:
     agent_kwargs: dict = field(default_factory=dict)
     filter: dict | None = None      # safety-filter settings; None: no filter
     episodes: int = 1               # > 1: seeds 0..episodes−1, results as a list
+    #: env settings of the thesis's other stated assumptions, used with the ideal contact
+    #: (the study's ``ideal_env``, stamped on each of its runs)
+    ideal_env: dict = field(default_factory=dict)
+    #: agent settings of the ideal mode only, over ``agent_kwargs`` (the thesis's own gains
+    #: where the physical mode's 3 ms sampling cannot run them)
+    ideal_agent_kwargs: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -49,6 +55,14 @@ class Study:
     #: the contact of the thesis's stated assumptions for these results: "ideal" (Assumption
     #: 4.3, chapter 4) or "physical"; an "ideal" study reports the physical mode beside it
     contact: str = "physical"
+    #: what else those assumptions need, as env settings, in the ideal mode only: chapter 4
+    #: neglects sampling (§4.7; Remark 4.15), so its studies control at the physics step,
+    #: ``control_dt = 0.0005`` s, a zero-order hold 6× shorter than the physical mode's 3 ms
+    ideal_env: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for run in self.runs:
+            run.ideal_env = {**self.ideal_env, **run.ideal_env}
 
 
 def _late_rms(r: EpisodeResult, frac: float = 0.5) -> float:
@@ -452,23 +466,37 @@ def _ch6_hardware_claims(res):
     ]
 
 
+#: chapter 4's controllers are continuous-time (sampling is neglected, §4.7, and high gains
+#: suffer from emulation at low sampling rates, Remark 4.15): its ideal-mode studies hold the
+#: torque for one physics step, 0.5 ms, instead of the 3 ms of chapters 5–6 and hardware
+CH4_CONTINUOUS: dict[str, Any] = {"control_dt": 0.0005}
+#: §4.4.1's own gains, (4.43) with M̂ = 0.02 I, K1 = I, K2 = 2.5 I and ε = 0.0005 (K_p = 100,
+#: K_i = 40, K_d = 40), in the ideal (continuous-time) mode. At the physical mode's 3 ms they
+#: make the sampled orientation loop unstable, so that mode keeps the Allegro10x default
+#: (table 5.1's ε = 0.005).
+_CH4_GAINS: dict[str, dict[str, Any]] = {"robust-pid": {"M_hat": 0.02, "K1": 1.0, "K2": 2.5,
+                                                        "eps": 0.0005}}
+
+
 STUDIES: dict[str, Study] = {
     "ch4-setpoint": Study(
         "ch4-setpoint", "§4.4.1, Fig 4.3–4.8",
         "Allegro10x, 2.0×0.34×0.34 m box, m ∈ {0.1, 0.5, 1.0} kg, Δr = (0, −0.1, −0.2, 0, 0, 0), "
         "τ_e = −0.1 q̇: robust PID vs the passivity law [116]",
         [Run(f"{a} m={m}", "BlindGrasp/Allegro10x-SetPoint-v0",
-             {**_SETPOINT_ENV, "object_mass": m}, a)
+             {**_SETPOINT_ENV, "object_mass": m}, a,
+             ideal_agent_kwargs=_CH4_GAINS.get(a, {}))
          for a in ("robust-pid", "passivity") for m in (0.1, 0.5, 1.0)],
-        _ch4_setpoint_claims, contact="ideal"),
+        _ch4_setpoint_claims, contact="ideal", ideal_env=CH4_CONTINUOUS),
     "ch4-setpoint-centred": Study(
         "ch4-setpoint-centred", "§4.4.1, Fig 4.3–4.8 (this package's variant)",
         "as ch4-setpoint, with the grasp centred on the box's centre of mass instead of Table "
         "4.1's 0.49 m offset",
         [Run(f"{a} m={m}", "BlindGrasp/Allegro10x-SetPoint-v0",
-             {**_SETPOINT_ENV, "object": "box_200x034x034", "object_mass": m}, a)
+             {**_SETPOINT_ENV, "object": "box_200x034x034", "object_mass": m}, a,
+             ideal_agent_kwargs=_CH4_GAINS.get(a, {}))
          for a in ("robust-pid", "passivity") for m in (0.1, 0.5, 1.0)],
-        _ch4_setpoint_claims, contact="ideal"),
+        _ch4_setpoint_claims, contact="ideal", ideal_env=CH4_CONTINUOUS),
     "ch4-hardware": Study(
         "ch4-hardware", "§4.4.2, Fig 4.12–4.15",
         "Allegro (real scale, simulated, hand gravity on): the robust PID with the §4.4.2 gains, "
@@ -486,7 +514,7 @@ STUDIES: dict[str, Study] = {
         [Run(f"robust-pid eps={e}", "BlindGrasp/Allegro10x-SetPoint-v0",
              {**_SETPOINT_ENV, "object_mass": 0.1}, "robust-pid", {"eps": e})
          for e in (0.02, 0.01, 0.005)],
-        _ch4_gain_sweep_claims, contact="ideal"),
+        _ch4_gain_sweep_claims, contact="ideal", ideal_env=CH4_CONTINUOUS),
     "ch4-tracking": Study(
         "ch4-tracking", "§4.6, Fig 4.17–4.18",
         "Hand Model 1, 0.26 m cube (0.11 kg), rose curve r_y = 0.08 cos 2t cos t, "
@@ -497,7 +525,7 @@ STUDIES: dict[str, Study] = {
              {"horizon_s": 15.0}, "robust-tracking", {"eps": 0.001}),
          Run("robust-tracking eps=0.0001", "BlindGrasp/HandModel1-Trajectory-v0",
              {"horizon_s": 15.0}, "robust-tracking", {"eps": 0.0001})],
-        _ch4_tracking_claims, contact="ideal"),
+        _ch4_tracking_claims, contact="ideal", ideal_env=CH4_CONTINUOUS),
     "ch5-slip": Study(
         "ch5-slip", "§5.4.1, Fig 5.6–5.7",
         "Allegro10x, 2.0×0.33×0.33 m box, 0.05 kg, μ = 0.9, μ̃' = 0.64, step w_e = (0, 0, −1, 0, 0, 0)"
@@ -585,20 +613,33 @@ STUDIES: dict[str, Study] = {
 CONTROL_AGENTS = ("zero", "hold")
 
 
-def _run(run: Run, contact: str, horizon_s: float | None, max_episodes: int | None,
-         agent: str | None = None, use_filter: bool = True):
-    """One run (an EpisodeResult, or a list for multi-episode runs) in contact mode
-    ``contact``, optionally with another agent or without its filter (the controls)."""
+def _env_kwargs(run: Run, contact: str, horizon_s: float | None) -> dict:
+    """The env settings of ``run`` in contact mode ``contact`` (with the run's ``ideal_env``
+    in the ideal mode), with the simulated time ``horizon_s`` if given."""
     kwargs = dict(run.env_kwargs)
     if horizon_s is not None:
         kwargs["horizon_s"] = horizon_s
     if contact != "physical":
         kwargs["contact"] = contact
-    env = gym.make(run.env_id, **kwargs)
+        if contact == "ideal":
+            kwargs.update(run.ideal_env)
+    return kwargs
+
+
+def _agent_kwargs(run: Run, contact: str) -> dict:
+    """The agent settings of ``run`` in contact mode ``contact``."""
+    return {**run.agent_kwargs, **(run.ideal_agent_kwargs if contact == "ideal" else {})}
+
+
+def _run(run: Run, contact: str, horizon_s: float | None, max_episodes: int | None,
+         agent: str | None = None, use_filter: bool = True):
+    """One run (an EpisodeResult, or a list for multi-episode runs) in contact mode
+    ``contact``, optionally with another agent or without its filter (the controls)."""
+    env = gym.make(run.env_id, **_env_kwargs(run, contact, horizon_s))
     filt = run.filter if use_filter else None
     wrapped = GraspSafetyFilter(env, **filt) if filt is not None else env
     name = agent or run.agent
-    akw = run.agent_kwargs if agent is None else {}
+    akw = _agent_kwargs(run, contact) if agent is None else {}
     n_eps = run.episodes if max_episodes is None else min(run.episodes, max_episodes)
     eps = []
     for seed in range(n_eps):
@@ -613,18 +654,13 @@ def _episode(item: tuple) -> EpisodeResult | RuntimeError:
     task): ``item`` is ``(run, contact, horizon_s, agent, use_filter, seed)``. A RuntimeError
     (e.g. no grasp settles at reset) is returned, to be raised where :func:`_run` raises it."""
     run, contact, horizon_s, agent, use_filter, seed = item
-    kwargs = dict(run.env_kwargs)
-    if horizon_s is not None:
-        kwargs["horizon_s"] = horizon_s
-    if contact != "physical":
-        kwargs["contact"] = contact
     env = None
     try:
-        env = gym.make(run.env_id, **kwargs)
+        env = gym.make(run.env_id, **_env_kwargs(run, contact, horizon_s))
         filt = run.filter if use_filter else None
         wrapped = GraspSafetyFilter(env, **filt) if filt is not None else env
         name = agent or run.agent
-        akw = run.agent_kwargs if agent is None else {}
+        akw = _agent_kwargs(run, contact) if agent is None else {}
         policy = make_agent(name, env, **{**akw, **({"seed": seed} if name == "random" else {})})
         return run_episode(wrapped, policy, seed=seed, keep_trace=run.episodes == 1)
     except RuntimeError as exc:
@@ -784,9 +820,8 @@ def run_study(name: str, out: Path | None = None, progress: bool = True,
         "description": study.description,
         "contact": mode,
         "runs": [{"label": r.label, "controller": r.agent, "env": r.env_id,
-                  "params": {"env": {**r.env_kwargs, **({"contact": mode} if mode != "physical"
-                                                          else {})},
-                             "agent": r.agent_kwargs,
+                  "params": {"env": _env_kwargs(r, mode, None),
+                             "agent": _agent_kwargs(r, mode),
                              "filter": None if r.filter is None else
                              {k: getattr(v, "label", repr(v)) if callable(v) else v
                               for k, v in r.filter.items()}},
@@ -794,7 +829,8 @@ def run_study(name: str, out: Path | None = None, progress: bool = True,
         "claims": claims,
         "physical": physical,
         "differences": "Simulated with MuJoCo (soft point contacts, 0.5 ms physics, 3 ms "
-                       "zero-order-hold control) instead of ode45; grasp layouts and some "
+                       "zero-order-hold control; in the ideal mode, the study's ideal_env, e.g. "
+                       "0.5 ms control for chapter 4) instead of ode45; grasp layouts and some "
                        "parameters are this package's (see docs/reproductions.md).",
     }
     if out is not None:
