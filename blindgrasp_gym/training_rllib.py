@@ -21,7 +21,8 @@ The same run as the Stable-Baselines3 engine of :mod:`blindgrasp_gym.training`, 
 ``out`` gets ``config.json`` (the :class:`~blindgrasp_gym.training.TrainConfig` fields plus
 ``"engine": "rllib"``), ``checkpoints/step_<N>/`` (RLlib's algorithm checkpoint and
 ``state.json``; written in a temporary folder renamed into place), ``eval.json``
-(``{"final", "curve"}`` as the SB3 engine writes), ``learning_curve.png`` and ``logs/progress.csv``
+(``{"final", "curve"}`` as the SB3 engine writes; ``final["best_checkpoint"]`` is the checkpoint
+of the best evaluation, by the score of SB3's ``best_model.zip``), ``learning_curve.png`` and ``logs/progress.csv``
 (plus TensorBoard event files with ``tensorboard``). The final evaluation runs
 :func:`blindgrasp_gym.evaluation.run_episode` with the policy loaded back from the last checkpoint
 (:func:`load_rllib_agent`, also ``blindgrasp evaluate --agent rllib:DIR``).
@@ -596,12 +597,14 @@ def train_rllib(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
     curve: list[dict[str, Any]] = list(st.get("curve", []))
     best = st.get("best_score")
     best_score = -np.inf if best is None else float(best)
+    best_checkpoint: str | None = st.get("best_checkpoint")
 
     def state() -> dict[str, Any]:
         return {"algo": cfg.algo, "cost": totals["cost"],
                 "interventions": int(totals["interventions"]),
                 "fallbacks": int(totals["fallbacks"]), "episodes": int(totals["episodes"]),
-                "curve": curve, "best_score": best_score if np.isfinite(best_score) else None}
+                "curve": curve, "best_score": best_score if np.isfinite(best_score) else None,
+                "best_checkpoint": best_checkpoint}
 
     register_env(ENV_NAME, _make_train_env)
     steps = 0 if start is None else start.step
@@ -666,7 +669,8 @@ def train_rllib(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
                             s = _evaluate(ck, cfg, cfg.eval_episodes)
                             curve.append(_curve_row(steps, s, totals))
                             score = s["mean_steps"] - 100 * s["rms_pos_error"]
-                            best_score = max(best_score, score)
+                            if score > best_score:
+                                best_score, best_checkpoint = score, str(ck)
             except KeyboardInterrupt as exc:
                 bar.close()
                 saved: Path | None = None
@@ -691,6 +695,11 @@ def train_rllib(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
                  train_steps_per_s=(steps - steps_before) / max(t_learn, 1e-9),
                  checkpoint=str(last), resumed_from=None if start is None else str(start.path),
                  engine="rllib")
+    # the final evaluation competes for the best checkpoint like the ones during training
+    score = final["mean_steps"] - 100 * final["rms_pos_error"]
+    if score > best_score:
+        best_score, best_checkpoint = score, str(last)
+    final["best_checkpoint"] = best_checkpoint
     curve.append(_curve_row(steps, final, totals))
     text = json.dumps({"final": final, "curve": curve}, indent=2, default=float)
     _save_atomically(out / "eval.json", lambda p: p.write_text(text))

@@ -48,6 +48,7 @@ def test_run_writes_config_checkpoints_and_eval(run):
     assert ev["final"]["checkpoint"].endswith("step_256")
     assert ev["final"]["interventions"] >= 0 and "fallbacks" in ev["final"]
     assert [c["timesteps"] for c in ev["curve"]] == [128, 256]
+    assert ev["final"]["best_checkpoint"].rsplit("/", 1)[-1] in ("step_128", "step_256")
     assert (run / "learning_curve.png").is_file() and (run / "logs" / "progress.csv").is_file()
 
 
