@@ -745,11 +745,12 @@ def _add_filter_arguments(s, flag: bool = True) -> None:
                    help="named filter configuration (default %(default)r: the thesis "
                         "rows with the robustness ingredients; 'thesis': §6.5.2 / §6.5.3 as "
                         "published)")
+    from .wrappers.safety_filter import FilterSettings
+
+    names = [f for f in FilterSettings.__dataclass_fields__ if f != "config"]
     s.add_argument("--filter-kwargs", default="{}",
-                   help="JSON settings over the configuration (slip_margin, joint_margin, "
-                        "joint_rate_margin, tip_margin, tip_rate_margin, nu, mu_hat, object_mass, object_size, margin_gain, "
-                        "touch_hold_s, rate_limit, measured_rates, joint_observer, relax, "
-                        "mass_observer_s, lipschitz, solver)")
+                   help=f"JSON settings over the configuration ({', '.join(names)}; "
+                        f"docs/safety_filter.md says what each does)")
 
 
 def _cmd_robustness(args: argparse.Namespace) -> int:
@@ -1064,7 +1065,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_cmd_robustness)
     s = sub.add_parser("reproduce", help="run a thesis simulation study and check its claims",
                        description="Run a thesis study, print its claims with holds/FAILS and "
-                                   "the evidence, save STUDY.json and STUDY.png in --out.")
+                                   "the evidence, save STUDY.json and STUDY.png in --out.", **fmt)
     s.add_argument("study", nargs="?", help="study name (see --list), or `envelope`: the map of "
                                             "where each controller holds over object mass × "
                                             "set-point size (its flags below)")
@@ -1108,12 +1109,14 @@ def build_parser() -> argparse.ArgumentParser:
                        description="check: print the hand's info/serial/status (no motor moves); "
                                    "run: a policy on the hand; sim-device: a simulated Allegro on "
                                    "a python-can bus for a manual session, or in its own process "
-                                   "as a socketcand server on 127.0.0.1 (--interface socketcand).")
+                                   "as a socketcand server on 127.0.0.1 (--interface socketcand).",
+                       **fmt)
     s.add_argument("action", choices=["check", "run", "sim-device"])
     s.add_argument("--interface", default="socketcan", help="python-can interface (default "
                    "socketcan; 'virtual' for the simulated device in this process, "
                    "'socketcand' for a socketcand server at --host/--port)")
-    s.add_argument("--channel", default="can0")
+    s.add_argument("--channel", default="can0", help="python-can channel (SocketCAN interface "
+                   "name, virtual bus name, or the socketcand server's CAN channel)")
     s.add_argument("--host", default="127.0.0.1",
                    help="socketcand server (default 127.0.0.1; sim-device serves 127.0.0.1 only)")
     s.add_argument("--port", type=int, default=29536,
@@ -1123,15 +1126,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sim-device: how a period waits for its deadline (default sleep)")
     s.add_argument("--spin-us", type=float, default=200.0,
                    help="sim-device --pacing spin: busy-wait this long before each deadline")
-    s.add_argument("--device-id", type=int, default=0)
-    s.add_argument("--agent", default="robust-pid")
+    s.add_argument("--device-id", type=int, default=0,
+                   help="the hand's CAN device id (the id bits of its frames)")
+    s.add_argument("--agent", default="robust-pid",
+                   help="policy to run: an agent name (see `blindgrasp evaluate --help`) or "
+                        "sb3:DIR")
     s.add_argument("--filter", action="store_true", help="run through the safety filter")
     _add_filter_arguments(s, flag=False)
     s.add_argument("--duration", type=float, default=10.0, help="seconds (run)")
     s.add_argument("--wait", default="key",
                    help="before running: 'key' (Enter), or seconds to wait for the object")
     s.add_argument("--log", default=None, help="CSV per period: q, q̇, policy and sent torques, timing, filter report")
-    s.add_argument("--status-convention", default="w4", choices=["w4", "fb"])
+    s.add_argument("--status-convention", default="w4", choices=["w4", "fb"],
+                   help="how the status byte's bits are read (docs/can_protocol.md)")
     s.add_argument("--sim-device", action="store_true",
                    help="run against a simulated Allegro started in this process (use with "
                         "--interface virtual; python-can's virtual bus does not cross processes; "
