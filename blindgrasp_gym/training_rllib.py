@@ -57,7 +57,7 @@ from .agents.base import Policy
 from .training import (RESUME_MAY_CHANGE, CorrectionPenalty, NormalizedTorque, ResidualTorque,
                        TrainConfig, TrainingInterrupted, _flag, _plot_curve, _save_atomically,
                        _signals_held, _sigterm_interrupts, _spaces_text, action_to_torque,
-                       env_hand, residual_to_torque)
+                       cuda_warning, env_hand, residual_to_torque)
 
 if TYPE_CHECKING:
     from ray.rllib.algorithms.algorithm import Algorithm
@@ -580,6 +580,10 @@ def train_rllib(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
     keys of :func:`blindgrasp_gym.training.train`'s). Ctrl-C or SIGTERM saves a checkpoint and
     raises :class:`~blindgrasp_gym.training.TrainingInterrupted`."""
     validate_rllib(cfg)
+    device_note = cuda_warning(cfg.device)
+    if device_note is not None:
+        warnings.warn(device_note.replace("Stable-Baselines3", "RLlib"), RuntimeWarning,
+                      stacklevel=2)
     from ray.tune.registry import register_env
 
     from .progress import progress_bar

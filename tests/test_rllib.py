@@ -120,3 +120,14 @@ def test_gaussian_logp_is_rllibs():
     want = TorchDiagGaussian.from_logits(torch.as_tensor(inputs[None])).logp(
         torch.as_tensor(x[None])).item()
     assert _gaussian_logp(x, inputs.astype(np.float64)) == pytest.approx(want, rel=1e-5)
+
+
+def test_two_env_runners(tmp_path):
+    """--n-envs 2: two env runners (Ray actors) sample; the filter's counts come back."""
+    out = tmp_path / "run"
+    assert main(["train", "--engine", "rllib", "--n-envs", "2", "--safety-filter",
+                 "--total-timesteps", "128", "--out", str(out), "--env-kwargs", ENV_KW,
+                 "--algo-kwargs", '{"train_batch_size_per_learner": 128, "num_epochs": 1}',
+                 "--eval-episodes", "1", "--no-progress", "--no-tensorboard"]) == 0
+    final = json.loads((out / "eval.json").read_text())["final"]
+    assert final["timesteps"] == 128 and final["interventions"] > 0
