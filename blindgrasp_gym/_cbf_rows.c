@@ -830,10 +830,75 @@ done:
   return result;
 }
 
+PyDoc_STRVAR(robust_post_doc,
+"robust_post(rows, ns, m, flags, eps, names, Au, b, slack, Aslip_u, b_model, pred_rows,\n"
+"            Ajoint_u, q0, qdd_pred) -> list\n\n"
+"After the solve (GraspConstraintFilter.solve), flags (active, prediction, joint): slack =\n"
+"Au - b and the names of the rows with slack < 1e-6 (1 + |b|) (returned), the next step's\n"
+"pyramid prediction Aslip_u - b_model + eps and joint prediction -Ajoint_u + q0. The products\n"
+"A u are NumPy's; this is the elementwise rest, in the reference's order.");
+
+static PyObject *robust_post(PyObject *self, PyObject *args) {
+  int rows, ns, m, f_active, f_pred, f_joint;
+  double eps;
+  PyObject *names, *objs[9];
+  if (!PyArg_ParseTuple(args, "iii(iii)dOOOOOOOOOO", &rows, &ns, &m, &f_active, &f_pred,
+                        &f_joint, &eps,
+                        &names, &objs[0], &objs[1], &objs[2], &objs[3], &objs[4], &objs[5],
+                        &objs[6], &objs[7], &objs[8]))
+    return NULL;
+  if (!PyTuple_Check(names) || PyTuple_GET_SIZE(names) != rows || rows < 1 || ns < 0 ||
+      ns > rows || m < 1 || m > MAXM) {
+    PyErr_SetString(PyExc_ValueError, "robust_post: names must be a tuple of the rows' names");
+    return NULL;
+  }
+  enum { AU, BB, SL, ASU, BM, PR, AJU, Q0, QDD };
+  const Py_ssize_t len[9] = {rows, rows, rows, ns, ns, ns, m, m, m};
+  static const char *bn[9] = {"Au", "b", "slack", "Aslip_u", "b_model", "pred_rows",
+                              "Ajoint_u", "q0", "qdd_pred"};
+  static const int writable[9] = {0, 0, 1, 0, 0, 1, 0, 0, 1};
+  Buf buf[9];
+  memset(buf, 0, sizeof(buf));
+  PyObject *result = NULL;
+  double *p[9];
+  for (int k = 0; k < 9; k++) {
+    p[k] = NULL;
+    if ((k <= SL && !f_active) || (k >= ASU && k <= PR && !f_pred) || (k >= AJU && !f_joint))
+      continue;
+    if (get_buf(objs[k], &buf[k], len[k], bn[k], writable[k]) < 0) goto done;
+    p[k] = (double *)buf[k].b.buf;
+  }
+  {
+    const double *Au = p[AU], *b = p[BB];
+    double *sl = p[SL];
+    PyObject *active = PyList_New(0);
+    if (active == NULL) goto done;
+    for (int r = 0; r < rows && f_active; r++) {
+      sl[r] = Au[r] - b[r];
+      if (sl[r] < 1e-6 * (1.0 + fabs(b[r]))) {
+        if (PyList_Append(active, PyTuple_GET_ITEM(names, r)) < 0) {
+          Py_DECREF(active);
+          goto done;
+        }
+      }
+    }
+    if (f_pred)
+      for (int r = 0; r < ns; r++) p[PR][r] = p[ASU][r] - p[BM][r] + eps;
+    if (f_joint)
+      for (int j = 0; j < m; j++) p[QDD][j] = -p[AJU][j] + p[Q0][j];
+    result = active;
+  }
+done:
+  for (int k = 0; k < 9; k++)
+    if (buf[k].held) PyBuffer_Release(&buf[k].b);
+  return result;
+}
+
 static PyMethodDef methods[] = {
     {"cbf_rows", cbf_rows, METH_VARARGS, cbf_rows_doc},
     {"robust_terms", robust_terms, METH_VARARGS, robust_terms_doc},
     {"robust_pre", robust_pre, METH_VARARGS, robust_pre_doc},
+    {"robust_post", robust_post, METH_VARARGS, robust_post_doc},
     {NULL, NULL, 0, NULL},
 };
 

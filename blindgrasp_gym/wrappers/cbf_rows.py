@@ -45,12 +45,12 @@ def load_rows_kernel() -> tuple[Any, str]:
     return (module.cbf_rows if module is not None else None), why
 
 
-def load_robust_kernel() -> tuple[Any, Any] | None:
-    """The compiled ``(robust_terms, robust_pre)`` functions, or None (not built, an older
+def load_robust_kernel() -> tuple[Any, ...] | None:
+    """The compiled ``(robust_terms, robust_pre, robust_post)`` functions, or None (not built, an older
     build, or ``BLINDGRASP_PURE_PYTHON``)."""
     module, _ = import_extension("_cbf_rows")
-    terms, pre = (getattr(module, k, None) for k in ("robust_terms", "robust_pre"))
-    return (terms, pre) if terms is not None and pre is not None else None
+    fns = tuple(getattr(module, k, None) for k in ("robust_terms", "robust_pre", "robust_post"))
+    return fns if all(f is not None for f in fns) else None
 
 
 def alpha_code(alpha: Any) -> tuple[int, float] | None:
@@ -149,9 +149,12 @@ class CompiledRobustTerms:
     The output arrays (:attr:`b_model`, :attr:`q0`, :attr:`frames`) are reused by the next
     call."""
 
-    def __init__(self, kernels: tuple[Callable[..., int], Callable[..., int]], *, n: int, m: int,
-                 l_s: int, n_obs: int, icontact: np.ndarray, itouchrow: np.ndarray) -> None:
-        self.kernel, self.pre_kernel = kernels
+    def __init__(self, kernels: tuple[Callable[..., Any], ...], *, n: int, m: int,
+                 l_s: int, n_obs: int, icontact: np.ndarray, itouchrow: np.ndarray,
+                 names: list[str]) -> None:
+        self.kernel, self.pre_kernel, self.post_kernel = kernels
+        self.names = tuple(names)
+        self.rows = l_s * n + 2 * m + 4 * n
         self.n, self.m, self.l_s = n, m, l_s
         # the observation indices of each finger's contact flag and of the rows touch memory
         # keeps (exact small integers as float64)
@@ -215,3 +218,28 @@ class CompiledRobustTerms:
                                self.remembered, self.o_rows, touch_rows, lost_s, E,
                                pred_rows if have else p, measured if have else p, pred_on)
         return (self.o_rows, self.remembered) if nrem else (obs, None), self.touch
+
+    def active(self, Au: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, list[str]]:
+        """(slack A u − b̂, the names of the rows with slack < 1e-6 (1 + |b̂|)) at the torque
+        whose A u is ``Au`` (``robust_post``)."""
+        slack = np.empty(self.rows)
+        names = self.post_kernel(self.rows, self.l_s * self.n, self.m, (1, 0, 0), 0.0,
+                                 self.names, Au, b, slack, Au, Au, Au, Au, Au, Au)
+        return slack, names
+
+    def predictions(self, eps: float, Aslip_u: np.ndarray | None, b_model: np.ndarray,
+                    Ajoint_u: np.ndarray | None, q0: np.ndarray
+                    ) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """(the pyramid rows' prediction A u − b̂_model + ε as (n, l_s), the joint one
+        −A u + q0), each where its A u is given (``robust_post``)."""
+        ns, m = self.l_s * self.n, self.m
+        pred = np.empty(ns) if Aslip_u is not None else None
+        qdd = np.empty(m) if Ajoint_u is not None else None
+        dummy = self.q0
+        self.post_kernel(self.rows, ns, m, (0, int(pred is not None), int(qdd is not None)),
+                         eps, self.names, dummy, dummy, dummy,
+                         dummy if Aslip_u is None else Aslip_u, b_model,
+                         dummy if pred is None else pred,
+                         dummy if Ajoint_u is None else Ajoint_u, q0,
+                         dummy if qdd is None else qdd)
+        return (None if pred is None else pred.reshape(self.n, self.l_s)), qdd

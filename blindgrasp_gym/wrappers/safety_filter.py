@@ -547,7 +547,7 @@ class GraspConstraintFilter:
         self._robust = (CompiledRobustTerms(robust, n=self.n, m=self.m, l_s=s.l_s,
                                             n_obs=int(getattr(base, "obs_size", None)
                                                       or base.observation_space.shape[0]), icontact=self._icontact,
-                                            itouchrow=self._itouchrow)
+                                            itouchrow=self._itouchrow, names=self.names)
                         if robust is not None and self.n <= MAX_FINGERS and self.m <= MAX_JOINTS
                         and s.l_s <= MAX_PYRAMID_FACES else None)
         self._site_ids = np.asarray(self.nominal.site_ids)
@@ -592,7 +592,7 @@ class GraspConstraintFilter:
                       "backup_steps": 0, "backup_switches": 0, "time_s": 0.0}
         n = self.n
         self.error_envelope = np.zeros(n)        # E_i (N): measured no-slip prediction error
-        self._pred_rows = None                   # (n, l_s) L f̂(u) predicted last step
+        self._pred_rows: np.ndarray | None = None    # (n, l_s) L f̂(u) predicted last step
         self._pred_L: np.ndarray | None = None   # (n, l_s, 3) the rows' L = Λ R_cpᵀ then
         self._pred_on = np.zeros(n, dtype=bool)
         self._touch_rows = np.zeros((n, self._itouchrow.shape[1]))
@@ -709,7 +709,7 @@ class GraspConstraintFilter:
         measured = None
         if envelope and self._pred_rows is not None:
             f = obs[self._iforce] * (obs[self._icontact] > 0.5)[:, None]
-            measured = _c_einsum("nkj,nj->nk", self._pred_L, f)
+            measured = _c_einsum("nkj,nj->nk", cast(np.ndarray, self._pred_L), f)
         return cast(CompiledRobustTerms, self._robust).pre(
             obs, s.touch_hold_s > 0, envelope, self.control_dt, s.touch_hold_s,
             math.exp(-self.control_dt / s.margin_decay_s), self._touch_rows, self._lost_s,
@@ -768,7 +768,7 @@ class GraspConstraintFilter:
         E = self.error_envelope * decay
         if self._pred_rows is not None:
             f = obs[self._iforce] * (obs[self._icontact] > 0.5)[:, None]
-            measured = np.einsum("nkj,nj->nk", self._pred_L, f)
+            measured = np.einsum("nkj,nj->nk", cast(np.ndarray, self._pred_L), f)
             e = np.max(self._pred_rows - measured, axis=1)
             E = np.where(self._pred_on, np.maximum(E, e), E)
         self.error_envelope = np.maximum(E, 0.0)
@@ -979,6 +979,7 @@ class GraspConstraintFilter:
         ns = self.n_slip
         b_model = None
         built = False             # the rows were built this step (report["barriers"] holds them)
+        fast = False              # the compiled robust terms ran (CompiledRobustTerms)
         if reason is None:
             remembered: np.ndarray | None
             if self._robust is not None and (s.touch_hold_s > 0 or s.margin_gain > 0):
@@ -1038,9 +1039,13 @@ class GraspConstraintFilter:
                     # u_nom meets every row and bound: it is the QP's solution, no solve
                     u = u_nom.copy()
                     report["skipped"] = True
-                    slack = A @ u - b
-                    report["active"] = [self.names[k] for k in np.flatnonzero(
-                        slack < 1e-6 * (1.0 + np.abs(b))).tolist()]
+                    if fast:
+                        slack, report["active"] = cast(CompiledRobustTerms,
+                                                       self._robust).active(A @ u, b)
+                    else:
+                        slack = A @ u - b
+                        report["active"] = [self.names[k] for k in np.flatnonzero(
+                            slack < 1e-6 * (1.0 + np.abs(b))).tolist()]
                     self.last_A, self.last_b = A, b
                 else:
                     res = self.qp.solve(self._qp_P, -2.0 * u_nom, self._qp_A, self._qp_b, A, b,
@@ -1058,11 +1063,15 @@ class GraspConstraintFilter:
                     if res.solved:
                         x = cast(np.ndarray, res.x)   # a solved QPResult has its x
                         u = np.minimum(np.maximum(x, -self.u_max), self.u_max)
-                        slack = A @ u - b
-                        tol = 1e-6 * (1.0 + np.abs(b))
-                        names = self.names
-                        report["active"] = [names[k]
-                                            for k in np.flatnonzero(slack < tol).tolist()]
+                        if fast:
+                            slack, report["active"] = cast(CompiledRobustTerms,
+                                                           self._robust).active(A @ u, b)
+                        else:
+                            slack = A @ u - b
+                            tol = 1e-6 * (1.0 + np.abs(b))
+                            names = self.names
+                            report["active"] = [names[k]
+                                                for k in np.flatnonzero(slack < tol).tolist()]
                         self.last_A, self.last_b = A, b
                     else:
                         reason = f"QP {res.status}"
@@ -1090,11 +1099,22 @@ class GraspConstraintFilter:
         self.prev_u, self.prev_state = u, state
         self._u_applied = u
         self._was_relaxed = bool(report.get("relaxed"))
+        if built and fast:               # next step's predictions below, in one compiled call
+            r, m = ns, self.m
+            pred, qdd = cast(CompiledRobustTerms, self._robust).predictions(
+                s.slip_margin, A[:ns] @ u if s.margin_gain > 0 else None,
+                cast(np.ndarray, b_model),
+                A[r:r + m] @ u if s.joint_observer > 0 else None,
+                cast(CompiledRobustTerms, self._robust).q0)
         if built:                        # no-slip rows: predicted pyramid margin at u (N)
             report["barriers"].defer(self._slip_names,
                                      _SlipMargin(self._touch, s.l_s, slack[:ns]), self._slip_nan)
             if s.margin_gain > 0:        # L f̂(u) per row, for next step's measured error
-                self._pred_rows = (A[:ns] @ u - b_model + s.slip_margin).reshape(self.n, s.l_s)
+                if fast:
+                    self._pred_rows = pred
+                else:
+                    self._pred_rows = (A[:ns] @ u - b_model
+                                       + s.slip_margin).reshape(self.n, s.l_s)
                 if fast:
                     frames = cast(CompiledRobustTerms, self._robust).frames
                 else:
@@ -1115,12 +1135,12 @@ class GraspConstraintFilter:
             if built:                    # q̈ = Q u + q0 from the q_max rows: A = −Q, b = ν + q0 − c
                 r, m = ns, self.m
                 if fast:
-                    q0 = cast(CompiledRobustTerms, self._robust).q0
+                    self._qdd_pred = qdd
                 else:
                     h, Bv = self._H[r:r + m], self._B[r:r + m]
                     # q_max rows: s = −1, so q0 = −s q̈₀ = the drift term itself
                     q0 = self._row_drift(b_joint, h, -obs[self._iqd], Bv)
-                self._qdd_pred = -(A[r:r + m] @ u) + q0
+                    self._qdd_pred = -(A[r:r + m] @ u) + q0
         report["u"] = u.copy()
         if nom_ok:
             d = u - report["u_nom"]
