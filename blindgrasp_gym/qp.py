@@ -89,6 +89,10 @@ class DenseQP:
         if unknown:
             raise ValueError(f"unknown QP argument(s) {sorted(unknown)} in constant")
         self.constant = frozenset(constant)
+        # which DAQP arrays each update sends (all of them at setup)
+        self._daqp_sends = ("P" not in self.constant, "c" not in self.constant,
+                            not {"A", "G"} <= self.constant,
+                            not {"b", "h_l", "h_u", "x_l", "x_u"} <= self.constant)
         self.solver = solver
         self._piqp: Any = None
         self._daqp: Any = None
@@ -179,17 +183,17 @@ class DenseQP:
         it is given (it does not copy C-contiguous float arrays): every array sent here is a
         fresh one or one the caller passes again each time it changes."""
         n, p = self.n, self.p
-        const = self.constant
         first = self._daqp is None
+        send_P, send_c, send_A, send_b = self._daqp_sends
         send: dict[str, np.ndarray] = {}
-        if first or "P" not in const:
+        if first or send_P:
             send["H"] = np.ascontiguousarray(P, dtype=float)
-        if first or "c" not in const:
+        if first or send_c:
             send["f"] = np.ascontiguousarray(c, dtype=float)
-        if first or not {"A", "G"} <= const:
+        if first or send_A:
             send["A"] = (np.ascontiguousarray(G, dtype=float) if p == 0
                          else np.ascontiguousarray(np.vstack([A, G]), dtype=float))
-        if first or not {"b", "h_l", "h_u", "x_l", "x_u"} <= const:
+        if first or send_b:
             lo = np.full(n, -np.inf) if x_l is None else x_l
             hi = np.full(n, np.inf) if x_u is None else x_u
             send["bupper"] = np.concatenate([hi, b, h_u]).astype(float, copy=False)
