@@ -131,3 +131,29 @@ def test_two_env_runners(tmp_path):
                  "--eval-episodes", "1", "--no-progress", "--no-tensorboard"]) == 0
     final = json.loads((out / "eval.json").read_text())["final"]
     assert final["timesteps"] == 128 and final["interventions"] > 0
+
+
+def test_executed_action_relabels_the_episode():
+    """With the filter, the episode keeps the executed action and its log-probability under the
+    sampling policy's Gaussian (what PPO's likelihood ratio then divides by)."""
+    import gymnasium as gym
+    from ray.rllib.env.single_agent_episode import SingleAgentEpisode
+
+    from blindgrasp_gym.training_rllib import _callbacks_class
+
+    box = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+    inputs = np.array([0.1, -0.2, 0.3, -1.0, -0.5, 0.0], np.float32)
+    sampled, executed = np.array([0.9, -0.9, 0.5], np.float32), np.array([0.2, -0.1, 0.5],
+                                                                           np.float32)
+    for relabel, want in ((True, executed), (False, sampled)):
+        ep = SingleAgentEpisode(observation_space=box, action_space=box)
+        ep.add_env_reset(observation=np.zeros(3, np.float32), infos={})
+        ep.add_env_step(observation=np.zeros(3, np.float32), action=sampled, reward=0.0,
+                        infos={"executed_action": executed, "cost": 0.0},
+                        extra_model_outputs={"action_dist_inputs": inputs,
+                                             "action_logp": np.float32(_gaussian_logp(
+                                                 sampled, inputs.astype(np.float64)))})
+        _callbacks_class(relabel)().on_episode_step(episode=ep, env_index=0)
+        np.testing.assert_array_equal(ep.get_actions(-1), want)
+        assert float(ep.get_extra_model_outputs("action_logp", -1)) == pytest.approx(
+            _gaussian_logp(want, inputs.astype(np.float64)), rel=1e-6)
