@@ -2,7 +2,8 @@
 
 Two hot paths have a compiled kernel beside their Python reference implementation:
 ``blindgrasp_gym._snapshot`` (the env's per-step readout, :mod:`.sensing.snapshot`) and
-``blindgrasp_gym._cbf_rows`` (the safety filter's constraint rows, :mod:`.wrappers.cbf_rows`).
+``blindgrasp_gym._cbf_rows`` (the safety filter's constraint rows and the robust configuration's
+per-step terms, :mod:`.wrappers.cbf_rows`).
 ``pip install`` builds them when a C compiler is there (setup.py); otherwise, or with the
 environment variable ``BLINDGRASP_PURE_PYTHON=1``, the Python paths run. The tests compare the
 two paths.

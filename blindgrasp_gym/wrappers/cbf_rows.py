@@ -12,6 +12,11 @@ The kernel takes the Jacobians at the fingertip *site* and moves them to the tou
 on the same body: J(p_c) = J_s − [r]× J_r and J̇(p_c) q̇ = J̇_s q̇ − (ω × r) × ω − r × J̇_r q̇ with
 r = p_c − p_t, ω = J_r q̇ (a rigid body's point velocity v_p = v_s + ω × r, differentiated).
 
+The same module holds the robust configuration's per-step ingredients
+(:class:`CompiledRobustTerms`: touch memory, the error envelope, the measured contact-location
+rows, the joint observer, the margin, the backup trigger, the active set and the next step's
+predictions), bit-identical to their NumPy reference methods.
+
 It covers the blind model with the built-in class-K functions (:func:`linear`, :func:`cubic`);
 the exact-model mode (privileged object state) and custom α functions use the Python reference,
 which ``tests/test_safety_filter.py`` compares with this path row by row.
