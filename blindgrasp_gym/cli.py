@@ -34,7 +34,11 @@ def _make_policy(name: str, env, **kwargs):
     """A baseline agent by name, or a trained model with ``sb3:DIR`` / ``rllib:DIR``."""
     if name.startswith("sb3:"):
         from .training import load_sb3_agent
+        from .training_rllib import saved_engine
 
+        if saved_engine(name[4:]) == "rllib":
+            raise ValueError(f"{name[4:]} was trained with --engine rllib: load it as "
+                             f"rllib:{name[4:]}")
         return load_sb3_agent(name[4:], env)
     if name.startswith("rllib:"):
         from .training_rllib import load_rllib_agent

@@ -83,6 +83,9 @@ def test_agent_refuses_another_hand(run, capsys):
                  "BlindGrasp/Allegro10x-SetPoint-v0", "--no-progress"]) == 2
     assert "HandModel1" in capsys.readouterr().err
     assert main(["evaluate", "--agent", f"rllib:{run}/nope", "--no-progress"]) == 2
+    capsys.readouterr()
+    assert main(["evaluate", "--agent", f"sb3:{run}", "--no-progress"]) == 2
+    assert f"load it as rllib:{run}" in capsys.readouterr().err
 
 
 def test_resume_continues_from_the_newest_checkpoint(run, tmp_path, capsys):
