@@ -64,7 +64,8 @@ def missing_ray() -> str | None:
 def import_ray(address: str = LOCAL) -> Any:
     """The ``ray`` module (:class:`RayError` when it is not installed). Imported for a loopback
     address (``"local"``, ``127.0.0.1:PORT``), Ray keeps the node's addresses on 127.0.0.1, so a
-    local instance listens on no other interface."""
+    local instance listens on no other interface (Ray reads the setting once, at its import: it
+    holds for the process)."""
     if "ray" not in sys.modules and _on_loopback(address):
         # Read by Ray when it is imported and by the processes it starts.
         os.environ.setdefault(_LOOPBACK_ENV, "0")
