@@ -36,17 +36,10 @@ import numpy as np
 
 from _common import save_json  # benchmarks/_common.py (this folder is on sys.path)
 
+from blindgrasp_gym.evaluation import without_timings
+
 HERE = Path(__file__).resolve().parent
 ENV_ID = "BlindGrasp/HandModel1-SetPoint-v0"
-TIMING = ("compute_us_per_step", "filter_us_per_step")
-
-
-def _strip(d):
-    if isinstance(d, dict):
-        return {k: _strip(v) for k, v in d.items() if k not in TIMING}
-    if isinstance(d, list):
-        return [_strip(v) for v in d]
-    return d
 
 
 # ---------------------------------------------------------------------------- 1. the ceiling
@@ -128,7 +121,7 @@ def _evaluate(flags: list[str], episodes: int, horizon_s: float, tmp: Path,
     wall = time.perf_counter() - t0
     if rc != 0:
         raise SystemExit(f"blindgrasp {' '.join(argv)} exited {rc}")
-    return wall, _strip(json.loads(path.read_text()))
+    return wall, without_timings(json.loads(path.read_text()))
 
 
 def evaluate_scaling(episodes: int, horizon_s: float, tmp: Path, ray: bool,

@@ -14,7 +14,21 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-__all__ = ["EpisodeResult", "run_episode", "settling_time", "summarise"]
+__all__ = ["EpisodeResult", "run_episode", "settling_time", "summarise", "TIMING_KEYS",
+           "without_timings"]
+
+#: the per-episode figures that are wall-clock timings: a parallel or distributed run gives the
+#: serial run's results except these
+TIMING_KEYS = ("compute_us_per_step", "filter_us_per_step")
+
+
+def without_timings(d):
+    """``d`` (results as JSON: dicts, lists, values) without the :data:`TIMING_KEYS`."""
+    if isinstance(d, dict):
+        return {k: without_timings(v) for k, v in d.items() if k not in TIMING_KEYS}
+    if isinstance(d, list):
+        return [without_timings(v) for v in d]
+    return d
 
 
 @dataclass

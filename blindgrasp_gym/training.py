@@ -74,7 +74,7 @@ if TYPE_CHECKING:
     from .agents.base import Policy
     from .progress import ProgressBar
 
-__all__ = ["TrainConfig", "train", "make_env", "SB3Agent", "load_sb3_agent", "load_config_file",
+__all__ = ["TrainConfig", "train", "make_env", "SB3Agent", "PolicyTorques", "load_sb3_agent", "load_config_file",
            "ALGOS", "TRAIN_ON", "TRAIN_EXTRA", "action_to_torque", "torque_to_action",
            "residual_to_torque", "torque_to_residual", "require_train_extra", "cuda_warning",
            "env_hand", "Checkpoint", "list_checkpoints", "find_resume_checkpoint",
@@ -662,6 +662,30 @@ def make_env(cfg: TrainConfig, rank: int = 0, seed_offset: int = 0) -> Callable[
     return thunk
 
 
+class PolicyTorques:
+    """How a trained policy's action in [−1, 1]^m becomes torques, as in training, for every
+    engine's agent: :func:`action_to_torque`, or :func:`residual_to_torque` around
+    ``cfg.residual``'s controller (its own state reset with :meth:`reset`)."""
+
+    def __init__(self, cfg: TrainConfig, env: gym.Env) -> None:
+        from .agents import make_agent
+
+        self.u_max = _u_max(env)
+        self.scale = float(cfg.residual_scale)
+        self.base: Policy | None = (make_agent(cfg.residual, env) if cfg.residual is not None
+                                    else None)
+
+    def reset(self) -> None:
+        if self.base is not None:
+            self.base.reset()
+
+    def __call__(self, action: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        if self.base is None:
+            return action_to_torque(action, self.u_max)
+        u0, _ = self.base.predict(obs)
+        return residual_to_torque(action, u0, self.u_max, self.scale)
+
+
 class SB3Agent:
     """A trained model as a BlindGrasp policy (``predict`` / ``reset``) on the raw env.
 
@@ -675,19 +699,11 @@ class SB3Agent:
 
     def __init__(self, model: BaseAlgorithm, vecnorm: VecNormalize | None, cfg: TrainConfig,
                  env: gym.Env) -> None:
-        from .agents.base import Policy  # noqa: F401  (same contract)
-
         self.model, self.vecnorm, self.cfg = model, vecnorm, cfg
-        self.u_max = _u_max(env)
-        self.scale = float(cfg.residual_scale)
-        self.base: Policy | None = None
-        if cfg.residual is not None:
-            from .agents import make_agent
-            self.base = make_agent(cfg.residual, env)
+        self.torques = PolicyTorques(cfg, env)
 
     def reset(self) -> None:
-        if self.base is not None:
-            self.base.reset()
+        self.torques.reset()
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         """The observation as the policy saw it in training (``VecNormalize.normalize_obs``)."""
@@ -701,10 +717,7 @@ class SB3Agent:
                 ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         obs = np.asarray(observation, dtype=np.float32)
         a, _ = self.model.predict(self.normalize(obs), deterministic=deterministic)
-        if self.base is None:
-            return action_to_torque(a, self.u_max), state
-        u0, _ = self.base.predict(obs)
-        return residual_to_torque(a, u0, self.u_max, self.scale), state
+        return self.torques(a, obs), state
 
 
 def _algo_class(name: str) -> type[PPO] | type[SAC] | type[TD3]:

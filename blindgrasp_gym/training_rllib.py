@@ -54,10 +54,10 @@ import gymnasium as gym
 import numpy as np
 
 from .agents.base import Policy
-from .training import (RESUME_MAY_CHANGE, CorrectionPenalty, NormalizedTorque, ResidualTorque,
-                       TrainConfig, TrainingInterrupted, _flag, _plot_curve, _save_atomically,
-                       _signals_held, _sigterm_interrupts, _spaces_text, action_to_torque,
-                       cuda_warning, env_hand, residual_to_torque)
+from .training import (RESUME_MAY_CHANGE, CorrectionPenalty, NormalizedTorque, PolicyTorques,
+                       ResidualTorque, TrainConfig, TrainingInterrupted, _flag, _plot_curve,
+                       _save_atomically, _signals_held, _sigterm_interrupts, _spaces_text,
+                       cuda_warning, env_hand)
 
 if TYPE_CHECKING:
     from ray.rllib.algorithms.algorithm import Algorithm
@@ -370,15 +370,10 @@ class RLlibAgent(Policy):
         self.module, self.cfg = module, cfg
         self.mean, self.std = np.asarray(mean, np.float64), np.asarray(std, np.float64)
         self.clip = clip
-        self.scale = float(cfg.residual_scale)
-        self.base: Policy | None = None
-        if cfg.residual is not None:
-            from .agents import make_agent
-            self.base = make_agent(cfg.residual, env)
+        self.torques = PolicyTorques(cfg, env)
 
     def reset(self) -> None:
-        if self.base is not None:
-            self.base.reset()
+        self.torques.reset()
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         """The observation as the module saw it in training (RLlib's ``MeanStdFilter``)."""
@@ -399,11 +394,7 @@ class RLlibAgent(Policy):
         return np.clip(inputs[:self.n_joints], -1, 1).astype(np.float32)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        a = self.action(obs)
-        if self.base is None:
-            return action_to_torque(a, self.u_max)
-        u0, _ = self.base.predict(obs)
-        return residual_to_torque(a, u0, self.u_max, self.scale)
+        return self.torques(self.action(obs), obs)
 
 
 def _checkpoint_of(path: Path) -> tuple[Path, Path]:

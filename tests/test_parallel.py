@@ -4,16 +4,8 @@ in the same order (timings aside)."""
 import json
 
 from blindgrasp_gym.cli import main
+from blindgrasp_gym.evaluation import without_timings
 
-TIMING = ("compute_us_per_step", "filter_us_per_step")
-
-
-def _strip(d):
-    if isinstance(d, dict):
-        return {k: _strip(v) for k, v in d.items() if k not in TIMING}
-    if isinstance(d, list):
-        return [_strip(v) for v in d]
-    return d
 
 
 def test_evaluate_workers_equal_the_serial_run(tmp_path, capsys):
@@ -24,7 +16,7 @@ def test_evaluate_workers_equal_the_serial_run(tmp_path, capsys):
     assert main(base + ["--workers", "2", "--json", str(tmp_path / "pool.json")]) == 0
     serial = json.loads((tmp_path / "serial.json").read_text())
     pool = json.loads((tmp_path / "pool.json").read_text())
-    assert _strip(serial) == _strip(pool)
+    assert without_timings(serial) == without_timings(pool)
     assert [e["seed"] for e in pool["agents"]["random"]["episodes"]] == [4, 5, 6]
 
 

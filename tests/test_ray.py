@@ -15,11 +15,11 @@ import sys
 import pytest
 
 from blindgrasp_gym.cli import main
+from blindgrasp_gym.evaluation import without_timings
 
 needs_ray = pytest.mark.skipif(importlib.util.find_spec("ray") is None,
                                reason='Ray is not installed: pip install -e ".[distributed]"')
 
-TIMING = ("compute_us_per_step", "filter_us_per_step")
 MISSING = 'error: --ray needs Ray, which is not installed: pip install -e ".[distributed]"'
 EVAL = ["evaluate", "--agent", "random,robust-pid", "--episodes", "4", "--seed", "3",
         "--env-kwargs", '{"horizon_s": 0.3, "randomize": true}', "--filter", "--no-progress"]
@@ -28,16 +28,8 @@ EVAL = ["evaluate", "--agent", "random,robust-pid", "--episodes", "4", "--seed",
 STUDY_FLAGS = ["--horizon-s", "0.3", "--max-episodes", "3", "--no-progress"]
 
 
-def _strip(d):
-    if isinstance(d, dict):
-        return {k: _strip(v) for k, v in d.items() if k not in TIMING}
-    if isinstance(d, list):
-        return [_strip(v) for v in d]
-    return d
-
-
 def _load(path):
-    return _strip(json.loads(path.read_text()))
+    return without_timings(json.loads(path.read_text()))
 
 
 def _ray_is_down() -> bool:
