@@ -881,6 +881,8 @@ def _training_progress_class() -> Any:
         def _on_training_start(self) -> None:
             from .progress import progress_bar
 
+            self.reward_sum, self.reward_steps = 0.0, 0
+
             n = int(self.model.num_timesteps)
             self.start_timesteps, self.t0 = n, time.perf_counter()
             self.next_eval = (n // self.cfg.eval_every + 1) * self.cfg.eval_every
@@ -897,6 +899,10 @@ def _training_progress_class() -> Any:
         def _on_step(self) -> bool:
             infos = self.locals.get("infos", [])
             dones = self.locals.get("dones", np.zeros(len(infos), bool))
+            rewards = self.locals.get("rewards")
+            if rewards is not None:       # per-step reward, logged at each evaluation
+                self.reward_sum += float(np.sum(rewards))
+                self.reward_steps += len(rewards)
             if self.episode is None:
                 self.episode = np.zeros((len(infos), 3))     # cost, interventions, fallbacks
             for k, info in enumerate(infos):
@@ -957,6 +963,13 @@ def _training_progress_class() -> Any:
             self.logger.record("train/episode_cost", self.cost)
             self.logger.record("train/filter_interventions", self.interventions)
             self.logger.record("train/filter_fallbacks", self.fallbacks)
+            # SB3 logs reward and fps when episodes end (SAC/TD3: only then): these rows come
+            # at every evaluation, so a run whose episodes never end still has both
+            if self.reward_steps:
+                self.logger.record("train/step_reward_mean", self.reward_sum / self.reward_steps)
+            self.logger.record("time/fps_since_start", row["fps"])
+            self.logger.dump(self.num_timesteps)
+            self.reward_sum, self.reward_steps = 0.0, 0
             score = s["mean_steps"] - 100 * s["rms_pos_error"]
             if score > self.best_score:
                 self.best_score = score

@@ -6,6 +6,10 @@ choose_offscreen_backend()
 
 import os  # noqa: E402
 
+# Every Ray node a test starts keeps to 127.0.0.1, whichever test imports Ray first (Ray reads
+# this once, at its import; blindgrasp_gym.distributed sets it for loopback addresses too).
+os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 

@@ -21,7 +21,9 @@ _channels = (f"bg-test-{i}" for i in itertools.count())
 def rig():
     ch = next(_channels)
     dev = SimulatedAllegro(channel=ch).start()
-    env = AllegroHardwareEnv(channel=ch, timeout_s=0.05)
+    # 0.2 s: a busy 2-core machine (CI, other tests) can starve the device thread for 50 ms;
+    # the silent-device test still ends well within its 0.5 s
+    env = AllegroHardwareEnv(channel=ch, timeout_s=0.2)
     yield dev, env
     env.close()
     dev.stop()

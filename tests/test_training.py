@@ -293,3 +293,21 @@ def test_the_last_step_is_evaluated_once_and_competes_for_the_best_model(tmp_pat
     assert [c["timesteps"] for c in curve] == [64, 128]
     assert all(0.0 <= c["reached_rate"] <= c["success_rate"] for c in curve)
     assert (tmp_path / "best_model.zip").exists() and (tmp_path / "learning_curve.png").exists()
+
+
+def test_progress_csv_has_reward_and_fps_when_no_episode_ends(tmp_path):
+    """SAC with episodes longer than the run: SB3 itself logs reward and fps only at episode
+    ends; the evaluation rows give both."""
+    import csv
+
+    cfg = TrainConfig(env_kwargs={"horizon_s": 0.5}, algo="sac", total_timesteps=120,
+                      eval_every=40, eval_episodes=1, out=str(tmp_path), tensorboard=False,
+                      residual="robust-pid", residual_scale=0.02, safety_filter=True,
+                      algo_kwargs={"learning_starts": 20})
+    train(cfg, progress=False)
+    rows = list(csv.DictReader(open(tmp_path / "logs" / "progress.csv")))
+    assert rows
+    filled = [r for r in rows if r.get("train/step_reward_mean")]
+    assert len(filled) >= 2                          # at 40 and 80 steps
+    assert all(float(r["time/fps_since_start"]) > 0 for r in filled)
+    assert not any(r.get("rollout/ep_rew_mean") for r in rows)   # no episode ended
