@@ -12,9 +12,13 @@ from blindgrasp_gym.training import TrainConfig, TrainingProgress, make_env
 class FakeLogger:
     def __init__(self):
         self.values = {}
+        self.dumps = []
 
     def record(self, key, value, exclude=None):
         self.values[key] = value
+
+    def dump(self, step=0):
+        self.dumps.append(step)
 
 
 class FakeModel:
@@ -117,6 +121,7 @@ def test_evaluates_every_eval_every_steps_and_keeps_the_best(tmp_path):
     assert [r["train_cost"] for r in cb.curve] == [2.0, 4.0, 6.0]
     assert cb.curve[1]["mean_steps"] == 10.0 and cb.curve[1]["rms_pos_error"] == 0.05
     assert model.logger.values["eval/mean_steps"] == 12.0
+    assert model.logger.dumps == [4, 8, 12]        # a log row at every evaluation
     assert (tmp_path / "checkpoints").is_dir()
 
 
