@@ -38,6 +38,7 @@ import csv
 import importlib.util
 import inspect
 import json
+import math
 import os
 import re
 import shutil
@@ -524,11 +525,14 @@ def _algo_config(cfg: TrainConfig) -> Any:
 
 
 def _metric(result: dict[str, Any], key: str) -> float:
+    """A summed env-runner metric of one iteration; 0 where RLlib has none (it reports NaN for a
+    sum no episode or step fed)."""
     v = result.get("env_runners", {}).get(key, 0.0)
     try:
-        return float(v)
+        x = float(v)
     except (TypeError, ValueError):
         return 0.0
+    return x if math.isfinite(x) else 0.0
 
 
 class _Log:

@@ -34,3 +34,13 @@ def test_engine_is_a_choice(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["train", "--engine", "tf"])
     assert exc.value.code == 2
+
+
+def test_a_sum_no_episode_fed_counts_zero():
+    """RLlib reports NaN for a summed metric no episode fed (a short run with no finished
+    episode): the run's totals count it as 0 instead of failing at the checkpoint."""
+    from blindgrasp_gym.training_rllib import _metric
+
+    assert _metric({"env_runners": {"bg_episodes": float("nan")}}, "bg_episodes") == 0.0
+    assert _metric({"env_runners": {"bg_episodes": 3}}, "bg_episodes") == 3.0
+    assert _metric({}, "bg_episodes") == 0.0
