@@ -336,22 +336,30 @@ class Checkpoint:
         return p if p.is_file() else None
 
 
-def list_checkpoints(folder: str | Path) -> list[Checkpoint]:
-    """The complete checkpoints in ``folder/checkpoints``, oldest first (by step, then by
-    ``.<seq>``). A folder being written (``.tmp-*``) or missing a file is not one."""
+def checkpoint_folders(folder: str | Path, files: tuple[str, ...]
+                       ) -> list[tuple[Path, int, int, dict]]:
+    """``(path, step, seq, state)`` of each complete ``folder/checkpoints/step_<N>[.<seq>]``,
+    oldest first (by step, then by seq), for every engine: complete means it holds ``files``
+    and a readable ``state.json``. A folder being written (``.tmp-*``) is not one."""
     ck = Path(folder) / "checkpoints"
     found = []
     if ck.is_dir():
         for p in ck.iterdir():
             m = _CHECKPOINT_NAME.fullmatch(p.name)
-            if not m or not all((p / f).is_file() for f in _CHECKPOINT_FILES):
+            if not m or not all((p / f).is_file() for f in files):
                 continue
             try:
                 state = json.loads((p / "state.json").read_text())
             except (OSError, json.JSONDecodeError):
                 continue
-            found.append(Checkpoint(p, int(m[1]), int(m[2] or 0), state))
-    return sorted(found, key=lambda c: (c.step, c.seq))
+            found.append((p, int(m[1]), int(m[2] or 0), state))
+    return sorted(found, key=lambda c: (c[1], c[2]))
+
+
+def list_checkpoints(folder: str | Path) -> list[Checkpoint]:
+    """The complete checkpoints in ``folder/checkpoints``, oldest first (by step, then by
+    ``.<seq>``). A folder being written (``.tmp-*``) or missing a file is not one."""
+    return [Checkpoint(*c) for c in checkpoint_folders(folder, _CHECKPOINT_FILES)]
 
 
 def _model_timesteps(path: Path) -> int:

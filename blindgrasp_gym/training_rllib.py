@@ -56,6 +56,7 @@ import numpy as np
 
 from .agents.base import Policy
 from .training import (RESUME_MAY_CHANGE, CorrectionPenalty, NormalizedTorque, PolicyTorques,
+                       checkpoint_folders,
                        ResidualTorque, TrainConfig, TrainingInterrupted, _flag, _plot_curve,
                        _save_atomically, _signals_held, _sigterm_interrupts, _spaces_text,
                        cuda_warning, env_hand)
@@ -237,19 +238,7 @@ class RLlibCheckpoint:
 
 def list_rllib_checkpoints(folder: str | Path) -> list[RLlibCheckpoint]:
     """The complete checkpoints in ``folder/checkpoints``, oldest first."""
-    ck = Path(folder) / "checkpoints"
-    found = []
-    if ck.is_dir():
-        for p in ck.iterdir():
-            m = _CHECKPOINT_NAME.fullmatch(p.name)
-            if not m or not (p / "rllib_checkpoint.json").is_file():
-                continue
-            try:
-                state = json.loads((p / "state.json").read_text())
-            except (OSError, json.JSONDecodeError):
-                continue
-            found.append(RLlibCheckpoint(p, int(m[1]), int(m[2] or 0), state))
-    return sorted(found, key=lambda c: (c.step, c.seq))
+    return [RLlibCheckpoint(*c) for c in checkpoint_folders(folder, ("rllib_checkpoint.json",))]
 
 
 def _newest_checkpoint(d: Path) -> RLlibCheckpoint:

@@ -478,24 +478,27 @@ _CH4_GAINS: dict[str, dict[str, Any]] = {"robust-pid": {"M_hat": 0.02, "K1": 1.0
                                                         "eps": 0.0005}}
 
 
+def _setpoint_runs(env: dict | None = None) -> list[Run]:
+    """§4.4.1's runs: the robust PID and the passivity law on the 0.1, 0.5 and 1.0 kg box
+    (``env`` over :data:`_SETPOINT_ENV`), the PID with §4.4.1's gains in the ideal mode."""
+    return [Run(f"{a} m={m}", "BlindGrasp/Allegro10x-SetPoint-v0",
+                {**_SETPOINT_ENV, **(env or {}), "object_mass": m}, a,
+                ideal_agent_kwargs=_CH4_GAINS.get(a, {}))
+            for a in ("robust-pid", "passivity") for m in (0.1, 0.5, 1.0)]
+
+
 STUDIES: dict[str, Study] = {
     "ch4-setpoint": Study(
         "ch4-setpoint", "§4.4.1, Fig 4.3–4.8",
         "Allegro10x, 2.0×0.34×0.34 m box, m ∈ {0.1, 0.5, 1.0} kg, Δr = (0, −0.1, −0.2, 0, 0, 0), "
         "τ_e = −0.1 q̇: robust PID vs the passivity law [116]",
-        [Run(f"{a} m={m}", "BlindGrasp/Allegro10x-SetPoint-v0",
-             {**_SETPOINT_ENV, "object_mass": m}, a,
-             ideal_agent_kwargs=_CH4_GAINS.get(a, {}))
-         for a in ("robust-pid", "passivity") for m in (0.1, 0.5, 1.0)],
+        _setpoint_runs(),
         _ch4_setpoint_claims, contact="ideal", ideal_env=CH4_CONTINUOUS),
     "ch4-setpoint-centred": Study(
         "ch4-setpoint-centred", "§4.4.1, Fig 4.3–4.8 (this package's variant)",
         "as ch4-setpoint, with the grasp centred on the box's centre of mass instead of Table "
         "4.1's 0.49 m offset",
-        [Run(f"{a} m={m}", "BlindGrasp/Allegro10x-SetPoint-v0",
-             {**_SETPOINT_ENV, "object": "box_200x034x034", "object_mass": m}, a,
-             ideal_agent_kwargs=_CH4_GAINS.get(a, {}))
-         for a in ("robust-pid", "passivity") for m in (0.1, 0.5, 1.0)],
+        _setpoint_runs({"object": "box_200x034x034"}),
         _ch4_setpoint_claims, contact="ideal", ideal_env=CH4_CONTINUOUS),
     "ch4-hardware": Study(
         "ch4-hardware", "§4.4.2, Fig 4.12–4.15",
