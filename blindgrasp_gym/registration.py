@@ -5,6 +5,10 @@ N the hand's current version (:data:`VERSIONS`); e.g.
 ``gymnasium.make("BlindGrasp/HandModel1-SetPoint-v0")``. Without importing the package first,
 ``gymnasium.make("blindgrasp_gym:BlindGrasp/HandModel1-SetPoint-v0")`` imports it.
 
+Every simulated id has a vector entry point, :class:`~blindgrasp_gym.vector.BlindGraspVectorEnv`:
+``gymnasium.make_vec(id, n)`` (mode ``"vector_entry_point"``, the default when a spec has one)
+builds it; ``vectorization_mode="sync"`` / ``"async"`` still give Gymnasium's own vector envs.
+
 Version history (behaviour changes bump the version; the old ids stay, with the old behaviour):
 
 * ``Allegro-*-v1``: the real-scale Allegro carries a joint armature of 3e-3 kg·m²
@@ -25,6 +29,7 @@ TASK_IDS = {
     "Reorient": "reorient",
 }
 ENTRY_POINT = "blindgrasp_gym.envs.blind_grasp:BlindGraspEnv"
+VECTOR_ENTRY_POINT = "blindgrasp_gym.vector:BlindGraspVectorEnv"
 
 
 # current version per hand, and the kwargs that give each older version's behaviour
@@ -58,5 +63,5 @@ def register_envs() -> None:
             if env_id in gym.registry:
                 continue
             gym.register(id=env_id, entry_point=ENTRY_POINT,
-                         kwargs={"hand": hand, "task": task, **extra},
+                         vector_entry_point=VECTOR_ENTRY_POINT, kwargs={"hand": hand, "task": task, **extra},
                          disable_env_checker=False)

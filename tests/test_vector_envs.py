@@ -1,22 +1,77 @@
-"""``gymnasium.make_vec`` for the simulated ids, with and without the safety filter: fresh arrays
-from step and reset (same-step autoreset relies on it) and stacked infos, filter report too."""
+"""``gymnasium.make_vec`` for the simulated ids, with and without the safety filter: Gymnasium's
+sync and async vector envs and the registered ``BlindGraspVectorEnv`` (mode
+``vector_entry_point``) give the same trajectories as single envs, with fresh arrays from step
+and reset (same-step autoreset relies on it) and stacked infos, filter report too."""
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.vector import AutoresetMode
 
 import blindgrasp_gym  # noqa: F401
+from blindgrasp_gym.info_batch import InfoLayout
 from blindgrasp_gym.registration import VERSIONS
+from blindgrasp_gym.vector import BlindGraspVectorEnv
 from blindgrasp_gym.wrappers import GraspSafetyFilter
 
+MODES = ["sync", "async", "vector_entry_point"]
+ENV_ID = "BlindGrasp/HandModel1-SetPoint-v0"
 
-@pytest.mark.parametrize("mode", ["sync", "async"])
+
+def make_vec(env_id, mode, wrappers=None, autoreset_mode=AutoresetMode.NEXT_STEP, **kwargs):
+    """make_vec in ``mode``: the vector entry point takes its wrappers and autoreset mode as
+    keywords (Gymnasium refuses ``wrappers=`` and ``vector_kwargs`` there)."""
+    if mode == "vector_entry_point":
+        return gym.make_vec(env_id, num_envs=2, vectorization_mode=mode,
+                            env_wrappers=wrappers or (), autoreset_mode=autoreset_mode,
+                            **kwargs)
+    return gym.make_vec(env_id, num_envs=2, vectorization_mode=mode, wrappers=wrappers,
+                        vector_kwargs={"autoreset_mode": autoreset_mode}, **kwargs)
+
+
+def assert_same(a, b, where="info"):
+    """Equal values, dtypes, shapes and key order, nested dicts and object arrays included."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and list(a) == list(b), (where, list(a), list(b))
+        for k in a:
+            assert_same(a[k], b[k], f"{where}[{k!r}]")
+    elif isinstance(a, np.ndarray):
+        assert isinstance(b, np.ndarray), where
+        assert (a.dtype, a.shape) == (b.dtype, b.shape), (where, a.dtype, b.dtype)
+        if a.dtype == object:
+            for x, y in zip(a, b):
+                assert_same(x, y, where)
+        else:
+            np.testing.assert_array_equal(a, b, err_msg=where)
+    elif isinstance(a, float) and np.isnan(a):
+        assert isinstance(b, float) and np.isnan(b), where
+    elif isinstance(a, tuple):
+        assert isinstance(b, tuple) and len(a) == len(b), where
+        for x, y in zip(a, b):
+            assert_same(x, y, where)
+    else:
+        assert type(a) is type(b) and a == b, (where, a, b)
+
+
+def actions(steps, m, u_max, seed=7):
+    """Small seeded torques around zero for two envs (the same sequence for every mode)."""
+    rng = np.random.default_rng(seed)
+    return (0.02 * u_max * rng.standard_normal((steps, 2, m))).astype(np.float32)
+
+
+def rollout(envs, us, seed):
+    out = [envs.reset(seed=seed)]
+    for u in us:
+        out.append(envs.step(u))
+    return out
+
+
+@pytest.mark.parametrize("mode", MODES)
 @pytest.mark.parametrize("hand", ["HandModel1", "Allegro"])
 def test_make_vec_with_and_without_the_filter(mode, hand):
     env_id = f"BlindGrasp/{hand}-SetPoint-v{VERSIONS[hand]}"
     for wrappers in (None, [GraspSafetyFilter]):
-        envs = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode, wrappers=wrappers,
-                            horizon_s=0.02)
+        envs = make_vec(env_id, mode, wrappers, horizon_s=0.02)
         try:
             obs, info = envs.reset(seed=[0, 1])
             first = obs.copy()
@@ -34,3 +89,185 @@ def test_make_vec_with_and_without_the_filter(mode, hand):
                 assert info["safety_filter"]["u"].shape == (2, m)
         finally:
             envs.close()
+
+
+def test_make_vec_builds_the_registered_vector_env_by_default():
+    envs = gym.make_vec(ENV_ID, num_envs=2, horizon_s=0.02)
+    try:
+        assert isinstance(envs.unwrapped, BlindGraspVectorEnv)
+        assert envs.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+        assert envs.observation_space.shape == (2, envs.single_observation_space.shape[0])
+    finally:
+        envs.close()
+
+
+@pytest.mark.parametrize("wrappers", [None, [GraspSafetyFilter]], ids=["plain", "filter"])
+def test_sync_async_and_vector_entry_point_give_the_same_trajectories(wrappers):
+    """Two episodes each (0.03 s horizon, next-step autoreset), randomized objects: every
+    observation, reward, flag and info entry (dtypes and ``_key`` masks too) is the same in the
+    three vector envs. Timings (the filter's solve time) aside."""
+    runs = {}
+    for mode in MODES:
+        envs = make_vec(ENV_ID, mode, wrappers, horizon_s=0.03, randomize=True)
+        try:
+            us = actions(24, envs.single_action_space.shape[0], 10.0)
+            runs[mode] = rollout(envs, us, seed=[3, 11])
+        finally:
+            envs.close()
+    for run in runs.values():
+        for out in run:
+            for report, key in (("safety_filter", "solve_time_s"),
+                                ("safety_filter_episode", "time_s")):
+                if report in out[-1]:
+                    out[-1][report][key] = None
+    for mode in ("async", "vector_entry_point"):
+        assert len(runs[mode]) == len(runs["sync"])
+        for k, (a, b) in enumerate(zip(runs["sync"], runs[mode])):
+            for x, y in zip(a, b):
+                assert_same(x, y, f"{mode} step {k}")
+
+
+def test_vector_entry_point_matches_single_envs():
+    """Each sub-env of the vector env is the single env with that seed, autoreset after its
+    episode ends, and the batched info holds each one's privileged entries."""
+    us = actions(24, 9, 10.0)
+    envs = make_vec(ENV_ID, "vector_entry_point", horizon_s=0.03, randomize=True)
+    try:
+        run = rollout(envs, us, seed=5)
+    finally:
+        envs.close()
+    for i in range(2):
+        env = gym.make(ENV_ID, horizon_s=0.03, randomize=True)
+        obs, info = env.reset(seed=5 + i)
+        np.testing.assert_array_equal(run[0][0][i], obs)
+        np.testing.assert_array_equal(run[0][1]["hold_torque"][i], info["hold_torque"])
+        ended = False
+        for k, u in enumerate(us, start=1):
+            if ended:
+                obs, info = env.reset()
+                reward, term, trunc = 0.0, False, False
+            else:
+                obs, reward, term, trunc, info = env.step(u[i])
+            ended = term or trunc
+            vobs, vreward, vterm, vtrunc, vinfo = run[k]
+            np.testing.assert_array_equal(vobs[i], obs)
+            assert (vreward[i], vterm[i], vtrunc[i]) == (reward, term, trunc)
+            for key in ("object_pos", "object_quat", "contact_forces", "time", "object_name"):
+                assert vinfo[f"_{key}"][i]
+                assert_same(np.asarray(vinfo[key][i]), np.asarray(info[key]), key)
+        env.close()
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_same_step_autoreset_keeps_the_real_final_observation(mode):
+    """Same-step autoreset, 2 envs over several resets: ``final_obs`` is the last observation
+    of the ended episode (as a single env returns it), the step's observation the new
+    episode's first, and ``final_info`` the ended step's info."""
+    horizon = 0.012                                   # 4 steps an episode
+    envs = make_vec(ENV_ID, mode, autoreset_mode=AutoresetMode.SAME_STEP, horizon_s=horizon,
+                    randomize=True)
+    singles = [gym.make(ENV_ID, horizon_s=horizon, randomize=True) for _ in range(2)]
+    try:
+        us = actions(13, 9, 10.0)
+        envs.reset(seed=[21, 22])
+        for i, env in enumerate(singles):
+            env.reset(seed=21 + i)
+        finals = 0
+        for u in us:
+            obs, reward, term, trunc, info = envs.step(u)
+            for i, env in enumerate(singles):
+                s_obs, s_reward, s_term, s_trunc, s_info = env.step(u[i])
+                assert reward[i] == s_reward and term[i] == s_term and trunc[i] == s_trunc
+                if s_term or s_trunc:
+                    finals += 1
+                    assert info["_final_obs"][i]
+                    np.testing.assert_array_equal(info["final_obs"][i], s_obs)
+                    assert info["final_info"]["time"][i] == s_info["time"]
+                    np.testing.assert_array_equal(info["final_info"]["object_pos"][i],
+                                                  s_info["object_pos"])
+                    s_obs, _ = env.reset()
+                elif "final_obs" in info:
+                    assert not info["_final_obs"][i] and info["final_obs"][i] is None
+                np.testing.assert_array_equal(obs[i], s_obs)
+        assert finals == 6                             # 3 resets of each env
+    finally:
+        envs.close()
+        for env in singles:
+            env.close()
+
+
+def test_seeds_per_sub_env():
+    """An int seed gives sub-env i the seed ``seed + i``, a list one seed each; the same seeds
+    give the same first observations, other seeds others."""
+    envs = make_vec(ENV_ID, "vector_entry_point", horizon_s=0.03, randomize=True)
+    try:
+        a, _ = envs.reset(seed=40)
+        b, _ = envs.reset(seed=[40, 41])
+        c, _ = envs.reset(seed=[41, 40])
+        assert envs.np_random_seed == (41, 40)
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(c, b[::-1])
+        assert not np.array_equal(a[0], a[1])
+        with pytest.raises(ValueError):
+            envs.reset(seed=[1, 2, 3])
+    finally:
+        envs.close()
+
+
+def test_vector_entry_point_call_attributes_errors_and_reset_mask():
+    envs = make_vec(ENV_ID, "vector_entry_point", horizon_s=0.03,
+                    autoreset_mode=AutoresetMode.DISABLED)
+    try:
+        obs, _ = envs.reset(seed=[1, 2])
+        assert envs.get_attr("n_joints") == (9, 9)
+        assert envs.call("snapshot_backend") == envs.get_attr("snapshot_backend")
+        envs.set_attr("contact_grace_s", [0.5, 0.25])
+        assert envs.get_attr("contact_grace_s") == (0.5, 0.25)
+        bad = np.zeros((2, 9), np.float32)
+        for i in (0, 1):                  # an error of the caller's sub-env, then a worker's
+            bad[:] = 0.0
+            bad[i, 0] = np.nan
+            with pytest.raises(ValueError):
+                envs.step(bad)
+        moved, *_ = envs.step(np.zeros((2, 9), np.float32))      # still stepping
+        again, info = envs.reset(seed=[1, 2], options={"reset_mask": np.array([False, True])})
+        np.testing.assert_array_equal(again[1], obs[1])
+        np.testing.assert_array_equal(again[0], moved[0])        # not reset
+        assert list(info["_time"]) == [False, True]
+        with pytest.raises(ValueError):
+            envs.call("step", np.zeros(9))
+    finally:
+        envs.close()
+    assert envs.closed
+    with pytest.raises(RuntimeError):
+        envs.step(np.zeros((2, 9), np.float32))
+
+
+def test_info_layout_batches_as_gymnasium_does():
+    """InfoLayout's stacked dict equals VectorEnv._add_info's for numbers of every kind, arrays,
+    nested dicts and objects; an info that does not fit is refused."""
+    def info(k):
+        return {"t": 0.1 * k, "n": k, "flag": bool(k % 2), "f32": np.float32(k),
+                "arr": np.arange(3.0) + k, "mask": np.array([k > 1, True]), "name": f"e{k}",
+                "none": None, "rows": [k, k], "nested": {"x": np.ones((2, 2)) * k,
+                                                        "why": None, "deep": {"y": k}}}
+
+    infos = [info(1), info(2), info(3)]
+    layout = InfoLayout.of(infos[0], 3)
+    block = np.zeros(layout.nbytes, np.uint8)
+    objects = [layout.write(d, layout.slots(block, i)) for i, d in enumerate(infos)]
+    vec = gym.vector.SyncVectorEnv([lambda: gym.make(ENV_ID)] * 3)
+    try:
+        expected: dict = {}
+        for i, d in enumerate(infos):
+            expected = vec._add_info(expected, d, i)
+            assert_same(layout.read(block, i, objects[i]), d)
+        assert_same(layout.stacker(block)(objects), expected)
+    finally:
+        vec.close()
+    slots = layout.slots(block, 0)
+    assert layout.write({**infos[0], "extra": 1.0}, slots) is None          # another key set
+    assert layout.write({**infos[0], "t": 1}, slots) is None                 # float -> int
+    assert layout.write({**infos[0], "none": 2.0}, slots) is None            # object -> number
+    assert layout.write({**infos[0], "arr": np.zeros(4)}, slots) is None     # another shape
+    assert InfoLayout.of({"final_obs": np.zeros(3)}, 2) is None

@@ -1,0 +1,203 @@
+"""Batching step infos through a fixed layout in one shared block, with Gymnasium's result.
+
+Gymnasium's vector envs stack the ``info`` dicts of their sub-envs key by key
+(``VectorEnv._add_info``: for every key a batched array and a ``_key`` mask, recursively for
+nested dicts, an object array for values that are not numbers). An env whose info has the same
+keys and types at every step can do better: :class:`InfoLayout` gives every numeric entry
+(an array of fixed dtype and shape, or a scalar of fixed type) a region of a byte block holding
+that entry for all ``n`` sub-envs. A sub-env writes its entries into its slots
+(:meth:`InfoLayout.write`, a few hundred nanoseconds an entry, no pickling) and the batched dict
+is a copy of each region (:meth:`InfoLayout.stacker`), equal to what ``_add_info`` builds, dtypes
+and masks included. Entries that are not numbers (``None``, strings, lists, objects) travel
+beside the block as a list, in the layout's order.
+
+An info that does not fit the layout (another key set, a type that changed, ``final_obs``)
+makes :meth:`~InfoLayout.write` return ``None``; the caller then batches the dicts as they are
+with ``_add_info`` (:meth:`InfoLayout.read` gives back a dict from the block for that).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+__all__ = ["InfoLayout"]
+
+_ARRAY, _SCALAR, _OBJECT, _DICT = range(4)
+_NUMERIC_SCALARS = (int, float, bool)
+_ALIGN = 8
+
+
+def _kind(value: Any) -> int:
+    """How ``_add_info`` batches ``value``: arrays and numbers into typed arrays, dicts
+    recursively, anything else into an object array."""
+    if isinstance(value, dict):
+        return _DICT
+    if isinstance(value, np.ndarray):
+        return _OBJECT if value.dtype.hasobject else _ARRAY
+    if type(value) in _NUMERIC_SCALARS or isinstance(value, np.number):
+        return _SCALAR
+    return _OBJECT
+
+
+class InfoLayout:
+    """Where each numeric entry of an info dict (nested dicts included) lies in a block of
+    ``n`` sub-envs: for an entry of ``b`` bytes, ``n * b`` bytes at its offset, sub-env ``i``'s
+    at ``offset + i * b``. Built from one info dict by :meth:`of`; picklable (it holds keys,
+    dtypes, shapes and types only)."""
+
+    def __init__(self, root: tuple, n: int, nbytes: int):
+        self.root, self.n, self.nbytes = root, n, nbytes
+
+    @classmethod
+    def of(cls, info: dict[str, Any], n: int) -> InfoLayout | None:
+        """The layout of ``info`` for ``n`` sub-envs, or None when it has a ``final_obs``
+        (``_add_info`` batches it apart) or an array of objects."""
+        if "final_obs" in info:
+            return None
+        offset = [0]
+
+        def level(d: dict[str, Any]) -> tuple | None:
+            items = []
+            for key, value in d.items():
+                kind = _kind(value)
+                if kind == _DICT:
+                    sub = level(value)
+                    if sub is None:
+                        return None
+                    items.append((key, _DICT, sub, None))
+                elif kind == _OBJECT:
+                    if isinstance(value, np.ndarray):
+                        return None
+                    items.append((key, _OBJECT, None, None))
+                else:
+                    if kind == _ARRAY:
+                        dtype, shape, check = value.dtype, value.shape, (value.dtype, value.shape)
+                    else:
+                        dtype, shape, check = np.dtype(type(value)), (), type(value)
+                    size = int(dtype.itemsize * int(np.prod(shape, dtype=np.int64)))
+                    items.append((key, kind, (offset[0], dtype, shape, size), check))
+                    offset[0] += -(-n * size // _ALIGN) * _ALIGN
+            return tuple(d), tuple(items)
+
+        root = level(info)
+        return None if root is None else cls(root, n, offset[0])
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, InfoLayout) and (self.root, self.n) == (other.root, other.n)
+
+    def __hash__(self) -> int:
+        return hash((self.root, self.n))
+
+    # ------------------------------------------------------------------ one sub-env
+    def slots(self, block: np.ndarray, i: int) -> list[np.ndarray]:
+        """Sub-env ``i``'s slots in ``block`` (a uint8 array of at least :attr:`nbytes`), in the
+        layout's order: the views :meth:`write` fills."""
+        out: list[np.ndarray] = []
+
+        def level(node: tuple) -> None:
+            for _, kind, ref, _ in node[1]:
+                if kind == _DICT:
+                    level(ref)
+                elif kind != _OBJECT:
+                    off, dtype, shape, size = ref
+                    out.append(block[off + i * size:off + (i + 1) * size].view(dtype)
+                               .reshape(shape))
+        level(self.root)
+        return out
+
+    def write(self, info: dict[str, Any], slots: list[np.ndarray]) -> list[Any] | None:
+        """Copy ``info``'s numeric entries into ``slots`` (from :meth:`slots`) and return its
+        other entries in order, or None (nothing to rely on written) when ``info`` does not fit
+        the layout."""
+        objects: list[Any] = []
+        return objects if _write(self.root, info, iter(slots), objects) else None
+
+    def read(self, block: np.ndarray, i: int, objects: list[Any]) -> dict[str, Any]:
+        """Sub-env ``i``'s info dict back from ``block`` and its ``objects``: the values
+        :meth:`write` was given (arrays as copies, scalars of the same type)."""
+        slots, objs = iter(self.slots(block, i)), iter(objects)
+
+        def level(node: tuple) -> dict[str, Any]:
+            d: dict[str, Any] = {}
+            for key, kind, ref, check in node[1]:
+                if kind == _DICT:
+                    d[key] = level(ref)
+                elif kind == _OBJECT:
+                    d[key] = next(objs)
+                elif kind == _ARRAY:
+                    d[key] = next(slots).copy()
+                else:
+                    d[key] = check(next(slots)[()])
+            return d
+        return level(self.root)
+
+    # ------------------------------------------------------------------ all sub-envs
+    def stacker(self, block: np.ndarray) -> Callable[[list[list[Any]]], dict[str, Any]]:
+        """A function of the sub-envs' ``objects`` lists (from :meth:`write`) that returns the
+        batched info of all ``n`` sub-envs, each of which wrote its entries into ``block`` with
+        this layout: fresh arrays, as ``VectorEnv._add_info`` builds them from the ``n`` dicts.
+        The views into ``block`` are made once, here."""
+        n = self.n
+
+        def plan(node: tuple) -> list[tuple]:
+            out = []
+            for key, kind, ref, _ in node[1]:
+                if kind == _DICT:
+                    out.append((key, "_" + key, kind, plan(ref)))
+                elif kind == _OBJECT:
+                    out.append((key, "_" + key, kind, None))
+                else:
+                    off, dtype, shape, size = ref
+                    out.append((key, "_" + key, kind,
+                                block[off:off + n * size].view(dtype).reshape((n, *shape))))
+            return out
+
+        root = plan(self.root)
+        mask = np.ones(n, dtype=np.bool_)
+
+        def stack(objects: list[list[Any]]) -> dict[str, Any]:
+            column = iter(zip(*objects))
+            return _stack(root, column, mask, n)
+        return stack
+
+
+def _stack(level: list[tuple], column: Any, mask: np.ndarray, n: int) -> dict[str, Any]:
+    d: dict[str, Any] = {}
+    for key, mask_key, kind, ref in level:
+        if kind == _DICT:
+            d[key] = _stack(ref, column, mask, n)
+        elif kind == _OBJECT:
+            arr = np.empty(n, dtype=object)
+            for j, v in enumerate(next(column)):     # a list stays one element
+                arr[j] = v
+            d[key] = arr
+        else:
+            d[key] = ref.copy()
+        d[mask_key] = mask.copy()
+    return d
+
+
+def _write(node: tuple, d: dict[str, Any], slots: Any, objects: list[Any]) -> bool:
+    keys, items = node
+    if not isinstance(d, dict) or tuple(d) != keys:
+        return False
+    for key, kind, ref, check in items:
+        v = d[key]
+        if kind == _ARRAY:
+            if type(v) is not np.ndarray or v.dtype != check[0] or v.shape != check[1]:
+                return False
+            next(slots)[...] = v
+        elif kind == _SCALAR:
+            if type(v) is not check:
+                return False
+            next(slots)[()] = v
+        elif kind == _OBJECT:
+            if _kind(v) != _OBJECT:
+                return False
+            objects.append(v)
+        elif not _write(ref, v, slots, objects):
+            return False
+    return True

@@ -1,0 +1,557 @@
+"""``BlindGraspVectorEnv``: the vector env registered for the simulated ids, what
+``gymnasium.make_vec(id, n)`` builds by default (``vectorization_mode="vector_entry_point"``).
+
+A BlindGrasp step is about 0.1 ms of work, so a vector env that exchanges pickled steps with
+worker processes through pipes (Gymnasium's ``AsyncVectorEnv``) spends most of each step on the
+exchange (docs/scaling.md has the measured breakdown). This one keeps Gymnasium's semantics and
+cuts the exchange:
+
+* sub-env 0 steps in the calling process while the others step in worker processes (one each),
+  so ``n`` sub-envs take ``n`` processes, not ``n + 1``, and the caller works instead of waiting;
+* actions, observations, rewards and flags pass through shared memory, and so do the numeric
+  info entries (:class:`~blindgrasp_gym.info_batch.InfoLayout`); a pipe carries only what does
+  not fit: resets, ``call`` / ``get_attr`` / ``set_attr``, an info whose keys or types changed
+  (an episode's first step after an autoreset, ``final_obs``), and info values that are not
+  numbers when they change (a failure reason, the filter's report objects);
+* the processes signal each other with semaphores, polling for ``spin_s`` seconds before they
+  sleep (waking a sleeping process costs tens of microseconds on a virtual machine).
+
+Semantics, as ``SyncVectorEnv`` / ``AsyncVectorEnv``: ``autoreset_mode`` (next-step, the
+default, same-step with ``final_obs`` / ``final_info``, or disabled with ``reset_mask``), seeds
+``seed + i`` (or one per sub-env), infos batched as ``VectorEnv._add_info`` batches them (every
+privileged key, nested dicts such as the filter's report, ``_key`` masks), fresh arrays from
+``step`` and ``reset``, sub-env errors raised in the caller with their type, ``call``,
+``get_attr``, ``set_attr`` and ``render``.
+
+Keyword arguments besides the env's own (which ``make_vec`` passes through):
+
+* ``env_wrappers``: callables applied to each sub-env in order, e.g. ``[GraspSafetyFilter]``
+  (``make_vec``'s ``wrappers=`` is refused in this mode by Gymnasium);
+* ``autoreset_mode``: a ``gymnasium.vector.AutoresetMode`` or its value;
+* ``context``: the multiprocessing start method (None: the default, as ``AsyncVectorEnv``);
+* ``spin_s``: how long a waiting process polls before it sleeps (None: 200 µs when every
+  process can have a CPU of its own, else 0).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium import Env, spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import CloudpickleWrapper, batch_space, iterate
+
+from .info_batch import InfoLayout
+
+__all__ = ["BlindGraspVectorEnv"]
+
+# a worker's control row: the command, the action's dtype, then what its step returned
+_CMD, _ADTYPE, _REWARD, _TERMINATED, _TRUNCATED, _STATUS = range(6)
+_STEP, _STEP_PIPE, _PIPE = 1.0, 2.0, 3.0                  # commands
+_INFO_PIPE, _OBJECTS_PIPE, _ERROR = 1, 2, 4               # status bits of a step
+_ACTION_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
+INFO_BYTES_PER_ENV = 1 << 16       # room for the numeric info entries of a sub-env
+_FORBIDDEN_CALLS = ("reset", "step", "close", "set_attr")
+
+
+def _spin_wait(sem: Any, spin_s: float) -> bool:
+    """Acquire ``sem`` if it can be within ``spin_s`` seconds of polling; False otherwise."""
+    if sem.acquire(False):
+        return True
+    if spin_s > 0.0:
+        end = time.perf_counter() + spin_s
+        while time.perf_counter() < end:
+            os.sched_yield()            # a process that is runnable on this CPU goes first
+            if sem.acquire(False):
+                return True
+    return False
+
+
+def _same_objects(new: list[Any], old: list[Any] | None) -> bool:
+    """Whether the info values that are not numbers are those sent last: immutable ones
+    (None, strings) compare by value, anything else counts as new."""
+    if old is None or len(new) != len(old):
+        return False
+    for a, b in zip(new, old):
+        if not (a is b and (a is None or type(a) is str)
+                or type(a) is str and type(b) is str and a == b):
+            return False
+    return True
+
+
+class _SubEnv:
+    """One sub-env with the vector env's autoreset rule (as in Gymnasium's vector envs)."""
+
+    def __init__(self, env: Env, mode: AutoresetMode):
+        self.env, self.mode, self.autoreset = env, mode, False
+
+    def reset(self, seed: int | None, options: dict | None) -> tuple[Any, dict]:
+        self.autoreset = False
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        if self.mode == AutoresetMode.NEXT_STEP:
+            if self.autoreset:
+                obs, info = self.env.reset()
+                reward, terminated, truncated = 0.0, False, False
+            else:
+                obs, reward, terminated, truncated, info = self.env.step(action)
+            self.autoreset = bool(terminated or truncated)
+        elif self.mode == AutoresetMode.SAME_STEP:
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            if terminated or truncated:
+                reset_obs, reset_info = self.env.reset()
+                info = {"final_info": info, "final_obs": obs, **reset_info}
+                obs = reset_obs
+        else:
+            obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated, truncated, info
+
+    def call(self, name: str, args: tuple, kwargs: dict) -> Any:
+        if name in _FORBIDDEN_CALLS:
+            raise ValueError(f"call({name!r}): use the vector env's {name} instead")
+        attr = self.env.get_wrapper_attr(name)
+        return attr(*args, **kwargs) if callable(attr) else attr
+
+
+class _Shared:
+    """The shared arrays of ``n`` sub-envs: control rows, actions, observations, info block."""
+
+    def __init__(self, raws: tuple, n: int, m: int, obs_space: spaces.Box):
+        ctrl, act, obs, info = raws
+        self.raws = raws
+        self.ctrl = np.frombuffer(ctrl, np.float64).reshape(n, 6)
+        self.actions = np.frombuffer(act, np.float64).reshape(n, m)
+        self.obs = np.frombuffer(obs, obs_space.dtype).reshape((n, *obs_space.shape))
+        self.info = np.frombuffer(info, np.uint8)
+
+    @classmethod
+    def allocate(cls, ctx: Any, n: int, m: int, obs_space: spaces.Box) -> _Shared:
+        obs_bytes = n * int(np.prod(obs_space.shape)) * obs_space.dtype.itemsize
+        raws = (ctx.RawArray("B", n * 6 * 8), ctx.RawArray("B", n * m * 8),
+                ctx.RawArray("B", max(obs_bytes, 1)), ctx.RawArray("B", n * INFO_BYTES_PER_ENV))
+        return cls(raws, n, m, obs_space)
+
+
+def _worker(index: int, n: int, make_env: Callable[[], Env], mode: AutoresetMode, pipe: Any,
+            parent_pipe: Any, go: Any, done: Any, raws: tuple, spaces_expected: tuple,
+            spin_s: float) -> None:
+    """A worker process: sub-env ``index``, stepped when ``go`` is released, answering in the
+    shared arrays (and on ``pipe`` for what does not fit there). It ends on ``close``, or when
+    the calling process is gone."""
+    parent_pipe.close()
+    parent = mp.parent_process()
+    try:
+        env = make_env()
+        ok = (env.observation_space == spaces_expected[0],
+              env.action_space == spaces_expected[1])
+    except Exception as exc:                       # noqa: BLE001 (the caller raises it)
+        pipe.send((_with_trace(exc), False))
+        return
+    pipe.send((ok, True))
+    sub = _SubEnv(env, mode)
+    m = int(np.prod(spaces_expected[1].shape))
+    shared = _Shared(raws, n, m, spaces_expected[0])
+    ctrl, action, obs_row = shared.ctrl[index], shared.actions[index], shared.obs[index]
+    layout, slots, sent = None, [], None
+    try:
+        while True:
+            if not _spin_wait(go, spin_s):
+                while not go.acquire(timeout=1.0):
+                    if parent is not None and not parent.is_alive():
+                        return
+            cmd = ctrl[_CMD]
+            if cmd == _PIPE:
+                name, payload = pipe.recv()
+                if name == "close":
+                    pipe.send((None, True))
+                    return
+                try:
+                    if name == "reset":
+                        obs, result = sub.reset(*payload)
+                        obs_row[...] = obs
+                    elif name == "reset-noop":
+                        result = {}
+                    elif name == "layout":
+                        layout, sent = payload, None
+                        slots = [] if layout is None else layout.slots(shared.info, index)
+                        result = None
+                    elif name == "call":
+                        result = sub.call(*payload)
+                    else:                                        # "set_attr"
+                        sub.env.set_wrapper_attr(*payload)
+                        result = None
+                    pipe.send((result, True))
+                except Exception as exc:           # noqa: BLE001 (the caller raises it)
+                    _send_error(pipe, (_with_trace(exc), False))
+                continue
+            try:
+                a = (action.astype(_ACTION_DTYPES[int(ctrl[_ADTYPE])]) if cmd == _STEP
+                     else pipe.recv())
+                obs, reward, terminated, truncated, info = sub.step(a)
+                obs_row[...] = obs
+            except Exception as exc:               # noqa: BLE001 (the caller raises it)
+                ctrl[_STATUS] = _ERROR
+                done.release()
+                _send_error(pipe, _with_trace(exc))
+                continue
+            ctrl[_REWARD], ctrl[_TERMINATED], ctrl[_TRUNCATED] = reward, terminated, truncated
+            objects = layout.write(info, slots) if layout is not None else None
+            if objects is None:
+                status = _INFO_PIPE
+            elif _same_objects(objects, sent):
+                status = 0
+            else:
+                status, sent = _OBJECTS_PIPE, objects
+            ctrl[_STATUS] = status
+            done.release()                   # then the pipe: a big message cannot block it
+            if status == _INFO_PIPE:
+                pipe.send(info)
+            elif status == _OBJECTS_PIPE:
+                pipe.send(objects)
+    except (KeyboardInterrupt, EOFError, BrokenPipeError):
+        pass
+    finally:
+        env.close()
+
+
+def _with_trace(exc: BaseException) -> BaseException:
+    """``exc`` with the worker's traceback as a note (Python 3.11+), to be raised in the
+    caller."""
+    if hasattr(exc, "add_note"):
+        exc.add_note("in a BlindGraspVectorEnv worker:\n" + traceback.format_exc())
+    return exc
+
+
+def _send_error(pipe: Any, message: Any) -> None:
+    """Send an error (or an answer holding one); one that does not pickle goes as a
+    RuntimeError with its text."""
+    try:
+        pipe.send(message)
+    except Exception:                              # noqa: BLE001 (the pickling failed)
+        exc = message[0] if isinstance(message, tuple) else message
+        text = RuntimeError(f"{type(exc).__name__}: {exc}")
+        pipe.send((text, False) if isinstance(message, tuple) else text)
+
+
+class _EnvFactory:
+    """Builds one sub-env: ``BlindGraspEnv(**env_kwargs)`` then each wrapper in order."""
+
+    def __init__(self, env_kwargs: dict[str, Any], wrappers: Sequence[Callable[[Env], Env]]):
+        self.env_kwargs, self.wrappers = env_kwargs, tuple(wrappers)
+
+    def __call__(self) -> Env:
+        from .envs.blind_grasp import BlindGraspEnv
+
+        env: Env = BlindGraspEnv(**self.env_kwargs)
+        for wrap in self.wrappers:
+            env = wrap(env)
+        return env
+
+
+class BlindGraspVectorEnv(VectorEnv):
+    """``num_envs`` BlindGrasp envs stepped in parallel: sub-env 0 in this process, the others
+    in worker processes, exchanging through shared memory (see the module docstring)."""
+
+    def __init__(self, num_envs: int = 1, *, env_wrappers: Sequence[Callable[[Env], Env]] = (),
+                 autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
+                 context: str | None = None, spin_s: float | None = None,
+                 **env_kwargs: Any):
+        self.closed = True                # until every worker answered (close() and __del__)
+        self._processes: list[Any] = []
+        self._pipes: list[Any] = []
+        if int(num_envs) < 1:
+            raise ValueError(f"num_envs must be at least 1, got {num_envs}")
+        self.num_envs = n = int(num_envs)
+        self.autoreset_mode = (autoreset_mode if isinstance(autoreset_mode, AutoresetMode)
+                               else AutoresetMode(autoreset_mode))
+        if spin_s is None:
+            cpus = (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                    else os.cpu_count() or 1)
+            spin_s = 2e-4 if n <= cpus else 0.0
+        self.spin_s = float(spin_s)
+        make_env = _EnvFactory(env_kwargs, env_wrappers)
+        local = make_env()
+        self._local = _SubEnv(local, self.autoreset_mode)
+        self.metadata = {**local.metadata, "autoreset_mode": self.autoreset_mode}
+        self.render_mode = local.render_mode
+        self.single_observation_space = local.observation_space
+        self.single_action_space = local.action_space
+        if not isinstance(local.observation_space, spaces.Box) or \
+                not isinstance(local.action_space, spaces.Box):
+            local.close()
+            raise TypeError("BlindGraspVectorEnv needs Box observation and action spaces")
+        self.observation_space = batch_space(self.single_observation_space, n)
+        self.action_space = batch_space(self.single_action_space, n)
+        self._m = m = int(np.prod(self.single_action_space.shape))
+        ctx = mp.get_context(context)
+        self._shared = sh = _Shared.allocate(ctx, n, m, self.single_observation_space)
+        self._go = [ctx.Semaphore(0) for _ in range(n)]
+        self._done = [ctx.Semaphore(0) for _ in range(n)]
+        expected = (self.single_observation_space, self.single_action_space)
+        for i in range(1, n):
+            parent, child = ctx.Pipe()
+            proc = ctx.Process(target=_worker, name=f"BlindGraspVectorEnv-{i}", daemon=True,
+                               args=(i, n, CloudpickleWrapper(make_env), self.autoreset_mode,
+                                     child, parent, self._go[i], self._done[i], sh.raws, expected,
+                                     self.spin_s))
+            proc.start()
+            child.close()
+            self._pipes.append(parent)
+            self._processes.append(proc)
+        self.closed = False
+        try:
+            for i, pipe in enumerate(self._pipes, start=1):
+                result, ok = pipe.recv()
+                if not ok:
+                    raise result
+                if not all(result):
+                    raise RuntimeError(f"sub-env {i} has other observation or action spaces "
+                                       "than sub-env 0")
+        except BaseException:
+            self.close(terminate=True)
+            raise
+        self._layout = None
+        self._slots0: list[np.ndarray] = []
+        self._objects: list[list[Any] | None] = [None] * n
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, *, seed: int | Sequence[int | None] | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        self._check_open()
+        n = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * n
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"If seeds are passed as a list the length must match "
+                                 f"num_envs={n} but got length={len(seeds)}.")
+        mask = np.ones(n, dtype=bool)
+        if options is not None and "reset_mask" in options:
+            options = dict(options)
+            mask = options.pop("reset_mask")
+            if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (n,):
+                raise TypeError(f"options['reset_mask'] must be a numpy bool array of shape "
+                                f"({n},), got {mask!r}")
+            if not mask.any():
+                raise ValueError("options['reset_mask'] must reset at least one sub-env")
+        for i in range(1, n):
+            self._send(i, ("reset", (seeds[i], options)) if mask[i] else ("reset-noop", None))
+        infos: list[dict] = [{}] * n
+        error = None
+        if mask[0]:
+            try:
+                obs0, infos[0] = self._local.reset(seeds[0], options)
+                self._shared.obs[0] = obs0
+            except Exception as exc:               # noqa: BLE001 (raised below)
+                error = exc
+        results = self._receive_all()
+        if error is not None:
+            raise error
+        batched: dict[str, Any] = {}
+        for i in range(n):
+            batched = self._add_info(batched, results[i] if i else infos[0], i)
+        return self._shared.obs.copy(), batched
+
+    # ------------------------------------------------------------------ step
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                          dict[str, Any]]:
+        self._check_open()
+        n, sh = self.num_envs, self._shared
+        fast = (isinstance(actions, np.ndarray) and actions.shape == (n, self._m)
+                and actions.dtype in _ACTION_DTYPES)
+        if fast:
+            sh.actions[1:] = actions[1:]
+            sh.ctrl[1:, _ADTYPE] = _ACTION_DTYPES.index(actions.dtype)
+            sh.ctrl[1:, _CMD] = _STEP
+            rows = actions
+        else:
+            rows = list(iterate(self.action_space, actions))
+            sh.ctrl[1:, _CMD] = _STEP_PIPE
+        for i in range(1, n):
+            if not fast:
+                self._pipes[i - 1].send(rows[i])
+            self._go[i].release()
+        error: BaseException | None = None
+        objects: list[list[Any] | None] = [None] * n
+        direct: list[dict | None] = [None] * n
+        try:
+            obs0, reward0, term0, trunc0, info0 = self._local.step(rows[0])
+            sh.obs[0] = obs0
+            sh.ctrl[0, _REWARD:_TRUNCATED + 1] = reward0, term0, trunc0
+            layout = self._layout
+            objects[0] = layout.write(info0, self._slots0) if layout is not None else None
+            if objects[0] is None:
+                direct[0] = info0
+        except Exception as exc:                   # noqa: BLE001 (raised below)
+            error = exc
+        for i in range(1, n):
+            self._wait_done(i)
+            status = int(sh.ctrl[i, _STATUS])
+            pipe = self._pipes[i - 1]
+            if status & _ERROR:
+                exc = pipe.recv()
+                error = error or exc
+            elif status & _INFO_PIPE:
+                direct[i] = pipe.recv()
+            else:
+                if status & _OBJECTS_PIPE:
+                    self._objects[i] = pipe.recv()
+                objects[i] = self._objects[i]
+        if error is not None:
+            raise error
+        obs = sh.obs.copy()
+        rewards = sh.ctrl[:, _REWARD].copy()
+        terminations = sh.ctrl[:, _TERMINATED] != 0.0
+        truncations = sh.ctrl[:, _TRUNCATED] != 0.0
+        if self._layout is not None and all(d is None for d in direct):
+            info = self._stack(objects)
+        else:
+            info = {}
+            for i in range(n):
+                d = direct[i] if direct[i] is not None else \
+                    self._layout.read(sh.info, i, objects[i])
+                info = self._add_info(info, d, i)
+            self._maybe_new_layout(direct)
+        return obs, rewards, terminations, truncations, info
+
+    def _maybe_new_layout(self, direct: list[dict | None]) -> None:
+        """Take the layout of the first info that did not fit when most did not (a first step,
+        or keys that changed for good); one that fits most stays (an autoreset's reset info
+        is one step of one sub-env)."""
+        missed = [d for d in direct if d is not None]
+        if 2 * len(missed) <= self.num_envs:
+            return
+        layout = InfoLayout.of(missed[0], self.num_envs)
+        if layout is None or layout.nbytes > self._shared.info.size or layout == self._layout:
+            return
+        for i in range(1, self.num_envs):
+            self._send(i, ("layout", layout))
+        self._receive_all()
+        self._layout = layout
+        self._slots0 = layout.slots(self._shared.info, 0)
+        self._stack = layout.stacker(self._shared.info)
+        self._objects = [None] * self.num_envs
+
+    # ------------------------------------------------------------------ the exchange
+    def _send(self, i: int, message: tuple) -> None:
+        """A command for worker ``i`` through its pipe; its answer comes by :meth:`_receive`."""
+        self._shared.ctrl[i, _CMD] = _PIPE
+        self._pipes[i - 1].send(message)
+        self._go[i].release()
+
+    def _receive_all(self) -> list[Any]:
+        """Every worker's answer to the last command (index 0: None, the caller's own), raising
+        the first error after all answered."""
+        results: list[Any] = [None]
+        error = None
+        for i in range(1, self.num_envs):
+            result, ok = self._recv(i)
+            if not ok:
+                error = error or result
+            results.append(result)
+        if error is not None:
+            raise error
+        return results
+
+    def _recv(self, i: int) -> Any:
+        pipe, proc = self._pipes[i - 1], self._processes[i - 1]
+        while not pipe.poll(1.0):
+            if not proc.is_alive():
+                raise RuntimeError(f"the worker process of sub-env {i} ended "
+                                   f"(exit code {proc.exitcode})")
+        return pipe.recv()
+
+    def _wait_done(self, i: int) -> None:
+        done, proc = self._done[i], self._processes[i - 1]
+        if _spin_wait(done, self.spin_s):
+            return
+        while not done.acquire(timeout=1.0):
+            if not proc.is_alive():
+                raise RuntimeError(f"the worker process of sub-env {i} ended "
+                                   f"(exit code {proc.exitcode})")
+
+    def _check_open(self) -> None:
+        if self.closed:
+            raise RuntimeError("the vector env is closed")
+
+    # ------------------------------------------------------------------ attributes
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        """``name(*args, **kwargs)`` on every sub-env (or the attribute, if not callable)."""
+        self._check_open()
+        for i in range(1, self.num_envs):
+            self._send(i, ("call", (name, args, kwargs)))
+        error, first = None, None
+        try:
+            first = self._local.call(name, args, kwargs)
+        except Exception as exc:                   # noqa: BLE001 (raised below)
+            error = exc
+        rest = self._receive_all()[1:]
+        if error is not None:
+            raise error
+        return (first, *rest)
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        return self.call(name)
+
+    def set_attr(self, name: str, values: Any) -> None:
+        self._check_open()
+        if not isinstance(values, (list, tuple)):
+            values = [values] * self.num_envs
+        if len(values) != self.num_envs:
+            raise ValueError(f"Values must be a list or tuple with length equal to the number "
+                             f"of environments. Got `{len(values)}` values for "
+                             f"{self.num_envs} environments.")
+        for i in range(1, self.num_envs):
+            self._send(i, ("set_attr", (name, values[i])))
+        self._local.env.set_wrapper_attr(name, values[0])
+        self._receive_all()
+
+    def render(self) -> tuple[Any, ...] | None:
+        return self.call("render")
+
+    @property
+    def np_random_seed(self) -> tuple[int, ...]:
+        return self.get_attr("np_random_seed")
+
+    @property
+    def np_random(self) -> tuple[np.random.Generator, ...]:
+        return self.get_attr("np_random")
+
+    # ------------------------------------------------------------------ close
+    def close_extras(self, terminate: bool = False, **kwargs: Any) -> None:
+        for i, (pipe, proc) in enumerate(zip(self._pipes, self._processes), start=1):
+            if not terminate and proc.is_alive():
+                try:
+                    self._send(i, ("close", None))
+                    if pipe.poll(5.0):
+                        pipe.recv()
+                except (BrokenPipeError, EOFError, OSError):
+                    pass
+            proc.join(timeout=0 if terminate else 5.0)
+            if proc.is_alive():
+                proc.terminate()
+                proc.join()
+            pipe.close()
+        if hasattr(self, "_local"):
+            self._local.env.close()
+
+    def close(self, **kwargs: Any) -> None:
+        if self.closed and not self._processes:
+            return
+        self.close_extras(**kwargs)
+        self._processes, self._pipes = [], []
+        self.closed = True
+
+    def __del__(self) -> None:
+        if not getattr(self, "closed", True) or getattr(self, "_processes", None):
+            self.close(terminate=True)
