@@ -53,7 +53,8 @@ class Study:
     runs: list[Run]
     claims: Callable[[dict[str, EpisodeResult]], list[dict]]
     #: the contact of the thesis's stated assumptions for these results: "ideal" (Assumption
-    #: 4.3, chapter 4) or "physical"; an "ideal" study reports the physical mode beside it
+    #: 4.3, chapter 4; the rolling grasp relation (6.5) of the §6.5.1–6.5.2 simulations) or
+    #: "physical"; an "ideal" study reports the physical mode beside it
     contact: str = "physical"
     #: what else those assumptions need, as env settings, in the ideal mode only: chapter 4
     #: neglects sampling (§4.7; Remark 4.15), so its studies control at the physics step,
@@ -366,6 +367,16 @@ _BLIND_FILTER = dict(config="thesis", object_mass=0.21, slip_margin=0.03, tip_ma
                      nu=0.00011)
 
 
+#: §6.5.1–6.5.2 simulate the hand (6.1) and the object (6.3) under the grasp relation (6.5)
+#: with ode3: the contacts roll but neither slip nor separate — slip appears only as β_i ≥ μ
+#: (Fig 6.5d), and the nominal runs on through joint-limit violations and singular
+#: configurations (§6.5.2: at 0.461 s and 0.498 s, stopped at 0.928 s). The runs stop "if the
+#: contact points exceed the fingertip workspace" (§6.5.1), −π/2 < a < π/2, −π < b < 0: the
+#: env's ``off_fingertip`` ending. So these studies run the ideal contact. Control stays
+#: sampled at 3 ms: chapter 6's u_k = u(kT) is piecewise constant (6.1).
+_CH6_SIMULATION = "ideal"
+
+
 def _ch6_pair_claims(nominal: str, filtered: str, first: str, window: tuple[float, float],
                      kinds: tuple[str, ...], part: str):
     """The nominal alone moves towards r, then fails the thesis's way within ``window``;
@@ -478,11 +489,29 @@ _CH4_GAINS: dict[str, dict[str, Any]] = {"robust-pid": {"M_hat": 0.02, "K1": 1.0
                                                         "eps": 0.0005}}
 
 
+def _conventional_with_squeeze(k_f: float, hand: str) -> dict[str, float]:
+    """The passivity law [116] with the internal force (4.21) of gain ``k_f`` (N/m): §4.4.1
+    gives "k_f = 10 used for both controllers". In (6.123) the squeeze gain is f_d / Σ f_rad,
+    so f_d = k_f Σ f_rad; f_d also scales the position term (6.122), so K_px and K_vx are
+    divided by it, which keeps that term §6.5.2's (K_px = 2.5, K_vx = 1 with f_d = 1: §4.4.1
+    gives no other gains of this law)."""
+    from ..models.hands import hand_spec
+
+    f_d = k_f * sum(f.tip_radius for f in hand_spec(hand).grasping_fingers)
+    return {"f_d": f_d, "K_px": 2.5 / f_d, "K_vx": 1.0 / f_d}
+
+
+#: §4.4.1's conventional law on Allegro10x (f_d = 10 × 3 × 0.1 m = 3.0)
+_CH4_CONVENTIONAL = _conventional_with_squeeze(10.0, "Allegro10x")
+
+
 def _setpoint_runs(env: dict | None = None) -> list[Run]:
     """§4.4.1's runs: the robust PID and the passivity law on the 0.1, 0.5 and 1.0 kg box
-    (``env`` over :data:`_SETPOINT_ENV`), the PID with §4.4.1's gains in the ideal mode."""
+    (``env`` over :data:`_SETPOINT_ENV`), the PID with §4.4.1's gains in the ideal mode, the
+    passivity law with §4.4.1's k_f = 10 in both modes."""
+    agent_kwargs = {"robust-pid": {}, "passivity": _CH4_CONVENTIONAL}
     return [Run(f"{a} m={m}", "BlindGrasp/Allegro10x-SetPoint-v0",
-                {**_SETPOINT_ENV, **(env or {}), "object_mass": m}, a,
+                {**_SETPOINT_ENV, **(env or {}), "object_mass": m}, a, dict(agent_kwargs[a]),
                 ideal_agent_kwargs=_CH4_GAINS.get(a, {}))
             for a in ("robust-pid", "passivity") for m in (0.1, 0.5, 1.0)]
 
@@ -491,7 +520,7 @@ STUDIES: dict[str, Study] = {
     "ch4-setpoint": Study(
         "ch4-setpoint", "§4.4.1, Fig 4.3–4.8",
         "Allegro10x, 2.0×0.34×0.34 m box, m ∈ {0.1, 0.5, 1.0} kg, Δr = (0, −0.1, −0.2, 0, 0, 0), "
-        "τ_e = −0.1 q̇: robust PID vs the passivity law [116]",
+        "τ_e = −0.1 q̇: robust PID vs the passivity law [116], k_f = 10 for both",
         _setpoint_runs(),
         _ch4_setpoint_claims, contact="ideal", ideal_env=CH4_CONTINUOUS),
     "ch4-setpoint-centred": Study(
@@ -560,7 +589,8 @@ STUDIES: dict[str, Study] = {
         _ch6_pair_claims("computed-torque", "computed-torque + filter",
                          "The nominal tracks the reference, then fails (the thesis: joint limits, "
                          "rolling off and slip, lost at 12.3 s)", (6.0, 15.0),
-                         ("contact_lost", "off_fingertip", "dropped"), "p")),
+                         ("contact_lost", "off_fingertip", "dropped"), "p"),
+        contact=_CH6_SIMULATION),
     "ch6-blind": Study(
         "ch6-blind", "§6.5.2, Fig 6.7–6.8",
         "Hand Model 1, 0.26 m cube, blind PID (6.117)–(6.119) with r = x(0) + (0, 0, 0, 0, 0, π/2)"
@@ -572,7 +602,7 @@ STUDIES: dict[str, Study] = {
         _ch6_pair_claims("blind PID", "blind PID + filter",
                          "The nominal alone turns the object, then a contact leaves the fingertip "
                          "surface within about a second (the thesis: b_cf2 at 0.928 s)",
-                         (0.3, 2.0), ("off_fingertip",), "g")),
+                         (0.3, 2.0), ("off_fingertip",), "g"), contact=_CH6_SIMULATION),
     "ch6-passivity": Study(
         "ch6-passivity", "§6.5.2, Fig 6.9",
         "Hand Model 1, 0.26 m cube, the passivity law [116] with r = x(0) + (0, 0, 0, 0, 0, π/2)"
@@ -581,7 +611,7 @@ STUDIES: dict[str, Study] = {
         [Run("passivity + filter", "BlindGrasp/HandModel1-SetPoint-v0", _TWIST, "passivity",
              filter={**_BLIND_FILTER, "tip_rate_margin": 1.5, "joint_rate_margin": 0.1,
                      "alpha2": cubic(3.0)})],
-        _ch6_passivity_claims),
+        _ch6_passivity_claims, contact=_CH6_SIMULATION),
     "ch6-hardware": Study(
         "ch6-hardware", "§6.5.3, Fig 6.11–6.13",
         "Allegro (real scale, simulated), the 0.0375 m-radius 0.09 kg sphere, the hardware gains "

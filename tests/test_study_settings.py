@@ -1,0 +1,53 @@
+"""The studies' settings that come from the thesis's text: §4.4.1's squeeze gain for the
+conventional law, and the chapter-6 simulations' contact and stopping rule."""
+
+import numpy as np
+import pytest
+
+from blindgrasp_gym.agents import make_agent
+from blindgrasp_gym.envs.blind_grasp import BlindGraspEnv
+from blindgrasp_gym.experiments import studies as S
+
+
+def test_conventional_law_of_section_4_4_1_squeezes_with_k_f_10_and_keeps_6_122():
+    """(6.123) with f_d = k_f Σ f_rad is the internal force (4.21) with k_f = 10; (6.122) is
+    unchanged: the torque differs from §6.5.2's gains by Ĵᵀ (10 − 1/Σ f_rad)(p_a − p_t) alone."""
+    env = BlindGraspEnv(hand="Allegro10x", delta_r=[0, -0.1, -0.2, 0, 0, 0])
+    obs, _ = env.reset(seed=0)
+    obs[env.obs_layout["qdot"]] = 0.3          # a moving state, so that the K_vx term counts
+    base = make_agent("passivity", env)
+    ch4 = make_agent("passivity", env, **S._CH4_CONVENTIONAL)
+    du = ch4.act(obs) - base.act(obs)
+    nom = base.nominal
+    nom.update(obs[env.obs_layout["q"]].astype(float))
+    p_t = nom.tip_positions()
+    sum_r = sum(f.tip_radius for f in env.hand.grasping_fingers)
+    expected = nom.jacobian_transpose_times((10.0 - 1.0 / sum_r) * (p_t.mean(axis=0) - p_t))
+    assert np.allclose(du, expected, atol=1e-9 * max(1.0, np.abs(expected).max()))
+    assert np.abs(expected).max() > 1e-3                 # the squeeze does change the torque
+
+
+def test_both_set_point_studies_run_the_conventional_law_with_section_4_4_1_squeeze():
+    for name in ("ch4-setpoint", "ch4-setpoint-centred"):
+        runs = [r for r in S.STUDIES[name].runs if r.agent == "passivity"]
+        assert runs and all(r.agent_kwargs == S._CH4_CONVENTIONAL for r in runs)
+    assert S._CH4_CONVENTIONAL["f_d"] == pytest.approx(10.0 * 3 * 0.1)
+
+
+def test_chapter_6_simulations_run_the_rolling_contact():
+    for name in ("ch6-exact", "ch6-blind", "ch6-passivity"):
+        assert S.STUDIES[name].contact == "ideal"
+    for name in ("ch6-hardware", "ch6-random"):
+        assert S.STUDIES[name].contact == "physical"
+
+
+def test_chapter_6_simulation_stops_at_the_fingertip_workspace_not_at_a_joint_limit():
+    """§6.5.2: the nominal exceeds joint limits (the thesis: at 0.461 s and 0.498 s) and runs
+    on until a contact leaves the fingertip workspace (0.928 s). In the ideal mode the env's
+    ending is that rule: the blind PID passes a joint limit, then ends ``off_fingertip``."""
+    run = next(r for r in S.STUDIES["ch6-blind"].runs if r.label == "blind PID")
+    r = S._run(run, "ideal", 2.0, None)
+    assert r.failure == "off_fingertip" and 0.3 <= r.failure_time <= 2.0
+    t, jm = np.asarray(r.trace["t"]), np.asarray(r.trace["joint_margin"])
+    over = t[jm < -1e-3]
+    assert len(over) and over[0] < r.failure_time - 0.1     # well before the episode ends
