@@ -25,6 +25,7 @@ import contextlib
 import io
 import json
 import os
+import pickle
 import platform
 import subprocess
 import sys
@@ -32,10 +33,12 @@ import tempfile
 import time
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 
 from _common import save_json  # benchmarks/_common.py (this folder is on sys.path)
 
+import blindgrasp_gym  # noqa: F401  (registers the ids)
 from blindgrasp_gym.evaluation import without_timings
 
 HERE = Path(__file__).resolve().parent
@@ -164,47 +167,170 @@ def evaluate_scaling(episodes: int, horizon_s: float, tmp: Path, ray: bool,
 
 
 # ---------------------------------------------------------------------------- 3. make_vec
-def vector_env(steps: int, repeat: int) -> dict:
-    """Env steps/s of one env and of the async pair, each the best of ``repeat`` tries."""
-    runs = [_vector_env(steps) for _ in range(repeat)]
-    single = max(r[0] for r in runs)
-    both = max(r[1] for r in runs)
-    return {"env": ENV_ID, "steps": steps, "single_env_steps_per_s": single,
-            "async_2_env_steps_per_s": both, "ratio": both / single,
-            "repeats_single": [r[0] for r in runs], "repeats_async_2": [r[1] for r in runs]}
+VECTOR_MODES = ("sync", "async", "vector_entry_point")
 
 
-def _vector_env(steps: int) -> tuple[float, float]:
-    import gymnasium as gym
+class StepTimer(gym.Wrapper):
+    """Times ``env.step`` (wall and CPU time) in whichever process steps the env."""
 
-    import blindgrasp_gym  # noqa: F401  (registers the ids)
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.timing = [0.0, 0.0, 0]
 
+    def step(self, action):
+        t, c = time.perf_counter(), time.process_time()
+        out = self.env.step(action)
+        self.timing[0] += time.perf_counter() - t
+        self.timing[1] += time.process_time() - c
+        self.timing[2] += 1
+        return out
+
+    def step_timing(self) -> list:
+        return list(self.timing)
+
+
+def _process_cpu_s(pid: int) -> float | None:
+    """User + system CPU seconds of process ``pid`` (Linux's /proc; None elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _make_vec(mode: str, timed: bool):
+    wrappers = [StepTimer] if timed else []
+    if mode == "vector_entry_point":
+        return gym.make_vec(ENV_ID, num_envs=2, vectorization_mode=mode, env_wrappers=wrappers)
+    return gym.make_vec(ENV_ID, num_envs=2, vectorization_mode=mode, wrappers=wrappers)
+
+
+def _single_env(steps: int, timed: bool = False) -> dict:
     env = gym.make(ENV_ID)
+    if timed:
+        env = StepTimer(env)
     _, info = env.reset(seed=0)
     u = np.asarray(info["hold_torque"], dtype=np.float32)
     env.step(u)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(steps):
         _, _, term, trunc, _ = env.step(u)
         if term or trunc:
             env.reset()
-    single = steps / (time.perf_counter() - t0)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    out = {"steps_per_s": steps / wall, "wall_us": wall / steps * 1e6,
+           "main_cpu_us": cpu / steps * 1e6}
+    if timed:
+        w, c, n = env.step_timing()
+        out["env_step_us"] = [w / n * 1e6]
     env.close()
-    vec = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="async")
+    return out
+
+
+def _vector(mode: str, steps: int, timed: bool = False) -> dict:
+    """Env steps/s of 2 sub-envs in ``mode`` (hold torque; episodes reset as they end). Timed:
+    also the CPU time per vector step of the calling process and of each worker, the time
+    inside each sub-env's ``env.step`` and in the caller's info batching, and the bytes a worker
+    pickles per step (Gymnasium's async worker sends ``(obs, reward, flags, info)`` with the
+    observation in shared memory)."""
+    vec = _make_vec(mode, timed)
     _, infos = vec.reset(seed=0)
     us = np.asarray(infos["hold_torque"], dtype=np.float32)
-    vec.step(us)
-    t0 = time.perf_counter()
+    for _ in range(3):
+        vec.step(us)                         # the vector entry point's info layout is set
+    batching = [0.0]
+    if timed:
+        base = vec.unwrapped
+        name = "_stack" if mode == "vector_entry_point" else "_add_info"
+        inner = getattr(base, name)
+
+        def timed_batching(*args, **kwargs):
+            t = time.perf_counter()
+            out = inner(*args, **kwargs)
+            batching[0] += time.perf_counter() - t
+            return out
+        setattr(base, name, timed_batching)
+        before = vec.call("step_timing")
+    pids = [p.pid for p in getattr(vec.unwrapped, "processes", [])]
+    cpu0 = [_process_cpu_s(pid) for pid in pids]
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(steps):
-        vec.step(us)                          # next-step autoreset: episodes restart by themselves
-    both = 2 * steps / (time.perf_counter() - t0)
+        _, _, _, _, info = vec.step(us)        # next-step autoreset: episodes restart by themselves
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    out = {"steps_per_s": 2 * steps / wall, "wall_us": wall / steps * 1e6,
+           "main_cpu_us": cpu / steps * 1e6}
+    if timed:
+        after = vec.call("step_timing")
+        workers = [_process_cpu_s(pid) for pid in pids]
+        out["worker_cpu_us"] = [None if a is None or b is None else (b - a) / steps * 1e6
+                                for a, b in zip(cpu0, workers)]
+        out["env_step_us"] = [(a[0] - b[0]) / (a[2] - b[2]) * 1e6 for a, b in zip(after, before)]
+        out["env_step_cpu_us"] = [(a[1] - b[1]) / (a[2] - b[2]) * 1e6
+                                  for a, b in zip(after, before)]
+        out["info_batching_us"] = batching[0] / steps * 1e6
+        single = {k: (v[0] if isinstance(v, np.ndarray) else v) for k, v in info.items()
+                  if not k.startswith("_")}
+        out["pickled_bytes_per_worker_step"] = (
+            len(pickle.dumps(((None, 0.0, False, False, single), True)))
+            if mode == "async" else 0)
     vec.close()
-    return single, both
+    return out
+
+
+def vector_env(steps: int, repeat: int) -> dict:
+    """One env, then 2 sub-envs in each mode, interleaved ``repeat`` times (so that a busy
+    spell of the machine spreads over all of them), each the best of its tries; then one timed
+    run of each for the breakdown."""
+    tries: dict[str, list[dict]] = {"single": [], **{m: [] for m in VECTOR_MODES}}
+    loads = []
+    for _ in range(repeat):
+        loads.append(os.getloadavg()[0])
+        tries["single"].append(_single_env(steps))
+        for mode in VECTOR_MODES:
+            tries[mode].append(_vector(mode, steps))
+    best = {k: max(v, key=lambda r: r["steps_per_s"]) for k, v in tries.items()}
+    one = best["single"]["steps_per_s"]
+    runs = {k: {**b, "ratio_to_one_env": b["steps_per_s"] / one,
+                "repeats_steps_per_s": [r["steps_per_s"] for r in tries[k]]}
+            for k, b in best.items()}
+    load_before = os.getloadavg()[0]
+    breakdown = {"single": _single_env(steps, timed=True),
+                 **{m: _vector(m, steps, timed=True) for m in VECTOR_MODES}}
+    return {"env": ENV_ID, "steps": steps, "load_average_per_try": loads, "runs": runs,
+            "ratio": runs["async"]["ratio_to_one_env"],
+            "ratio_vector_entry_point": runs["vector_entry_point"]["ratio_to_one_env"],
+            "breakdown": breakdown, "breakdown_load_average": [load_before,
+                                                               os.getloadavg()[0]]}
+
+
+def _print_vector(vec: dict) -> None:
+    runs, one = vec["runs"], vec["runs"]["single"]["steps_per_s"]
+    print(f"make_vec, 2 envs / one env ({vec['steps']} steps, load average per try "
+          + ", ".join(f"{x:.2f}" for x in vec["load_average_per_try"]) + "):")
+    for name, r in runs.items():
+        print(f"  {name:<19} {r['steps_per_s']:>7.0f} env steps/s  {r['ratio_to_one_env']:.2f}x"
+              + ("" if name == "single" else f"  (one env: {one:.0f})"))
+    print("  breakdown per step of the pair (one timed run each, load average "
+          + " -> ".join(f"{x:.2f}" for x in vec["breakdown_load_average"]) + "), us:")
+    print(f"  {'mode':<19} {'wall':>6} {'caller CPU':>11} {'worker CPU':>13} "
+          f"{'in env.step':>13} {'info batching':>14} {'pickled B':>10}")
+    for name, b in vec["breakdown"].items():
+        workers = "/".join(f"{x:.0f}" for x in b.get("worker_cpu_us", []) if x is not None)
+        inside = "/".join(f"{x:.0f}" for x in b.get("env_step_us", []))
+        print(f"  {name:<19} {b['wall_us']:>6.0f} {b['main_cpu_us']:>11.0f} {workers or '-':>13} "
+              f"{inside:>13} {b.get('info_batching_us', 0.0):>14.1f} "
+              f"{b.get('pickled_bytes_per_worker_step', 0):>10}")
+    lat = vec["pipe_round_trip"]["overhead_us"]
+    print("  pipe round trip to a process, less its work: "
+          + ", ".join(f"{v:.0f} us with {k.replace('us_work', '')} us of work"
+                      for k, v in lat.items()))
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--json", default=None, help="write the results here")
+    p.add_argument("--parts", default="ceiling,evaluate,vector",
+                   help="which parts to run (comma-separated: ceiling, evaluate, vector)")
     p.add_argument("--episodes", type=int, default=32, help="evaluate's episodes per run")
     p.add_argument("--horizon-s", type=float, default=10.0, help="simulated seconds an episode")
     p.add_argument("--env-steps", type=int, default=4000, help="bench_env.py --steps")
@@ -215,55 +341,64 @@ def main() -> None:
     p.add_argument("--no-ray", dest="ray", action="store_false",
                    help="leave Ray out (it is the optional [distributed] extra)")
     args = p.parse_args()
-    if args.ray:
+    parts = set(args.parts.split(","))
+    if parts - {"ceiling", "evaluate", "vector"}:
+        raise SystemExit(f"--parts: unknown {sorted(parts - {'ceiling', 'evaluate', 'vector'})}")
+    if args.ray and "evaluate" in parts:
         from blindgrasp_gym.distributed import missing_ray
 
         why = missing_ray()
         if why:
             raise SystemExit(f"{why} (or pass --no-ray)")
     load = os.getloadavg()
+    results: dict = {}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        top = ceiling(args.env_steps, tmp, args.repeat)
-        ev = evaluate_scaling(args.episodes, args.horizon_s, tmp, args.ray, args.repeat)
-    vec = vector_env(args.vec_steps, args.repeat)
-    vec["pipe_round_trip"] = wake_latency()
+        if "ceiling" in parts:
+            results["ceiling"] = ceiling(args.env_steps, tmp, args.repeat)
+        if "evaluate" in parts:
+            results["evaluate"] = evaluate_scaling(args.episodes, args.horizon_s, tmp, args.ray,
+                                                   args.repeat)
+    if "vector" in parts:
+        results["vector_env"] = vec = vector_env(args.vec_steps, args.repeat)
+        vec["pipe_round_trip"] = wake_latency()
 
     print(f"machine: {os.cpu_count()} CPUs, {platform.processor() or platform.machine()}; load "
           f"average {load[0]:.2f} at the start, {os.getloadavg()[0]:.2f} at the end; best of "
           f"{args.repeat}")
-    print(f"ceiling: bench_env.py twice side by side does {top['ratio']:.2f}x the work of "
-          f"once per second ({top['two_wall_s']:.1f} s for two, {top['one_wall_s']:.1f} s for one)")
-    print(f"evaluate, {ev['episodes']} episodes of {ev['horizon_s']:g} s ({ENV_ID}, robust-pid):")
-    print(f"  {'run':<18} {'wall [s]':>9} {'episodes/s':>11} {'speed-up':>9} {'same':>5}")
-    for name, r in ev["runs"].items():
-        start = f"  (Ray instance start {r['ray_start_s']:.1f} s apart)" if "ray_start_s" in r \
-            else ""
-        print(f"  {name:<18} {r['wall_s']:>9.1f} {r['episodes_per_s']:>11.2f} "
-              f"{r['speed-up']:>8.2f}x {str(r['same_as_serial']):>5}{start}")
-    print(f"make_vec async, 2 envs / one env: {vec['ratio']:.2f}x  "
-          f"({vec['async_2_env_steps_per_s']:.0f} vs {vec['single_env_steps_per_s']:.0f} "
-          "env steps/s)")
-    lat = vec["pipe_round_trip"]["overhead_us"]
-    print("  pipe round trip to a process, less its work: "
-          + ", ".join(f"{v:.0f} us with {k.replace('us_work', '')} us of work"
-                      for k, v in lat.items()))
-    if not all(r["same_as_serial"] for r in ev["runs"].values()):
+    if "ceiling" in results:
+        top = results["ceiling"]
+        print(f"ceiling: bench_env.py twice side by side does {top['ratio']:.2f}x the work of "
+              f"once per second ({top['two_wall_s']:.1f} s for two, {top['one_wall_s']:.1f} s "
+              "for one)")
+    if "evaluate" in results:
+        ev = results["evaluate"]
+        print(f"evaluate, {ev['episodes']} episodes of {ev['horizon_s']:g} s ({ENV_ID}, "
+              "robust-pid):")
+        print(f"  {'run':<18} {'wall [s]':>9} {'episodes/s':>11} {'speed-up':>9} {'same':>5}")
+        for name, r in ev["runs"].items():
+            start = f"  (Ray instance start {r['ray_start_s']:.1f} s apart)" \
+                if "ray_start_s" in r else ""
+            print(f"  {name:<18} {r['wall_s']:>9.1f} {r['episodes_per_s']:>11.2f} "
+                  f"{r['speed-up']:>8.2f}x {str(r['same_as_serial']):>5}{start}")
+    if "vector_env" in results:
+        _print_vector(results["vector_env"])
+    if "evaluate" in results and not all(r["same_as_serial"]
+                                         for r in results["evaluate"]["runs"].values()):
         raise SystemExit("a parallel run's episodes differ from the serial run's")
     if args.json:
-        import gymnasium
         import mujoco
 
         meta = {"python": platform.python_version(), "mujoco": mujoco.__version__,
-                "gymnasium": gymnasium.__version__, "cpus": os.cpu_count(),
+                "gymnasium": gym.__version__, "cpus": os.cpu_count(),
                 "machine": platform.machine(), "processor": platform.processor(),
                 "load_average_start": load[0], "load_average_end": os.getloadavg()[0],
                 "repeat": args.repeat, "argv": sys.argv[1:]}
-        if args.ray:
+        if args.ray and "evaluate" in parts:
             import ray
 
             meta["ray"] = ray.__version__
-        save_json(args.json, {"meta": meta, "ceiling": top, "evaluate": ev, "vector_env": vec})
+        save_json(args.json, {"meta": meta, **results})
 
 
 if __name__ == "__main__":

@@ -6,13 +6,13 @@ nested dicts, an object array for values that are not numbers). An env whose inf
 keys and types at every step can do better: :class:`InfoLayout` gives every numeric entry
 (an array of fixed dtype and shape, or a scalar of fixed type) a region of a byte block holding
 that entry for all ``n`` sub-envs. A sub-env writes its entries into its slots
-(:meth:`InfoLayout.write`, a few hundred nanoseconds an entry, no pickling) and the batched dict
+(:meth:`InfoLayout.writer`, a few hundred nanoseconds an entry, no pickling) and the batched dict
 is a copy of each region (:meth:`InfoLayout.stacker`), equal to what ``_add_info`` builds, dtypes
 and masks included. Entries that are not numbers (``None``, strings, lists, objects) travel
 beside the block as a list, in the layout's order.
 
 An info that does not fit the layout (another key set, a type that changed, ``final_obs``)
-makes :meth:`~InfoLayout.write` return ``None``; the caller then batches the dicts as they are
+makes the writer return ``None``; the caller then batches the dicts as they are
 with ``_add_info`` (:meth:`InfoLayout.read` gives back a dict from the block for that).
 """
 
@@ -92,83 +92,90 @@ class InfoLayout:
         return hash((self.root, self.n))
 
     # ------------------------------------------------------------------ one sub-env
-    def slots(self, block: np.ndarray, i: int) -> list[np.ndarray]:
-        """Sub-env ``i``'s slots in ``block`` (a uint8 array of at least :attr:`nbytes`), in the
-        layout's order: the views :meth:`write` fills."""
-        out: list[np.ndarray] = []
-
-        def level(node: tuple) -> None:
-            for _, kind, ref, _ in node[1]:
+    def _plan(self, block: np.ndarray, i: int) -> tuple:
+        """The layout's tree with sub-env ``i``'s slot in ``block`` (a view) at each number."""
+        def level(node: tuple) -> tuple:
+            items = []
+            for _, kind, ref, check in node[1]:
                 if kind == _DICT:
-                    level(ref)
-                elif kind != _OBJECT:
+                    items.append((kind, level(ref), None))
+                elif kind == _OBJECT:
+                    items.append((kind, None, None))
+                else:
                     off, dtype, shape, size = ref
-                    out.append(block[off + i * size:off + (i + 1) * size].view(dtype)
-                               .reshape(shape))
-        level(self.root)
-        return out
+                    view = block[off + i * size:off + (i + 1) * size].view(dtype).reshape(shape)
+                    items.append((kind, view, check))
+            return node[0], items
+        return level(self.root)
 
-    def write(self, info: dict[str, Any], slots: list[np.ndarray]) -> list[Any] | None:
-        """Copy ``info``'s numeric entries into ``slots`` (from :meth:`slots`) and return its
-        other entries in order, or None (nothing to rely on written) when ``info`` does not fit
-        the layout."""
-        objects: list[Any] = []
-        return objects if _write(self.root, info, iter(slots), objects) else None
+    def writer(self, block: np.ndarray, i: int) -> Callable[[dict[str, Any]], list[Any] | None]:
+        """A function that copies an info dict's numeric entries into sub-env ``i``'s slots in
+        ``block`` (a uint8 array of at least :attr:`nbytes`) and returns its other entries in
+        order, or None (nothing to rely on written) when the info does not fit the layout."""
+        plan = self._plan(block, i)
+
+        def write(info: dict[str, Any]) -> list[Any] | None:
+            objects: list[Any] = []
+            return objects if _write(plan, info, objects) else None
+        return write
 
     def read(self, block: np.ndarray, i: int, objects: list[Any]) -> dict[str, Any]:
-        """Sub-env ``i``'s info dict back from ``block`` and its ``objects``: the values
-        :meth:`write` was given (arrays as copies, scalars of the same type)."""
-        slots, objs = iter(self.slots(block, i)), iter(objects)
+        """Sub-env ``i``'s info dict back from ``block`` and its ``objects``: the values its
+        writer was given (arrays as copies, scalars of the same type)."""
+        objs = iter(objects)
 
         def level(node: tuple) -> dict[str, Any]:
+            keys, items = node
             d: dict[str, Any] = {}
-            for key, kind, ref, check in node[1]:
+            for key, (kind, ref, check) in zip(keys, items):
                 if kind == _DICT:
                     d[key] = level(ref)
                 elif kind == _OBJECT:
                     d[key] = next(objs)
                 elif kind == _ARRAY:
-                    d[key] = next(slots).copy()
+                    d[key] = ref.copy()
                 else:
-                    d[key] = check(next(slots)[()])
+                    d[key] = check(ref[()])
             return d
-        return level(self.root)
+        return level(self._plan(block, i))
 
     # ------------------------------------------------------------------ all sub-envs
     def stacker(self, block: np.ndarray) -> Callable[[list[list[Any]]], dict[str, Any]]:
-        """A function of the sub-envs' ``objects`` lists (from :meth:`write`) that returns the
+        """A function of the sub-envs' ``objects`` lists (from their writers) that returns the
         batched info of all ``n`` sub-envs, each of which wrote its entries into ``block`` with
-        this layout: fresh arrays, as ``VectorEnv._add_info`` builds them from the ``n`` dicts.
-        The views into ``block`` are made once, here."""
-        n = self.n
+        this layout: fresh arrays, as ``VectorEnv._add_info`` builds them from the ``n`` dicts
+        (the ``_key`` masks are rows of one array made for the step). The views into ``block``
+        are made once, here."""
+        n, count = self.n, [0]
 
         def plan(node: tuple) -> list[tuple]:
             out = []
             for key, kind, ref, _ in node[1]:
+                row = count[0]
+                count[0] += 1
                 if kind == _DICT:
-                    out.append((key, "_" + key, kind, plan(ref)))
+                    out.append((key, "_" + key, row, kind, plan(ref)))
                 elif kind == _OBJECT:
-                    out.append((key, "_" + key, kind, None))
+                    out.append((key, "_" + key, row, kind, None))
                 else:
                     off, dtype, shape, size = ref
-                    out.append((key, "_" + key, kind,
+                    out.append((key, "_" + key, row, kind,
                                 block[off:off + n * size].view(dtype).reshape((n, *shape))))
             return out
 
         root = plan(self.root)
-        mask = np.ones(n, dtype=np.bool_)
+        shape = (count[0], n)
 
         def stack(objects: list[list[Any]]) -> dict[str, Any]:
-            column = iter(zip(*objects))
-            return _stack(root, column, mask, n)
+            return _stack(root, iter(zip(*objects)), np.ones(shape, dtype=np.bool_), n)
         return stack
 
 
-def _stack(level: list[tuple], column: Any, mask: np.ndarray, n: int) -> dict[str, Any]:
+def _stack(level: list[tuple], column: Any, masks: np.ndarray, n: int) -> dict[str, Any]:
     d: dict[str, Any] = {}
-    for key, mask_key, kind, ref in level:
+    for key, mask_key, row, kind, ref in level:
         if kind == _DICT:
-            d[key] = _stack(ref, column, mask, n)
+            d[key] = _stack(ref, column, masks, n)
         elif kind == _OBJECT:
             arr = np.empty(n, dtype=object)
             for j, v in enumerate(next(column)):     # a list stays one element
@@ -176,28 +183,28 @@ def _stack(level: list[tuple], column: Any, mask: np.ndarray, n: int) -> dict[st
             d[key] = arr
         else:
             d[key] = ref.copy()
-        d[mask_key] = mask.copy()
+        d[mask_key] = masks[row]
     return d
 
 
-def _write(node: tuple, d: dict[str, Any], slots: Any, objects: list[Any]) -> bool:
+def _write(node: tuple, d: dict[str, Any], objects: list[Any]) -> bool:
     keys, items = node
     if not isinstance(d, dict) or tuple(d) != keys:
         return False
-    for key, kind, ref, check in items:
-        v = d[key]
+    for v, (kind, slot, check) in zip(d.values(), items):
         if kind == _ARRAY:
-            if type(v) is not np.ndarray or v.dtype != check[0] or v.shape != check[1]:
+            if type(v) is not np.ndarray or v.shape != check[1] or \
+                    v.dtype is not check[0] and v.dtype != check[0]:
                 return False
-            next(slots)[...] = v
+            slot[...] = v
         elif kind == _SCALAR:
             if type(v) is not check:
                 return False
-            next(slots)[()] = v
+            slot[()] = v
         elif kind == _OBJECT:
             if _kind(v) != _OBJECT:
                 return False
             objects.append(v)
-        elif not _write(ref, v, slots, objects):
+        elif not _write(slot, v, objects):
             return False
     return True

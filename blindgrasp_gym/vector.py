@@ -13,8 +13,10 @@ cuts the exchange:
   not fit: resets, ``call`` / ``get_attr`` / ``set_attr``, an info whose keys or types changed
   (an episode's first step after an autoreset, ``final_obs``), and info values that are not
   numbers when they change (a failure reason, the filter's report objects);
-* the processes signal each other with semaphores, polling for ``spin_s`` seconds before they
-  sleep (waking a sleeping process costs tens of microseconds on a virtual machine).
+* the processes signal each other with semaphores, polling for up to ``spin_s`` seconds before
+  they sleep (waking a sleeping process costs tens of microseconds on a virtual machine), and
+  only while the waits are that short (on a loaded machine polling takes the CPU the other
+  process needs).
 
 Semantics, as ``SyncVectorEnv`` / ``AsyncVectorEnv``: ``autoreset_mode`` (next-step, the
 default, same-step with ``final_obs`` / ``final_info``, or disabled with ``reset_mask``), seeds
@@ -29,8 +31,8 @@ Keyword arguments besides the env's own (which ``make_vec`` passes through):
   (``make_vec``'s ``wrappers=`` is refused in this mode by Gymnasium);
 * ``autoreset_mode``: a ``gymnasium.vector.AutoresetMode`` or its value;
 * ``context``: the multiprocessing start method (None: the default, as ``AsyncVectorEnv``);
-* ``spin_s``: how long a waiting process polls before it sleeps (None: 200 µs when every
-  process can have a CPU of its own, else 0).
+* ``spin_s``: how long a waiting process polls before it sleeps, while polling pays off (None:
+  50 µs when every process can have a CPU of its own, else 0).
 """
 
 from __future__ import annotations
@@ -60,17 +62,26 @@ INFO_BYTES_PER_ENV = 1 << 16       # room for the numeric info entries of a sub-
 _FORBIDDEN_CALLS = ("reset", "step", "close", "set_attr")
 
 
-def _spin_wait(sem: Any, spin_s: float) -> bool:
-    """Acquire ``sem`` if it can be within ``spin_s`` seconds of polling; False otherwise."""
-    if sem.acquire(False):
-        return True
-    if spin_s > 0.0:
-        end = time.perf_counter() + spin_s
-        while time.perf_counter() < end:
-            os.sched_yield()            # a process that is runnable on this CPU goes first
-            if sem.acquire(False):
-                return True
-    return False
+class _Waiter:
+    """Acquires semaphores, polling up to ``spin_s`` seconds first while polling pays off: after
+    a wait that outlasted ``spin_s`` (the other process was busy or had no CPU) the next wait
+    sleeps at once, and after a short one it polls again (an adaptive lock's rule)."""
+
+    def __init__(self, spin_s: float):
+        self.spin_s = self.budget = spin_s
+
+    def acquire(self, sem: Any, timeout: float) -> bool:
+        if sem.acquire(False):
+            return True
+        start = time.perf_counter()
+        if self.budget > 0.0:
+            end = start + self.budget
+            while time.perf_counter() < end:
+                if sem.acquire(False):
+                    return True
+        got = sem.acquire(timeout=timeout)
+        self.budget = self.spin_s if time.perf_counter() - start < self.spin_s else 0.0
+        return got
 
 
 def _same_objects(new: list[Any], old: list[Any] | None) -> bool:
@@ -159,13 +170,13 @@ def _worker(index: int, n: int, make_env: Callable[[], Env], mode: AutoresetMode
     m = int(np.prod(spaces_expected[1].shape))
     shared = _Shared(raws, n, m, spaces_expected[0])
     ctrl, action, obs_row = shared.ctrl[index], shared.actions[index], shared.obs[index]
-    layout, slots, sent = None, [], None
+    layout, write, sent = None, None, None
+    waiter = _Waiter(spin_s)
     try:
         while True:
-            if not _spin_wait(go, spin_s):
-                while not go.acquire(timeout=1.0):
-                    if parent is not None and not parent.is_alive():
-                        return
+            while not waiter.acquire(go, 1.0):
+                if parent is not None and not parent.is_alive():
+                    return
             cmd = ctrl[_CMD]
             if cmd == _PIPE:
                 name, payload = pipe.recv()
@@ -180,7 +191,7 @@ def _worker(index: int, n: int, make_env: Callable[[], Env], mode: AutoresetMode
                         result = {}
                     elif name == "layout":
                         layout, sent = payload, None
-                        slots = [] if layout is None else layout.slots(shared.info, index)
+                        write = None if layout is None else layout.writer(shared.info, index)
                         result = None
                     elif name == "call":
                         result = sub.call(*payload)
@@ -202,7 +213,7 @@ def _worker(index: int, n: int, make_env: Callable[[], Env], mode: AutoresetMode
                 _send_error(pipe, _with_trace(exc))
                 continue
             ctrl[_REWARD], ctrl[_TERMINATED], ctrl[_TRUNCATED] = reward, terminated, truncated
-            objects = layout.write(info, slots) if layout is not None else None
+            objects = write(info) if write is not None else None
             if objects is None:
                 status = _INFO_PIPE
             elif _same_objects(objects, sent):
@@ -264,7 +275,7 @@ class BlindGraspVectorEnv(VectorEnv):
                  context: str | None = None, spin_s: float | None = None,
                  **env_kwargs: Any):
         self.closed = True                # until every worker answered (close() and __del__)
-        self._processes: list[Any] = []
+        self.processes: list[Any] = []
         self._pipes: list[Any] = []
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be at least 1, got {num_envs}")
@@ -274,8 +285,9 @@ class BlindGraspVectorEnv(VectorEnv):
         if spin_s is None:
             cpus = (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
                     else os.cpu_count() or 1)
-            spin_s = 2e-4 if n <= cpus else 0.0
+            spin_s = 5e-5 if n <= cpus else 0.0
         self.spin_s = float(spin_s)
+        self._waiter = _Waiter(self.spin_s)
         make_env = _EnvFactory(env_kwargs, env_wrappers)
         local = make_env()
         self._local = _SubEnv(local, self.autoreset_mode)
@@ -304,7 +316,7 @@ class BlindGraspVectorEnv(VectorEnv):
             proc.start()
             child.close()
             self._pipes.append(parent)
-            self._processes.append(proc)
+            self.processes.append(proc)
         self.closed = False
         try:
             for i, pipe in enumerate(self._pipes, start=1):
@@ -318,7 +330,8 @@ class BlindGraspVectorEnv(VectorEnv):
             self.close(terminate=True)
             raise
         self._layout = None
-        self._slots0: list[np.ndarray] = []
+        self._ended = np.zeros(n, dtype=bool)         # next-step autoreset: these reset next
+        self._write0: Callable[[dict], list | None] | None = None
         self._objects: list[list[Any] | None] = [None] * n
 
     # ------------------------------------------------------------------ reset
@@ -357,6 +370,7 @@ class BlindGraspVectorEnv(VectorEnv):
         results = self._receive_all()
         if error is not None:
             raise error
+        self._ended[mask] = False
         batched: dict[str, Any] = {}
         for i in range(n):
             batched = self._add_info(batched, results[i] if i else infos[0], i)
@@ -388,8 +402,7 @@ class BlindGraspVectorEnv(VectorEnv):
             obs0, reward0, term0, trunc0, info0 = self._local.step(rows[0])
             sh.obs[0] = obs0
             sh.ctrl[0, _REWARD:_TRUNCATED + 1] = reward0, term0, trunc0
-            layout = self._layout
-            objects[0] = layout.write(info0, self._slots0) if layout is not None else None
+            objects[0] = self._write0(info0) if self._write0 is not None else None
             if objects[0] is None:
                 direct[0] = info0
         except Exception as exc:                   # noqa: BLE001 (raised below)
@@ -421,15 +434,18 @@ class BlindGraspVectorEnv(VectorEnv):
                 d = direct[i] if direct[i] is not None else \
                     self._layout.read(sh.info, i, objects[i])
                 info = self._add_info(info, d, i)
-            self._maybe_new_layout(direct)
+            if self.autoreset_mode == AutoresetMode.NEXT_STEP:   # reset infos: one step each
+                direct = [None if e else d for d, e in zip(direct, self._ended)]
+            self._maybe_new_layout(direct, sum(o is not None for o in objects))
+        self._ended = terminations | truncations
         return obs, rewards, terminations, truncations, info
 
-    def _maybe_new_layout(self, direct: list[dict | None]) -> None:
-        """Take the layout of the first info that did not fit when most did not (a first step,
-        or keys that changed for good); one that fits most stays (an autoreset's reset info
-        is one step of one sub-env)."""
+    def _maybe_new_layout(self, direct: list[dict | None], fitted: int) -> None:
+        """Take the layout of the first info that did not fit (``direct``; None where one
+        fitted or was an autoreset's) when more did not than ``fitted``: a first step, or keys
+        that changed for good."""
         missed = [d for d in direct if d is not None]
-        if 2 * len(missed) <= self.num_envs:
+        if len(missed) <= fitted:
             return
         layout = InfoLayout.of(missed[0], self.num_envs)
         if layout is None or layout.nbytes > self._shared.info.size or layout == self._layout:
@@ -438,7 +454,7 @@ class BlindGraspVectorEnv(VectorEnv):
             self._send(i, ("layout", layout))
         self._receive_all()
         self._layout = layout
-        self._slots0 = layout.slots(self._shared.info, 0)
+        self._write0 = layout.writer(self._shared.info, 0)
         self._stack = layout.stacker(self._shared.info)
         self._objects = [None] * self.num_envs
 
@@ -464,7 +480,7 @@ class BlindGraspVectorEnv(VectorEnv):
         return results
 
     def _recv(self, i: int) -> Any:
-        pipe, proc = self._pipes[i - 1], self._processes[i - 1]
+        pipe, proc = self._pipes[i - 1], self.processes[i - 1]
         while not pipe.poll(1.0):
             if not proc.is_alive():
                 raise RuntimeError(f"the worker process of sub-env {i} ended "
@@ -472,10 +488,8 @@ class BlindGraspVectorEnv(VectorEnv):
         return pipe.recv()
 
     def _wait_done(self, i: int) -> None:
-        done, proc = self._done[i], self._processes[i - 1]
-        if _spin_wait(done, self.spin_s):
-            return
-        while not done.acquire(timeout=1.0):
+        done, proc = self._done[i], self.processes[i - 1]
+        while not self._waiter.acquire(done, 1.0):
             if not proc.is_alive():
                 raise RuntimeError(f"the worker process of sub-env {i} ended "
                                    f"(exit code {proc.exitcode})")
@@ -529,7 +543,7 @@ class BlindGraspVectorEnv(VectorEnv):
 
     # ------------------------------------------------------------------ close
     def close_extras(self, terminate: bool = False, **kwargs: Any) -> None:
-        for i, (pipe, proc) in enumerate(zip(self._pipes, self._processes), start=1):
+        for i, (pipe, proc) in enumerate(zip(self._pipes, self.processes), start=1):
             if not terminate and proc.is_alive():
                 try:
                     self._send(i, ("close", None))
@@ -546,10 +560,10 @@ class BlindGraspVectorEnv(VectorEnv):
             self._local.env.close()
 
     def close(self, **kwargs: Any) -> None:
-        if self.closed and not self._processes:
+        if self.closed and not self.processes:
             return
         self.close_extras(**kwargs)
-        self._processes, self._pipes = [], []
+        self.processes, self._pipes = [], []
         self.closed = True
 
     def __del__(self) -> None:

@@ -255,7 +255,7 @@ def test_info_layout_batches_as_gymnasium_does():
     infos = [info(1), info(2), info(3)]
     layout = InfoLayout.of(infos[0], 3)
     block = np.zeros(layout.nbytes, np.uint8)
-    objects = [layout.write(d, layout.slots(block, i)) for i, d in enumerate(infos)]
+    objects = [layout.writer(block, i)(d) for i, d in enumerate(infos)]
     vec = gym.vector.SyncVectorEnv([lambda: gym.make(ENV_ID)] * 3)
     try:
         expected: dict = {}
@@ -265,9 +265,11 @@ def test_info_layout_batches_as_gymnasium_does():
         assert_same(layout.stacker(block)(objects), expected)
     finally:
         vec.close()
-    slots = layout.slots(block, 0)
-    assert layout.write({**infos[0], "extra": 1.0}, slots) is None          # another key set
-    assert layout.write({**infos[0], "t": 1}, slots) is None                 # float -> int
-    assert layout.write({**infos[0], "none": 2.0}, slots) is None            # object -> number
-    assert layout.write({**infos[0], "arr": np.zeros(4)}, slots) is None     # another shape
+    write = layout.writer(block, 0)
+    assert write({**infos[0], "extra": 1.0}) is None          # another key set
+    assert write({**infos[0], "t": 1}) is None                 # float -> int
+    assert write({**infos[0], "none": 2.0}) is None            # object -> number
+    assert write({**infos[0], "arr": np.zeros(4)}) is None     # another shape
+    assert write({**infos[0], "mask": np.zeros(2)}) is None    # another dtype
+    assert write({**infos[0], "nested": {"x": np.ones((2, 2))}}) is None
     assert InfoLayout.of({"final_obs": np.zeros(3)}, 2) is None
