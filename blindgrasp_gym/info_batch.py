@@ -177,10 +177,7 @@ def _stack(level: list[tuple], column: Any, masks: np.ndarray, n: int) -> dict[s
         if kind == _DICT:
             d[key] = _stack(ref, column, masks, n)
         elif kind == _OBJECT:
-            arr = np.empty(n, dtype=object)
-            for j, v in enumerate(next(column)):     # a list stays one element
-                arr[j] = v
-            d[key] = arr
+            d[key] = np.fromiter(next(column), dtype=object, count=n)   # a tuple: one element
         else:
             d[key] = ref.copy()
         d[mask_key] = masks[row]

@@ -319,8 +319,8 @@ class BlindGraspVectorEnv(VectorEnv):
             self.processes.append(proc)
         self.closed = False
         try:
-            for i, pipe in enumerate(self._pipes, start=1):
-                result, ok = pipe.recv()
+            for i in range(1, n):
+                result, ok = self._recv(i)
                 if not ok:
                     raise result
                 if not all(result):
@@ -481,11 +481,15 @@ class BlindGraspVectorEnv(VectorEnv):
 
     def _recv(self, i: int) -> Any:
         pipe, proc = self._pipes[i - 1], self.processes[i - 1]
-        while not pipe.poll(1.0):
-            if not proc.is_alive():
-                raise RuntimeError(f"the worker process of sub-env {i} ended "
-                                   f"(exit code {proc.exitcode})")
-        return pipe.recv()
+        try:
+            while not pipe.poll(1.0):
+                if not proc.is_alive():
+                    raise EOFError
+            return pipe.recv()
+        except EOFError:
+            proc.join(timeout=1.0)
+            raise RuntimeError(f"the worker process of sub-env {i} ended (exit code "
+                               f"{proc.exitcode})") from None
 
     def _wait_done(self, i: int) -> None:
         done, proc = self._done[i], self.processes[i - 1]
