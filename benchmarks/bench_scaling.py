@@ -1,7 +1,8 @@
 """How the episodes scale over this machine's cores: the ceiling, ``evaluate`` on the process pool
-and on Ray, and gymnasium's async vector env, measured in one run.
+and on Ray, and the vector envs of ``gymnasium.make_vec``, measured in one run.
 
-    python benchmarks/bench_scaling.py [--json PATH] [--episodes 32] [--horizon-s 10]
+    python benchmarks/bench_scaling.py [--json PATH] [--parts ceiling,evaluate,vector]
+        [--episodes 32] [--horizon-s 10] [--repeat 3]
 
 1. **Ceiling**: ``benchmarks/bench_env.py`` (the compiled step, every hand) alone, then two copies
    side by side; the ratio is 2 x (wall time of one) / (wall time of the two): 2.0 on two free
@@ -12,10 +13,16 @@ and on Ray, and gymnasium's async vector env, measured in one run.
    time, pool start-up and the workers' imports included; the Ray instance's own start is timed
    apart (a cluster is started once for many commands). Every parallel run's per-episode
    results are checked against the serial run's (timings aside).
-3. **Vector env**: ``gymnasium.make_vec(..., num_envs=2, vectorization_mode="async")`` against one
-   env, both stepping the hold torque for ``--vec-steps`` steps (env steps/s; episodes reset as
-   they end), and the round trip of a message to another process (what such a vector env pays
-   at every step).
+3. **Vector env**: ``gymnasium.make_vec(..., num_envs=2)`` in each mode -- ``sync`` and ``async``
+   (Gymnasium's ``SyncVectorEnv`` / ``AsyncVectorEnv``) and ``vector_entry_point`` (the
+   registered ``BlindGraspVectorEnv``) -- against one env, all stepping the hold torque for
+   ``--vec-steps`` steps (env steps/s; episodes reset as they end), interleaved, each the best
+   of ``--repeat`` tries with the load average of each try. Then timed runs of each (the least
+   disturbed of ``--repeat``) for the breakdown of a step of the pair: wall time, CPU time of the calling process and of each
+   worker (Linux), the time inside each sub-env's ``env.step`` (a timing wrapper in whichever
+   process steps it), the caller's info batching and the bytes a worker pickles per step; and
+   the round trip of a message to another process (what a step-by-step exchange pays).
+   ``--parts vector`` runs this part alone.
 """
 
 from __future__ import annotations
@@ -279,8 +286,8 @@ def _vector(mode: str, steps: int, timed: bool = False) -> dict:
 
 def vector_env(steps: int, repeat: int) -> dict:
     """One env, then 2 sub-envs in each mode, interleaved ``repeat`` times (so that a busy
-    spell of the machine spreads over all of them), each the best of its tries; then one timed
-    run of each for the breakdown."""
+    spell of the machine spreads over all of them), each the best of its tries; then as many
+    timed runs of each for the breakdown (the one of least wall time)."""
     tries: dict[str, list[dict]] = {"single": [], **{m: [] for m in VECTOR_MODES}}
     loads = []
     for _ in range(repeat):
@@ -294,8 +301,17 @@ def vector_env(steps: int, repeat: int) -> dict:
                 "repeats_steps_per_s": [r["steps_per_s"] for r in tries[k]]}
             for k, b in best.items()}
     load_before = os.getloadavg()[0]
-    breakdown = {"single": _single_env(steps, timed=True),
-                 **{m: _vector(m, steps, timed=True) for m in VECTOR_MODES}}
+    timed: dict[str, list[dict]] = {k: [] for k in tries}
+    for _ in range(repeat):
+        timed["single"].append(_single_env(steps, timed=True))
+        for mode in VECTOR_MODES:
+            timed[mode].append(_vector(mode, steps, timed=True))
+    breakdown = {k: min(v, key=lambda r: r["wall_us"]) for k, v in timed.items()}
+    one_cpu = breakdown["single"]["main_cpu_us"]
+    for mode in VECTOR_MODES:          # the ratio if every process had a CPU of its own
+        busiest = max([breakdown[mode]["main_cpu_us"],
+                       *[x for x in breakdown[mode]["worker_cpu_us"] if x is not None]])
+        breakdown[mode]["cpu_bound_ratio"] = 2 * one_cpu / busiest
     return {"env": ENV_ID, "steps": steps, "load_average_per_try": loads, "runs": runs,
             "ratio": runs["async"]["ratio_to_one_env"],
             "ratio_vector_entry_point": runs["vector_entry_point"]["ratio_to_one_env"],
@@ -310,16 +326,19 @@ def _print_vector(vec: dict) -> None:
     for name, r in runs.items():
         print(f"  {name:<19} {r['steps_per_s']:>7.0f} env steps/s  {r['ratio_to_one_env']:.2f}x"
               + ("" if name == "single" else f"  (one env: {one:.0f})"))
-    print("  breakdown per step of the pair (one timed run each, load average "
+    print("  breakdown per step of the pair (least disturbed timed run, load average "
           + " -> ".join(f"{x:.2f}" for x in vec["breakdown_load_average"]) + "), us:")
     print(f"  {'mode':<19} {'wall':>6} {'caller CPU':>11} {'worker CPU':>13} "
-          f"{'in env.step':>13} {'info batching':>14} {'pickled B':>10}")
+          f"{'in env.step':>13} {'info batching':>14} {'pickled B':>10} {'CPU-bound':>10}")
     for name, b in vec["breakdown"].items():
         workers = "/".join(f"{x:.0f}" for x in b.get("worker_cpu_us", []) if x is not None)
         inside = "/".join(f"{x:.0f}" for x in b.get("env_step_us", []))
         print(f"  {name:<19} {b['wall_us']:>6.0f} {b['main_cpu_us']:>11.0f} {workers or '-':>13} "
               f"{inside:>13} {b.get('info_batching_us', 0.0):>14.1f} "
-              f"{b.get('pickled_bytes_per_worker_step', 0):>10}")
+              f"{b.get('pickled_bytes_per_worker_step', 0):>10}"
+              + (f" {b['cpu_bound_ratio']:>9.2f}x" if "cpu_bound_ratio" in b else ""))
+    print("  (CPU-bound: 2 x one env's CPU per step / the busiest process's CPU per step of the "
+          "pair, the ratio if each process had a CPU of its own and waking cost nothing)")
     lat = vec["pipe_round_trip"]["overhead_us"]
     print("  pipe round trip to a process, less its work: "
           + ", ".join(f"{v:.0f} us with {k.replace('us_work', '')} us of work"

@@ -18,6 +18,7 @@ with ``_add_info`` (:meth:`InfoLayout.read` gives back a dict from the block for
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Callable
 from typing import Any
 
@@ -145,43 +146,57 @@ class InfoLayout:
         batched info of all ``n`` sub-envs, each of which wrote its entries into ``block`` with
         this layout: fresh arrays, as ``VectorEnv._add_info`` builds them from the ``n`` dicts
         (the ``_key`` masks are rows of one array made for the step). The views into ``block``
-        are made once, here."""
-        n, count = self.n, [0]
+        and the order of the values are worked out once, here: a step copies the arrays, makes
+        the object columns and the masks into one list and builds each dict from it."""
+        n = self.n
+        views: list[np.ndarray] = []
+        levels: list[tuple[tuple[str, ...], list[tuple[str, int]]]] = []
+        counts = {"objects": 0, "masks": 0}
 
-        def plan(node: tuple) -> list[tuple]:
-            out = []
+        def plan(node: tuple) -> list[tuple[str, int]]:
+            # (category, index) of each value in the output order: key, _key, key, _key, ...
+            out: list[tuple[str, int]] = []
+            keys: list[str] = []
             for key, kind, ref, _ in node[1]:
-                row = count[0]
-                count[0] += 1
                 if kind == _DICT:
-                    out.append((key, "_" + key, row, kind, plan(ref)))
+                    plan(ref)
+                    value = ("dicts", len(levels) - 1)
                 elif kind == _OBJECT:
-                    out.append((key, "_" + key, row, kind, None))
+                    value = ("objects", counts["objects"])
+                    counts["objects"] += 1
                 else:
                     off, dtype, shape, size = ref
-                    out.append((key, "_" + key, row, kind,
-                                block[off:off + n * size].view(dtype).reshape((n, *shape))))
+                    value = ("arrays", len(views))
+                    views.append(block[off:off + n * size].view(dtype).reshape((n, *shape)))
+                out += [value, ("masks", counts["masks"])]
+                counts["masks"] += 1
+                keys += [key, "_" + key]
+            levels.append((tuple(keys), out))
             return out
 
-        root = plan(self.root)
-        shape = (count[0], n)
+        plan(self.root)
+        start = {"arrays": 0, "objects": len(views)}
+        start["masks"] = start["objects"] + counts["objects"]
+        start["dicts"] = start["masks"] + counts["masks"]
+        compiled = [(keys, _getter([start[c] + j for c, j in order])) for keys, order in levels]
+        mask_shape = (counts["masks"], n)
 
         def stack(objects: list[list[Any]]) -> dict[str, Any]:
-            return _stack(root, iter(zip(*objects)), np.ones(shape, dtype=np.bool_), n)
+            pool = [v.copy() for v in views]
+            pool += [np.fromiter(column, dtype=object, count=n)    # a tuple stays one element
+                     for column in zip(*objects)]
+            pool += list(np.ones(mask_shape, dtype=np.bool_))
+            for keys, values in compiled:                 # nested dicts before their parent
+                pool.append(dict(zip(keys, values(pool))))
+            return pool[-1]
         return stack
 
 
-def _stack(level: list[tuple], column: Any, masks: np.ndarray, n: int) -> dict[str, Any]:
-    d: dict[str, Any] = {}
-    for key, mask_key, row, kind, ref in level:
-        if kind == _DICT:
-            d[key] = _stack(ref, column, masks, n)
-        elif kind == _OBJECT:
-            d[key] = np.fromiter(next(column), dtype=object, count=n)   # a tuple: one element
-        else:
-            d[key] = ref.copy()
-        d[mask_key] = masks[row]
-    return d
+def _getter(indices: list[int]) -> Callable[[list[Any]], tuple]:
+    """A function of a list that returns its items at ``indices``, as a tuple."""
+    if len(indices) > 1:
+        return operator.itemgetter(*indices)
+    return lambda items: tuple(items[j] for j in indices)
 
 
 def _write(node: tuple, d: dict[str, Any], objects: list[Any]) -> bool:

@@ -53,7 +53,7 @@ from .info_batch import InfoLayout
 
 __all__ = ["BlindGraspVectorEnv"]
 
-# a worker's control row: the command, the action's dtype, then what its step returned
+# the control fields of a sub-env: the command, the action's dtype, then what its step returned
 _CMD, _ADTYPE, _REWARD, _TERMINATED, _TRUNCATED, _STATUS = range(6)
 _STEP, _STEP_PIPE, _PIPE = 1.0, 2.0, 3.0                  # commands
 _INFO_PIPE, _OBJECTS_PIPE, _ERROR = 1, 2, 4               # status bits of a step
@@ -137,7 +137,7 @@ class _Shared:
     def __init__(self, raws: tuple, n: int, m: int, obs_space: spaces.Box):
         ctrl, act, obs, info = raws
         self.raws = raws
-        self.ctrl = np.frombuffer(ctrl, np.float64).reshape(n, 6)
+        self.ctrl = np.frombuffer(ctrl, np.float64).reshape(6, n)     # a row per field
         self.actions = np.frombuffer(act, np.float64).reshape(n, m)
         self.obs = np.frombuffer(obs, obs_space.dtype).reshape((n, *obs_space.shape))
         self.info = np.frombuffer(info, np.uint8)
@@ -169,7 +169,7 @@ def _worker(index: int, n: int, make_env: Callable[[], Env], mode: AutoresetMode
     sub = _SubEnv(env, mode)
     m = int(np.prod(spaces_expected[1].shape))
     shared = _Shared(raws, n, m, spaces_expected[0])
-    ctrl, action, obs_row = shared.ctrl[index], shared.actions[index], shared.obs[index]
+    ctrl, action, obs_row = shared.ctrl[:, index], shared.actions[index], shared.obs[index]
     layout, write, sent = None, None, None
     waiter = _Waiter(spin_s)
     try:
@@ -385,12 +385,12 @@ class BlindGraspVectorEnv(VectorEnv):
                 and actions.dtype in _ACTION_DTYPES)
         if fast:
             sh.actions[1:] = actions[1:]
-            sh.ctrl[1:, _ADTYPE] = _ACTION_DTYPES.index(actions.dtype)
-            sh.ctrl[1:, _CMD] = _STEP
+            sh.ctrl[_ADTYPE, 1:] = _ACTION_DTYPES.index(actions.dtype)
+            sh.ctrl[_CMD, 1:] = _STEP
             rows = actions
         else:
             rows = list(iterate(self.action_space, actions))
-            sh.ctrl[1:, _CMD] = _STEP_PIPE
+            sh.ctrl[_CMD, 1:] = _STEP_PIPE
         for i in range(1, n):
             if not fast:
                 self._pipes[i - 1].send(rows[i])
@@ -401,7 +401,7 @@ class BlindGraspVectorEnv(VectorEnv):
         try:
             obs0, reward0, term0, trunc0, info0 = self._local.step(rows[0])
             sh.obs[0] = obs0
-            sh.ctrl[0, _REWARD:_TRUNCATED + 1] = reward0, term0, trunc0
+            sh.ctrl[_REWARD:_TRUNCATED + 1, 0] = reward0, term0, trunc0
             objects[0] = self._write0(info0) if self._write0 is not None else None
             if objects[0] is None:
                 direct[0] = info0
@@ -409,7 +409,7 @@ class BlindGraspVectorEnv(VectorEnv):
             error = exc
         for i in range(1, n):
             self._wait_done(i)
-            status = int(sh.ctrl[i, _STATUS])
+            status = int(sh.ctrl[_STATUS, i])
             pipe = self._pipes[i - 1]
             if status & _ERROR:
                 exc = pipe.recv()
@@ -423,9 +423,9 @@ class BlindGraspVectorEnv(VectorEnv):
         if error is not None:
             raise error
         obs = sh.obs.copy()
-        rewards = sh.ctrl[:, _REWARD].copy()
-        terminations = sh.ctrl[:, _TERMINATED] != 0.0
-        truncations = sh.ctrl[:, _TRUNCATED] != 0.0
+        rewards = sh.ctrl[_REWARD].copy()
+        terminations = sh.ctrl[_TERMINATED] != 0.0
+        truncations = sh.ctrl[_TRUNCATED] != 0.0
         if self._layout is not None and all(d is None for d in direct):
             info = self._stack(objects)
         else:
@@ -461,7 +461,7 @@ class BlindGraspVectorEnv(VectorEnv):
     # ------------------------------------------------------------------ the exchange
     def _send(self, i: int, message: tuple) -> None:
         """A command for worker ``i`` through its pipe; its answer comes by :meth:`_receive`."""
-        self._shared.ctrl[i, _CMD] = _PIPE
+        self._shared.ctrl[_CMD, i] = _PIPE
         self._pipes[i - 1].send(message)
         self._go[i].release()
 

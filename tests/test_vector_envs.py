@@ -249,8 +249,8 @@ def test_info_layout_batches_as_gymnasium_does():
     def info(k):
         return {"t": 0.1 * k, "n": k, "flag": bool(k % 2), "f32": np.float32(k),
                 "arr": np.arange(3.0) + k, "mask": np.array([k > 1, True]), "name": f"e{k}",
-                "none": None, "rows": [k, k], "nested": {"x": np.ones((2, 2)) * k,
-                                                        "why": None, "deep": {"y": k}}}
+                "none": None, "rows": [k, k], "pair": (k, 0.5), "empty": {},
+                "nested": {"x": np.ones((2, 2)) * k, "why": None, "deep": {"y": k}}}
 
     infos = [info(1), info(2), info(3)]
     layout = InfoLayout.of(infos[0], 3)
