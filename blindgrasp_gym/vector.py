@@ -22,8 +22,9 @@ Semantics, as ``SyncVectorEnv`` / ``AsyncVectorEnv``: ``autoreset_mode`` (next-s
 default, same-step with ``final_obs`` / ``final_info``, or disabled with ``reset_mask``), seeds
 ``seed + i`` (or one per sub-env), infos batched as ``VectorEnv._add_info`` batches them (every
 privileged key, nested dicts such as the filter's report, ``_key`` masks), fresh arrays from
-``step`` and ``reset``, sub-env errors raised in the caller with their type, ``call``,
-``get_attr``, ``set_attr`` and ``render``.
+``step`` and ``reset``, sub-env errors raised in the caller with their type, ``step_async`` /
+``step_wait`` (sub-env 0 steps in ``step_wait``), ``call``, ``get_attr``, ``set_attr`` and
+``render``.
 
 Keyword arguments besides the env's own (which ``make_vec`` passes through):
 
@@ -46,6 +47,7 @@ from typing import Any
 
 import numpy as np
 from gymnasium import Env, spaces
+from gymnasium.error import AlreadyPendingCallError, NoAsyncCallError
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import CloudpickleWrapper, batch_space, iterate
 
@@ -331,13 +333,15 @@ class BlindGraspVectorEnv(VectorEnv):
             raise
         self._layout = None
         self._ended = np.zeros(n, dtype=bool)         # next-step autoreset: these reset next
+        self._pending: tuple | None = None            # sub-env 0's action between step_async
+        #                                               and step_wait
         self._write0: Callable[[dict], list | None] | None = None
         self._objects: list[list[Any] | None] = [None] * n
 
     # ------------------------------------------------------------------ reset
     def reset(self, *, seed: int | Sequence[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        self._check_open()
+        self._check_idle()
         n = self.num_envs
         if seed is None:
             seeds: list[int | None] = [None] * n
@@ -379,7 +383,13 @@ class BlindGraspVectorEnv(VectorEnv):
     # ------------------------------------------------------------------ step
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                           dict[str, Any]]:
-        self._check_open()
+        self.step_async(actions)
+        return self.step_wait()
+
+    def step_async(self, actions: Any) -> None:
+        """Start the step of the worker processes' sub-envs (sub-env 0 steps in
+        :meth:`step_wait`, in this process), as ``AsyncVectorEnv.step_async``."""
+        self._check_idle()
         n, sh = self.num_envs, self._shared
         fast = (isinstance(actions, np.ndarray) and actions.shape == (n, self._m)
                 and actions.dtype in _ACTION_DTYPES)
@@ -387,19 +397,31 @@ class BlindGraspVectorEnv(VectorEnv):
             sh.actions[1:] = actions[1:]
             sh.ctrl[_ADTYPE, 1:] = _ACTION_DTYPES.index(actions.dtype)
             sh.ctrl[_CMD, 1:] = _STEP
-            rows = actions
+            first = actions[0].copy()
         else:
             rows = list(iterate(self.action_space, actions))
             sh.ctrl[_CMD, 1:] = _STEP_PIPE
+            first = rows[0]
         for i in range(1, n):
             if not fast:
                 self._pipes[i - 1].send(rows[i])
             self._go[i].release()
+        self._pending = (first,)
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                 dict[str, Any]]:
+        """Step sub-env 0, collect the others' steps and return the batch."""
+        self._check_open()
+        if self._pending is None:
+            raise NoAsyncCallError("Calling `step_wait` without any prior call to `step_async`.",
+                                   "step")
+        (first,), self._pending = self._pending, None
+        n, sh = self.num_envs, self._shared
         error: BaseException | None = None
         objects: list[list[Any] | None] = [None] * n
         direct: list[dict | None] = [None] * n
         try:
-            obs0, reward0, term0, trunc0, info0 = self._local.step(rows[0])
+            obs0, reward0, term0, trunc0, info0 = self._local.step(first)
             sh.obs[0] = obs0
             sh.ctrl[_REWARD:_TRUNCATED + 1, 0] = reward0, term0, trunc0
             objects[0] = self._write0(info0) if self._write0 is not None else None
@@ -502,10 +524,15 @@ class BlindGraspVectorEnv(VectorEnv):
         if self.closed:
             raise RuntimeError("the vector env is closed")
 
+    def _check_idle(self) -> None:
+        self._check_open()
+        if self._pending is not None:
+            raise AlreadyPendingCallError("a step is pending: call `step_wait` first", "step")
+
     # ------------------------------------------------------------------ attributes
     def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
         """``name(*args, **kwargs)`` on every sub-env (or the attribute, if not callable)."""
-        self._check_open()
+        self._check_idle()
         for i in range(1, self.num_envs):
             self._send(i, ("call", (name, args, kwargs)))
         error, first = None, None
@@ -522,7 +549,7 @@ class BlindGraspVectorEnv(VectorEnv):
         return self.call(name)
 
     def set_attr(self, name: str, values: Any) -> None:
-        self._check_open()
+        self._check_idle()
         if not isinstance(values, (list, tuple)):
             values = [values] * self.num_envs
         if len(values) != self.num_envs:

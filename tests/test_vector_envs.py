@@ -6,6 +6,7 @@ and reset (same-step autoreset relies on it) and stacked infos, filter report to
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.error import AlreadyPendingCallError, NoAsyncCallError
 from gymnasium.vector import AutoresetMode
 
 import blindgrasp_gym  # noqa: F401
@@ -229,7 +230,12 @@ def test_vector_entry_point_call_attributes_errors_and_reset_mask():
             bad[i, 0] = np.nan
             with pytest.raises(ValueError):
                 envs.step(bad)
-        moved, *_ = envs.step(np.zeros((2, 9), np.float32))      # still stepping
+        envs.step_async(np.zeros((2, 9), np.float32))            # still stepping
+        with pytest.raises(AlreadyPendingCallError):
+            envs.reset()
+        moved, *_ = envs.step_wait()
+        with pytest.raises(NoAsyncCallError):
+            envs.step_wait()
         again, info = envs.reset(seed=[1, 2], options={"reset_mask": np.array([False, True])})
         np.testing.assert_array_equal(again[1], obs[1])
         np.testing.assert_array_equal(again[0], moved[0])        # not reset
