@@ -2,7 +2,6 @@
 conventional law, and the chapter-6 simulations' contact and stopping rule."""
 
 import numpy as np
-import pytest
 
 from blindgrasp_gym.agents import make_agent
 from blindgrasp_gym.envs.blind_grasp import BlindGraspEnv
@@ -10,28 +9,25 @@ from blindgrasp_gym.experiments import studies as S
 
 
 def test_conventional_law_of_section_4_4_1_squeezes_with_k_f_10_and_keeps_6_122():
-    """(6.123) with f_d = k_f Σ f_rad is the internal force (4.21) with k_f = 10; (6.122) is
-    unchanged: the torque differs from §6.5.2's gains by Ĵᵀ (10 − 1/Σ f_rad)(p_a − p_t) alone."""
+    """§4.4.1's k_f = 10 as the squeeze gain alone gives the torques of the former setting,
+    f_d = k_f Σ f_rad with K_px and K_vx divided by f_d (which kept (6.122) §6.5.2's)."""
     env = BlindGraspEnv(hand="Allegro10x", delta_r=[0, -0.1, -0.2, 0, 0, 0])
     obs, _ = env.reset(seed=0)
     obs[env.obs_layout["qdot"]] = 0.3          # a moving state, so that the K_vx term counts
-    base = make_agent("passivity", env)
-    ch4 = make_agent("passivity", env, **S._CH4_CONVENTIONAL)
-    du = ch4.act(obs) - base.act(obs)
-    nom = base.nominal
-    nom.update(obs[env.obs_layout["q"]].astype(float))
-    p_t = nom.tip_positions()
     sum_r = sum(f.tip_radius for f in env.hand.grasping_fingers)
-    expected = nom.jacobian_transpose_times((10.0 - 1.0 / sum_r) * (p_t.mean(axis=0) - p_t))
-    assert np.allclose(du, expected, atol=1e-9 * max(1.0, np.abs(expected).max()))
-    assert np.abs(expected).max() > 1e-3                 # the squeeze does change the torque
+    f_d = 10.0 * sum_r
+    rescaled = make_agent("passivity", env, f_d=f_d, K_px=2.5 / f_d, K_vx=1.0 / f_d)
+    ch4 = make_agent("passivity", env, **S._CH4_CONVENTIONAL)
+    u = ch4.act(obs)
+    np.testing.assert_allclose(u, rescaled.act(obs), rtol=0, atol=1e-9 * np.abs(u).max())
+    assert np.abs(u - make_agent("passivity", env).act(obs)).max() > 1e-3   # not the default
 
 
 def test_both_set_point_studies_run_the_conventional_law_with_section_4_4_1_squeeze():
     for name in ("ch4-setpoint", "ch4-setpoint-centred"):
         runs = [r for r in S.STUDIES[name].runs if r.agent == "passivity"]
         assert runs and all(r.agent_kwargs == S._CH4_CONVENTIONAL for r in runs)
-    assert S._CH4_CONVENTIONAL["f_d"] == pytest.approx(10.0 * 3 * 0.1)
+    assert S._CH4_CONVENTIONAL == {"k_f": 10.0}
 
 
 def test_chapter_6_simulations_run_the_rolling_contact():

@@ -489,20 +489,10 @@ _CH4_GAINS: dict[str, dict[str, Any]] = {"robust-pid": {"M_hat": 0.02, "K1": 1.0
                                                         "eps": 0.0005}}
 
 
-def _conventional_with_squeeze(k_f: float, hand: str) -> dict[str, float]:
-    """The passivity law [116] with the internal force (4.21) of gain ``k_f`` (N/m): §4.4.1
-    gives "k_f = 10 used for both controllers". In (6.123) the squeeze gain is f_d / Σ f_rad,
-    so f_d = k_f Σ f_rad; f_d also scales the position term (6.122), so K_px and K_vx are
-    divided by it, which keeps that term §6.5.2's (K_px = 2.5, K_vx = 1 with f_d = 1: §4.4.1
-    gives no other gains of this law)."""
-    from ..models.hands import hand_spec
-
-    f_d = k_f * sum(f.tip_radius for f in hand_spec(hand).grasping_fingers)
-    return {"f_d": f_d, "K_px": 2.5 / f_d, "K_vx": 1.0 / f_d}
-
-
-#: §4.4.1's conventional law on Allegro10x (f_d = 10 × 3 × 0.1 m = 3.0)
-_CH4_CONVENTIONAL = _conventional_with_squeeze(10.0, "Allegro10x")
+#: §4.4.1's conventional law, the passivity law [116] with "the same internal force control"
+#: (4.21) as the proposed one and "k_f = 10 used for both controllers" (N/m). The law's other
+#: gains are §6.5.2's (K_px = 2.5, K_vx = 1, f_d = 1 in (6.122)): §4.4.1 gives no others.
+_CH4_CONVENTIONAL: dict[str, float] = {"k_f": 10.0}
 
 
 def _setpoint_runs(env: dict | None = None) -> list[Run]:
