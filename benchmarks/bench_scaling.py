@@ -262,7 +262,7 @@ def _vector(mode: str, steps: int, timed: bool = False) -> dict:
     cpu0 = [_process_cpu_s(pid) for pid in pids]
     t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(steps):
-        _, _, _, _, info = vec.step(us)        # next-step autoreset: episodes restart by themselves
+        vec.step(us)                           # next-step autoreset: episodes restart by themselves
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     out = {"steps_per_s": 2 * steps / wall, "wall_us": wall / steps * 1e6,
            "main_cpu_us": cpu / steps * 1e6}
@@ -275,13 +275,21 @@ def _vector(mode: str, steps: int, timed: bool = False) -> dict:
         out["env_step_cpu_us"] = [(a[1] - b[1]) / (a[2] - b[2]) * 1e6
                                   for a, b in zip(after, before)]
         out["info_batching_us"] = batching[0] / steps * 1e6
-        single = {k: (v[0] if isinstance(v, np.ndarray) else v) for k, v in info.items()
-                  if not k.startswith("_")}
-        out["pickled_bytes_per_worker_step"] = (
-            len(pickle.dumps(((None, 0.0, False, False, single), True)))
-            if mode == "async" else 0)
+        out["pickled_bytes_per_worker_step"] = _async_message_bytes(us[0]) if mode == "async" \
+            else 0
     vec.close()
     return out
+
+
+def _async_message_bytes(u: np.ndarray) -> int:
+    """Bytes of what Gymnasium's async worker sends the caller after a step of this env
+    (the observation goes through shared memory)."""
+    env = gym.make(ENV_ID)
+    env.reset(seed=0)
+    _, reward, term, trunc, info = env.step(u)
+    env.close()
+    return len(pickle.dumps(((None, reward, term, trunc, info), True),
+                            protocol=pickle.HIGHEST_PROTOCOL))
 
 
 def vector_env(steps: int, repeat: int) -> dict:
