@@ -84,3 +84,72 @@ def test_pair_claims_need_progress_and_the_failure_window():
     assert not claims({"nom": early, "fil": fil})[0]["holds"]
     assert not claims({"nom": moving_fail, "fil": _result(_standing_still())})[1]["holds"]
     assert claims({"nom": moving_fail, "fil": fil})[1]["about"] == ["fil:filter"]
+
+
+def _at_cone_from(e, k_slip, mu=2.5, **kw):
+    """A synthetic run whose contact reaches the friction cone β = μ from step ``k_slip``."""
+    r = _result(e, friction=mu, **kw)
+    r.trace["beta"][k_slip:, 0] = mu
+    return r
+
+
+def test_ch5_centroid_drop_needs_slip_after_moving_towards_r():
+    """§5.4.2: the centroid law slips and drops the flat case *when attempting the manipulation
+    task*. A grasp lost at once, a slip before any motion, or a kept grasp does not count."""
+    moved = _converging(n=1000)
+    lost = dict(success=False, failure="contact_lost", failure_time=3.0)
+    assert S._slips_after_moving(_at_cone_from(moved, 600, **lost), "p")
+    assert not S._slips_after_moving(_at_cone_from(moved, 1, **lost), "p")      # slip at once
+    assert not S._slips_after_moving(_at_cone_from(_standing_still(1000), 600, **lost), "p")
+    assert not S._slips_after_moving(_result(moved, friction=2.5, **lost), "p")  # never slips
+    assert not S._slips_after_moving(_at_cone_from(moved, 600), "p")            # kept the grasp
+
+
+class _FakeRunner:
+    """Stands in for the study runner: a control run is the given result, whatever the run."""
+
+    def __init__(self, result):
+        self.result, self.calls = result, []
+
+    def fetch(self, calls):
+        pass
+
+    def __call__(self, run, contact, agent=None, use_filter=True):
+        self.calls.append((run.label, agent))
+        return self.result
+
+
+class _Bar:
+    def update(self):
+        pass
+
+
+def _any_of_study():
+    runs = [S.Run(label, "BlindGrasp/HandModel1-SetPoint-v0", {}, "robust-pid")
+            for label in ("a", "b")]
+
+    def claims(res):
+        return [S._claim("one of them fails", any(not res[k].success for k in ("a", "b")), "",
+                         about=("a", "b"), any_of=True),
+                S._claim("both fail", all(not res[k].success for k in ("a", "b")), "",
+                         about=("a", "b"))]
+    return S.Study("toy", "", "", runs, claims)
+
+
+def test_a_claim_about_one_of_its_runs_puts_the_control_in_all_of_them_at_once():
+    """With a kept-grasp control in the place of both runs "one of them fails" is false: the
+    control does not satisfy it. In one run's place at a time the other run would still."""
+    study = _any_of_study()
+    failed = _result(_converging(n=100), success=False, failure="contact_lost", failure_time=0.3)
+    results = {"a": failed, "b": failed}
+    plan = list(S._controls_of(study, study.claims(results)))
+    groups = [(c["claim"], [r.label for r in members], name) for c, members, name, *_ in plan]
+    assert ("one of them fails", ["a", "b"], "zero") in groups
+    assert ("both fail", ["a"], "zero") in groups and ("both fail", ["b"], "zero") in groups
+    kept = _result(_converging())
+    claims = S._with_controls(study, results, "physical", _FakeRunner(kept), _Bar())
+    assert claims[0]["holds"] and not claims[0]["control_holds"]
+    assert set(claims[0]["controls"]) == {"a + b → zero", "a + b → hold"}
+    # a control that fails too satisfies it: no evidence
+    claims = S._with_controls(study, results, "physical", _FakeRunner(failed), _Bar())
+    assert claims[0]["control_holds"] and claims[1]["control_holds"]

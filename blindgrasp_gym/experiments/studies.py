@@ -116,13 +116,22 @@ def _settling_to_reference(r: EpisodeResult, k: int, frac: float = 0.05) -> floa
     return float(t[out[-1] + 1]) if out.size else float(t[0])
 
 
-def _claim(text: str, holds: bool, evidence: str, about: tuple[str, ...] = ()) -> dict:
+def _claim(text: str, holds: bool, evidence: str, about: tuple[str, ...] = (),
+           any_of: bool = False) -> dict:
     """A claim with its verdict and evidence. ``about`` names what the claim credits: a run's
     label (its controller) or ``"LABEL:filter"`` (that run's safety filter). The study then
     reruns the claim with a control in its place — the ``zero`` agent and the constant reset
     hold torque (``hold``) for a controller, the same run without the filter for a filter — and
-    records ``control_holds``: a claim a control also satisfies is no evidence."""
-    return {"claim": text, "holds": bool(holds), "evidence": evidence, "about": list(about)}
+    records ``control_holds``: a claim a control also satisfies is no evidence.
+
+    A claim over all of its runs is rerun with the control in each run's place in turn (one
+    run that the control spoils is enough to fail it). A claim that *one of* its runs does
+    something (``any_of``) is rerun with the control in every run's place at once: with one
+    replaced at a time the others would still satisfy it, whatever the control did."""
+    out = {"claim": text, "holds": bool(holds), "evidence": evidence, "about": list(about)}
+    if any_of:
+        out["any_of"] = True
+    return out
 
 
 def _desc(r: EpisodeResult) -> str:
@@ -328,6 +337,29 @@ def _ch5_reached(r: EpisodeResult, dr: list[float]) -> bool:
         r, "g" if k == 5 else "p") > 0.5
 
 
+def _progress_before_slip(r: EpisodeResult, part: str) -> float:
+    """:func:`_progress` up to the first step at the friction cone (β_i ≥ μ); 0 without one."""
+    b = r.trace["beta"].max(axis=1) if len(r.trace["beta"]) else np.zeros(0)
+    k = np.flatnonzero(b >= r.friction - 1e-3)
+    if not k.size or k[0] == 0:
+        return 0.0
+    e0 = r.trace["e0"]
+    ref = float(np.linalg.norm(e0[:3] if part == "p" else e0[3:]))
+    e = r.trace["e_p" if part == "p" else "e_gamma"][:k[0]]
+    return float(max(0.0, 1.0 - np.min(e) / ref)) if ref > 0 else 0.0
+
+
+def _fmt_s(t: float | None) -> str:
+    return "never" if t is None else f"{t:.2f} s"
+
+
+def _slips_after_moving(r: EpisodeResult, part: str) -> bool:
+    """§5.4.2's failure of the centroid law: "the conventional control causes slip and the hand
+    drops the flat-surfaced object when attempting the manipulation task" — a contact reaches
+    the friction cone after the object has moved towards r, and the grasp is then lost."""
+    return (not r.success) and _progress_before_slip(r, part) > 0.1
+
+
 def _ch5_hardware_claims(res):
     def lab(agent, obj, task):
         return f"{agent} {obj} {task}"
@@ -346,9 +378,12 @@ def _ch5_hardware_claims(res):
                all(_ch5_reached(res[k], dr) and res[k].max_required_friction < res[k].friction
                    for k, dr in lid), ev(lid), about=tuple(k for k, _ in lid)),
         _claim("The conventional-centroid law slips and drops the flat case after moving it",
-               any((not res[k].success) and res[k].max_required_friction >= res[k].friction - 1e-3
-                   and _progress(res[k], "g" if dr[5] else "p") > 0.1 for k, dr in case_c),
-               ev(case_c), about=tuple(k for k, _ in case_c)),
+               any(_slips_after_moving(res[k], "g" if dr[5] else "p") for k, dr in case_c),
+               ev(case_c) + "; " + "; ".join(
+                   f"{k}: first at the cone at {_fmt_s(_first_slip_time(res[k], res[k].friction))}"
+                   f", progress before it {_progress_before_slip(res[k], 'g' if dr[5] else 'p'):.2f}"
+                   for k, dr in case_c),
+               about=tuple(k for k, _ in case_c), any_of=True),
         _claim("Only the proposed GFO manipulates the flat case, in both tasks",
                all(_ch5_reached(res[k], dr) for k, dr in case_g)
                and not all(_ch5_reached(res[k], dr) for k, dr in case_c),
@@ -749,21 +784,26 @@ class _Runner:
 
 
 def _controls_of(study: Study, claims: list[dict]):
-    """``(claim, run, control name, agent, use_filter, twin)`` for every control of every
-    claim, in order; ``twin``: the label of a run of the study that is the control already."""
+    """``(claim, runs, control name, agent, use_filter, twins)`` for every control of every
+    claim, in order: ``runs`` are put in their control together (one at a time, unless the
+    claim is ``any_of``); ``twins[i]``: the label of a run of the study that is the control of
+    ``runs[i]`` already, or None."""
     runs = {r.label: r for r in study.runs}
     for c in claims:
-        for subject in c.get("about", []):
-            label, _, part = subject.partition(":")
-            run = runs[label]
-            controls = ([("no filter", None, False)] if part == "filter"
+        subjects = [s.partition(":") for s in c.get("about", [])]
+        groups = [subjects] if c.get("any_of") else [[s] for s in subjects]
+        for group in groups:
+            if not group:
+                continue
+            members = [runs[label] for label, _, _ in group]
+            controls = ([("no filter", None, False)] if group[0][2] == "filter"
                         else [(a, a, True) for a in CONTROL_AGENTS])
             for cname, agent, use_filter in controls:
-                twin = next((r.label for r in study.runs if not use_filter and r.filter is None
-                             and (r.env_id, r.env_kwargs, r.agent, r.agent_kwargs, r.episodes)
-                             == (run.env_id, run.env_kwargs, run.agent, run.agent_kwargs,
-                                 run.episodes)), None)
-                yield c, run, cname, agent, use_filter, twin
+                twins = [next((r.label for r in study.runs if not use_filter and r.filter is None
+                               and (r.env_id, r.env_kwargs, r.agent, r.agent_kwargs, r.episodes)
+                               == (run.env_id, run.env_kwargs, run.agent, run.agent_kwargs,
+                                   run.episodes)), None) for run in members]
+                yield c, members, cname, agent, use_filter, twins
 
 
 def _with_controls(study: Study, results: dict, contact: str, runner: _Runner,
@@ -772,19 +812,23 @@ def _with_controls(study: Study, results: dict, contact: str, runner: _Runner,
     claims = study.claims(results)
     plan = list(_controls_of(study, claims))
     runner.fetch([(run, contact, agent, use_filter)
-                  for _, run, _, agent, use_filter, twin in plan if twin is None])
+                  for _, members, _, agent, use_filter, twins in plan
+                  for run, twin in zip(members, twins) if twin is None])
     cache: dict[tuple, Any] = {}
     verdicts: dict[int, dict[str, bool]] = {id(c): {} for c in claims}
-    for c, run, cname, agent, use_filter, twin in plan:
-        key = (run.label, cname)
-        if twin is not None:            # the study already ran it without the filter
-            cache[key] = results[twin]
-        elif key not in cache:
-            cache[key] = runner(run, contact, agent, use_filter)
-            bar.update()
-        alt = study.claims({**results, run.label: cache[key]})
+    for c, members, cname, agent, use_filter, twins in plan:
+        for run, twin in zip(members, twins):
+            key = (run.label, cname)
+            if twin is not None:            # the study already ran it without the filter
+                cache[key] = results[twin]
+            elif key not in cache:
+                cache[key] = runner(run, contact, agent, use_filter)
+                bar.update()
+        alt = study.claims({**results, **{run.label: cache[(run.label, cname)]
+                                          for run in members}})
         same = [a for a in alt if a["claim"] == c["claim"]]
-        verdicts[id(c)][f"{run.label} → {cname}"] = bool(same and same[0]["holds"])
+        name = " + ".join(run.label for run in members)
+        verdicts[id(c)][f"{name} → {cname}"] = bool(same and same[0]["holds"])
     for c in claims:
         c["controls"] = verdicts[id(c)]
         c["control_holds"] = any(verdicts[id(c)].values())
