@@ -32,7 +32,9 @@ from blindgrasp_gym.wrappers import GraspSafetyFilter  # noqa: E402
 def trace(seed: int, horizon_s: float, backup: str | None) -> dict:
     env = gym.make(f"BlindGrasp/Allegro-SetPoint-v{VERSIONS['Allegro']}", randomize=True,
                    horizon_s=horizon_s)
-    f = GraspSafetyFilter(env, backup=backup)
+    # the location trigger alone, as it was introduced (the default also triggers on repeated
+    # rate-limit releases, docs/safety_filter.md §1 item 7)
+    f = GraspSafetyFilter(env, backup=backup, backup_release=0, backup_hold_s=0.5)
     fingers = f.filter.fingers
     policy = make_agent("push-away", env)
     obs, info = f.reset(seed=seed)

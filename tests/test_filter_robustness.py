@@ -73,6 +73,9 @@ def test_the_default_is_the_robust_configuration_and_the_thesis_one_stays():
     ("mu_hat", 0.0), ("l_s", 2), ("lipschitz", -1.0), ("object_mass", 0.0),
     ("mass_observer_s", -0.2), ("measured_rates", "yes"), ("exact", 1),
     ("backup", "pray"), ("backup_trigger", float("nan")), ("backup_hold_s", 0.0),
+    ("backup_release", 11), ("backup_release", 1.5), ("backup_release", -1),
+    ("normal_force_max", 0.0), ("normal_force_max", float("nan")), ("normal_force_max", "5"),
+    ("relax_slip_weight", 0.0), ("relax_slip_weight", float("inf")),
 ])
 def test_bad_settings_raise_a_value_error_naming_them(name, value):
     with pytest.raises(ValueError, match=f"safety-filter setting {name}="):
@@ -384,7 +387,7 @@ def test_backup_takes_over_when_a_contact_enters_its_margin_and_hands_back():
     def run(backup):
         env = gym.make(f"BlindGrasp/Allegro-SetPoint-v{VERSIONS['Allegro']}", randomize=True,
                        horizon_s=3.0)
-        f = GraspSafetyFilter(env, backup=backup)
+        f = GraspSafetyFilter(env, backup=backup, backup_release=0, backup_hold_s=0.5)
         policy = make_agent("push-away", env)
         obs, info = f.reset(seed=112)
         policy.reset()
@@ -415,3 +418,97 @@ def test_backup_takes_over_when_a_contact_enters_its_margin_and_hands_back():
     on = [k for k, v in enumerate(flags) if v]
     assert on[-1] == last_low + hold - 1               # held for backup_hold_s, then handed back
     assert flt.stats["backup_switches"] >= 1 and flt.stats["backup_steps"] == len(on)
+
+
+def _slip_normal_forces(flt, o, u):
+    """The blind model's contact-frame normal force of each finger at torque u, from
+    grasp_dynamics directly (not from the rows)."""
+    q, qd = o[flt._iq], o[flt._iqd]
+    flt.nominal.update(q, qd)
+    p_c = flt.nominal.tip_positions() + np.einsum("nij,nj->ni", flt.nominal.tip_rotations(),
+                                                   o[flt._ilocation])
+    dyn = grasp_dynamics(flt.nominal, q, qd, p_c, flt.object, flt.gravity, flt.order,
+                         flt.damping)
+    f = (dyn.F @ u + dyn.f0).reshape(flt.n, 3)
+    return np.einsum("nj,nj->n", contact_frames(o[flt._inormal])[:, :, 2], f)
+
+
+@pytest.mark.parametrize("config", ["thesis", "robust"])
+def test_normal_force_ceiling_row_is_the_blind_models_normal_force(config):
+    """``normal_force_max``: one row per finger, f_max − f̂_n(u) ≥ 0, with f̂_n the blind
+    model's normal force — the same affine map as the no-slip rows, without their robust
+    margin. Its slack at any u equals f_max − f̂_n(u) from grasp_dynamics."""
+    env = BlindGraspEnv(hand="HandModel1")
+    f = GraspSafetyFilter(env, config=config, normal_force_max=4.0)
+    obs, info = f.reset(seed=0)
+    flt = f.filter
+    assert flt.rows == flt.n_core + flt.n and flt.names[-flt.n:] == [
+        f"f_max/{g}" for g in flt.fingers]
+    rng = np.random.default_rng(2)
+    for _ in range(5):                       # a few steps: the robust margin moves, not the row
+        obs, _, term, trunc, info = f.step(rng.uniform(-1, 1, 9).astype(np.float32))
+    o = np.asarray(obs, float)
+    u, rep = flt.solve(o, rng.uniform(-1, 1, 9))
+    A, b = flt.last_A, flt.last_b
+    assert A.shape == (flt.rows, 9)
+    for v in (u, rng.uniform(-1, 1, 9)):
+        direct = 4.0 - _slip_normal_forces(flt, o, v)
+        np.testing.assert_allclose(A[flt.n_core:] @ v - b[flt.n_core:], direct, rtol=1e-6,
+                                   atol=1e-8)
+    margins = [rep["barriers"][f"f_max/{g}"][0] for g in flt.fingers]
+    assert min(margins) >= -1e-6              # the solution keeps every ceiling row
+    np.testing.assert_allclose(margins, 4.0 - _slip_normal_forces(flt, o, u), atol=1e-6)
+
+
+def test_normal_force_ceiling_bounds_the_true_squeeze_of_a_hostile_policy():
+    """``push-away`` presses Hand Model 1's fingertips into the object with over 10 N within
+    1 s under the default filter; with ``normal_force_max`` = 5 N the simulator's normal force
+    stays within 10 % of it, and the grasp is kept."""
+    def peak(**kw):
+        env = gym.make(f"BlindGrasp/HandModel1-SetPoint-v{VERSIONS['HandModel1']}",
+                       randomize=True, horizon_s=1.0)
+        f = GraspSafetyFilter(env, **kw)
+        policy = make_agent("push-away", env)
+        obs, info = f.reset(seed=21)
+        policy.reset()
+        policy.seed_episode(21)
+        top = 0.0
+        while True:
+            obs, _, term, trunc, info = f.step(policy.predict(obs)[0])
+            F, N = np.asarray(info["contact_forces"]), np.asarray(info["contact_normals"])
+            top = max(top, float(np.abs(np.einsum("ij,ij->i", F, N)).max()))
+            if term or trunc:
+                return top, info
+    free, _ = peak()
+    assert free > 10.0
+    capped, info = peak(normal_force_max=5.0)
+    assert info["failure"] is None and capped <= 5.5, capped
+
+
+def test_backup_also_takes_over_when_the_rate_limit_keeps_being_released():
+    """``backup_release`` k: the QP that has to leave the rate limit on k of the last 10 steps
+    (the rows moved faster than the torque may) hands the nominal to the backup. On the
+    real-scale Allegro under ``push-away`` the first takeover comes at the first step where
+    that count reaches k (the location trigger is switched off here), and never before."""
+    env = gym.make(f"BlindGrasp/Allegro-SetPoint-v{VERSIONS['Allegro']}", randomize=True,
+                   horizon_s=1.0)
+    f = GraspSafetyFilter(env, backup_release=4, backup_trigger=-1e9)
+    policy = make_agent("push-away", env)
+    obs, info = f.reset(seed=21)
+    policy.reset()
+    policy.seed_episode(21)
+    released, backup, relaxed = [], [], []
+    while True:
+        obs, _, term, trunc, info = f.step(policy.predict(obs)[0])
+        rep = info["safety_filter"]
+        released.append(bool(rep.get("rate_limit_released")))
+        relaxed.append(bool(rep.get("relaxed")))
+        backup.append(bool(rep.get("backup")))
+        if term or trunc:
+            break
+    assert any(backup), "the rate limit was never released 4 times in 10 steps"
+    first = backup.index(True)
+    counts = [sum(released[max(0, k - 10):k]) for k in range(len(released))]
+    assert counts[first] >= 4 or relaxed[first - 1]
+    assert all(c < 4 for c in counts[:first]) and not any(relaxed[:first - 1])
+    assert f.filter.stats["backup_steps"] == sum(backup)

@@ -266,12 +266,16 @@ class FilterSettings:
     joint_observer: float = 0.0          # gain (0–1) of the joint-acceleration bias observer
     location_observer: float = 0.0       # gain (0–1) of the contact-location ḧ bias observer
     relax: float | None = None           # ρ: an infeasible QP is softened, not the GFO fallback
+    relax_slip_weight: float = 10.0      # w of the no-slip rows' slack in that QP (CBF rows: 1)
     mass_observer_s: float = 0.0         # τ of the object-mass estimate from touch (0: off)
     fallback: str = "gfo"                # "gfo" (Remark 6.8) or "rows" (the rows around u = 0)
     skip_feasible: bool = False          # u = u_nom exactly, no solve, when u_nom meets every row
     backup: str | None = None            # agent that replaces u_nom while a trigger holds (simplex)
     backup_trigger: float = 0.0          # a contact-location barrier h below this triggers (rad)
     backup_hold_s: float = 0.5           # the backup stays on this long after the last trigger (s)
+    normal_force_max: float | None = None  # ceiling on each contact's predicted normal force (N)
+    backup_release: int = 0              # also trigger when the rate limit was released on this
+    #                                      many of the last 10 steps (0: off)
     config: str = "thesis"               # the name of the configuration these came from
 
     def validate(self) -> FilterSettings:
@@ -279,7 +283,7 @@ class FilterSettings:
         def bad(name: str, what: str) -> NoReturn:
             raise ValueError(f"safety-filter setting {name}={getattr(self, name)!r}: must be "
                              f"{what}")
-        for name in ("mu_hat", "margin_decay_s"):
+        for name in ("mu_hat", "margin_decay_s", "relax_slip_weight"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 bad(name, "a finite number > 0")
@@ -320,9 +324,18 @@ class FilterSettings:
         if not (isinstance(self.backup_trigger, (int, float))
                 and math.isfinite(self.backup_trigger)):
             bad("backup_trigger", "a finite barrier value (rad; 0: at the margin δ_r)")
+        if not (isinstance(self.backup_release, int) and 0 <= self.backup_release <= 10):
+            bad("backup_release", "an integer in 0–10 (0: off; k: the rate limit released on k "
+                                  "of the last 10 steps triggers the backup)")
         if not (isinstance(self.backup_hold_s, (int, float))
                 and math.isfinite(self.backup_hold_s) and self.backup_hold_s > 0):
             bad("backup_hold_s", "a finite time > 0 s")
+        if self.normal_force_max is not None and not (
+                isinstance(self.normal_force_max, (int, float))
+                and math.isfinite(self.normal_force_max)
+                and self.normal_force_max > self.slip_margin / self.mu_hat):
+            bad("normal_force_max", "None (off) or a force in N above slip_margin / mu_hat "
+                                    "(the least normal force the no-slip rows allow)")
         return self
 
     @classmethod
@@ -427,7 +440,8 @@ def _robust(hand: str) -> dict[str, Any]:
 ROBUST_SETTINGS: dict[str, Any] = dict(margin_gain=1.0, margin_decay_s=0.3, touch_hold_s=0.1,
                                        rate_limit=0.02, measured_rates=True,
                                        joint_observer=0.2, relax=1e4, mass_observer_s=0.2,
-                                       fallback="rows", backup="robust-pid")
+                                       fallback="rows", backup="robust-pid", backup_release=4,
+                                       backup_hold_s=0.1)
 #: How the product default solves its QP (not robustness ingredients, so not in the ablation):
 #: DAQP warm-started from the last active set (the exact optimum, 5–8× faster than PIQP's
 #: interior point on these QPs) and no solve at all when u_nom already meets every row. The
@@ -494,7 +508,11 @@ class GraspConstraintFilter:
         self.mu_lin = inscribed_pyramid_coefficient(s.mu_hat, s.l_s)
         self.Lambda = friction_pyramid(self.mu_lin, s.l_s)
         self.n_slip = s.l_s * self.n
-        self.rows = self.n_slip + 2 * self.m + 4 * self.n
+        #: the rows of (6.81)–(6.98) (what the compiled kernel builds), then the normal-force
+        #: ceiling's one row per finger when ``normal_force_max`` is set
+        self.n_core = self.n_slip + 2 * self.m + 4 * self.n
+        self.n_ceiling = self.n if s.normal_force_max is not None else 0
+        self.rows = self.n_core + self.n_ceiling
         # min ‖u − u_nom‖² = ½ uᵀ(2I)u − 2 u_nomᵀ u; rows Â u ≥ b̂; torque bounds as PIQP's box.
         # The torque bounds change each step under the rate limit, so they are sent each solve.
         self.qp = DenseQP(self.m, 0, self.rows, solver=s.solver,
@@ -509,7 +527,8 @@ class GraspConstraintFilter:
                       + [f"q_max/{j}" for j in base.joint_names]
                       + [f"q_min/{j}" for j in base.joint_names]
                       + [f"{k}/{f}" for f in self.fingers
-                         for k in ("a_min", "a_max", "b_min", "b_max")])
+                         for k in ("a_min", "a_max", "b_min", "b_max")]
+                      + [f"f_max/{f}" for f in self.fingers][:self.n_ceiling])
         lay = self.layout
 
         def idx(key: str) -> np.ndarray:
@@ -538,7 +557,9 @@ class GraspConstraintFilter:
         self._xi_sign = np.array([1.0, -1.0, 1.0, -1.0])
         self._loc_sign = np.tile(self._xi_sign, self.n)     # per location row
         self._xi_offset = np.array([math.pi / 2, math.pi / 2, math.pi, 0.0])
-        self._cbf_names = self.names[self.n_slip:]
+        self._cbf_names = self.names[self.n_slip:self.n_core]
+        self._ceiling_names = self.names[self.n_core:]
+        self._ceiling_nan = (math.nan,) * self.n_ceiling
         self._slip_names = self.names[:self.n_slip]
         self._slip_nan = (math.nan,) * self.n_slip
         self._nominal_buffers: dict[str, Any] | None = None
@@ -547,7 +568,8 @@ class GraspConstraintFilter:
         self._robust = (CompiledRobustTerms(robust, n=self.n, m=self.m, l_s=s.l_s,
                                             n_obs=int(getattr(base, "obs_size", None)
                                                       or base.observation_space.shape[0]), icontact=self._icontact,
-                                            itouchrow=self._itouchrow, names=self.names)
+                                            itouchrow=self._itouchrow,
+                                            names=self.names[:self.n_core])
                         if robust is not None and self.n <= MAX_FINGERS and self.m <= MAX_JOINTS
                         and s.l_s <= MAX_PYRAMID_FACES else None)
         self._site_ids = np.asarray(self.nominal.site_ids)
@@ -582,6 +604,7 @@ class GraspConstraintFilter:
         self.fallback_policy.reset()
         self._backup_left = 0                    # steps the backup stays on
         self._was_relaxed = False                # last step's QP was infeasible
+        self._released = np.zeros(10, dtype=bool)  # the rate limit released, last 10 steps
         if self.backup_policy is not None:
             self.backup_policy.reset()
         # each episode's solves start cold: its torques do not depend on the episode before
@@ -893,10 +916,10 @@ class GraspConstraintFilter:
             p_c = np.where(found[:, None], info["contact_points"], p_c)
         dyn = grasp_dynamics(self.nominal, q, qd, p_c, self.object, self.gravity, self.order,
                              self.damping, exact=exact)
-        A = np.empty((self.rows, m))
-        b = np.empty(self.rows)
-        H = np.full(self.rows, math.nan)        # barrier values h, B per row (NaN: none)
-        Bv = np.full(self.rows, math.nan)
+        A = np.empty((self.n_core, m))
+        b = np.empty(self.n_core)
+        H = np.full(self.n_core, math.nan)        # barrier values h, B per row (NaN: none)
+        Bv = np.full(self.n_core, math.nan)
         # No slip (6.81): Λ R_cpᵀ (F u + f0) ≥ ε per touching finger.
         L = self.Lambda @ contact_frames(normals).transpose(0, 2, 1)       # (n, l_s, 3)
         A[:self.n_slip] = np.einsum("nkj,njm->nkm", L, dyn.F.reshape(n, 3, m)).reshape(-1, m)
@@ -1024,6 +1047,8 @@ class GraspConstraintFilter:
                     if s.margin_gain > 0:       # robust margin: ε + κ E_i on finger i's rows
                         b[:ns] += np.repeat(s.margin_gain * self.error_envelope * self._touch,
                                             s.l_s)
+                if self.n_ceiling:
+                    A, b = self._with_ceiling(A, b, cast(np.ndarray, b_model))
                 if self.backup_policy is not None:
                     u_nom = self._backup_nominal(obs, u_nom, report, low)
                 xl, xu = self._qp_xl, self._qp_xu
@@ -1039,13 +1064,7 @@ class GraspConstraintFilter:
                     # u_nom meets every row and bound: it is the QP's solution, no solve
                     u = u_nom.copy()
                     report["skipped"] = True
-                    if fast:
-                        slack, report["active"] = cast(CompiledRobustTerms,
-                                                       self._robust).active(A @ u, b)
-                    else:
-                        slack = A @ u - b
-                        report["active"] = [self.names[k] for k in np.flatnonzero(
-                            slack < 1e-6 * (1.0 + np.abs(b))).tolist()]
+                    slack, report["active"] = self._active(A, b, u, fast)
                     self.last_A, self.last_b = A, b
                 else:
                     res = self.qp.solve(self._qp_P, -2.0 * u_nom, self._qp_A, self._qp_b, A, b,
@@ -1063,15 +1082,7 @@ class GraspConstraintFilter:
                     if res.solved:
                         x = cast(np.ndarray, res.x)   # a solved QPResult has its x
                         u = np.minimum(np.maximum(x, -self.u_max), self.u_max)
-                        if fast:
-                            slack, report["active"] = cast(CompiledRobustTerms,
-                                                           self._robust).active(A @ u, b)
-                        else:
-                            slack = A @ u - b
-                            tol = 1e-6 * (1.0 + np.abs(b))
-                            names = self.names
-                            report["active"] = [names[k]
-                                                for k in np.flatnonzero(slack < tol).tolist()]
+                        slack, report["active"] = self._active(A, b, u, fast)
                         self.last_A, self.last_b = A, b
                     else:
                         reason = f"QP {res.status}"
@@ -1099,6 +1110,8 @@ class GraspConstraintFilter:
         self.prev_u, self.prev_state = u, state
         self._u_applied = u
         self._was_relaxed = bool(report.get("relaxed"))
+        if s.backup_release:
+            self._released[int(self.stats["steps"]) % 10] = bool(report.get("rate_limit_released"))
         if built and fast:               # next step's predictions below, in one compiled call
             r, m = ns, self.m
             pred, qdd = cast(CompiledRobustTerms, self._robust).predictions(
@@ -1109,6 +1122,10 @@ class GraspConstraintFilter:
         if built:                        # no-slip rows: predicted pyramid margin at u (N)
             report["barriers"].defer(self._slip_names,
                                      _SlipMargin(self._touch, s.l_s, slack[:ns]), self._slip_nan)
+            if self.n_ceiling:           # ceiling rows: f_max − predicted normal force at u (N)
+                report["barriers"].defer(self._ceiling_names,
+                                         _SlipMargin(self._touch, 1, slack[self.n_core:]),
+                                         self._ceiling_nan)
             if s.margin_gain > 0:        # L f̂(u) per row, for next step's measured error
                 if fast:
                     self._pred_rows = pred
@@ -1156,6 +1173,46 @@ class GraspConstraintFilter:
         st["time_s"] += report["solve_time_s"]
         return u, report
 
+    def _active(self, A: np.ndarray, b: np.ndarray, u: np.ndarray, fast: bool
+                ) -> tuple[np.ndarray, list[str]]:
+        """(slack A u − b̂ of every row, the names of the rows with slack < 1e-6 (1 + |b̂|))."""
+        if fast:             # the compiled kernel covers the rows it built, NumPy the ceiling
+            Au = A @ u
+            if not self.n_ceiling:
+                return cast(CompiledRobustTerms, self._robust).active(Au, b)
+            nc = self.n_core
+            core, names = cast(CompiledRobustTerms, self._robust).active(
+                np.ascontiguousarray(Au[:nc]), np.ascontiguousarray(b[:nc]))
+            extra = Au[nc:] - b[nc:]
+            tol = 1e-6 * (1.0 + np.abs(b[nc:]))
+            return (np.concatenate([core, extra]),
+                    names + [self._ceiling_names[k] for k in np.flatnonzero(extra < tol).tolist()])
+        slack = A @ u - b
+        return slack, [self.names[k] for k in np.flatnonzero(
+            slack < 1e-6 * (1.0 + np.abs(b))).tolist()]
+
+    def _with_ceiling(self, A: np.ndarray, b: np.ndarray, b_model: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """(Â, b̂) with one row per finger appended: f̂_n,i(u) ≤ ``normal_force_max``, the
+        blind model's predicted normal force (not in the thesis). Each friction-pyramid block
+        Λ of (5.22)–(5.24) sums to (0, 0, l_s μ') over its l_s rows (the faces' tangents
+        cancel), so the same affine map the no-slip rows (6.81) use gives the normal force:
+        f̂_n,i(u) = (Σ_j Â_ij u − Σ_j b̂_ij + l_s ε) / (l_s μ'), with b̂ the model's own rows
+        (``b_model``, before the robust margin). A finger out of touch has no row (0 ≥ −1).
+        Why: nothing in (6.81)–(6.98) bounds the squeeze, and a hostile policy pressing a
+        light object hard drives the QP infeasible (docs/safety_filter.md §5)."""
+        s = self.settings
+        n, ls, m = self.n, s.l_s, self.m
+        k = 1.0 / (ls * self.mu_lin)
+        Ac = (-k) * A[:self.n_slip].reshape(n, ls, m).sum(axis=1)
+        bc = k * (ls * s.slip_margin - b_model.reshape(n, ls).sum(axis=1)) \
+            - float(cast(float, s.normal_force_max))
+        off = ~self._touch
+        if off.any():
+            Ac[off] = 0.0
+            bc[off] = -1.0
+        return np.concatenate([A, Ac]), np.concatenate([b, bc])
+
     def _backup_nominal(self, obs: np.ndarray, u_nom: np.ndarray, report: dict[str, Any],
                         low: bool | None = None) -> np.ndarray:
         """``backup`` (a simplex switch): the nominal the QP filters, this step. The backup
@@ -1173,7 +1230,8 @@ class GraspConstraintFilter:
             h = self._H[r0:r0 + 4 * self.n]
             with np.errstate(invalid="ignore"):
                 low = bool(np.any(h < s.backup_trigger))   # NaN rows (no touch) do not trigger
-        if low or self._was_relaxed:
+        if low or self._was_relaxed or (
+                s.backup_release and int(self._released.sum()) >= s.backup_release):
             if self._backup_left == 0:
                 self.backup_policy.reset()        # type: ignore[union-attr]
                 self.stats["backup_switches"] += 1
@@ -1203,7 +1261,7 @@ class GraspConstraintFilter:
         m, rows = self.m, self.rows
         if getattr(self, "_relaxed_qp", None) is None:
             w = np.ones(rows)
-            w[:self.n_slip] = 10.0
+            w[:self.n_slip] = self.settings.relax_slip_weight
             self._relaxed_w = w
             self._relaxed_qp = DenseQP(m + rows, 0, rows, solver=self.settings.solver,
                                        constant=("A", "b", "h_u"), duals=False)
