@@ -235,6 +235,12 @@ def _ch4_hardware_claims(res):
 _SWEEP = (0.02, 0.01, 0.005)
 
 
+def _final_abs(r: EpisodeResult, k: int) -> float:
+    """|e_k| at the end of the run (m or rad); inf for a run without steps."""
+    e = r.trace["e"]
+    return float(abs(e[-1, k])) if len(e) else float("inf")
+
+
 def _ch4_gain_sweep_claims(res):
     runs = [(eps, res[f"robust-pid eps={eps}"]) for eps in _SWEEP]
     over = [_signed_overshoot(r, 2) for _, r in runs]          # e_3, as Fig 4.9 plots
@@ -248,8 +254,10 @@ def _ch4_gain_sweep_claims(res):
                          for (e, r), o in zip(runs, over)), about=labels),
         _claim("Smaller ε: faster settling of e_3 to the reference (5 % band)",
                ok and None not in settle and settle[0] >= settle[1] >= settle[2],
-               ", ".join(f"ε={e}: settling {s if s is None else round(s, 2)} s"
-                         for (e, _), s in zip(runs, settle)), about=labels),
+               ", ".join(f"ε={e}: " + (f"settling {s:.2f} s" if s is not None else
+                                       f"not settled (final |e_3| {_final_abs(r, 2):.3f} m, "
+                                       f"band ±{0.05 * abs(float(r.trace['e0'][2])):.3f} m)")
+                         for (e, r), s in zip(runs, settle)), about=labels),
     ]
 
 
