@@ -32,7 +32,8 @@ files in ``out/logs`` (``tensorboard --logdir out/logs``): SB3's own (``rollout/
 ``time/fps``, losses) plus ``rollout/ep_cost_mean`` (violation steps per episode),
 ``rollout/success_rate``, ``rollout/ep_interventions_mean``, ``rollout/ep_fallbacks_mean`` and the
 running totals ``safety/violation_steps``, ``safety/filter_interventions``,
-``safety/filter_fallbacks``.
+``safety/filter_fallbacks``, ``safety/filter_backup_steps`` (steps whose nominal the filter's
+backup controller drove instead of the policy).
 """
 
 from __future__ import annotations
@@ -833,7 +834,7 @@ def _training_progress_class() -> Any:
 
         Each step adds up ``info["cost"]`` and the filter's interventions and fallbacks
         (``info["safety_filter"]``) into running totals (:attr:`cost`, :attr:`interventions`,
-        :attr:`fallbacks`) and per episode; the last 100 finished episodes give
+        :attr:`fallbacks`, :attr:`backup_steps`) and per episode; the last 100 finished episodes give
         ``rollout/ep_cost_mean``, ``rollout/ep_interventions_mean``,
         ``rollout/ep_fallbacks_mean`` and ``rollout/success_rate`` (no ``info["failure"]`` at the
         end), and the totals are logged as ``safety/*``. Every ``cfg.eval_every`` steps it calls
@@ -858,6 +859,7 @@ def _training_progress_class() -> Any:
             self.cost = 0.0
             self.interventions = 0
             self.fallbacks = 0
+            self.backup_steps = 0
             self.episode: np.ndarray | None = None  # (n_envs, 3) per-episode totals
             self.episodes = 0
             self.finished: deque[tuple[float, ...]] = deque(maxlen=100)
@@ -873,7 +875,7 @@ def _training_progress_class() -> Any:
             """What a checkpoint keeps of this callback (JSON), for :meth:`restore`."""
             return {"algo": self.cfg.algo, "cost": self.cost,
                     "interventions": self.interventions, "fallbacks": self.fallbacks,
-                    "episodes": self.episodes, "curve": self.curve,
+                    "backup_steps": self.backup_steps, "episodes": self.episodes, "curve": self.curve,
                     "best_score": None if not np.isfinite(self.best_score) else self.best_score}
 
         def restore(self, state: dict[str, Any]) -> None:
@@ -881,6 +883,7 @@ def _training_progress_class() -> Any:
             self.cost = float(state.get("cost", self.cost))
             self.interventions = int(state.get("interventions", self.interventions))
             self.fallbacks = int(state.get("fallbacks", self.fallbacks))
+            self.backup_steps = int(state.get("backup_steps", self.backup_steps))
             self.episodes = int(state.get("episodes", self.episodes))
             self.curve = list(state.get("curve", self.curve))
             best = state.get("best_score")
@@ -921,6 +924,7 @@ def _training_progress_class() -> Any:
                 if sf is not None:
                     self.interventions += int(sf["intervened"])
                     self.fallbacks += int(sf["fallback"])
+                    self.backup_steps += int(bool(sf.get("backup")))
                     self.episode[k, 1] += int(sf["intervened"])
                     self.episode[k, 2] += int(sf["fallback"])
                 if dones[k]:
@@ -937,6 +941,7 @@ def _training_progress_class() -> Any:
             log("safety/violation_steps", self.cost)
             log("safety/filter_interventions", self.interventions)
             log("safety/filter_fallbacks", self.fallbacks)
+            log("safety/filter_backup_steps", self.backup_steps)
             if self.bar is not None:
                 self.bar.update(self.cfg.n_envs)
             if self.num_timesteps >= self.next_eval:
@@ -987,6 +992,7 @@ def _training_progress_class() -> Any:
             self.logger.record("safety/violation_steps", self.cost)
             self.logger.record("safety/filter_interventions", self.interventions)
             self.logger.record("safety/filter_fallbacks", self.fallbacks)
+            self.logger.record("safety/filter_backup_steps", self.backup_steps)
             self.close_bar()
 
     TrainingProgress.__module__ = __name__
@@ -1104,7 +1110,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict:
         raise TrainingInterrupted(getattr(exc, "signum", signal.SIGINT), last, out,
                                   int(model.num_timesteps)) from None
     final.update(train_cost=cb.cost, interventions=cb.interventions, fallbacks=cb.fallbacks,
-                 timesteps=int(model.num_timesteps), train_episodes=cb.episodes,
+                 backup_steps=cb.backup_steps, timesteps=int(model.num_timesteps), train_episodes=cb.episodes,
                  train_steps_per_s=(model.num_timesteps - steps_before) / t_learn,
                  checkpoint=str(last), resumed_from=None if start is None else str(start.path))
     # the final evaluation competes for best_model.zip like the ones during training

@@ -36,10 +36,12 @@ class FakeModel:
         self.saved.append(path.relative_to(self.out).as_posix())
 
 
-def _info(cost=0.0, intervened=None, fallback=False, failure=None):
+def _info(cost=0.0, intervened=None, fallback=False, failure=None, backup=False):
     info = {"cost": cost, "failure": failure}
     if intervened is not None:
         info["safety_filter"] = {"intervened": intervened, "fallback": fallback}
+        if backup:                       # the filter's report has the key only when it is on
+            info["safety_filter"]["backup"] = True
     return info
 
 
@@ -79,22 +81,23 @@ def test_counts_cost_interventions_and_episodes_per_env(tmp_path):
         ([_info(0.0, True, True), _info(1.0, True)], [True, False]),     # env 0 ends: success
         ([_info(1.0, False), _info(0.0, True, True, failure="contact_lost")], [False, True]),
         ([_info(0.0), _info(1.0)], [True, False]),                        # env 0 ends again
+        ([_info(0.0, True, backup=True), _info(0.0, False)], [False, False]),
     ]
     _drive(cb, model, steps, n_envs=2)
     assert cb.cost == 4.0
-    assert cb.interventions == 4 and cb.fallbacks == 2
+    assert cb.interventions == 5 and cb.fallbacks == 2 and cb.backup_steps == 1
     assert cb.episodes == 3
     # finished episodes: (cost, interventions, fallbacks, success)
     assert [tuple(map(float, e)) for e in cb.finished] == [
         (1.0, 2.0, 1.0, 1.0), (1.0, 2.0, 1.0, 0.0), (1.0, 0.0, 0.0, 1.0)]
-    np.testing.assert_array_equal(cb.episode, [[0, 0, 0], [1, 0, 0]])   # env 1's open episode
+    np.testing.assert_array_equal(cb.episode, [[0, 1, 0], [1, 0, 0]])   # open episodes
     v = model.logger.values
     assert v["rollout/ep_cost_mean"] == 1.0
     assert v["rollout/ep_interventions_mean"] == pytest.approx(4 / 3)
     assert v["rollout/ep_fallbacks_mean"] == pytest.approx(2 / 3)
     assert v["rollout/success_rate"] == pytest.approx(2 / 3)
     assert (v["safety/violation_steps"], v["safety/filter_interventions"],
-            v["safety/filter_fallbacks"]) == (4.0, 4, 2)
+            v["safety/filter_fallbacks"], v["safety/filter_backup_steps"]) == (4.0, 5, 2, 1)
     assert calls == [] and model.saved == []
 
 
