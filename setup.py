@@ -21,8 +21,10 @@ def _numpy_include() -> list[str]:
 
 np_include = _numpy_include()
 flags = ["-O2", "-std=c11"]
+# -O3 lets GCC vectorise the rows' products across independent entries; ISO C (no FMA
+# contraction, no -ffast-math) keeps every entry's additions in source order, so the same bits
 ext = [Extension("blindgrasp_gym._cbf_rows", ["blindgrasp_gym/_cbf_rows.c"],
-                 extra_compile_args=flags, optional=True)]
+                 extra_compile_args=["-O3", "-std=c11"], optional=True)]
 if np_include:
     ext.append(Extension("blindgrasp_gym._snapshot", ["blindgrasp_gym/_snapshot.c"],
                          include_dirs=np_include, extra_compile_args=flags,

@@ -51,6 +51,24 @@ static double dot3(const double *a, const double *b) {
   return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
 }
 
+/* out[r] = sum_j A[r * stride + j] x[j] (r < rows <= MAXC), each sum taken over j = 0..m-1 in
+ * order from 0.0 as a plain loop would, the rows side by side (independent sums, so the
+ * compiler may vectorise across them without changing a bit). Every product below is written
+ * this way: the same additions in the same order per entry, several entries at once. */
+static void matvec_s(const double *A, int rows, int stride, int m, const double *x, double *out) {
+  double acc[MAXC];
+  for (int r = 0; r < rows; r++) acc[r] = 0.0;
+  for (int j = 0; j < m; j++) {
+    const double xj = x[j];
+    for (int r = 0; r < rows; r++) acc[r] += A[r * stride + j] * xj;
+  }
+  for (int r = 0; r < rows; r++) out[r] = acc[r];
+}
+
+static void matvec(const double *A, int rows, int m, const double *x, double *out) {
+  matvec_s(A, rows, m, m, x, out);
+}
+
 /* (4.11) virtual-frame axes and omega_a = 1/2 sum_k rho_k x rho_k' of the frame. */
 static void unit_rate(const double *u, const double *du, double *r, double *dr) {
   double n = sqrt(dot3(u, u));
@@ -122,11 +140,13 @@ static int solve_dense(double *B, int n, double *Y, int k) {
     }
   }
   for (int c = n - 1; c >= 0; c--) {
-    for (int j = 0; j < k; j++) {
-      double s = Y[c * k + j];
-      for (int i = c + 1; i < n; i++) s -= B[c * n + i] * Y[i * k + j];
-      Y[c * k + j] = s / B[c * n + c];
+    double *yc = Y + c * k;   /* each entry: Y[c][j] - sum over i = c+1.. in order, then / */
+    for (int i = c + 1; i < n; i++) {
+      const double f = B[c * n + i], *yi = Y + i * k;
+      for (int j = 0; j < k; j++) yc[j] -= f * yi[j];
     }
+    const double d = B[c * n + c];
+    for (int j = 0; j < k; j++) yc[j] /= d;
   }
   return 0;
 }
@@ -273,12 +293,11 @@ static PyObject *cbf_rows(PyObject *self, PyObject *args) {
 
     /* Blind object state (6.104)-(6.105): the virtual frame of the fingertips and its motion;
      * cuboid inertia (6.103). */
-    double vt[MAXN][3], po[3] = {0, 0, 0}, vo[3] = {0, 0, 0};
+    double vt[MAXN][3], po[3] = {0, 0, 0}, vo[3] = {0, 0, 0}, vs[MAXC];
+    matvec(Jp, nc, m, qd, vs);
     for (int i = 0; i < n; i++)
       for (int a = 0; a < 3; a++) {
-        const double *row = Jp + (3 * i + a) * m;
-        double s = 0.0;
-        for (int j = 0; j < m; j++) s += row[j] * qd[j];
+        const double s = vs[3 * i + a];
         vt[i][a] = s;
         po[a] += p_t[3 * i + a];
         vo[a] += s;
@@ -335,17 +354,9 @@ static PyObject *cbf_rows(PyObject *self, PyObject *args) {
         cross(r, c, rc);
         for (int a = 0; a < 3; a++) J[3 * i + a][j] = jp[a * m + j] - rc[a];
       }
-      for (int a = 0; a < 3; a++) {
-        double s = 0.0, sr = 0.0, sp = 0.0;
-        for (int j = 0; j < m; j++) {
-          s += jr[a * m + j] * qd[j];
-          sr += dJr[(3 * i + a) * m + j] * qd[j];
-          sp += dJp[(3 * i + a) * m + j] * qd[j];
-        }
-        wf[i][a] = s;
-        dJrqd[i][a] = sr;
-        ds[a] = sp;
-      }
+      matvec(jr, 3, m, qd, wf[i]);
+      matvec(dJr + 3 * i * m, 3, m, qd, dJrqd[i]);
+      matvec(dJp + 3 * i * m, 3, m, qd, ds);
       double wr[3], t1[3], t2[3];
       cross(wf[i], r, wr);
       cross(wr, wf[i], t1);
@@ -353,11 +364,8 @@ static PyObject *cbf_rows(PyObject *self, PyObject *args) {
       for (int a = 0; a < 3; a++) dJqd[3 * i + a] = ds[a] - t1[a] - t2[a];
       /* (6.111): Gdot_i^T xdot_o = w_o x (pdot_c,i - v_o) */
       double rel[3];
-      for (int a = 0; a < 3; a++) {
-        double s = 0.0;
-        for (int j = 0; j < m; j++) s += J[3 * i + a][j] * qd[j];
-        rel[a] = s - vo[a];
-      }
+      matvec_s(&J[3 * i][0], 3, MAXM, m, qd, rel);   /* rows of J, MAXM apart */
+      for (int a = 0; a < 3; a++) rel[a] -= vo[a];
       cross(wo, rel, x);
       for (int a = 0; a < 3; a++) GdT[3 * i + a] = x[a];
     }
@@ -365,12 +373,14 @@ static PyObject *cbf_rows(PyObject *self, PyObject *args) {
     /* B f_c = J M^-1 (u + h) + Jdot qd - Gdot^T xdot_o + G^T M_o^-1 (C_o xdot_o - w_e) (6.78) */
     double h[MAXM], JMinv[MAXC][MAXM], MoG[6][MAXC], Bm[MAXC * MAXC], Y[MAXC * (MAXM + 1)];
     for (int j = 0; j < m; j++) h[j] = -cor[j] - damping * qd[j];
-    for (int r = 0; r < nc; r++)
-      for (int j = 0; j < m; j++) {
-        double s = 0.0;
-        for (int k = 0; k < m; k++) s += J[r][k] * Minv[k * m + j];
-        JMinv[r][j] = s;
+    for (int r = 0; r < nc; r++) {
+      double *out = JMinv[r];
+      for (int j = 0; j < m; j++) out[j] = 0.0;
+      for (int k = 0; k < m; k++) {
+        const double f = J[r][k], *row = Minv + k * m;
+        for (int j = 0; j < m; j++) out[j] += f * row[j];
       }
+    }
     for (int a = 0; a < 6; a++)
       for (int c = 0; c < nc; c++) {
         double s = 0.0;
@@ -380,15 +390,22 @@ static PyObject *cbf_rows(PyObject *self, PyObject *args) {
     double cw[6];
     for (int a = 0; a < 6; a++) cw[a] = Co[a] - we[a];
     const int ky = m + 1;
+    double JT[MAXM][MAXC], yh[MAXC];
+    for (int c = 0; c < nc; c++)
+      for (int k = 0; k < m; k++) JT[k][c] = J[c][k];
+    matvec_s(&JMinv[0][0], nc, MAXM, m, h, yh);
     for (int r = 0; r < nc; r++) {
-      for (int c = 0; c < nc; c++) {
-        double s = 0.0;
-        for (int k = 0; k < m; k++) s += JMinv[r][k] * J[c][k];
-        for (int k = 0; k < 6; k++) s += G[k][r] * MoG[k][c];
-        Bm[r * nc + c] = s;
+      double *out = Bm + r * nc;
+      for (int c = 0; c < nc; c++) out[c] = 0.0;
+      for (int k = 0; k < m; k++) {
+        const double f = JMinv[r][k];
+        for (int c = 0; c < nc; c++) out[c] += f * JT[k][c];
       }
-      double s = 0.0;
-      for (int k = 0; k < m; k++) s += JMinv[r][k] * h[k];
+      for (int k = 0; k < 6; k++) {
+        const double f = G[k][r];
+        for (int c = 0; c < nc; c++) out[c] += f * MoG[k][c];
+      }
+      double s = yh[r];
       s += dJqd[r] - GdT[r];
       for (int k = 0; k < 6; k++) s += MoG[k][r] * cw[k];
       for (int j = 0; j < m; j++) Y[r * ky + j] = JMinv[r][j];
@@ -399,28 +416,30 @@ static PyObject *cbf_rows(PyObject *self, PyObject *args) {
       goto done;
     }
     /* F = B^-1 J M^-1 (6.79) in Y[:, :m], f0 in Y[:, m]; Q, q0 (6.86); X, x0 (3.5). */
-    double Q[MAXM][MAXM], q0[MAXM], X[6][MAXM], x0[6];
+    double Q[MAXM][MAXM], q0[MAXM], X[6][MAXM], x0[6], acc[MAXM + 1], Minvh[MAXM];
+    for (int a = 0; a < m; a += MAXC) { /* sum_k Minv[a][k] h[k], MAXC rows at a time */
+      const int cnt = m - a < MAXC ? m - a : MAXC;
+      matvec(Minv + a * m, cnt, m, h, Minvh + a);
+    }
     for (int a = 0; a < m; a++) {
-      for (int c = 0; c < m; c++) {
-        double s = 0.0;
-        for (int k = 0; k < nc; k++) s += JMinv[k][a] * Y[k * ky + c];
-        Q[a][c] = Minv[a * m + c] - s;
+      for (int c = 0; c < ky; c++) acc[c] = 0.0;
+      for (int k = 0; k < nc; k++) {
+        const double f = JMinv[k][a], *yk = Y + k * ky;
+        for (int c = 0; c < ky; c++) acc[c] += f * yk[c];
       }
-      double s = 0.0, s2 = 0.0;
-      for (int k = 0; k < m; k++) s += Minv[a * m + k] * h[k];
-      for (int k = 0; k < nc; k++) s2 += JMinv[k][a] * Y[k * ky + m];
-      q0[a] = s - s2;
+      for (int c = 0; c < m; c++) Q[a][c] = Minv[a * m + c] - acc[c];
+      q0[a] = Minvh[a] - acc[m];
     }
     for (int a = 0; a < 6; a++) {
-      for (int c = 0; c < m; c++) {
-        double s = 0.0;
-        for (int k = 0; k < nc; k++) s += MoG[a][k] * Y[k * ky + c];
-        X[a][c] = s;
+      for (int c = 0; c < ky; c++) acc[c] = 0.0;
+      for (int k = 0; k < nc; k++) {
+        const double f = MoG[a][k], *yk = Y + k * ky;
+        for (int c = 0; c < ky; c++) acc[c] += f * yk[c];
       }
-      double s = 0.0, s2 = 0.0;
+      for (int c = 0; c < m; c++) X[a][c] = acc[c];
+      double s = 0.0;
       for (int k = 0; k < 6; k++) s += Minv_o[a][k] * (we[k] - Co[k]);
-      for (int k = 0; k < nc; k++) s2 += MoG[a][k] * Y[k * ky + m];
-      x0[a] = s + s2;
+      x0[a] = s + acc[m];
     }
 
 #define A_(r, j) At[(j) * rows + (r)]
@@ -487,15 +506,16 @@ static PyObject *cbf_rows(PyObject *self, PyObject *args) {
       if (touch[i]) {
         const double *jr = Jr + 3 * i * m;
         double W[3][MAXM], w0[3], D[6], cc[2], no[3] = {-nrm[i][0], -nrm[i][1], -nrm[i][2]};
+        double jq0[3];
+        matvec(jr, 3, m, q0, jq0);
         for (int a = 0; a < 3; a++) {
-          for (int c = 0; c < m; c++) {
-            double s = 0.0;
-            for (int k = 0; k < m; k++) s += jr[a * m + k] * Q[k][c];
-            W[a][c] = X[3 + a][c] - s;
+          for (int c = 0; c < m; c++) acc[c] = 0.0;
+          for (int k = 0; k < m; k++) {
+            const double f = jr[a * m + k];
+            for (int c = 0; c < m; c++) acc[c] += f * Q[k][c];
           }
-          double s = 0.0;
-          for (int k = 0; k < m; k++) s += jr[a * m + k] * q0[k];
-          w0[a] = x0[3 + a] - s - dJrqd[i][a];
+          for (int c = 0; c < m; c++) W[a][c] = X[3 + a][c] - acc[c];
+          w0[a] = x0[3 + a] - jq0[a] - dJrqd[i][a];
         }
         flat_contact_rates(Rpf + 9 * i, no, wo, wf[i], dxi, D, cc);
         for (int row = 0; row < 2; row++) {
