@@ -4,12 +4,14 @@ and with Table 5.2's K_d = 0.005 N·s/m on the simulated joints (armature, no da
 is not damped: m s³ + K_d s² + K_p s + K_i is Hurwitz only if K_p K_d > m K_i (Routh)."""
 
 from dataclasses import replace
+from typing import cast
 
 import gymnasium as gym
 import mujoco
 import numpy as np
 
 import blindgrasp_gym  # noqa: F401  (registers the ids)
+from blindgrasp_gym.envs.blind_grasp import BlindGraspEnv
 from blindgrasp_gym.experiments import studies as S
 
 
@@ -24,7 +26,7 @@ def _effective_mass(label: str) -> float:
     run = _run(label)
     env = gym.make(run.env_id, **run.env_kwargs)
     env.reset(seed=0)
-    u = env.unwrapped
+    u = cast(BlindGraspEnv, env.unwrapped)
     m, d = u.model, u.data
     M = np.zeros((m.nv, m.nv))
     mujoco.mj_fullM(m, d, M)
