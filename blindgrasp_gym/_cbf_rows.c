@@ -213,51 +213,69 @@ static double alpha(int kind, double k, double h) { return kind ? k * h * h * h 
 static double alpha_d(int kind, double k, double h) { return kind ? 3 * k * h * h : k; }
 
 PyDoc_STRVAR(cbf_rows_doc,
-"cbf_rows(n, m, ls, order, obs_q, obs_qd, touch, loc, normals, xi, p_t, R_pf, Jp, Jr, dJp, dJr,\n"
-"         Minv, coriolis, Lambda, params, q_min, q_max, At, b, H, Bv) -> int\n\n"
+"cbf_rows(n, m, ls, order, nsite, obs_q, obs_qd, touch, loc, normals, xi, site_xpos, site_xmat,\n"
+"         sites, Jp, Jr, dJp, dJr, Minv, bias, gravity_torque, Lambda, params, q_min, q_max,\n"
+"         At, b, H, Bv) -> int\n\n"
 "Fill At (m x rows, the transpose of A), b, H, Bv (rows) of the safety filter's constraints\n"
 "A u >= b. Returns 0, or 1 when the blind model's B matrix (6.78) is singular, 2 when A or b\n"
 "holds a non-finite value (the caller then falls back). See\n"
 "blindgrasp_gym/wrappers/cbf_rows.py for the arguments.");
 
+#define NARG 24
 static PyObject *cbf_rows(PyObject *self, PyObject *args) {
-  int n, m, ls, o0, o1, o2;
-  PyObject *objs[22];
-  if (!PyArg_ParseTuple(args, "iii(iii)OOOOOOOOOOOOOOOOOOOOOO", &n, &m, &ls, &o0, &o1, &o2,
-                        &objs[0], &objs[1], &objs[2], &objs[3], &objs[4], &objs[5], &objs[6],
-                        &objs[7], &objs[8], &objs[9], &objs[10], &objs[11], &objs[12],
-                        &objs[13], &objs[14], &objs[15], &objs[16], &objs[17], &objs[18],
-                        &objs[19], &objs[20], &objs[21]))
+  int n, m, ls, o0, o1, o2, nsite;
+  PyObject *objs[NARG];
+  if (!PyArg_ParseTuple(args, "iii(iii)iOOOOOOOOOOOOOOOOOOOOOOOO", &n, &m, &ls, &o0, &o1, &o2,
+                        &nsite, &objs[0], &objs[1], &objs[2], &objs[3], &objs[4], &objs[5],
+                        &objs[6], &objs[7], &objs[8], &objs[9], &objs[10], &objs[11],
+                        &objs[12], &objs[13], &objs[14], &objs[15], &objs[16], &objs[17],
+                        &objs[18], &objs[19], &objs[20], &objs[21], &objs[22], &objs[23]))
     return NULL;
   if (n < 3 || n > MAXN || m < 1 || m > MAXM || ls < 3 || ls > MAXLS || o0 < 0 || o0 >= n ||
-      o1 < 0 || o1 >= n || o2 < 0 || o2 >= n) {
-    PyErr_Format(PyExc_ValueError, "cbf_rows: n=%d (3..%d), m=%d (1..%d), ls=%d (3..%d) or the "
-                 "frame order is out of range", n, MAXN, m, MAXM, ls, MAXLS);
+      o1 < 0 || o1 >= n || o2 < 0 || o2 >= n || nsite < n) {
+    PyErr_Format(PyExc_ValueError, "cbf_rows: n=%d (3..%d), m=%d (1..%d), ls=%d (3..%d), the "
+                 "frame order or nsite=%d (>= n) is out of range", n, MAXN, m, MAXM, ls, MAXLS,
+                 nsite);
     return NULL;
   }
   const int rows = ls * n + 2 * m + 4 * n, nc = 3 * n;
-  enum { Q_, QD, TOUCH, LOC, NRM, XI, PT, RPF, JP, JR, DJP, DJR, MINV, COR, LAM, PAR, QMIN, QMAX,
-         AT, BB, HH, BV };
-  const Py_ssize_t len[22] = {m, m, n, 3 * n, 3 * n, 2 * n, 3 * n, 9 * n, 3 * n * m, 3 * n * m,
-                              3 * n * m, 3 * n * m, m * m, m, 3 * ls, 18, m, m,
-                              (Py_ssize_t)m * rows, rows, rows, rows};
-  static const char *names[22] = {"q", "qd", "touch", "loc", "normals", "xi", "p_t", "R_pf",
-                                  "Jp", "Jr", "dJp", "dJr", "Minv", "coriolis", "Lambda",
-                                  "params", "q_min", "q_max", "At", "b", "H", "Bv"};
-  Buf buf[22];
+  enum { Q_, QD, TOUCH, LOC, NRM, XI, SXPOS, SXMAT, SITES, JP, JR, DJP, DJR, MINV, BIAS, GRAV,
+         LAM, PAR, QMIN, QMAX, AT, BB, HH, BV };
+  const Py_ssize_t len[NARG] = {m, m, n, 3 * n, 3 * n, 2 * n, 3 * (Py_ssize_t)nsite,
+                                9 * (Py_ssize_t)nsite, n, 3 * n * m, 3 * n * m, 3 * n * m,
+                                3 * n * m, m * m, m, m, 3 * ls, 18, m, m,
+                                (Py_ssize_t)m * rows, rows, rows, rows};
+  static const char *names[NARG] = {"q", "qd", "touch", "loc", "normals", "xi", "site_xpos",
+                                    "site_xmat", "sites", "Jp", "Jr", "dJp", "dJr", "Minv",
+                                    "bias", "gravity_torque", "Lambda", "params", "q_min",
+                                    "q_max", "At", "b", "H", "Bv"};
+  Buf buf[NARG];
   memset(buf, 0, sizeof(buf));
   PyObject *result = NULL;
-  const double *in[22];
-  for (int k = 0; k < 22; k++) {
+  const double *in[NARG];
+  for (int k = 0; k < NARG; k++) {
     if (get_buf(objs[k], &buf[k], len[k], names[k], k >= AT) < 0) goto done;
     in[k] = (const double *)buf[k].b.buf;
   }
   {
     const double *q = in[Q_], *qd = in[QD], *touchf = in[TOUCH], *loc = in[LOC],
-                 *nobs = in[NRM], *xi = in[XI], *p_t = in[PT], *Rpf = in[RPF], *Jp = in[JP],
-                 *Jr = in[JR], *dJp = in[DJP], *dJr = in[DJR], *Minv = in[MINV],
-                 *cor = in[COR], *Lam = in[LAM], *par = in[PAR], *qmin = in[QMIN],
-                 *qmax = in[QMAX];
+                 *nobs = in[NRM], *xi = in[XI], *Jp = in[JP], *Jr = in[JR], *dJp = in[DJP],
+                 *dJr = in[DJR], *Minv = in[MINV], *Lam = in[LAM], *par = in[PAR],
+                 *qmin = in[QMIN], *qmax = in[QMAX];
+    /* the fingertip sites' rows of MuJoCo's site_xpos / site_xmat, and C qd = bias - gravity */
+    double p_t[3 * MAXN], Rpf[9 * MAXN], cor[MAXM];
+    for (int i = 0; i < n; i++) {
+      const double id = in[SITES][i];
+      if (!(id >= 0 && id < nsite && id == (double)(int)id)) {
+        PyErr_Format(PyExc_ValueError, "cbf_rows: site id %g is not one of the %d sites", id,
+                     nsite);
+        goto done;
+      }
+      const int k = (int)id;
+      memcpy(p_t + 3 * i, in[SXPOS] + 3 * k, 3 * sizeof(double));
+      memcpy(Rpf + 9 * i, in[SXMAT] + 9 * k, 9 * sizeof(double));
+    }
+    for (int j = 0; j < m; j++) cor[j] = in[BIAS][j] - in[GRAV][j];
     double *At = (double *)buf[AT].b.buf, *b = (double *)buf[BB].b.buf,
            *H = (double *)buf[HH].b.buf, *Bv = (double *)buf[BV].b.buf;
     /* params: mass (kg), size h w d (m), gravity (3, m/s^2), joint damping, eps (N), delta_q,
@@ -549,10 +567,11 @@ static PyObject *cbf_rows(PyObject *self, PyObject *args) {
     result = PyLong_FromLong(finite ? 0 : 2);
   }
 done:
-  for (int k = 0; k < 22; k++)
+  for (int k = 0; k < NARG; k++)
     if (buf[k].held) PyBuffer_Release(&buf[k].b);
   return result;
 }
+#undef NARG
 
 
 /* ------------------------------------------------------------------------------------------
@@ -914,7 +933,94 @@ done:
   return result;
 }
 
+PyDoc_STRVAR(all_ge_doc,
+"all_ge(x, lo) -> bool\n\n"
+"Whether x[k] >= lo[k] for every k (two float64 arrays of one length; False at a NaN), what\n"
+"bool(numpy.all(x >= lo)) says, without the temporary array: the safety filter's test that\n"
+"u_nom meets every row and bound.");
+
+static PyObject *all_ge(PyObject *self, PyObject *args) {
+  PyObject *xo, *lo;
+  if (!PyArg_ParseTuple(args, "OO", &xo, &lo)) return NULL;
+  Py_buffer bx, bl;
+  if (PyObject_GetBuffer(xo, &bx, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
+  if (PyObject_GetBuffer(lo, &bl, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
+    PyBuffer_Release(&bx);
+    return NULL;
+  }
+  PyObject *result = NULL;
+  if (bx.format == NULL || strcmp(bx.format, "d") != 0 || bl.format == NULL ||
+      strcmp(bl.format, "d") != 0 || bx.len != bl.len) {
+    PyErr_SetString(PyExc_ValueError, "all_ge: two C-contiguous float64 arrays of one length");
+  } else {
+    const double *x = (const double *)bx.buf, *l = (const double *)bl.buf;
+    int ok = 1;
+    for (Py_ssize_t k = 0; k < bx.len / 8 && ok; k++) ok = x[k] >= l[k];
+    result = PyBool_FromLong(ok);
+  }
+  PyBuffer_Release(&bx);
+  PyBuffer_Release(&bl);
+  return result;
+}
+
+PyDoc_STRVAR(touch_forces_doc,
+"touch_forces(n, obs, icontact, iforce, out) -> None\n\n"
+"out (n x 3) = obs[iforce] * (obs[icontact] > 0.5)[:, None]: the force touch measures, zero\n"
+"for a finger that does not touch (the indices as float64, exact small integers). The same\n"
+"products as NumPy's (a float times 1.0 or 0.0).");
+
+static PyObject *touch_forces(PyObject *self, PyObject *args) {
+  int n;
+  PyObject *objs[4];
+  if (!PyArg_ParseTuple(args, "iOOOO", &n, &objs[0], &objs[1], &objs[2], &objs[3])) return NULL;
+  if (n < 1 || n > MAXN) {
+    PyErr_SetString(PyExc_ValueError, "touch_forces: n out of range");
+    return NULL;
+  }
+  Buf buf[4];
+  memset(buf, 0, sizeof(buf));
+  PyObject *result = NULL;
+  if (PyObject_GetBuffer(objs[0], &buf[0].b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) goto done;
+  buf[0].held = 1;
+  if (buf[0].b.format == NULL || strcmp(buf[0].b.format, "d") != 0) {
+    PyErr_SetString(PyExc_ValueError, "touch_forces: obs must be float64");
+    goto done;
+  }
+  if (get_buf(objs[1], &buf[1], n, "icontact", 0) < 0 ||
+      get_buf(objs[2], &buf[2], 3 * n, "iforce", 0) < 0 ||
+      get_buf(objs[3], &buf[3], 3 * n, "out", 1) < 0)
+    goto done;
+  {
+    const double *obs = (const double *)buf[0].b.buf, *ic = (const double *)buf[1].b.buf,
+                 *ifo = (const double *)buf[2].b.buf;
+    double *out = (double *)buf[3].b.buf;
+    const Py_ssize_t nobs = buf[0].b.len / 8;
+    for (int k = 0; k < n; k++)
+      if (!(ic[k] >= 0 && ic[k] < nobs)) {
+        PyErr_SetString(PyExc_IndexError, "touch_forces: a contact index is out of range");
+        goto done;
+      }
+    for (int k = 0; k < 3 * n; k++)
+      if (!(ifo[k] >= 0 && ifo[k] < nobs)) {
+        PyErr_SetString(PyExc_IndexError, "touch_forces: a force index is out of range");
+        goto done;
+      }
+    for (int i = 0; i < n; i++) {
+      const double t = obs[(Py_ssize_t)ic[i]] > 0.5 ? 1.0 : 0.0;
+      for (int a = 0; a < 3; a++) out[3 * i + a] = obs[(Py_ssize_t)ifo[3 * i + a]] * t;
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+  }
+done:
+  for (int k = 0; k < 4; k++)
+    if (buf[k].held) PyBuffer_Release(&buf[k].b);
+  return result;
+}
+
 static PyMethodDef methods[] = {
+    {"all_ge", all_ge, METH_VARARGS, all_ge_doc},
+    {"touch_forces", touch_forces, METH_VARARGS, touch_forces_doc},
     {"cbf_rows", cbf_rows, METH_VARARGS, cbf_rows_doc},
     {"robust_terms", robust_terms, METH_VARARGS, robust_terms_doc},
     {"robust_pre", robust_pre, METH_VARARGS, robust_pre_doc},

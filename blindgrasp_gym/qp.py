@@ -180,51 +180,65 @@ class DenseQP:
                     x_u: np.ndarray | None) -> QPResult:
         """DAQP's layout: simple bounds on all n variables first (±inf where not given), then
         the rows [A; G] with the equality rows' sense 5. DAQP keeps references to the arrays
-        it is given (it does not copy C-contiguous float arrays): every array sent here is a
-        fresh one or one the caller passes again each time it changes."""
+        it is given (it does not copy C-contiguous float arrays): every matrix and vector sent
+        here is a fresh one or one the caller passes again each time it changes; the bounds
+        are written into two arrays of this object's, which are sent again at every update."""
         n, p = self.n, self.p
-        first = self._daqp is None
+        model = self._daqp
         send_P, send_c, send_A, send_b = self._daqp_sends
-        send: dict[str, np.ndarray] = {}
-        if first or send_P:
-            send["H"] = np.ascontiguousarray(P, dtype=float)
-        if first or send_c:
-            send["f"] = np.ascontiguousarray(c, dtype=float)
-        if first or send_A:
-            send["A"] = (np.ascontiguousarray(G, dtype=float) if p == 0
-                         else np.ascontiguousarray(np.vstack([A, G]), dtype=float))
-        if first or send_b:
-            lo = np.full(n, -np.inf) if x_l is None else x_l
-            hi = np.full(n, np.inf) if x_u is None else x_u
-            send["bupper"] = np.concatenate([hi, b, h_u]).astype(float, copy=False)
-            send["blower"] = np.concatenate([lo, b, h_l]).astype(float, copy=False)
-        if first:
+        H = np.ascontiguousarray(P, dtype=float) if model is None or send_P else None
+        f = np.ascontiguousarray(c, dtype=float) if model is None or send_c else None
+        if model is None or send_A:
+            M = (np.ascontiguousarray(G, dtype=float) if p == 0
+                 else np.ascontiguousarray(np.vstack([A, G]), dtype=float))
+        else:
+            M = None
+        bu: np.ndarray | None = None
+        bl: np.ndarray | None = None
+        if model is None or send_b:
+            if model is None:
+                self._daqp_upper = np.empty(n + p + self.q)
+                self._daqp_lower = np.empty(n + p + self.q)
+            bu, bl = self._daqp_upper, self._daqp_lower
+            if x_u is None:
+                bu[:n] = np.inf
+            else:
+                bu[:n] = x_u
+            if x_l is None:
+                bl[:n] = -np.inf
+            else:
+                bl[:n] = x_l
+            if p:
+                bu[n:n + p] = b
+                bl[n:n + p] = b
+            bu[n + p:] = h_u
+            bl[n + p:] = h_l
+        if model is None:
             model = self._daqp_mod.Model()
             model.settings = {"iter_limit": self._daqp_iter_limit, **self.daqp_settings}
-            flag, _ = model.setup(send["H"], send["f"], send["A"], send["bupper"],
-                                  send["blower"], self._daqp_sense)
+            flag, _ = model.setup(H, f, M, bu, bl, self._daqp_sense)
             if flag < 0:
                 return QPResult(None, DAQP_STATUS.get(flag, f"daqp_setup_exitflag_{flag}"))
             self._daqp = model
         else:
-            if not self._daqp_warm:
-                send["sense"] = self._daqp_sense      # cold: the empty active set
-            if send:
-                self._daqp.update(**send)
-        x, _, flag, info = self._daqp.solve()
-        if flag not in (1, 2) and flag != -1 and self._daqp_warm:
+            # cold: the empty active set (warm: DAQP keeps the last one when no sense is sent)
+            sense = None if self._daqp_warm else self._daqp_sense
+            if not (H is None and f is None and M is None and bu is None and sense is None):
+                model.update(H=H, f=f, A=M, bupper=bu, blower=bl, sense=sense)
+        x, _, flag, info = model.solve()
+        if flag != 1 and flag != 2 and flag != -1 and self._daqp_warm:
             # failed from the last active set: once more from the empty one
             self.warm_retries += 1
-            self._daqp.update(sense=self._daqp_sense)
-            x, _, flag, info = self._daqp.solve()
-        self._daqp_warm = flag in (1, 2)
-        status = DAQP_STATUS.get(flag, f"daqp_exitflag_{flag}")
-        if status != "solved":
-            return QPResult(None, status)
-        if not self.duals:
-            return QPResult(x, "solved")
-        lam = info["lam"]        # Hx + f + [I; A; G]ᵀ λ = 0: the PIQP signs
-        return QPResult(x, "solved", lam[n:n + p].copy(), lam[n + p:].copy())
+            model.update(sense=self._daqp_sense)
+            x, _, flag, info = model.solve()
+        if flag == 1 or flag == 2:
+            self._daqp_warm = True
+            if not self.duals:
+                return QPResult(x, "solved")
+            lam = info["lam"]        # Hx + f + [I; A; G]ᵀ λ = 0: the PIQP signs
+            return QPResult(x, "solved", lam[n:n + p].copy(), lam[n + p:].copy())
+        self._daqp_warm = False
+        return QPResult(None, DAQP_STATUS.get(flag, f"daqp_exitflag_{flag}"))
 
     def _solve_qpsolvers(self, P: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray,
                          G: np.ndarray, h_l: np.ndarray, h_u: np.ndarray) -> QPResult:

@@ -51,10 +51,11 @@ def load_rows_kernel() -> tuple[Any, str]:
 
 
 def load_robust_kernel() -> tuple[Any, ...] | None:
-    """The compiled ``(robust_terms, robust_pre, robust_post)`` functions, or None (not built, an older
-    build, or ``BLINDGRASP_PURE_PYTHON``)."""
+    """The compiled ``(robust_terms, robust_pre, robust_post, touch_forces, all_ge)`` functions,
+    or None (not built, an older build, or ``BLINDGRASP_PURE_PYTHON``)."""
     module, _ = import_extension("_cbf_rows")
-    fns = tuple(getattr(module, k, None) for k in ("robust_terms", "robust_pre", "robust_post"))
+    fns = tuple(getattr(module, k, None) for k in ("robust_terms", "robust_pre", "robust_post",
+                                                   "touch_forces", "all_ge"))
     return fns if all(f is not None for f in fns) else None
 
 
@@ -119,20 +120,32 @@ class CompiledRows:
     def build(self, params: np.ndarray, q: np.ndarray, qd: np.ndarray, touch: np.ndarray,
               loc: np.ndarray, normals: np.ndarray, xi: np.ndarray, p_t: np.ndarray,
               R_pf: np.ndarray, Jp: np.ndarray, Jr: np.ndarray, dJp: np.ndarray,
-              dJr: np.ndarray, Minv: np.ndarray, coriolis: np.ndarray
+              dJr: np.ndarray, Minv: np.ndarray, coriolis: np.ndarray,
+              sites: np.ndarray | None = None, gravity_torque: np.ndarray | None = None
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(A (rows, m), b, H, B) with A u ≥ b, all entries of A and b finite. Fresh arrays
-        each call (A is the transpose view of a C-ordered (m, rows) array, i.e.
-        Fortran-ordered, which PIQP takes without a copy). Raises ``np.linalg.LinAlgError``
-        when the blind model's B̂ (6.78) is singular, ``FloatingPointError`` when a row is not
-        finite."""
+        """(A (rows, m), b, H, B) with A u ≥ b, all entries of A and b finite, from the
+        fingertips' positions ``p_t`` (n, 3), rotations ``R_pf`` (n, 3, 3) and the Coriolis
+        torque C q̇. Or, with ``sites`` (the fingertip sites' ids, as floats), from what MuJoCo
+        gives as it is: ``p_t``, ``R_pf`` are then every site's (``site_xpos``, ``site_xmat``),
+        of which the kernel takes those rows, and C q̇ = ``coriolis`` − ``gravity_torque`` (the
+        bias force at q̇ and at q̇ = 0), formed in the kernel (without ``sites``: the ids
+        0…n−1 and a zero gravity torque, the same numbers since x − 0 is x). Fresh arrays each
+        call (A is the transpose view of a C-ordered (m, rows) array, i.e. Fortran-ordered,
+        which PIQP takes without a copy). Raises ``np.linalg.LinAlgError`` when the blind
+        model's B̂ (6.78) is singular, ``FloatingPointError`` when a row is not finite."""
+        if sites is None:
+            p_t = np.ascontiguousarray(p_t, dtype=float)
+            R_pf = np.ascontiguousarray(R_pf, dtype=float)
+            coriolis = np.ascontiguousarray(coriolis, dtype=float)
+            sites, gravity_torque = np.arange(self.n, dtype=float), np.zeros(self.m)
         At = np.empty((self.m, self.rows))
         b = np.empty(self.rows)
         H = np.empty(self.rows)
         B = np.empty(self.rows)
-        code = self.kernel(self.n, self.m, self.l_s, self.order, q, qd, touch, loc, normals,
-                           xi, p_t, R_pf, Jp, Jr, dJp, dJr, Minv, coriolis, self.Lambda,
-                           params, self.q_min, self.q_max, At, b, H, B)
+        code = self.kernel(self.n, self.m, self.l_s, self.order, len(p_t), q, qd, touch, loc,
+                           normals, xi, p_t, R_pf, sites, Jp, Jr, dJp, dJr, Minv, coriolis,
+                           gravity_torque, self.Lambda, params, self.q_min, self.q_max, At, b,
+                           H, B)
         if code == 1:
             raise np.linalg.LinAlgError("Singular matrix (blind model B̂ of (6.78))")
         if code == 2:
@@ -151,13 +164,14 @@ class CompiledRobustTerms:
     class-K terms evaluated by ``numpy.power`` (as the reference does), so both give the same
     bits (``tests/test_compiled_rows_robust.py``). The dot products stay in NumPy.
 
-    The output arrays (:attr:`b_model`, :attr:`q0`, :attr:`frames`) are reused by the next
-    call."""
+    The output arrays (:attr:`b_model`, :attr:`q0`, :attr:`frames`, :meth:`touch_forces`'s)
+    are reused by the next call. :attr:`all_ge` is ``bool(numpy.all(x >= lo))`` on two float64
+    arrays (compiled, no temporary array)."""
 
     def __init__(self, kernels: tuple[Callable[..., Any], ...], *, n: int, m: int,
                  l_s: int, n_obs: int, icontact: np.ndarray, itouchrow: np.ndarray,
-                 names: list[str]) -> None:
-        self.kernel, self.pre_kernel, self.post_kernel = kernels
+                 iforce: np.ndarray, names: list[str]) -> None:
+        self.kernel, self.pre_kernel, self.post_kernel, self.force_kernel, self.all_ge = kernels
         self.names = tuple(names)
         self.rows = l_s * n + 2 * m + 4 * n
         self.n, self.m, self.l_s = n, m, l_s
@@ -165,6 +179,8 @@ class CompiledRobustTerms:
         # keeps (exact small integers as float64)
         self.icontact = np.ascontiguousarray(icontact, dtype=float)
         self.itouchrow = np.ascontiguousarray(itouchrow, dtype=float).reshape(-1)
+        self.iforce = np.ascontiguousarray(iforce, dtype=float).reshape(-1)
+        self.forces = np.empty((n, 3))
         self.width = int(np.shape(itouchrow)[1])
         self.touch = np.zeros(n, dtype=bool)
         self.remembered = np.zeros(n, dtype=bool)
@@ -205,6 +221,12 @@ class CompiledRobustTerms:
             qd, H, B, b, xi_prev, xi_prev_touch, xi_rate, qd_prev,
             self._none_m if qdd_pred is None else qdd_pred, joint_bias, E, normals,
             self.b_model, self.q0, self.frames))
+
+    def touch_forces(self, obs: np.ndarray) -> np.ndarray:
+        """``obs[iforce] * (obs[icontact] > 0.5)[:, None]`` (n, 3): the force each fingertip's
+        touch measures, zero where it does not touch (the same products; a kept array)."""
+        self.force_kernel(self.n, obs, self.icontact, self.iforce, self.forces)
+        return self.forces
 
     def pre(self, obs: np.ndarray, hold: bool, envelope: bool, dt: float, hold_s: float,
             decay: float, touch_rows: np.ndarray, lost_s: np.ndarray, E: np.ndarray,

@@ -60,6 +60,12 @@ from .cbf_rows import (MAX_FINGERS, MAX_JOINTS, MAX_PYRAMID_FACES, CompiledRobus
                        CompiledRows, load_robust_kernel, load_rows_kernel, unsupported)
 from .grasp_model import BlindObjectModel, ObjectState, grasp_dynamics
 
+# MuJoCo's functions the filter calls each step, looked up once
+_mj_kinematics, _mj_comPos, _mj_comVel, _mj_rne = (mujoco.mj_kinematics, mujoco.mj_comPos,
+                                                    mujoco.mj_comVel, mujoco.mj_rne)
+_mj_jacSite, _mj_jacDot, _mj_crb = mujoco.mj_jacSite, mujoco.mj_jacDot, mujoco.mj_crb
+_mj_factorM, _mj_solveM = mujoco.mj_factorM, mujoco.mj_solveM
+
 __all__ = ["ClassK", "linear", "cubic", "FilterSettings", "DEPRECATED_NAMES", "HAND_FILTER_DEFAULTS", "ROBUST_SETTINGS",
            "FILTER_CONFIGS", "DEFAULT_CONFIG", "GraspConstraintFilter", "GraspSafetyFilter"]
 
@@ -562,13 +568,14 @@ class GraspConstraintFilter:
         self._ceiling_nan = (math.nan,) * self.n_ceiling
         self._slip_names = self.names[:self.n_slip]
         self._slip_nan = (math.nan,) * self.n_slip
-        self._nominal_buffers: dict[str, Any] | None = None
+        self._nominal_buffers: tuple[Any, ...] | None = None
+        self._gg: tuple[Any, float] = (None, 0.0)   # (gravity, ‖gravity‖²) of the mass observer
         robust = load_robust_kernel()
         #: the robustness ingredients' compiled path (None: the NumPy reference methods)
         self._robust = (CompiledRobustTerms(robust, n=self.n, m=self.m, l_s=s.l_s,
                                             n_obs=int(getattr(base, "obs_size", None)
                                                       or base.observation_space.shape[0]), icontact=self._icontact,
-                                            itouchrow=self._itouchrow,
+                                            itouchrow=self._itouchrow, iforce=self._iforce,
                                             names=self.names[:self.n_core])
                         if robust is not None and self.n <= MAX_FINGERS and self.m <= MAX_JOINTS
                         and s.l_s <= MAX_PYRAMID_FACES else None)
@@ -604,7 +611,8 @@ class GraspConstraintFilter:
         self.fallback_policy.reset()
         self._backup_left = 0                    # steps the backup stays on
         self._was_relaxed = False                # last step's QP was infeasible
-        self._released = np.zeros(10, dtype=bool)  # the rate limit released, last 10 steps
+        self._released = [False] * 10            # the rate limit released, last 10 steps
+        self._n_released = 0                     # how many of them
         if self.backup_policy is not None:
             self.backup_policy.reset()
         # each episode's solves start cold: its torques do not depend on the episode before
@@ -730,10 +738,11 @@ class GraspConstraintFilter:
         s = self.settings
         envelope = s.margin_gain > 0
         measured = None
+        robust = cast(CompiledRobustTerms, self._robust)
         if envelope and self._pred_rows is not None:
-            f = obs[self._iforce] * (obs[self._icontact] > 0.5)[:, None]
-            measured = _c_einsum("nkj,nj->nk", cast(np.ndarray, self._pred_L), f)
-        return cast(CompiledRobustTerms, self._robust).pre(
+            measured = _c_einsum("nkj,nj->nk", cast(np.ndarray, self._pred_L),
+                                 robust.touch_forces(obs))
+        return robust.pre(
             obs, s.touch_hold_s > 0, envelope, self.control_dt, s.touch_hold_s,
             math.exp(-self.control_dt / s.margin_decay_s), self._touch_rows, self._lost_s,
             self.error_envelope, self._pred_rows if envelope else None, measured,
@@ -750,7 +759,12 @@ class GraspConstraintFilter:
         g = self.gravity
         if touch is not None and not touch.all():
             return
-        gg = float(g @ g)
+        cached = self._gg
+        if cached[0] is g:
+            gg = cached[1]
+        else:
+            gg = float(g @ g)
+            self._gg = (g, gg)
         if gg == 0.0 or (touch is None and not bool(np.all(obs[self._icontact] > 0.5))):
             return
         m = -float(obs[self._iforce].sum(axis=0) @ g) / gg
@@ -818,74 +832,62 @@ class GraspConstraintFilter:
             return self.constraints_reference(obs)
         obs = np.asarray(obs, dtype=float)
         q, qd = obs[self._sq], obs[self._sqd]          # views (slices of the layout)
-        p_t, R_pf, Jp, Jr, dJp, dJr, Minv, coriolis = self._nominal_terms(q, qd)
+        xpos, xmat, sites, Jp, Jr, dJp, dJr, Minv, bias, grav = self._nominal_terms(q, qd)
         n = self.n
         g = obs[self._igather]        # the touch readings in one gather, then views of it
         touch, normals, xi = g[:n], g[4 * n:7 * n].reshape(n, 3), g[7 * n:].reshape(n, 2)
         self._touch = touch > 0.5
         self._rows_obs = (obs, normals, xi)
         A, b, H, Bv = cast(CompiledRows, rows).build(    # rows is not None: params is not
-            params, q, qd, touch, g[n:4 * n].reshape(n, 3), normals, xi,
-            p_t, R_pf, Jp, Jr, dJp, dJr, Minv, coriolis)
+            params, q, qd, touch, g[n:4 * n].reshape(n, 3), normals, xi, xpos, xmat, Jp, Jr,
+            dJp, dJr, Minv, bias, sites, grav)
         self._H, self._B = H, Bv
         ns = self.n_slip
         return A, b, BarrierValues.deferred(self._cbf_names, H[ns:], Bv[ns:])
 
     def _nominal_terms(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, ...]:
-        """The nominal hand's terms the compiled rows take, at (q, q̇): fingertip positions and
-        rotations, site Jacobians and their rates, M⁻¹ and C q̇ — what
-        :meth:`NominalHand.update`, ``site_jacobians_and_rates``, ``mass_matrix_inverse``,
-        ``coriolis_torque``, ``tip_positions`` and ``tip_rotations`` give (the same MuJoCo
-        calls on the same inputs, so the same numbers), in one pass: the gravity torque first
-        (q̇ = 0), then one ``mj_comVel`` for the Jacobian rates and the bias force, instead of
-        four, and arrays kept between steps (the caller uses them before the next call; the
-        fingertip positions and rotations are views of MuJoCo's arrays when the sites are
-        consecutive)."""
-        nom = self.nominal
-        mm, d = nom.model, nom.data
+        """The nominal hand's terms the compiled rows take, at (q, q̇): MuJoCo's ``site_xpos``
+        and ``site_xmat`` (the kernel picks the fingertip sites' rows, the float ids that come
+        next), the site Jacobians and their rates, M⁻¹, the bias force and the gravity torque
+        (the kernel forms C q̇ = bias − gravity) — what :meth:`NominalHand.update`,
+        ``site_jacobians_and_rates``, ``mass_matrix_inverse``, ``coriolis_torque``,
+        ``tip_positions`` and ``tip_rotations`` give (the same MuJoCo calls on the same inputs,
+        so the same numbers), in one pass: the gravity torque first (q̇ = 0), then one
+        ``mj_comVel`` for the Jacobian rates and the bias force, instead of four. The arrays
+        are kept between steps (the caller uses them before the next call)."""
         buf = self._nominal_buffers
         if buf is None:
-            n, nv = self.n, nom.nv
-            jac = tuple(np.zeros((n, 3, nv)) for _ in range(4))
-            sites = nom.site_ids.tolist()
-            ids = self._site_ids
-            # the fingertip sites' rows of MuJoCo's own arrays: views when they are
-            # consecutive, else gathered each step
-            seq = bool(np.all(np.diff(ids) == 1))
-            k0, k1 = int(ids[0]), int(ids[-1]) + 1
-            buf = self._nominal_buffers = dict(
-                jac=jac, Minv=np.empty((nv, nv)), bias=np.zeros(nv), grav=np.zeros(nv),
-                cor=np.empty(nv), qvel=d.qvel, qpos=d.qpos,
-                p_t=d.site_xpos[k0:k1] if seq else np.empty((n, 3)),
-                R_pf=d.site_xmat[k0:k1] if seq else np.empty((n, 9)), gather=not seq,
-                fingers=[(jac[0][i], jac[1][i], jac[2][i], jac[3][i], sid, d.site_xpos[sid],
-                          int(mm.site_bodyid[sid])) for i, sid in enumerate(sites)])
-        qvel = buf["qvel"]
-        buf["qpos"][:] = q
+            buf = self._nominal_buffers = self._nominal_setup()
+        mm, d, qpos, qvel, grav, bias, Minv, eye, fingers, out = buf
+        qpos[:] = q
         qvel[:] = 0.0
-        mujoco.mj_kinematics(mm, d)
-        mujoco.mj_comPos(mm, d)
+        _mj_kinematics(mm, d)
+        _mj_comPos(mm, d)
         # gravity alone: the bias force at q̇ = 0 (NominalHand.gravity_torque)
-        mujoco.mj_comVel(mm, d)
-        grav = buf["grav"]
-        mujoco.mj_rne(mm, d, 0, grav)
+        _mj_comVel(mm, d)
+        _mj_rne(mm, d, 0, grav)
         qvel[:] = qd
-        mujoco.mj_comVel(mm, d)
-        for jp, jr, djp, djr, sid, xpos, body in buf["fingers"]:
-            mujoco.mj_jacSite(mm, d, jp, jr, sid)
-            mujoco.mj_jacDot(mm, d, djp, djr, xpos, body)
-        bias, cor, Minv = buf["bias"], buf["cor"], buf["Minv"]
-        mujoco.mj_rne(mm, d, 0, bias)
-        mujoco.mj_crb(mm, d)
-        mujoco.mj_factorM(mm, d)
-        mujoco.mj_solveM(mm, d, Minv, nom._eye)
-        np.subtract(bias, grav, out=cor)
-        p_t, R_pf = buf["p_t"], buf["R_pf"]
-        if buf["gather"]:
-            np.take(d.site_xpos, self._site_ids, axis=0, out=p_t)
-            np.take(d.site_xmat, self._site_ids, axis=0, out=R_pf)
-        jp, jr, djp, djr = buf["jac"]
-        return p_t, R_pf, jp, jr, djp, djr, Minv, cor
+        _mj_comVel(mm, d)
+        for jp, jr, djp, djr, sid, xpos, body in fingers:
+            _mj_jacSite(mm, d, jp, jr, sid)
+            _mj_jacDot(mm, d, djp, djr, xpos, body)
+        _mj_rne(mm, d, 0, bias)
+        _mj_crb(mm, d)
+        _mj_factorM(mm, d)
+        _mj_solveM(mm, d, Minv, eye)
+        return out
+
+    def _nominal_setup(self) -> tuple[Any, ...]:
+        """The buffers of :meth:`_nominal_terms` (MuJoCo's own arrays as views)."""
+        nom = self.nominal
+        mm, d = nom.model, nom.data
+        n, nv = self.n, nom.nv
+        jac = tuple(np.zeros((n, 3, nv)) for _ in range(4))
+        Minv, bias, grav = np.empty((nv, nv)), np.zeros(nv), np.zeros(nv)
+        fingers = [(jac[0][i], jac[1][i], jac[2][i], jac[3][i], sid, d.site_xpos[sid],
+                    int(mm.site_bodyid[sid])) for i, sid in enumerate(nom.site_ids.tolist())]
+        out = (d.site_xpos, d.site_xmat, self._site_ids.astype(float), *jac, Minv, bias, grav)
+        return mm, d, d.qpos, d.qvel, grav, bias, Minv, nom._eye, fingers, out
 
     def constraints_reference(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
         """:meth:`constraints` in NumPy: the reference the compiled rows are tested against,
@@ -1059,8 +1061,7 @@ class GraspConstraintFilter:
                 # (the compiled rows are checked in C)
                 if self._rows is None and not math.isfinite(A.sum() + b.sum()):
                     reason = "non-finite constraints"
-                elif (s.skip_feasible and bool(np.all(u_nom >= xl)) and bool(np.all(u_nom <= xu))
-                      and bool(np.all(A @ u_nom >= b))):
+                elif s.skip_feasible and self._meets(u_nom, xl, xu, A, b):
                     # u_nom meets every row and bound: it is the QP's solution, no solve
                     u = u_nom.copy()
                     report["skipped"] = True
@@ -1111,7 +1112,9 @@ class GraspConstraintFilter:
         self._u_applied = u
         self._was_relaxed = bool(report.get("relaxed"))
         if s.backup_release:
-            self._released[int(self.stats["steps"]) % 10] = bool(report.get("rate_limit_released"))
+            k, now = int(self.stats["steps"]) % 10, "rate_limit_released" in report
+            self._n_released += now - self._released[k]
+            self._released[k] = now
         if built and fast:               # next step's predictions below, in one compiled call
             r, m = ns, self.m
             pred, qdd = cast(CompiledRobustTerms, self._robust).predictions(
@@ -1173,6 +1176,16 @@ class GraspConstraintFilter:
         st["time_s"] += report["solve_time_s"]
         return u, report
 
+    def _meets(self, u: np.ndarray, xl: np.ndarray, xu: np.ndarray, A: np.ndarray,
+               b: np.ndarray) -> bool:
+        """Whether ``u`` meets every bound and row, xl ≤ u ≤ xu and A u ≥ b (``skip_feasible``):
+        the same comparisons compiled when the robust terms are (no temporary arrays)."""
+        robust = self._robust
+        if robust is not None:
+            ge = robust.all_ge
+            return bool(ge(u, xl) and ge(xu, u) and ge(A @ u, b))
+        return bool(np.all(u >= xl)) and bool(np.all(u <= xu)) and bool(np.all(A @ u >= b))
+
     def _active(self, A: np.ndarray, b: np.ndarray, u: np.ndarray, fast: bool
                 ) -> tuple[np.ndarray, list[str]]:
         """(slack A u − b̂ of every row, the names of the rows with slack < 1e-6 (1 + |b̂|))."""
@@ -1231,7 +1244,7 @@ class GraspConstraintFilter:
             with np.errstate(invalid="ignore"):
                 low = bool(np.any(h < s.backup_trigger))   # NaN rows (no touch) do not trigger
         if low or self._was_relaxed or (
-                s.backup_release and int(self._released.sum()) >= s.backup_release):
+                s.backup_release and self._n_released >= s.backup_release):
             if self._backup_left == 0:
                 self.backup_policy.reset()        # type: ignore[union-attr]
                 self.stats["backup_switches"] += 1
