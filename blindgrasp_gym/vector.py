@@ -31,7 +31,9 @@ Keyword arguments besides the env's own (which ``make_vec`` passes through):
 * ``env_wrappers``: callables applied to each sub-env in order, e.g. ``[GraspSafetyFilter]``
   (``make_vec``'s ``wrappers=`` is refused in this mode by Gymnasium);
 * ``autoreset_mode``: a ``gymnasium.vector.AutoresetMode`` or its value;
-* ``context``: the multiprocessing start method (None: the default, as ``AsyncVectorEnv``);
+* ``context``: the multiprocessing start method (None: the default, as ``AsyncVectorEnv``, but
+  ``"spawn"`` with a ``render_mode``: sub-env 0 renders in this process, and a process forked
+  after it made its OpenGL context hangs in its own);
 * ``spin_s``: how long a waiting process polls before it sleeps, while polling pays off (None:
   50 µs when every process can have a CPU of its own, else 0).
 """
@@ -304,6 +306,8 @@ class BlindGraspVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, n)
         self.action_space = batch_space(self.single_action_space, n)
         self._m = m = int(np.prod(self.single_action_space.shape))
+        if context is None and self.render_mode is not None:
+            context = "spawn"      # a forked child cannot use an OpenGL context sub-env 0 makes
         ctx = mp.get_context(context)
         self._shared = sh = _Shared.allocate(ctx, n, m, self.single_observation_space)
         self._go = [ctx.Semaphore(0) for _ in range(n)]
@@ -371,9 +375,7 @@ class BlindGraspVectorEnv(VectorEnv):
                 self._shared.obs[0] = obs0
             except Exception as exc:               # noqa: BLE001 (raised below)
                 error = exc
-        results = self._receive_all()
-        if error is not None:
-            raise error
+        results = self._receive_all(error)
         self._ended[mask] = False
         batched: dict[str, Any] = {}
         for i in range(n):
@@ -487,11 +489,11 @@ class BlindGraspVectorEnv(VectorEnv):
         self._pipes[i - 1].send(message)
         self._go[i].release()
 
-    def _receive_all(self) -> list[Any]:
+    def _receive_all(self, error: BaseException | None = None) -> list[Any]:
         """Every worker's answer to the last command (index 0: None, the caller's own), raising
-        the first error after all answered."""
+        ``error`` (the caller's sub-env's) or else the first worker's error after all
+        answered."""
         results: list[Any] = [None]
-        error = None
         for i in range(1, self.num_envs):
             result, ok = self._recv(i)
             if not ok:
@@ -540,9 +542,7 @@ class BlindGraspVectorEnv(VectorEnv):
             first = self._local.call(name, args, kwargs)
         except Exception as exc:                   # noqa: BLE001 (raised below)
             error = exc
-        rest = self._receive_all()[1:]
-        if error is not None:
-            raise error
+        rest = self._receive_all(error)[1:]
         return (first, *rest)
 
     def get_attr(self, name: str) -> tuple[Any, ...]:

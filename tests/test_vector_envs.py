@@ -279,3 +279,18 @@ def test_info_layout_batches_as_gymnasium_does():
     assert write({**infos[0], "mask": np.zeros(2)}) is None    # another dtype
     assert write({**infos[0], "nested": {"x": np.ones((2, 2))}}) is None
     assert InfoLayout.of({"final_obs": np.zeros(3)}, 2) is None
+
+
+def test_vector_entry_point_renders_after_its_caller_has_rendered():
+    """Sub-env 0 renders in the calling process; a second vector env's workers still render
+    (with a render mode they are spawned, not forked from a process with an OpenGL context)."""
+    for _ in range(2):
+        envs = make_vec(ENV_ID, "vector_entry_point", render_mode="rgb_array", width=32,
+                        height=24)
+        try:
+            envs.reset(seed=0)
+            frames = envs.render()
+            assert [f.shape for f in frames] == [(24, 32, 3)] * 2
+            assert all(f.std() > 0 for f in frames)
+        finally:
+            envs.close()
