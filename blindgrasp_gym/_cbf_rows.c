@@ -1018,7 +1018,69 @@ done:
   return result;
 }
 
+PyDoc_STRVAR(force_sum_doc,
+"force_sum(n, obs, icontact, iforce, out) -> bool\n\n"
+"Whether every finger touches (obs[icontact] > 0.5), and then out (3) = obs[iforce].sum(axis=0),\n"
+"the summed measured forces of the mass observer, added finger by finger from the first as\n"
+"NumPy's reduction over the first axis does (out is not written when a finger does not\n"
+"touch). The indices as float64, exact small integers.");
+
+static PyObject *force_sum(PyObject *self, PyObject *args) {
+  int n;
+  PyObject *objs[4];
+  if (!PyArg_ParseTuple(args, "iOOOO", &n, &objs[0], &objs[1], &objs[2], &objs[3])) return NULL;
+  if (n < 1 || n > MAXN) {
+    PyErr_SetString(PyExc_ValueError, "force_sum: n out of range");
+    return NULL;
+  }
+  Buf buf[4];
+  memset(buf, 0, sizeof(buf));
+  PyObject *result = NULL;
+  if (PyObject_GetBuffer(objs[0], &buf[0].b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) goto done;
+  buf[0].held = 1;
+  if (buf[0].b.format == NULL || strcmp(buf[0].b.format, "d") != 0) {
+    PyErr_SetString(PyExc_ValueError, "force_sum: obs must be float64");
+    goto done;
+  }
+  if (get_buf(objs[1], &buf[1], n, "icontact", 0) < 0 ||
+      get_buf(objs[2], &buf[2], 3 * n, "iforce", 0) < 0 ||
+      get_buf(objs[3], &buf[3], 3, "out", 1) < 0)
+    goto done;
+  {
+    const double *obs = (const double *)buf[0].b.buf, *ic = (const double *)buf[1].b.buf,
+                 *ifo = (const double *)buf[2].b.buf;
+    double *out = (double *)buf[3].b.buf;
+    const Py_ssize_t nobs = buf[0].b.len / 8;
+    int all = 1;
+    for (int k = 0; k < 3 * n; k++)
+      if (!(ifo[k] >= 0 && ifo[k] < nobs)) {
+        PyErr_SetString(PyExc_IndexError, "force_sum: a force index is out of range");
+        goto done;
+      }
+    for (int i = 0; i < n; i++) {
+      if (!(ic[i] >= 0 && ic[i] < nobs)) {
+        PyErr_SetString(PyExc_IndexError, "force_sum: a contact index is out of range");
+        goto done;
+      }
+      all = all && obs[(Py_ssize_t)ic[i]] > 0.5;
+    }
+    if (all) {
+      double s[3];
+      for (int a = 0; a < 3; a++) s[a] = obs[(Py_ssize_t)ifo[a]];
+      for (int i = 1; i < n; i++)
+        for (int a = 0; a < 3; a++) s[a] += obs[(Py_ssize_t)ifo[3 * i + a]];
+      for (int a = 0; a < 3; a++) out[a] = s[a];
+    }
+    result = PyBool_FromLong(all);
+  }
+done:
+  for (int k = 0; k < 4; k++)
+    if (buf[k].held) PyBuffer_Release(&buf[k].b);
+  return result;
+}
+
 static PyMethodDef methods[] = {
+    {"force_sum", force_sum, METH_VARARGS, force_sum_doc},
     {"all_ge", all_ge, METH_VARARGS, all_ge_doc},
     {"touch_forces", touch_forces, METH_VARARGS, touch_forces_doc},
     {"cbf_rows", cbf_rows, METH_VARARGS, cbf_rows_doc},

@@ -51,11 +51,11 @@ def load_rows_kernel() -> tuple[Any, str]:
 
 
 def load_robust_kernel() -> tuple[Any, ...] | None:
-    """The compiled ``(robust_terms, robust_pre, robust_post, touch_forces, all_ge)`` functions,
-    or None (not built, an older build, or ``BLINDGRASP_PURE_PYTHON``)."""
+    """The compiled ``(robust_terms, robust_pre, robust_post, touch_forces, force_sum, all_ge)``
+    functions, or None (not built, an older build, or ``BLINDGRASP_PURE_PYTHON``)."""
     module, _ = import_extension("_cbf_rows")
     fns = tuple(getattr(module, k, None) for k in ("robust_terms", "robust_pre", "robust_post",
-                                                   "touch_forces", "all_ge"))
+                                                   "touch_forces", "force_sum", "all_ge"))
     return fns if all(f is not None for f in fns) else None
 
 
@@ -171,7 +171,8 @@ class CompiledRobustTerms:
     def __init__(self, kernels: tuple[Callable[..., Any], ...], *, n: int, m: int,
                  l_s: int, n_obs: int, icontact: np.ndarray, itouchrow: np.ndarray,
                  iforce: np.ndarray, names: list[str]) -> None:
-        self.kernel, self.pre_kernel, self.post_kernel, self.force_kernel, self.all_ge = kernels
+        (self.kernel, self.pre_kernel, self.post_kernel, self.force_kernel, self.sum_kernel,
+         self.all_ge) = kernels
         self.names = tuple(names)
         self.rows = l_s * n + 2 * m + 4 * n
         self.n, self.m, self.l_s = n, m, l_s
@@ -181,6 +182,7 @@ class CompiledRobustTerms:
         self.itouchrow = np.ascontiguousarray(itouchrow, dtype=float).reshape(-1)
         self.iforce = np.ascontiguousarray(iforce, dtype=float).reshape(-1)
         self.forces = np.empty((n, 3))
+        self.force_total = np.empty(3)
         self.width = int(np.shape(itouchrow)[1])
         self.touch = np.zeros(n, dtype=bool)
         self.remembered = np.zeros(n, dtype=bool)
@@ -227,6 +229,13 @@ class CompiledRobustTerms:
         touch measures, zero where it does not touch (the same products; a kept array)."""
         self.force_kernel(self.n, obs, self.icontact, self.iforce, self.forces)
         return self.forces
+
+    def force_sum(self, obs: np.ndarray) -> np.ndarray | None:
+        """``obs[iforce].sum(axis=0)`` (3,), the fingertips' summed measured force, when every
+        finger touches (``obs[icontact] > 0.5``), else None (the same additions; a kept
+        array)."""
+        return (self.force_total if self.sum_kernel(self.n, obs, self.icontact, self.iforce,
+                                                    self.force_total) else None)
 
     def pre(self, obs: np.ndarray, hold: bool, envelope: bool, dt: float, hold_s: float,
             decay: float, touch_rows: np.ndarray, lost_s: np.ndarray, E: np.ndarray,

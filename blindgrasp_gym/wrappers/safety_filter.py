@@ -757,8 +757,15 @@ class GraspConstraintFilter:
         uses m̂ (and the cuboid inertia (6.103) of m̂). A wrong mass is the blind model's
         largest error on randomised objects: a 0.11 kg guess for a 0.77 kg box."""
         g = self.gravity
-        if touch is not None and not touch.all():
-            return
+        total = None
+        if touch is not None:
+            robust = self._robust
+            if robust is not None:      # compiled: the touch test and the sum in one call
+                total = robust.force_sum(obs)
+                if total is None:
+                    return
+            elif not touch.all():
+                return
         cached = self._gg
         if cached[0] is g:
             gg = cached[1]
@@ -767,7 +774,9 @@ class GraspConstraintFilter:
             self._gg = (g, gg)
         if gg == 0.0 or (touch is None and not bool(np.all(obs[self._icontact] > 0.5))):
             return
-        m = -float(obs[self._iforce].sum(axis=0) @ g) / gg
+        if total is None:
+            total = obs[self._iforce].sum(axis=0)
+        m = -float(total @ g) / gg
         m = min(max(m, 0.2 * self.mass_guess), 5.0 * self.mass_guess)
         k = min(1.0, self.control_dt / self.settings.mass_observer_s)
         self.object.mass += k * (m - self.object.mass)
