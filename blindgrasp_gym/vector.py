@@ -167,7 +167,7 @@ def _worker(index: int, n: int, make_env: Callable[[], Env], mode: AutoresetMode
         ok = (env.observation_space == spaces_expected[0],
               env.action_space == spaces_expected[1])
     except Exception as exc:                       # noqa: BLE001 (the caller raises it)
-        pipe.send((_with_trace(exc), False))
+        _send_error(pipe, (_with_trace(exc), False))
         return
     pipe.send((ok, True))
     sub = _SubEnv(env, mode)
