@@ -18,12 +18,21 @@ reset's hold torque, the random agent's (±u_max), the robust PID's (``robust-pi
 backends run in turn, in an order that alternates step by step. Each hand is run ``--repeat`` times and the
 least-disturbed run (lowest sum of the filter medians) is reported, as ``timeit`` reports its
 minimum; every run's sum is in the JSON.
+
+``--stages`` times, instead, where one filter step goes (the default configuration on the
+``--stages-hand``, DAQP, each nominal): each stage of ``GraspConstraintFilter.solve`` is wrapped
+by a timer (the nominal model's MuJoCo calls, the compiled rows with their arguments, the
+robust terms before and after, the mass observer, the QP, …), in filtered episodes as above;
+the median per step of each stage and of the whole step are printed (and saved with
+``--json``). The wrappers add ~0.3 µs per wrapped call; "the rest" is the whole step less the
+stages.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from functools import partial
 from typing import Any
 
 import daqp
@@ -140,8 +149,8 @@ def bench(hand: str, steps: int, config: str = "robust", nominal: str = "hold",
             c = -2.0 * u_nom
             names = BARE if k % 2 == 0 else BARE[::-1]
             for s in names:
-                dt, ok = bare.solve(s, c, flt.last_A, flt.last_b, xl, xu)
-                t_bare[s].append(dt)
+                dt_bare, ok = bare.solve(s, c, flt.last_A, flt.last_b, xl, xu)
+                t_bare[s].append(dt_bare)
                 bare_failed[s] += int(not ok)
         obs, _, term, trunc, info = env.step(np.asarray(u, dtype=np.float32))
         for f in filters.values():
@@ -172,6 +181,76 @@ def bench(hand: str, steps: int, config: str = "robust", nominal: str = "hold",
             "max_du_over_u_max": du_max, "sum_filter_median_us": sum(med.values())}
 
 
+#: (label, object path, method) of the stages --stages times, in the order of a step
+STAGES = (("touch memory + error envelope", "", "_robust_pre"),
+          ("mass observer", "", "_observe_mass"),
+          ("nominal model's MuJoCo calls", "", "_nominal_terms"),
+          ("rows' parameters", "_rows", "params"),
+          ("compiled rows (kernel call)", "_rows", "build"),
+          ("robust terms (measured rates, joint observer, margin, trigger)", "", "_robust_terms"),
+          ("backup switch", "", "_backup_nominal"),
+          ("skip test (u_nom meets every row)", "", "_meets"),
+          ("QP (DenseQP, DAQP)", "qp", "solve"),
+          ("slack + active set", "", "_active"),
+          ("next step's predictions", "_robust", "predictions"))
+
+
+def stages(hand: str, steps: int, nominal: str) -> dict:
+    """Median µs per step of each stage of the default filter's step (see the module doc)."""
+    env = BlindGraspEnv(hand=hand)
+    flt = GraspConstraintFilter(env, solver="daqp")
+    spent: dict[str, float] = {}
+
+    def timed(label: str, fn: Any) -> Any:
+        def call(*a: Any, **k: Any) -> Any:
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[label] = spent.get(label, 0.0) + time.perf_counter() - t0
+        return call
+    for label, path, name in STAGES:
+        owner = getattr(flt, path) if path else flt
+        if owner is not None and hasattr(owner, name):
+            setattr(owner, name, timed(label, getattr(owner, name)))
+    policy = make_agent(nominal, env) if nominal in ("random", "robust-pid") else None
+    rng = np.random.default_rng(0)
+    seed = 0
+    obs, info = env.reset(seed=seed)
+    flt.reset(initial_torque=info.get("hold_torque"))
+    samples: dict[str, list[float]] = {label: [] for label, _, _ in STAGES}
+    whole: list[float] = []
+    skipped = 0
+    hold = np.asarray(info["hold_torque"], dtype=float)
+    for _ in range(steps):
+        if nominal == "random0.3":
+            u_nom = rng.uniform(-0.3, 0.3, flt.m) * flt.u_max
+        else:
+            u_nom = np.asarray(policy.act(obs) if policy is not None else hold, dtype=float)
+        spent.clear()
+        t0 = time.perf_counter()
+        u, rep = flt.solve(obs, u_nom)
+        dt = time.perf_counter() - t0
+        if not rep["fallback"]:
+            whole.append(dt)
+            skipped += int(bool(rep.get("skipped")))
+            for label in samples:
+                samples[label].append(spent.get(label, 0.0))
+        obs, _, term, trunc, info = env.step(np.asarray(u, dtype=np.float32))
+        if term or trunc:
+            seed += 1
+            obs, info = env.reset(seed=seed)
+            hold = np.asarray(info["hold_torque"], dtype=float)
+            flt.reset(initial_torque=info.get("hold_torque"))
+            if policy is not None:
+                policy.reset()
+    med = {label: float(np.median(v)) * 1e6 for label, v in samples.items() if any(v)}
+    total = float(np.median(whole)) * 1e6
+    rest = float(np.median(np.array(whole) - np.sum([samples[k] for k in med], axis=0))) * 1e6
+    return {"hand": hand, "nominal": nominal, "steps": len(whole), "skipped": skipped,
+            "stage_median_us": med, "rest_median_us": rest, "whole_median_us": total}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=300)
@@ -185,19 +264,34 @@ def main() -> None:
                         "random0.3 (uniform ±0.3 u_max)")
     p.add_argument("--driver", choices=FILTER_BACKENDS, default=FilterSettings().solver,
                    help="the backend whose torque steps the env (default: the filter default)")
+    p.add_argument("--stages", action="store_true",
+                   help="time each stage of the default filter's step instead (see the doc)")
+    p.add_argument("--stages-hand", default="Allegro", choices=HANDS)
     p.add_argument("--json", default=None)
     args = p.parse_args()
     nominals = args.nominal.split(",")
     for nom in nominals:
         if nom not in NOMINALS:
             p.error(f"--nominal {nom!r}: choose from {', '.join(NOMINALS)}")
+    if args.stages:
+        runs = [least_disturbed(partial(stages, args.stages_hand, args.steps, nom),
+                                args.repeat, "whole_median_us") for nom in nominals]
+        print(f"{args.stages_hand}, default filter (DAQP): median µs per step")
+        print(f"{'stage':<64} " + " ".join(f"{r['nominal']:>10}" for r in runs))
+        for label, _, _ in STAGES:
+            print(f"{label:<64} " + " ".join(
+                f"{r['stage_median_us'].get(label, float('nan')):>10.1f}" for r in runs))
+        print(f"{'the rest (checks, products A u, report, call overhead)':<64} "
+              + " ".join(f"{r['rest_median_us']:>10.1f}" for r in runs))
+        print(f"{'whole step':<64} " + " ".join(f"{r['whole_median_us']:>10.1f}" for r in runs))
+        save_json(args.json, runs)
+        return
     rows = []
     for h in HANDS:
         for config in args.configs.split(","):
             for nom in nominals:
                 rows.append(least_disturbed(
-                    lambda h=h, config=config, nom=nom: bench(h, args.steps, config, nom,
-                                                              args.driver),
+                    partial(bench, h, args.steps, config, nom, args.driver),
                     args.repeat, "sum_filter_median_us"))
     print(f"the env steps with the {args.driver} filter's torque; times in µs (medians unless "
           "p99; fallback steps apart)")

@@ -11,6 +11,7 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <float.h>
 #include <math.h>
 #include <string.h>
 
@@ -1079,7 +1080,117 @@ done:
   return result;
 }
 
+/* A float64 C-contiguous array's buffer (any length), or -1 with the error set. */
+static int get_vec(PyObject *obj, Py_buffer *b, int writable, const char *name) {
+  if (PyObject_GetBuffer(obj, b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT |
+                                     (writable ? PyBUF_WRITABLE : 0)) < 0)
+    return -1;
+  if (b->format == NULL || strcmp(b->format, "d") != 0) {
+    PyErr_Format(PyExc_ValueError, "%s: expected a C-contiguous float64 array", name);
+    PyBuffer_Release(b);
+    return -1;
+  }
+  return 0;
+}
+
+PyDoc_STRVAR(finite_sum_doc,
+"finite_sum(x) -> int\n\n"
+"What math.isfinite(x.sum()) says, where it can be told without the sum: 0 when an entry is\n"
+"not finite, 1 when every entry is finite and len(x) * max|x| is below the largest double (no\n"
+"partial sum, in any order, can overflow), -1 otherwise (the caller then sums).");
+
+static PyObject *finite_sum(PyObject *self, PyObject *arg) {
+  Py_buffer b;
+  if (get_vec(arg, &b, 0, "finite_sum") < 0) return NULL;
+  const double *x = (const double *)b.buf;
+  const Py_ssize_t len = b.len / 8;
+  double big = 0.0;
+  int finite = 1;
+  for (Py_ssize_t k = 0; k < len; k++) {
+    const double a = fabs(x[k]);
+    if (!isfinite(a)) {
+      finite = 0;
+      break;
+    }
+    if (a > big) big = a;
+  }
+  PyBuffer_Release(&b);
+  if (!finite) return PyLong_FromLong(0);
+  return PyLong_FromLong(big < DBL_MAX / (double)(len > 0 ? len : 1) / 2 ? 1 : -1);
+}
+
+PyDoc_STRVAR(box_doc,
+"box(lo, hi, centre, half, out_lo, out_hi) -> None\n\n"
+"out_lo = numpy.maximum(lo, centre - half), out_hi = numpy.minimum(hi, centre + half) (the\n"
+"rate-limited torque box; NaN as NumPy's: it propagates).");
+
+static PyObject *box(PyObject *self, PyObject *args) {
+  PyObject *o[5];
+  double half;
+  if (!PyArg_ParseTuple(args, "OOOdOO", &o[0], &o[1], &o[2], &half, &o[3], &o[4])) return NULL;
+  Py_buffer b[5];
+  int got = 0;
+  PyObject *result = NULL;
+  for (; got < 5; got++)
+    if (get_vec(o[got], &b[got], got >= 3, "box") < 0) goto done;
+  {
+    const Py_ssize_t len = b[0].len;
+    for (int k = 1; k < 5; k++)
+      if (b[k].len != len) {
+        PyErr_SetString(PyExc_ValueError, "box: arrays of one length");
+        goto done;
+      }
+    const double *lo = b[0].buf, *hi = b[1].buf, *c = b[2].buf;
+    double *ol = b[3].buf, *oh = b[4].buf;
+    for (Py_ssize_t k = 0; k < len / 8; k++) {
+      const double l = c[k] - half, h = c[k] + half;
+      ol[k] = (lo[k] >= l || isnan(lo[k])) ? lo[k] : l;   /* numpy.maximum */
+      oh[k] = (hi[k] <= h || isnan(hi[k])) ? hi[k] : h;   /* numpy.minimum */
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+  }
+done:
+  for (int k = 0; k < got; k++) PyBuffer_Release(&b[k]);
+  return result;
+}
+
+PyDoc_STRVAR(clip_doc,
+"clip(x, lo, hi, out) -> None\n\n"
+"out = numpy.minimum(numpy.maximum(x, lo), hi) for scalars lo, hi (NaN as NumPy's).");
+
+static PyObject *clip(PyObject *self, PyObject *args) {
+  PyObject *xo, *oo;
+  double lo, hi;
+  if (!PyArg_ParseTuple(args, "OddO", &xo, &lo, &hi, &oo)) return NULL;
+  Py_buffer bx, bo;
+  if (get_vec(xo, &bx, 0, "clip") < 0) return NULL;
+  if (get_vec(oo, &bo, 1, "clip") < 0) {
+    PyBuffer_Release(&bx);
+    return NULL;
+  }
+  PyObject *result = NULL;
+  if (bx.len != bo.len) {
+    PyErr_SetString(PyExc_ValueError, "clip: x and out of one length");
+  } else {
+    const double *x = bx.buf;
+    double *out = bo.buf;
+    for (Py_ssize_t k = 0; k < bx.len / 8; k++) {
+      const double a = (x[k] >= lo || isnan(x[k])) ? x[k] : lo;
+      out[k] = (a <= hi || isnan(a)) ? a : hi;
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+  }
+  PyBuffer_Release(&bx);
+  PyBuffer_Release(&bo);
+  return result;
+}
+
 static PyMethodDef methods[] = {
+    {"finite_sum", finite_sum, METH_O, finite_sum_doc},
+    {"box", box, METH_VARARGS, box_doc},
+    {"clip", clip, METH_VARARGS, clip_doc},
     {"force_sum", force_sum, METH_VARARGS, force_sum_doc},
     {"all_ge", all_ge, METH_VARARGS, all_ge_doc},
     {"touch_forces", touch_forces, METH_VARARGS, touch_forces_doc},

@@ -27,6 +27,8 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING, Any, cast
 
+import math
+
 import numpy as np
 
 from ..compiled import import_extension
@@ -35,7 +37,8 @@ if TYPE_CHECKING:
     from .grasp_model import BlindObjectModel
     from .safety_filter import FilterSettings
 
-__all__ = ["load_rows_kernel", "load_robust_kernel", "CompiledRows", "CompiledRobustTerms",
+__all__ = ["load_rows_kernel", "load_robust_kernel", "ROBUST_FUNCTIONS", "CompiledRows",
+           "CompiledRobustTerms",
            "alpha_code", "MAX_FINGERS", "MAX_JOINTS",
            "MAX_PYRAMID_FACES"]
 
@@ -50,12 +53,17 @@ def load_rows_kernel() -> tuple[Any, str]:
     return (module.cbf_rows if module is not None else None), why
 
 
+#: The compiled functions of the robust configuration's per-step path, in the order
+#: :func:`load_robust_kernel` gives them.
+ROBUST_FUNCTIONS = ("robust_terms", "robust_pre", "robust_post", "touch_forces", "force_sum",
+                    "all_ge", "finite_sum", "box", "clip")
+
+
 def load_robust_kernel() -> tuple[Any, ...] | None:
-    """The compiled ``(robust_terms, robust_pre, robust_post, touch_forces, force_sum, all_ge)``
-    functions, or None (not built, an older build, or ``BLINDGRASP_PURE_PYTHON``)."""
+    """The compiled functions named in :data:`ROBUST_FUNCTIONS`, or None (not built, an older
+    build, or ``BLINDGRASP_PURE_PYTHON``)."""
     module, _ = import_extension("_cbf_rows")
-    fns = tuple(getattr(module, k, None) for k in ("robust_terms", "robust_pre", "robust_post",
-                                                   "touch_forces", "force_sum", "all_ge"))
+    fns = tuple(getattr(module, k, None) for k in ROBUST_FUNCTIONS)
     return fns if all(f is not None for f in fns) else None
 
 
@@ -172,7 +180,7 @@ class CompiledRobustTerms:
                  l_s: int, n_obs: int, icontact: np.ndarray, itouchrow: np.ndarray,
                  iforce: np.ndarray, names: list[str]) -> None:
         (self.kernel, self.pre_kernel, self.post_kernel, self.force_kernel, self.sum_kernel,
-         self.all_ge) = kernels
+         self.all_ge, self._finite_sum, self._box, self._clip) = kernels
         self.names = tuple(names)
         self.rows = l_s * n + 2 * m + 4 * n
         self.n, self.m, self.l_s = n, m, l_s
@@ -223,6 +231,35 @@ class CompiledRobustTerms:
             qd, H, B, b, xi_prev, xi_prev_touch, xi_rate, qd_prev,
             self._none_m if qdd_pred is None else qdd_pred, joint_bias, E, normals,
             self.b_model, self.q0, self.frames))
+
+    def finite_sum(self, x: np.ndarray) -> bool:
+        """``math.isfinite(x.sum())``: told from the entries when it can be (no entry is
+        infinite or NaN and no sum of them can overflow), else by the sum."""
+        try:
+            k = self._finite_sum(x)
+        except (BufferError, ValueError):      # not a C-contiguous float64 array
+            k = -1
+        return k == 1 if k >= 0 else math.isfinite(x.sum())
+
+    def box(self, lo: np.ndarray, hi: np.ndarray, centre: np.ndarray, half: float
+            ) -> tuple[np.ndarray, np.ndarray]:
+        """(``np.maximum(lo, centre - half)``, ``np.minimum(hi, centre + half)``), fresh
+        arrays."""
+        out_lo, out_hi = np.empty(self.m), np.empty(self.m)
+        try:
+            self._box(lo, hi, centre, half, out_lo, out_hi)
+        except (BufferError, ValueError):
+            return np.maximum(lo, centre - half), np.minimum(hi, centre + half)
+        return out_lo, out_hi
+
+    def clip(self, x: np.ndarray, lo: float, hi: float) -> np.ndarray:
+        """``np.minimum(np.maximum(x, lo), hi)``, a fresh array."""
+        out = np.empty(self.m)
+        try:
+            self._clip(x, lo, hi, out)
+        except (BufferError, ValueError):
+            return np.minimum(np.maximum(x, lo), hi)
+        return out
 
     def touch_forces(self, obs: np.ndarray) -> np.ndarray:
         """``obs[iforce] * (obs[icontact] > 0.5)[:, None]`` (n, 3): the force each fingertip's

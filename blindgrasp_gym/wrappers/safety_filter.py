@@ -136,6 +136,11 @@ def _derivative(alpha: Callable[[float], float], h: float) -> float:
     return (alpha(h + eps) - alpha(h - eps)) / (2 * eps)
 
 
+def _finite_sum(x: np.ndarray) -> bool:
+    """A sum is finite only if every entry is (one reduction instead of isfinite + all)."""
+    return math.isfinite(x.sum())
+
+
 _PENDING = "(barrier values not made yet)"
 
 
@@ -997,10 +1002,11 @@ class GraspConstraintFilter:
                                   "active": [], "barriers": {}}
         reason = None
         s = self.settings
-        # A sum is finite only if every entry is (one reduction instead of isfinite + all).
-        nom_ok = u_nom.shape == (self.m,) and math.isfinite(u_nom.sum())
+        robust = self._robust
+        finite = robust.finite_sum if robust is not None else _finite_sum
+        nom_ok = u_nom.shape == (self.m,) and finite(u_nom)
         rows_fallback = None      # why u_nom was replaced by zero torque ("rows" fallback)
-        if not math.isfinite(obs.sum()):
+        if not finite(obs):
             reason = "non-finite observation"
         elif not nom_ok:
             if s.fallback == "rows":
@@ -1065,8 +1071,11 @@ class GraspConstraintFilter:
                 xl, xu = self._qp_xl, self._qp_xu
                 if s.rate_limit is not None and self._u_applied is not None:
                     du = s.rate_limit * self.u_max
-                    xl = np.maximum(xl, self._u_applied - du)
-                    xu = np.minimum(xu, self._u_applied + du)
+                    if robust is not None:
+                        xl, xu = robust.box(xl, xu, self._u_applied, du)
+                    else:
+                        xl = np.maximum(xl, self._u_applied - du)
+                        xu = np.minimum(xu, self._u_applied + du)
                 # (the compiled rows are checked in C)
                 if self._rows is None and not math.isfinite(A.sum() + b.sum()):
                     reason = "non-finite constraints"
@@ -1091,7 +1100,8 @@ class GraspConstraintFilter:
                     report["status"] = res.status
                     if res.solved:
                         x = cast(np.ndarray, res.x)   # a solved QPResult has its x
-                        u = np.minimum(np.maximum(x, -self.u_max), self.u_max)
+                        u = (robust.clip(x, -self.u_max, self.u_max) if robust is not None
+                             else np.minimum(np.maximum(x, -self.u_max), self.u_max))
                         slack, report["active"] = self._active(A, b, u, fast)
                         self.last_A, self.last_b = A, b
                     else:
