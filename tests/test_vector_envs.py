@@ -294,3 +294,24 @@ def test_vector_entry_point_renders_after_its_caller_has_rendered():
             assert all(f.std() > 0 for f in frames)
         finally:
             envs.close()
+
+
+@pytest.mark.parametrize("num_envs", [1, 3])
+def test_vector_entry_point_equals_sync_for_other_counts(num_envs):
+    """One sub-env (no worker) and three (two workers, the info slots of each): the same steps
+    as SyncVectorEnv's."""
+    runs = []
+    for mode in ("sync", "vector_entry_point"):
+        envs = gym.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode=mode, horizon_s=0.03,
+                            randomize=True)
+        try:
+            rng = np.random.default_rng(2)
+            us = (0.2 * rng.standard_normal((14, num_envs, 9))).astype(np.float32)
+            out = [envs.reset(seed=8)]
+            out += [envs.step(u) for u in us]
+            runs.append(out)
+        finally:
+            envs.close()
+    for k, (a, b) in enumerate(zip(*runs)):
+        for x, y in zip(a, b):
+            assert_same(x, y, f"step {k}")
