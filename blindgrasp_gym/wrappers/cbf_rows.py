@@ -213,7 +213,7 @@ class CompiledRobustTerms:
         return (a1 is not None and a1[0] == 0 and a2 is not None
                 and not settings.location_observer > 0)
 
-    def __call__(self, flags: tuple[int, int, int, int, int, int], dt: float,
+    def __call__(self, flags: tuple[bool, bool, bool, bool, bool, bool], dt: float,
                  settings: FilterSettings, xi: np.ndarray, touch: np.ndarray, qd: np.ndarray,
                  H: np.ndarray, B: np.ndarray, b: np.ndarray, xi_prev: np.ndarray,
                  xi_prev_touch: np.ndarray, xi_rate: np.ndarray, qd_prev: np.ndarray,

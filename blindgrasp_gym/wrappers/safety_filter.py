@@ -163,7 +163,7 @@ class BarrierValues(dict):
     def deferred(cls, names: list[str], h: np.ndarray, B: np.ndarray) -> BarrierValues:
         """{names[k]: (h[k], B[k])}, made when first used (``h``, ``B`` are not changed
         after)."""
-        out = cls()
+        out = dict.__new__(cls)      # what cls() makes, without the Python-level __init__
         out._parts = [(names, h, B)]
         # a placeholder until made, so that code reading the dict's C storage directly sees it
         # is not empty (the json encoder then asks .items(), which makes it)
@@ -722,8 +722,8 @@ class GraspConstraintFilter:
         xp = cast(np.ndarray, self._xi_prev) if meas else self._xi_rate
         xpt = self._xi_prev_touch if meas else self._touch
         qp = cast(np.ndarray, self._qd_prev) if joint else self.joint_bias
-        flags = (int(meas), int(has_prev), int(joint), int(jpred), int(s.margin_gain > 0),
-                 int(self.backup_policy is not None))
+        flags = (meas, has_prev, joint, jpred, s.margin_gain > 0,
+                 self.backup_policy is not None)
         ro = self._rows_obs            # what the compiled rows gathered from o_rows
         if ro is not None and ro[0] is o_rows:
             normals, xi = ro[1], ro[2]
