@@ -11,7 +11,7 @@ robust configuration (``robust-no-<setting>``: that one ingredient off).
 
 Per cell: the grasp-failure rate, the fraction of steps with a grasp constraint violated
 (``info["cost"]``), the filter's mean correction ‖u − u_nom‖ against the mean ‖u_nom‖, its
-fallbacks. ``benchmarks/bench_filter_robustness.py`` and ``blindgrasp robustness`` run it.
+fallbacks, and the share of steps whose nominal its backup controller drove. ``benchmarks/bench_filter_robustness.py`` and ``blindgrasp robustness`` run it.
 """
 
 from __future__ import annotations
@@ -156,6 +156,9 @@ def run_cell_episode(cell: Cell) -> dict[str, Any]:
     fkw = _filter_kwargs(cell.filter, cell.hand)
     wrapped = GraspSafetyFilter(env, **fkw) if fkw is not None else env
     r = run_episode(wrapped, policy, seed=cell.seed, keep_trace=False)
+    # the share of steps whose nominal the filter's backup controller drove (0 without one)
+    stats = wrapped.filter.stats if fkw is not None else None
+    backup_share = stats["backup_steps"] / max(1, stats["steps"]) if stats else 0.0
     env.close()
     return {"hand": cell.hand, "policy": cell.policy, "filter": cell.filter, "seed": cell.seed,
             "horizon_s": cell.horizon_s, "success": r.success, "failure": r.failure,
@@ -164,7 +167,7 @@ def run_cell_episode(cell: Cell) -> dict[str, Any]:
             "final_pos_error": r.final_pos_error, "final_ori_error": r.final_ori_error,
             "mean_correction": r.mean_correction, "mean_nominal_torque": r.mean_nominal_torque,
             "interventions": r.interventions, "fallbacks": r.fallbacks,
-            "filter_us_per_step": r.filter_us_per_step}
+            "backup_share": backup_share, "filter_us_per_step": r.filter_us_per_step}
 
 
 def run_grid(hands: Iterable[str], policies: Iterable[str], filters: Iterable[str],
@@ -205,6 +208,7 @@ def summarise(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "mean_correction": float(corr), "mean_nominal_torque": float(nom),
             "correction_ratio": float(corr / nom) if nom > 0 else math.nan,
             "fallbacks": float(np.mean([r["fallbacks"] for r in rs])),
+            "backup_share": float(np.mean([r.get("backup_share", 0.0) for r in rs])),
             "final_pos_error": float(np.mean([r["final_pos_error"] for r in rs])),
             "final_ori_error": float(np.mean([r["final_ori_error"] for r in rs])),
             "failures": reasons,
@@ -214,14 +218,14 @@ def summarise(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def format_table(rows: list[dict[str, Any]]) -> str:
     lines = [f"{'hand':11s} {'policy':16s} {'filter':26s} {'fail':>6s} {'viol':>7s} "
-             f"{'corr/|u_nom|':>12s} {'fallbk':>7s}  failures"]
+             f"{'corr/|u_nom|':>12s} {'fallbk':>7s} {'backup':>6s}  failures"]
     for r in rows:
         ratio = "-" if r["filter"] == "none" or not math.isfinite(r["correction_ratio"]) \
             else f"{r['correction_ratio']:.3f}"
         fails = ", ".join(f"{k}×{v}" for k, v in sorted(r["failures"].items())) or "-"
         lines.append(f"{r['hand']:11s} {r['policy']:16s} {r['filter']:26s} "
                      f"{r['failure_rate']:6.0%} {r['violation_fraction']:7.2%} {ratio:>12s} "
-                     f"{r['fallbacks']:7.1f}  {fails}")
+                     f"{r['fallbacks']:7.1f} {r.get('backup_share', 0.0):6.1%}  {fails}")
     return "\n".join(lines)
 
 
