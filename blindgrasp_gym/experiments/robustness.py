@@ -223,9 +223,10 @@ def format_table(rows: list[dict[str, Any]]) -> str:
         ratio = "-" if r["filter"] == "none" or not math.isfinite(r["correction_ratio"]) \
             else f"{r['correction_ratio']:.3f}"
         fails = ", ".join(f"{k}×{v}" for k, v in sorted(r["failures"].items())) or "-"
+        backup = "-" if r["filter"] == "none" else f"{r.get('backup_share', 0.0):.1%}"
         lines.append(f"{r['hand']:11s} {r['policy']:16s} {r['filter']:26s} "
                      f"{r['failure_rate']:6.0%} {r['violation_fraction']:7.2%} {ratio:>12s} "
-                     f"{r['fallbacks']:7.1f} {r.get('backup_share', 0.0):6.1%}  {fails}")
+                     f"{r['fallbacks']:7.1f} {backup:>6s}  {fails}")
     return "\n".join(lines)
 
 
