@@ -305,7 +305,7 @@ def _gaussian_logp(x: np.ndarray, dist_inputs: np.ndarray) -> float:
 
 def _callbacks_class(relabel: bool) -> type:
     """An ``RLlibCallback`` that sums the safety counts of each episode (violation steps
-    ``info["cost"]``, filter interventions and fallbacks, success) into the env runners'
+    ``info["cost"]``, filter interventions, fallbacks and backup steps, success) into the env runners'
     metrics and, with ``relabel``, stores the executed action and its log-probability."""
     from ray.rllib.callbacks.callbacks import RLlibCallback
     from ray.rllib.core.columns import Columns
@@ -322,6 +322,8 @@ def _callbacks_class(relabel: bool) -> type:
                     metrics_logger.log_value("bg_interventions", int(sf["intervened"]),
                                              reduce="sum")
                     metrics_logger.log_value("bg_fallbacks", int(sf["fallback"]), reduce="sum")
+                    metrics_logger.log_value("bg_backup_steps", int(bool(sf.get("backup"))),
+                                             reduce="sum")
             executed = info.get("executed_action")
             if relabel and executed is not None:
                 a = np.asarray(executed, dtype=np.float32)
@@ -529,7 +531,8 @@ class _Log:
 
     FIELDS = ("timesteps", "iteration", "episode_return_mean", "episode_len_mean",
               "ep_cost_mean", "success_rate", "violation_steps", "filter_interventions",
-              "filter_fallbacks", "policy_loss", "vf_loss", "entropy", "fps")
+              "filter_fallbacks", "filter_backup_steps", "policy_loss", "vf_loss", "entropy",
+              "fps")
 
     def __init__(self, folder: Path, tensorboard: bool, resumed_at: int | None) -> None:
         folder.mkdir(parents=True, exist_ok=True)
@@ -581,7 +584,8 @@ def train_rllib(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
         print(f"resuming from {start.path} (the newest complete checkpoint, step {start.step} "
               f"of {cfg.total_timesteps})", flush=True)
     st = dict(start.state) if start is not None else {}
-    totals = {k: float(st.get(k, 0)) for k in ("cost", "interventions", "fallbacks", "episodes")}
+    totals = {k: float(st.get(k, 0)) for k in ("cost", "interventions", "fallbacks",
+                                               "backup_steps", "episodes")}
     curve: list[dict[str, Any]] = list(st.get("curve", []))
     best = st.get("best_score")
     best_score = -np.inf if best is None else float(best)
@@ -590,7 +594,8 @@ def train_rllib(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
     def state() -> dict[str, Any]:
         return {"algo": cfg.algo, "cost": totals["cost"],
                 "interventions": int(totals["interventions"]),
-                "fallbacks": int(totals["fallbacks"]), "episodes": int(totals["episodes"]),
+                "fallbacks": int(totals["fallbacks"]),
+                "backup_steps": int(totals["backup_steps"]), "episodes": int(totals["episodes"]),
                 "curve": curve, "best_score": best_score if np.isfinite(best_score) else None,
                 "best_checkpoint": best_checkpoint}
 
@@ -625,7 +630,9 @@ def train_rllib(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
                         steps = now
                         episodes = _metric(result, "bg_episodes")
                         for k, key in (("cost", "bg_cost"), ("interventions", "bg_interventions"),
-                                       ("fallbacks", "bg_fallbacks"), ("episodes", "bg_episodes")):
+                                       ("fallbacks", "bg_fallbacks"),
+                                       ("backup_steps", "bg_backup_steps"),
+                                       ("episodes", "bg_episodes")):
                             totals[k] += _metric(result, key)
                         learner = result.get("learners", {}).get("default_policy", {})
                         log.write({
@@ -639,6 +646,7 @@ def train_rllib(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
                             "violation_steps": totals["cost"],
                             "filter_interventions": totals["interventions"],
                             "filter_fallbacks": totals["fallbacks"],
+                            "filter_backup_steps": totals["backup_steps"],
                             "policy_loss": float(learner.get("policy_loss", np.nan)),
                             "vf_loss": float(learner.get("vf_loss", np.nan)),
                             "entropy": float(learner.get("entropy", np.nan)),
@@ -678,7 +686,8 @@ def train_rllib(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
             algo.stop()
     final = _evaluate(last, cfg, cfg.eval_episodes)
     final.update(train_cost=totals["cost"], interventions=int(totals["interventions"]),
-                 fallbacks=int(totals["fallbacks"]), timesteps=steps,
+                 fallbacks=int(totals["fallbacks"]),
+                 backup_steps=int(totals["backup_steps"]), timesteps=steps,
                  train_episodes=int(totals["episodes"]),
                  train_steps_per_s=(steps - steps_before) / max(t_learn, 1e-9),
                  checkpoint=str(last), resumed_from=None if start is None else str(start.path),

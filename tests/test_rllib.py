@@ -47,6 +47,10 @@ def test_run_writes_config_checkpoints_and_eval(run):
     assert ev["final"]["timesteps"] == 256 and ev["final"]["engine"] == "rllib"
     assert ev["final"]["checkpoint"].endswith("step_256")
     assert ev["final"]["interventions"] >= 0 and "fallbacks" in ev["final"]
+    assert ev["final"]["backup_steps"] >= 0
+    with (run / "logs" / "progress.csv").open() as fh:
+        header = fh.readline().strip().split(",")
+    assert "filter_backup_steps" in header
     assert [c["timesteps"] for c in ev["curve"]] == [128, 256]
     assert ev["final"]["best_checkpoint"].rsplit("/", 1)[-1] in ("step_128", "step_256")
     assert (run / "learning_curve.png").is_file() and (run / "logs" / "progress.csv").is_file()
