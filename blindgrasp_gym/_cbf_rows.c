@@ -934,6 +934,11 @@ done:
   return result;
 }
 
+/* ------------------------------------------------------------------------------------------
+ * Elementwise helpers of the filter step (GraspConstraintFilter.solve): each does what a short
+ * NumPy expression does (named in its doc string), with the same IEEE operations, without the
+ * temporary arrays and the calls. */
+
 PyDoc_STRVAR(all_ge_doc,
 "all_ge(x, lo) -> bool\n\n"
 "Whether x[k] >= lo[k] for every k (two float64 arrays of one length; False at a NaN), what\n"

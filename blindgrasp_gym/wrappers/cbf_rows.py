@@ -15,7 +15,9 @@ r = p_c − p_t, ω = J_r q̇ (a rigid body's point velocity v_p = v_s + ω × r
 The same module holds the robust configuration's per-step ingredients
 (:class:`CompiledRobustTerms`: touch memory, the error envelope, the measured contact-location
 rows, the joint observer, the margin, the backup trigger, the active set and the next step's
-predictions), bit-identical to their NumPy reference methods.
+predictions) and the step's elementwise helpers (the touched forces, the mass observer's summed
+force, the finiteness checks, the rate-limited torque box, the clip, the skip test's
+comparisons), bit-identical to their NumPy reference expressions.
 
 It covers the blind model with the built-in class-K functions (:func:`linear`, :func:`cubic`);
 the exact-model mode (privileged object state) and custom α functions use the Python reference,
