@@ -2,6 +2,7 @@
 
     python benchmarks/bench_filter.py [--steps 300] [--repeat 3] [--configs thesis,robust]
         [--nominal hold|random|robust-pid|random0.3[,...]] [--driver piqp|daqp] [--json PATH]
+        [--stages [--stages-hand HAND]]
 
 One filter per backend the filter calls directly (PIQP, DAQP; ``FilterSettings.solver``) sees
 the same observation and nominal torque every step; the ``--driver``'s torque (the default
