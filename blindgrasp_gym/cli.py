@@ -896,7 +896,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
           f"{' with the safety filter' if cfg.safety_filter else ''}: evaluation success "
           f"{final['success_rate']:.2f}, mean episode {final['mean_steps']:.0f} steps, "
           f"violation steps during training {final['train_cost']:.0f}, filter interventions "
-          f"{final['interventions']}, fallbacks {final['fallbacks']}")
+          f"{final['interventions']}, fallbacks {final['fallbacks']}, backup steps "
+          f"{final.get('backup_steps', 0)}")
     saved = "" if engine == "rllib" else "model.zip, "
     print(f"saved {cfg.out}/{saved}config.json, eval.json, learning_curve.png and the "
           f"checkpoint {final['checkpoint']}")

@@ -968,7 +968,7 @@ def _training_progress_class() -> Any:
                    "mean_steps": s["mean_steps"],
                    "rms_pos_error": s["rms_pos_error"], "train_cost": self.cost,
                    "interventions": self.interventions, "fallbacks": self.fallbacks,
-                   "fps": (self.num_timesteps - self.start_timesteps)
+                   "backup_steps": self.backup_steps, "fps": (self.num_timesteps - self.start_timesteps)
                    / max(time.perf_counter() - self.t0, 1e-9)}
             self.curve.append(row)
             self.logger.record("eval/success_rate", s["success_rate"])
@@ -1180,6 +1180,8 @@ def _plot_curve(curve: list[dict], path: Path, cfg: TrainConfig) -> None:
     ax[2].set_ylabel("evaluation episode length [steps]")
     ax[3].plot(t, [c["train_cost"] for c in curve], "o-", label="violation steps")
     ax[3].plot(t, [c["interventions"] for c in curve], "s-", label="filter interventions")
+    if any(c.get("backup_steps") for c in curve):   # the filter's backup drove the nominal
+        ax[3].plot(t, [c.get("backup_steps", 0) for c in curve], "^-", label="backup steps")
     ax[3].set_ylabel("cumulative count in training\n(all steps so far)")
     ax[3].legend(fontsize=7)
     for a in ax:

@@ -708,4 +708,5 @@ def _curve_row(steps: int, s: dict[str, Any], totals: dict[str, float]) -> dict[
     return {"timesteps": int(steps), "success_rate": s["success_rate"],
             "reached_rate": s.get("reached_rate"), "mean_steps": s["mean_steps"],
             "rms_pos_error": s["rms_pos_error"], "train_cost": totals["cost"],
-            "interventions": int(totals["interventions"]), "fallbacks": int(totals["fallbacks"])}
+            "interventions": int(totals["interventions"]), "fallbacks": int(totals["fallbacks"]),
+            "backup_steps": int(totals["backup_steps"])}
