@@ -35,7 +35,8 @@ Keyword arguments besides the env's own (which ``make_vec`` passes through):
   ``"spawn"`` with a ``render_mode``: sub-env 0 renders in this process, and a process forked
   after it made its OpenGL context hangs in its own);
 * ``spin_s``: how long a waiting process polls before it sleeps, while polling pays off (None:
-  50 µs when every process can have a CPU of its own, else 0).
+  1 ms when every process can have a CPU of its own, else 0; a poll that fails switches
+  polling off for the next 64 waits).
 """
 
 from __future__ import annotations
@@ -67,25 +68,32 @@ _FORBIDDEN_CALLS = ("reset", "step", "close", "set_attr")
 
 
 class _Waiter:
-    """Acquires semaphores, polling up to ``spin_s`` seconds first while polling pays off: after
-    a wait that outlasted ``spin_s`` (the other process was busy or had no CPU) the next wait
-    sleeps at once, and after a short one it polls again (an adaptive lock's rule)."""
+    """Acquires semaphores, polling up to ``spin_s`` seconds first while polling pays off. A
+    poll that ends without the semaphore (the other process was busy, or had no CPU because
+    polling took it) switches polling off for the next ``BACKOFF`` waits, after which one wait
+    polls again to probe. On a quiet machine with a CPU per process the polls succeed and stay
+    on; on a loaded one they are off but for the probes, so polling never keeps a CPU from the
+    process it waits for."""
+
+    BACKOFF = 64
 
     def __init__(self, spin_s: float):
-        self.spin_s = self.budget = spin_s
+        self.spin_s = spin_s
+        self.off = 0                     # waits left that sleep at once
 
     def acquire(self, sem: Any, timeout: float) -> bool:
         if sem.acquire(False):
             return True
-        start = time.perf_counter()
-        if self.budget > 0.0:
-            end = start + self.budget
-            while time.perf_counter() < end:
-                if sem.acquire(False):
-                    return True
-        got = sem.acquire(timeout=timeout)
-        self.budget = self.spin_s if time.perf_counter() - start < self.spin_s else 0.0
-        return got
+        if self.spin_s > 0.0:
+            if self.off == 0:
+                end = time.perf_counter() + self.spin_s
+                while time.perf_counter() < end:
+                    if sem.acquire(False):
+                        return True
+                self.off = self.BACKOFF
+            else:
+                self.off -= 1
+        return sem.acquire(timeout=timeout)
 
 
 def _same_objects(new: list[Any], old: list[Any] | None) -> bool:
@@ -289,7 +297,7 @@ class BlindGraspVectorEnv(VectorEnv):
         if spin_s is None:
             cpus = (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
                     else os.cpu_count() or 1)
-            spin_s = 5e-5 if n <= cpus else 0.0
+            spin_s = 1e-3 if n <= cpus else 0.0
         self.spin_s = float(spin_s)
         self._waiter = _Waiter(self.spin_s)
         make_env = _EnvFactory(env_kwargs, env_wrappers)
