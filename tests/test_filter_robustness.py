@@ -21,6 +21,17 @@ from blindgrasp_gym.wrappers.safety_filter import DEFAULT_CONFIG, ROBUST_SETTING
 HANDS = ("HandModel1", "Allegro10x", "Allegro")
 
 
+def _blind_dynamics(flt, o):
+    """grasp_dynamics of the filter's blind model at observation o, built directly (touched
+    points p_t + R_pf ℓ), not through the rows."""
+    q, qd = o[flt._iq], o[flt._iqd]
+    flt.nominal.update(q, qd)
+    p_c = flt.nominal.tip_positions() + np.einsum("nij,nj->ni", flt.nominal.tip_rotations(),
+                                                   o[flt._ilocation])
+    return grasp_dynamics(flt.nominal, q, qd, p_c, flt.object, flt.gravity, flt.order,
+                          flt.damping)
+
+
 def _episode(hand, agent, seed, filtered, horizon_s=1.0, **agent_kw):
     env = gym.make(f"BlindGrasp/{hand}-SetPoint-v{VERSIONS[hand]}", randomize=True,
                    horizon_s=horizon_s)
@@ -107,12 +118,7 @@ def test_predicted_rows_are_the_pyramid_of_the_blind_model_forces():
     flt = f.filter
     o = np.asarray(obs, float)
     A, b, _ = flt.constraints(o)
-    q, qd = o[flt._iq], o[flt._iqd]
-    flt.nominal.update(q, qd)
-    p_c = flt.nominal.tip_positions() + np.einsum("nij,nj->ni", flt.nominal.tip_rotations(),
-                                                   o[flt._ilocation])
-    dyn = grasp_dynamics(flt.nominal, q, qd, p_c, flt.object, flt.gravity, flt.order,
-                         flt.damping)
+    dyn = _blind_dynamics(flt, o)
     L = flt.Lambda @ contact_frames(o[flt._inormal]).transpose(0, 2, 1)
     u = np.random.default_rng(1).uniform(-1, 1, 9)
     ns = flt.n_slip
@@ -423,12 +429,7 @@ def test_backup_takes_over_when_a_contact_enters_its_margin_and_hands_back():
 def _slip_normal_forces(flt, o, u):
     """The blind model's contact-frame normal force of each finger at torque u, from
     grasp_dynamics directly (not from the rows)."""
-    q, qd = o[flt._iq], o[flt._iqd]
-    flt.nominal.update(q, qd)
-    p_c = flt.nominal.tip_positions() + np.einsum("nij,nj->ni", flt.nominal.tip_rotations(),
-                                                   o[flt._ilocation])
-    dyn = grasp_dynamics(flt.nominal, q, qd, p_c, flt.object, flt.gravity, flt.order,
-                         flt.damping)
+    dyn = _blind_dynamics(flt, o)
     f = (dyn.F @ u + dyn.f0).reshape(flt.n, 3)
     return np.einsum("nj,nj->n", contact_frames(o[flt._inormal])[:, :, 2], f)
 
