@@ -78,7 +78,7 @@ if TYPE_CHECKING:
 __all__ = ["TrainConfig", "train", "make_env", "SB3Agent", "PolicyTorques", "load_sb3_agent", "load_config_file",
            "ALGOS", "TRAIN_ON", "TRAIN_EXTRA", "action_to_torque", "torque_to_action",
            "residual_to_torque", "torque_to_residual", "require_train_extra", "cuda_warning",
-           "env_hand", "Checkpoint", "list_checkpoints", "find_resume_checkpoint",
+           "env_hand", "check_trained_hand", "Checkpoint", "list_checkpoints", "find_resume_checkpoint",
            "save_checkpoint", "resume_config", "TrainingInterrupted", "RESUME_MAY_CHANGE"]
 # ``TrainingProgress`` (an SB3 ``BaseCallback``) is public too; it is left out of ``__all__``
 # because it is built on first access (see ``__getattr__`` below), so that importing this module
@@ -117,6 +117,19 @@ def cuda_warning(device: str) -> str | None:
     return (f"--device {device}: PyTorch finds no CUDA device (torch.cuda.is_available() is "
             "False), so this runs on the CPU; install a CUDA build of PyTorch, or pass "
             "--device cpu to silence this")
+
+
+def check_trained_hand(cfg: TrainConfig, env: gym.Env, what: str) -> str:
+    """``ValueError`` when the run of ``cfg`` trained on another hand than ``env``'s (``what``
+    names the run, e.g. "DIR holds a model"): both engines check before loading anything.
+    Returns ``env``'s id, for their other messages."""
+    base: Any = env.unwrapped
+    env_id = env.spec.id if env.spec is not None else type(base).__name__
+    trained_hand, hand = env_hand(cfg.env, cfg.env_kwargs), getattr(base.hand, "name", None)
+    if trained_hand is not None and hand is not None and trained_hand != hand:
+        raise ValueError(f"{what} trained on {cfg.env} (hand {trained_hand}); {env_id} is the "
+                         f"{hand} hand: evaluate it on a {trained_hand} env, e.g. --env {cfg.env}")
+    return env_id
 
 
 def env_hand(env_id: str, env_kwargs: dict | None = None) -> str | None:
@@ -782,13 +795,7 @@ def load_sb3_agent(path: str | Path, env: gym.Env) -> SB3Agent:
     except (json.JSONDecodeError, TypeError) as exc:
         raise ValueError(f"{config} is not a training configuration: {exc}") from None
     require_train_extra()
-    base: Any = env.unwrapped
-    env_id = env.spec.id if env.spec is not None else type(base).__name__
-    trained_hand, hand = env_hand(cfg.env, cfg.env_kwargs), getattr(base.hand, "name", None)
-    if trained_hand is not None and hand is not None and trained_hand != hand:
-        raise ValueError(f"{d} holds a model trained on {cfg.env} (hand {trained_hand}); "
-                         f"{env_id} is the {hand} hand: evaluate it on a {trained_hand} env, "
-                         f"e.g. --env {cfg.env}")
+    env_id = check_trained_hand(cfg, env, f"{d} holds a model")
     model = _algo_class(cfg.algo).load(d / "model.zip", device="cpu")
     want = (model.observation_space.shape, model.action_space.shape)
     have = (env.observation_space.shape, env.action_space.shape)

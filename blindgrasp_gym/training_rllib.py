@@ -59,7 +59,7 @@ from .training import (RESUME_MAY_CHANGE, CorrectionPenalty, NormalizedTorque, P
                        checkpoint_folders,
                        ResidualTorque, TrainConfig, TrainingInterrupted, _flag, _plot_curve,
                        _save_atomically, _signals_held, _sigterm_interrupts, _spaces_text,
-                       cuda_warning, env_hand)
+                       check_trained_hand, cuda_warning)
 
 if TYPE_CHECKING:
     from ray.rllib.algorithms.algorithm import Algorithm
@@ -429,13 +429,7 @@ def load_rllib_agent(path: str | Path, env: gym.Env) -> RLlibAgent:
     require_rllib_extra()
     ck, run = _checkpoint_of(d)
     cfg = _read_config(run, "rllib:")
-    base: Any = env.unwrapped
-    env_id = env.spec.id if env.spec is not None else type(base).__name__
-    trained_hand, hand = env_hand(cfg.env, cfg.env_kwargs), getattr(base.hand, "name", None)
-    if trained_hand is not None and hand is not None and trained_hand != hand:
-        raise ValueError(f"rllib:{path} holds a module trained on {cfg.env} (hand "
-                         f"{trained_hand}); {env_id} is the {hand} hand: evaluate it on a "
-                         f"{trained_hand} env, e.g. --env {cfg.env}")
+    env_id = check_trained_hand(cfg, env, f"rllib:{path} holds a module")
     from ray.rllib.core.rl_module.rl_module import RLModule
 
     module_dir = ck / "learner_group" / "learner" / "rl_module" / "default_policy"
