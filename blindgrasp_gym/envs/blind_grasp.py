@@ -22,6 +22,7 @@ from ..grasp.task_frame import task_state_floats
 from ..models.hands import HandSpec
 from ..models.objects import ObjectSpec
 from ..rendering import SceneView
+from ..sensing.hold_force import HoldForceReader
 from ..sensing.snapshot import StepSnapshot, load_kernel
 from ..sensing.tactile import TACTILE_FIELDS, TACTILE_WIDTH, TactileSample
 from ..sensing.tactile_noise import noisy_rows
@@ -47,7 +48,11 @@ class BlindGraspEnv(gym.Env, EzPickle):
     reference r(t) for the *task-frame state* x = (p_a, γ_a) of (4.10)–(4.12) — the fingertip
     centroid and the orientation of the fingertip triangle, a function of q only. The policy
     never observes the object: not its pose, velocity, mass, shape or friction. Privileged truth
-    is in ``info`` for evaluation.
+    is in ``info`` for evaluation. With ``contact="ideal"`` it also holds the force the ideal
+    contact applies to keep each fingertip on the object and the friction that force needs,
+    β_req,i = ‖f_t‖ / f_n (inf where f_n ≤ 0, the contact would separate): ``ideal_contact_force``,
+    ``ideal_contact_normal``, ``ideal_force_normal``, ``ideal_force_tangential``,
+    ``ideal_required_friction``, ``ideal_separating`` (:mod:`blindgrasp_gym.sensing.hold_force`).
 
     ## Action Space
     ``Box(-u_max, u_max, (m,), float32)``: joint torques in N·m, one per joint in
@@ -196,6 +201,10 @@ class BlindGraspEnv(gym.Env, EzPickle):
         # Joint-limit violation counts beyond MuJoCo's soft-limit penetration of 1e-3 rad.
         self._q_lo, self._q_hi = (self.q_min - 1e-3).tolist(), (self.q_max + 1e-3).tolist()
         self._noisy = any(v > 0 for v in self._noise.values())
+        # The ideal contact's holding force per fingertip (privileged, sensing/hold_force.py),
+        # one reader per model; None in the physical contact.
+        self._hold_readers: dict[str, HoldForceReader] = {}
+        self._hold: HoldForceReader | None = None
 
     # ------------------------------------------------------------------ the scene
     # The current model and its ids are the scene's (core.grasp_reset.GraspScene).
@@ -234,6 +243,7 @@ class BlindGraspEnv(gym.Env, EzPickle):
         self._rel0 = (float(c[0] - x0[0]), float(c[1] - x0[1]), float(c[2] - x0[2]))
         self._drop_distance = float(np.max(obj.half_extent()))
         self._snap = self._snapshot_for_model(obj.shape)
+        self._hold = self._hold_reader_for_model(obj.shape)
         if self._snap is not None:
             self._snap.start_episode(self._warn0, self._rel0, self._drop_distance)
             res = self._snap.read(self.data, self.task.reference_point(self.time), self._lost, 0.0)
@@ -316,7 +326,20 @@ class BlindGraspEnv(gym.Env, EzPickle):
             rows[:, -1] = rows[:, -1] > self.slip_speed
             t0 = self.obs_layout[f"{self.fingers[0]}/contact"].start
             obs[t0:t0 + rows.size] = rows.ravel()
-        return obs, episode.task_info(info, self.time, failure, cost, self._obj_spec)
+        info = episode.task_info(info, self.time, failure, cost, self._obj_spec)
+        if self._hold is not None:
+            info.update(self._hold.read(self.model, self.data).info())
+        return obs, info
+
+    def _hold_reader_for_model(self, shape: str) -> HoldForceReader | None:
+        """The ideal contact's holding-force reader of the current model, or None (physical)."""
+        if self.options.contact != "ideal":
+            return None
+        if shape not in self._hold_readers:
+            sc = self.scene
+            self._hold_readers[shape] = HoldForceReader(self.model, sc.fingers, sc.tip_geoms,
+                                                        sc.obj_geom)
+        return self._hold_readers[shape]
 
     def _snapshot_for_model(self, shape: str) -> StepSnapshot | None:
         """The compiled snapshot of the current model (built once per model), or None."""
@@ -375,11 +398,14 @@ class BlindGraspEnv(gym.Env, EzPickle):
 
     def _get_info(self, smp: TactileSample, q: list[float], failure: str | None,
                   cost: float) -> dict[str, Any]:
-        return episode.privileged_info(
+        info = episode.privileged_info(
             time=self.time, fail=failure, step_cost=cost, obj=self._obj_spec,
             object_state=self.scene.object_state(), smp=smp, q=q, q_lo=self._q_lo0,
             q_hi=self._q_hi0, slip_speed=self.slip_speed,
             torque=self.data.ctrl[:self.n_joints].copy())  # the applied torques, N·m
+        if self._hold is not None:
+            info.update(self._hold.read(self.model, self.data).info())
+        return info
 
     # ------------------------------------------------------------------ rendering
     def render(self) -> np.ndarray | None:
