@@ -24,25 +24,40 @@ default, same-step with ``final_obs`` / ``final_info``, or disabled with ``reset
 privileged key, nested dicts such as the filter's report, ``_key`` masks), fresh arrays from
 ``step`` and ``reset``, sub-env errors raised in the caller with their type, ``step_async`` /
 ``step_wait`` (sub-env 0 steps in ``step_wait``), ``call``, ``get_attr``, ``set_attr`` and
-``render``.
+``render``. A sub-env's error carries a note naming its index (and a worker's traceback).
+
+**Thread backend** (``backend="thread"``): the other sub-envs step in worker threads of the
+calling process instead, with the same protocol (:func:`_serve` is the worker either way): the
+"shared" arrays are plain memory, the semaphores ``queue.SimpleQueue``-based and the pipe a pair
+of queues that pass objects as they are, unpickled. MuJoCo's bindings release the GIL inside
+``mj_step`` (six substeps, most of a step), so those overlap; everything else a step runs holds
+the GIL and serializes: the Python parts, the compiled snapshot (``_snapshot.c`` does not release
+the GIL), the safety filter's NumPy work and QP solve, ``MjSpec.compile`` (measured: a Python
+thread makes no progress during it). Each sub-env is built in the thread that steps it and
+shares no mutable object with another (no array, MjModel, MjData, RNG or solver: each env builds
+its own models; ``tests/test_vector_envs.py`` walks the sub-envs' object graphs). Threads never
+poll (a polling thread would hold the GIL), so ``spin_s`` and ``context`` are refused there.
 
 Keyword arguments besides the env's own (which ``make_vec`` passes through):
 
 * ``env_wrappers``: callables applied to each sub-env in order, e.g. ``[GraspSafetyFilter]``
   (``make_vec``'s ``wrappers=`` is refused in this mode by Gymnasium);
 * ``autoreset_mode``: a ``gymnasium.vector.AutoresetMode`` or its value;
-* ``context``: the multiprocessing start method (None: the default, as ``AsyncVectorEnv``, but
-  ``"spawn"`` with a ``render_mode``: sub-env 0 renders in this process, and a process forked
-  after it made its OpenGL context hangs in its own);
-* ``spin_s``: how long a waiting process polls before it sleeps, while polling pays off (None:
-  1 ms when every process can have a CPU of its own, else 0; a poll that fails switches
-  polling off for the next 64 waits).
+* ``backend``: ``"process"`` (the default) or ``"thread"``; anything else is a ``ValueError``;
+* ``context`` (processes only): the multiprocessing start method (None: the default, as
+  ``AsyncVectorEnv``, but ``"spawn"`` with a ``render_mode``: sub-env 0 renders in this
+  process, and a process forked after it made its OpenGL context hangs in its own);
+* ``spin_s`` (processes only): how long a waiting process polls before it sleeps, while
+  polling pays off (None: 1 ms when every process can have a CPU of its own, else 0; a poll
+  that fails switches polling off for the next 64 waits).
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import queue
+import threading
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -56,15 +71,17 @@ from gymnasium.vector.utils import CloudpickleWrapper, batch_space, iterate
 
 from .info_batch import InfoLayout
 
-__all__ = ["BlindGraspVectorEnv"]
+__all__ = ["BlindGraspVectorEnv", "BACKENDS"]
 
 # the control fields of a sub-env: the command, the action's dtype, then what its step returned
 _CMD, _ADTYPE, _REWARD, _TERMINATED, _TRUNCATED, _STATUS = range(6)
 _STEP, _STEP_PIPE, _PIPE = 1.0, 2.0, 3.0                  # commands
 _INFO_PIPE, _OBJECTS_PIPE, _ERROR = 1, 2, 4               # status bits of a step
 _ACTION_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
+DEFAULT_BACKEND = "process"
 INFO_BYTES_PER_ENV = 1 << 16       # room for the numeric info entries of a sub-env
 _FORBIDDEN_CALLS = ("reset", "step", "close", "set_attr")
+BACKENDS = ("thread", "process")
 
 
 class _Waiter:
@@ -94,6 +111,67 @@ class _Waiter:
             else:
                 self.off -= 1
         return sem.acquire(timeout=timeout)
+
+
+class _ThreadSemaphore:
+    """A counting semaphore between threads of one process with ``_Waiter``'s calls
+    (``acquire(False)``, ``acquire(timeout=...)``, ``release()``), on ``queue.SimpleQueue``
+    (C): a release and a blocking acquire cost about what a lock's do, where
+    ``threading.Semaphore`` goes through a Python-level condition."""
+
+    __slots__ = ("_queue",)
+
+    def __init__(self) -> None:
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+
+    def release(self) -> None:
+        self._queue.put(None)
+
+    def acquire(self, block: bool = True, timeout: float | None = None) -> bool:
+        try:
+            self._queue.get(block, timeout)
+        except queue.Empty:
+            return False
+        return True
+
+
+_NOTHING = object()
+
+
+class _ThreadPipe:
+    """One end of a duplex channel between two threads with the methods of
+    ``multiprocessing.connection.Connection`` that the vector env uses (``send``, ``recv``,
+    ``poll``, ``close``); objects pass as they are, not pickled."""
+
+    def __init__(self, inbox: queue.SimpleQueue, outbox: queue.SimpleQueue):
+        self._inbox, self._outbox, self._held = inbox, outbox, _NOTHING
+
+    @classmethod
+    def pair(cls) -> tuple[_ThreadPipe, _ThreadPipe]:
+        a: queue.SimpleQueue = queue.SimpleQueue()
+        b: queue.SimpleQueue = queue.SimpleQueue()
+        return cls(a, b), cls(b, a)
+
+    def send(self, obj: Any) -> None:
+        self._outbox.put(obj)
+
+    def recv(self) -> Any:
+        if self._held is not _NOTHING:
+            obj, self._held = self._held, _NOTHING
+            return obj
+        return self._inbox.get()
+
+    def poll(self, timeout: float = 0.0) -> bool:
+        if self._held is not _NOTHING:
+            return True
+        try:
+            self._held = self._inbox.get(True, timeout)
+        except queue.Empty:
+            return False
+        return True
+
+    def close(self) -> None:
+        pass
 
 
 def _same_objects(new: list[Any], old: list[Any] | None) -> bool:
@@ -155,27 +233,39 @@ class _Shared:
         self.info = np.frombuffer(info, np.uint8)
 
     @classmethod
-    def allocate(cls, ctx: Any, n: int, m: int, obs_space: spaces.Box) -> _Shared:
+    def allocate(cls, alloc: Callable[[int], Any], n: int, m: int,
+                 obs_space: spaces.Box) -> _Shared:
+        """``alloc(nbytes)``: a multiprocessing context's shared ``RawArray`` between
+        processes, a ``bytearray`` between threads."""
         obs_bytes = n * int(np.prod(obs_space.shape)) * obs_space.dtype.itemsize
-        raws = (ctx.RawArray("B", n * 6 * 8), ctx.RawArray("B", n * m * 8),
-                ctx.RawArray("B", max(obs_bytes, 1)), ctx.RawArray("B", n * INFO_BYTES_PER_ENV))
+        raws = (alloc(n * 6 * 8), alloc(n * m * 8), alloc(max(obs_bytes, 1)),
+                alloc(n * INFO_BYTES_PER_ENV))
         return cls(raws, n, m, obs_space)
 
 
 def _worker(index: int, n: int, make_env: Callable[[], Env], mode: AutoresetMode, pipe: Any,
             parent_pipe: Any, go: Any, done: Any, raws: tuple, spaces_expected: tuple,
             spin_s: float) -> None:
-    """A worker process: sub-env ``index``, stepped when ``go`` is released, answering in the
-    shared arrays (and on ``pipe`` for what does not fit there). It ends on ``close``, or when
-    the calling process is gone."""
+    """A worker process: :func:`_serve`, until ``close`` or the calling process is gone."""
     parent_pipe.close()
     parent = mp.parent_process()
+    _serve(index, n, make_env, mode, pipe, go, done, raws, spaces_expected, spin_s,
+           None if parent is None else parent.is_alive)
+
+
+def _serve(index: int, n: int, make_env: Callable[[], Env], mode: AutoresetMode, pipe: Any,
+           go: Any, done: Any, raws: tuple, spaces_expected: tuple, spin_s: float,
+           caller_alive: Callable[[], bool] | None) -> None:
+    """A worker, process or thread: sub-env ``index``, stepped when ``go`` is released,
+    answering in the shared arrays (and on ``pipe`` for what does not fit there). It ends on
+    ``close``, or when ``caller_alive()`` turns false."""
+    where = "thread" if isinstance(pipe, _ThreadPipe) else "process"
     try:
         env = make_env()
         ok = (env.observation_space == spaces_expected[0],
               env.action_space == spaces_expected[1])
     except Exception as exc:                       # noqa: BLE001 (the caller raises it)
-        _send_error(pipe, (_with_trace(exc), False))
+        _send_error(pipe, (_with_trace(exc, index, where), False))
         return
     pipe.send((ok, True))
     sub = _SubEnv(env, mode)
@@ -187,7 +277,7 @@ def _worker(index: int, n: int, make_env: Callable[[], Env], mode: AutoresetMode
     try:
         while True:
             while not waiter.acquire(go, 1.0):
-                if parent is not None and not parent.is_alive():
+                if caller_alive is not None and not caller_alive():
                     return
             cmd = ctrl[_CMD]
             if cmd == _PIPE:
@@ -212,7 +302,7 @@ def _worker(index: int, n: int, make_env: Callable[[], Env], mode: AutoresetMode
                         result = None
                     pipe.send((result, True))
                 except Exception as exc:           # noqa: BLE001 (the caller raises it)
-                    _send_error(pipe, (_with_trace(exc), False))
+                    _send_error(pipe, (_with_trace(exc, index, where), False))
                 continue
             try:
                 a = (action.astype(_ACTION_DTYPES[int(ctrl[_ADTYPE])]) if cmd == _STEP
@@ -222,7 +312,7 @@ def _worker(index: int, n: int, make_env: Callable[[], Env], mode: AutoresetMode
             except Exception as exc:               # noqa: BLE001 (the caller raises it)
                 ctrl[_STATUS] = _ERROR
                 done.release()
-                _send_error(pipe, _with_trace(exc))
+                _send_error(pipe, _with_trace(exc, index, where))
                 continue
             ctrl[_REWARD], ctrl[_TERMINATED], ctrl[_TRUNCATED] = reward, terminated, truncated
             objects = write(info) if write is not None else None
@@ -244,11 +334,15 @@ def _worker(index: int, n: int, make_env: Callable[[], Env], mode: AutoresetMode
         env.close()
 
 
-def _with_trace(exc: BaseException) -> BaseException:
-    """``exc`` with the worker's traceback as a note (Python 3.11+), to be raised in the
-    caller."""
+def _with_trace(exc: BaseException, index: int, where: str) -> BaseException:
+    """``exc`` with the sub-env's index and, from a worker, its traceback as a note (Python
+    3.11+), to be raised in the caller."""
     if hasattr(exc, "add_note"):
-        exc.add_note("in a BlindGraspVectorEnv worker:\n" + traceback.format_exc())
+        if where == "caller":
+            exc.add_note(f"in sub-env {index} of a BlindGraspVectorEnv (the calling thread)")
+        else:
+            exc.add_note(f"in sub-env {index} of a BlindGraspVectorEnv (its worker {where}):\n"
+                         + traceback.format_exc())
     return exc
 
 
@@ -284,20 +378,28 @@ class BlindGraspVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int = 1, *, env_wrappers: Sequence[Callable[[Env], Env]] = (),
                  autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
-                 context: str | None = None, spin_s: float | None = None,
-                 **env_kwargs: Any):
+                 backend: str = DEFAULT_BACKEND, context: str | None = None,
+                 spin_s: float | None = None, **env_kwargs: Any):
         self.closed = True                # until every worker answered (close() and __del__)
-        self.processes: list[Any] = []
+        self._workers: list[Any] = []     # a Process or a Thread per sub-env but the first
         self._pipes: list[Any] = []
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {', '.join(map(repr, BACKENDS))}, got "
+                             f"{backend!r}")
+        self.backend = backend
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be at least 1, got {num_envs}")
         self.num_envs = n = int(num_envs)
         self.autoreset_mode = (autoreset_mode if isinstance(autoreset_mode, AutoresetMode)
                                else AutoresetMode(autoreset_mode))
+        threads = backend == "thread"
+        if threads and (context is not None or spin_s):
+            raise ValueError("context and spin_s are options of backend='process' (threads "
+                             "never poll: a polling thread would hold the GIL)")
         if spin_s is None:
             cpus = (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
                     else os.cpu_count() or 1)
-            spin_s = 1e-3 if n <= cpus else 0.0
+            spin_s = 1e-3 if n <= cpus and not threads else 0.0
         self.spin_s = float(spin_s)
         self._waiter = _Waiter(self.spin_s)
         make_env = _EnvFactory(env_kwargs, env_wrappers)
@@ -314,23 +416,38 @@ class BlindGraspVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, n)
         self.action_space = batch_space(self.single_action_space, n)
         self._m = m = int(np.prod(self.single_action_space.shape))
-        if context is None and self.render_mode is not None:
-            context = "spawn"      # a forked child cannot use an OpenGL context sub-env 0 makes
-        ctx = mp.get_context(context)
-        self._shared = sh = _Shared.allocate(ctx, n, m, self.single_observation_space)
-        self._go = [ctx.Semaphore(0) for _ in range(n)]
-        self._done = [ctx.Semaphore(0) for _ in range(n)]
         expected = (self.single_observation_space, self.single_action_space)
-        for i in range(1, n):
-            parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_worker, name=f"BlindGraspVectorEnv-{i}", daemon=True,
-                               args=(i, n, CloudpickleWrapper(make_env), self.autoreset_mode,
-                                     child, parent, self._go[i], self._done[i], sh.raws, expected,
-                                     self.spin_s))
-            proc.start()
-            child.close()
-            self._pipes.append(parent)
-            self.processes.append(proc)
+        if threads:
+            self._shared = sh = _Shared.allocate(bytearray, n, m, self.single_observation_space)
+            self._go = [_ThreadSemaphore() for _ in range(n)]
+            self._done = [_ThreadSemaphore() for _ in range(n)]
+            for i in range(1, n):
+                parent, child = _ThreadPipe.pair()
+                thread = threading.Thread(
+                    target=_serve, name=f"BlindGraspVectorEnv-{i}", daemon=True,
+                    args=(i, n, make_env, self.autoreset_mode, child, self._go[i],
+                          self._done[i], sh.raws, expected, 0.0, threading.main_thread().is_alive))
+                thread.start()
+                self._pipes.append(parent)
+                self._workers.append(thread)
+        else:
+            if context is None and self.render_mode is not None:
+                context = "spawn"  # a forked child cannot use an OpenGL context sub-env 0 makes
+            ctx = mp.get_context(context)
+            self._shared = sh = _Shared.allocate(lambda size: ctx.RawArray("B", size), n, m,
+                                                 self.single_observation_space)
+            self._go = [ctx.Semaphore(0) for _ in range(n)]
+            self._done = [ctx.Semaphore(0) for _ in range(n)]
+            for i in range(1, n):
+                parent, child = ctx.Pipe()
+                proc = ctx.Process(target=_worker, name=f"BlindGraspVectorEnv-{i}", daemon=True,
+                                   args=(i, n, CloudpickleWrapper(make_env), self.autoreset_mode,
+                                         child, parent, self._go[i], self._done[i], sh.raws,
+                                         expected, self.spin_s))
+                proc.start()
+                child.close()
+                self._pipes.append(parent)
+                self._workers.append(proc)
         self.closed = False
         try:
             for i in range(1, n):
@@ -382,7 +499,7 @@ class BlindGraspVectorEnv(VectorEnv):
                 obs0, infos[0] = self._local.reset(seeds[0], options)
                 self._shared.obs[0] = obs0
             except Exception as exc:               # noqa: BLE001 (raised below)
-                error = exc
+                error = _with_trace(exc, 0, "caller")
         results = self._receive_all(error)
         self._ended[mask] = False
         batched: dict[str, Any] = {}
@@ -438,7 +555,7 @@ class BlindGraspVectorEnv(VectorEnv):
             if objects[0] is None:
                 direct[0] = info0
         except Exception as exc:                   # noqa: BLE001 (raised below)
-            error = exc
+            error = _with_trace(exc, 0, "caller")
         for i in range(1, n):
             self._wait_done(i)
             status = int(sh.ctrl[_STATUS, i])
@@ -512,23 +629,28 @@ class BlindGraspVectorEnv(VectorEnv):
         return results
 
     def _recv(self, i: int) -> Any:
-        pipe, proc = self._pipes[i - 1], self.processes[i - 1]
+        pipe, worker = self._pipes[i - 1], self._workers[i - 1]
         try:
             while not pipe.poll(1.0):
-                if not proc.is_alive():
+                if not worker.is_alive():
                     raise EOFError
             return pipe.recv()
         except EOFError:
-            proc.join(timeout=1.0)
-            raise RuntimeError(f"the worker process of sub-env {i} ended (exit code "
-                               f"{proc.exitcode})") from None
+            raise self._worker_ended(i) from None
 
     def _wait_done(self, i: int) -> None:
-        done, proc = self._done[i], self.processes[i - 1]
+        done, worker = self._done[i], self._workers[i - 1]
         while not self._waiter.acquire(done, 1.0):
-            if not proc.is_alive():
-                raise RuntimeError(f"the worker process of sub-env {i} ended "
-                                   f"(exit code {proc.exitcode})")
+            if not worker.is_alive():
+                raise self._worker_ended(i)
+
+    def _worker_ended(self, i: int) -> RuntimeError:
+        worker = self._workers[i - 1]
+        worker.join(timeout=1.0)
+        if self.backend == "thread":
+            return RuntimeError(f"the worker thread of sub-env {i} ended")
+        return RuntimeError(f"the worker process of sub-env {i} ended (exit code "
+                            f"{worker.exitcode})")
 
     def _check_open(self) -> None:
         if self.closed:
@@ -549,7 +671,7 @@ class BlindGraspVectorEnv(VectorEnv):
         try:
             first = self._local.call(name, args, kwargs)
         except Exception as exc:                   # noqa: BLE001 (raised below)
-            error = exc
+            error = _with_trace(exc, 0, "caller")
         rest = self._receive_all(error)[1:]
         return (first, *rest)
 
@@ -580,31 +702,47 @@ class BlindGraspVectorEnv(VectorEnv):
     def np_random(self) -> tuple[np.random.Generator, ...]:
         return self.get_attr("np_random")
 
+    # ------------------------------------------------------------------ workers
+    @property
+    def processes(self) -> list[Any]:
+        """The worker processes (``backend="process"``; none with threads)."""
+        return self._workers if self.backend == "process" else []
+
+    @property
+    def threads(self) -> list[threading.Thread]:
+        """The worker threads (``backend="thread"``; none with processes)."""
+        return self._workers if self.backend == "thread" else []
+
     # ------------------------------------------------------------------ close
     def close_extras(self, terminate: bool = False, **kwargs: Any) -> None:
-        for i, (pipe, proc) in enumerate(zip(self._pipes, self.processes), start=1):
-            if not terminate and proc.is_alive():
+        """Close the workers (a process that does not answer is terminated; a thread cannot
+        be, so a thread is always asked to close, ``terminate`` or not) and sub-env 0."""
+        threads = self.backend == "thread"
+        for i, (pipe, worker) in enumerate(zip(self._pipes, self._workers), start=1):
+            if worker is threading.current_thread():
+                continue             # collected in a worker thread: it ends on its close
+            if (threads or not terminate) and worker.is_alive():
                 try:
                     self._send(i, ("close", None))
                     if pipe.poll(5.0):
                         pipe.recv()
                 except (BrokenPipeError, EOFError, OSError):
                     pass
-            proc.join(timeout=0 if terminate else 5.0)
-            if proc.is_alive():
-                proc.terminate()
-                proc.join()
+            worker.join(timeout=5.0 if threads or not terminate else 0)
+            if not threads and worker.is_alive():
+                worker.terminate()
+                worker.join()
             pipe.close()
         if hasattr(self, "_local"):
             self._local.env.close()
 
     def close(self, **kwargs: Any) -> None:
-        if self.closed and not self.processes:
+        if self.closed and not self._workers:
             return
         self.close_extras(**kwargs)
-        self.processes, self._pipes = [], []
+        self._workers, self._pipes = [], []
         self.closed = True
 
     def __del__(self) -> None:
-        if not getattr(self, "closed", True) or getattr(self, "_processes", None):
+        if not getattr(self, "closed", True) or getattr(self, "_workers", None):
             self.close(terminate=True)

@@ -1,7 +1,13 @@
 """``gymnasium.make_vec`` for the simulated ids, with and without the safety filter: Gymnasium's
 sync and async vector envs and the registered ``BlindGraspVectorEnv`` (mode
-``vector_entry_point``) give the same trajectories as single envs, with fresh arrays from step
-and reset (same-step autoreset relies on it) and stacked infos, filter report too."""
+``vector_entry_point``, on worker threads or processes) give the same trajectories as single
+envs, with fresh arrays from step and reset (same-step autoreset relies on it) and stacked infos,
+filter report too."""
+
+import gc
+import sys
+import threading
+import types
 
 import gymnasium as gym
 import numpy as np
@@ -12,22 +18,33 @@ from gymnasium.vector import AutoresetMode
 import blindgrasp_gym  # noqa: F401
 from blindgrasp_gym.info_batch import InfoLayout
 from blindgrasp_gym.registration import VERSIONS
-from blindgrasp_gym.vector import BlindGraspVectorEnv
+from blindgrasp_gym.vector import BACKENDS, DEFAULT_BACKEND, BlindGraspVectorEnv
 from blindgrasp_gym.wrappers import GraspSafetyFilter
 
-MODES = ["sync", "async", "vector_entry_point"]
 ENV_ID = "BlindGrasp/HandModel1-SetPoint-v0"
 
 
-def make_vec(env_id, mode, wrappers=None, autoreset_mode=AutoresetMode.NEXT_STEP, **kwargs):
+def make_vec(env_id, mode, wrappers=None, autoreset_mode=AutoresetMode.NEXT_STEP, num_envs=2,
+             **kwargs):
     """make_vec in ``mode``: the vector entry point takes its wrappers and autoreset mode as
-    keywords (Gymnasium refuses ``wrappers=`` and ``vector_kwargs`` there)."""
-    if mode == "vector_entry_point":
-        return gym.make_vec(env_id, num_envs=2, vectorization_mode=mode,
+    keywords (Gymnasium refuses ``wrappers=`` and ``vector_kwargs`` there); ``"vector-thread"``
+    and ``"vector-process"`` are the vector entry point with that backend."""
+    if mode.startswith("vector"):
+        if mode != "vector_entry_point":
+            kwargs["backend"] = mode.split("-")[1]
+        return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
                             env_wrappers=wrappers or (), autoreset_mode=autoreset_mode,
                             **kwargs)
-    return gym.make_vec(env_id, num_envs=2, vectorization_mode=mode, wrappers=wrappers,
+    return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode=mode, wrappers=wrappers,
                         vector_kwargs={"autoreset_mode": autoreset_mode}, **kwargs)
+
+
+VEC_MODES = [f"vector-{b}" for b in BACKENDS]
+MODES = ["sync", "async", *VEC_MODES]
+
+
+def worker_threads():
+    return [t for t in threading.enumerate() if t.name.startswith("BlindGraspVectorEnv-")]
 
 
 def assert_same(a, b, where="info"):
@@ -96,6 +113,7 @@ def test_make_vec_builds_the_registered_vector_env_by_default():
     envs = gym.make_vec(ENV_ID, num_envs=2, horizon_s=0.02)
     try:
         assert isinstance(envs.unwrapped, BlindGraspVectorEnv)
+        assert envs.unwrapped.backend == DEFAULT_BACKEND
         assert envs.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
         assert envs.observation_space.shape == (2, envs.single_observation_space.shape[0])
     finally:
@@ -121,18 +139,19 @@ def test_sync_async_and_vector_entry_point_give_the_same_trajectories(wrappers):
                                 ("safety_filter_episode", "time_s")):
                 if report in out[-1]:
                     out[-1][report][key] = None
-    for mode in ("async", "vector_entry_point"):
+    for mode in MODES[1:]:
         assert len(runs[mode]) == len(runs["sync"])
         for k, (a, b) in enumerate(zip(runs["sync"], runs[mode])):
             for x, y in zip(a, b):
                 assert_same(x, y, f"{mode} step {k}")
 
 
-def test_vector_entry_point_matches_single_envs():
+@pytest.mark.parametrize("mode", VEC_MODES)
+def test_vector_entry_point_matches_single_envs(mode):
     """Each sub-env of the vector env is the single env with that seed, autoreset after its
     episode ends, and the batched info holds each one's privileged entries."""
     us = actions(24, 9, 10.0)
-    envs = make_vec(ENV_ID, "vector_entry_point", horizon_s=0.03, randomize=True)
+    envs = make_vec(ENV_ID, mode, horizon_s=0.03, randomize=True)
     try:
         run = rollout(envs, us, seed=5)
     finally:
@@ -215,9 +234,9 @@ def test_seeds_per_sub_env():
         envs.close()
 
 
-def test_vector_entry_point_call_attributes_errors_and_reset_mask():
-    envs = make_vec(ENV_ID, "vector_entry_point", horizon_s=0.03,
-                    autoreset_mode=AutoresetMode.DISABLED)
+@pytest.mark.parametrize("mode", VEC_MODES)
+def test_vector_entry_point_call_attributes_errors_and_reset_mask(mode):
+    envs = make_vec(ENV_ID, mode, horizon_s=0.03, autoreset_mode=AutoresetMode.DISABLED)
     try:
         obs, _ = envs.reset(seed=[1, 2])
         assert envs.get_attr("n_joints") == (9, 9)
@@ -228,8 +247,10 @@ def test_vector_entry_point_call_attributes_errors_and_reset_mask():
         for i in (0, 1):                  # an error of the caller's sub-env, then a worker's
             bad[:] = 0.0
             bad[i, 0] = np.nan
-            with pytest.raises(ValueError):
+            with pytest.raises(ValueError) as raised:
                 envs.step(bad)
+            assert any(f"in sub-env {i} of a BlindGraspVectorEnv" in note
+                       for note in getattr(raised.value, "__notes__", [f"sub-env {i}"]))
         envs.step_async(np.zeros((2, 9), np.float32))            # still stepping
         with pytest.raises(AlreadyPendingCallError):
             envs.reset()
@@ -281,12 +302,13 @@ def test_info_layout_batches_as_gymnasium_does():
     assert InfoLayout.of({"final_obs": np.zeros(3)}, 2) is None
 
 
-def test_vector_entry_point_renders_after_its_caller_has_rendered():
-    """Sub-env 0 renders in the calling process; a second vector env's workers still render
-    (with a render mode they are spawned, not forked from a process with an OpenGL context)."""
+@pytest.mark.parametrize("mode", VEC_MODES)
+def test_vector_entry_point_renders_after_its_caller_has_rendered(mode):
+    """Sub-env 0 renders in the calling thread; a second vector env's workers still render
+    (with a render mode worker processes are spawned, not forked from a process with an OpenGL
+    context; a worker thread renders in its own context)."""
     for _ in range(2):
-        envs = make_vec(ENV_ID, "vector_entry_point", render_mode="rgb_array", width=32,
-                        height=24)
+        envs = make_vec(ENV_ID, mode, render_mode="rgb_array", width=32, height=24)
         try:
             envs.reset(seed=0)
             frames = envs.render()
@@ -296,14 +318,16 @@ def test_vector_entry_point_renders_after_its_caller_has_rendered():
             envs.close()
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("num_envs", [1, 3])
-def test_vector_entry_point_equals_sync_for_other_counts(num_envs):
+def test_vector_entry_point_equals_sync_for_other_counts(num_envs, backend):
     """One sub-env (no worker) and three (two workers, the info slots of each): the same steps
     as SyncVectorEnv's."""
     runs = []
     for mode in ("sync", "vector_entry_point"):
+        kwargs = {"backend": backend} if mode != "sync" else {}
         envs = gym.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode=mode, horizon_s=0.03,
-                            randomize=True)
+                            randomize=True, **kwargs)
         try:
             rng = np.random.default_rng(2)
             us = (0.2 * rng.standard_normal((14, num_envs, 9))).astype(np.float32)
@@ -315,3 +339,178 @@ def test_vector_entry_point_equals_sync_for_other_counts(num_envs):
     for k, (a, b) in enumerate(zip(*runs)):
         for x, y in zip(a, b):
             assert_same(x, y, f"step {k}")
+
+
+def _without_timings(run):
+    """The filter's timings out of a rollout's infos (they differ between any two runs)."""
+    for out in run:
+        for report, key in (("safety_filter", "solve_time_s"),
+                            ("safety_filter_episode", "time_s")):
+            if report in out[-1]:
+                out[-1][report][key] = None
+    return run
+
+
+@pytest.mark.parametrize("wrappers", [None, [GraspSafetyFilter]], ids=["plain", "filter"])
+def test_worker_threads_step_each_sub_env_as_a_serial_run_does(wrappers):
+    """Three sub-envs on the thread backend, each with its own seed and actions (randomized
+    objects, tactile noise: the envs' own RNGs and scratch arrays at work), with Python's thread
+    switch interval at 1 us so that the threads interleave everywhere, not only inside MuJoCo:
+    every observation, reward, flag and info entry is bit-identical to SyncVectorEnv's serial
+    run. A buffer, RNG or cache that two sub-envs shared would show here."""
+    kwargs = dict(horizon_s=0.03, randomize=True, tactile_noise=0.05, num_envs=3)
+    rng = np.random.default_rng(5)
+    us = (0.02 * 10.0 * rng.standard_normal((22, 3, 9))).astype(np.float32)
+    runs = {}
+    interval = sys.getswitchinterval()
+    for mode in ("sync", "vector-thread"):
+        envs = make_vec(ENV_ID, mode, wrappers, **kwargs)
+        sys.setswitchinterval(1e-6)
+        try:
+            runs[mode] = _without_timings(rollout(envs, us, seed=[4, 9, 2]))
+        finally:
+            sys.setswitchinterval(interval)
+            envs.close()
+    assert any(out[2].any() or out[3].any() for out in runs["sync"][1:])   # autoresets too
+    for k, (a, b) in enumerate(zip(runs["sync"], runs["vector-thread"])):
+        for x, y in zip(a, b):
+            assert_same(x, y, f"step {k}")
+
+
+class _Outermost(gym.Wrapper):
+    """Gives ``get_attr("outermost")`` the sub-env itself (the thread backend returns objects
+    as they are)."""
+
+    @property
+    def outermost(self):
+        return self
+
+
+_IMMUTABLE = (type, types.ModuleType, types.BuiltinFunctionType, str, bytes, int, float, bool,
+              complex, type(None), types.CodeType)
+
+
+def _object_graph(*roots):
+    """Every object reachable from ``roots`` (by id), through instances, containers, arrays'
+    bases and closures, not into classes and modules."""
+    seen, stack = {}, list(roots)
+    while stack:
+        o = stack.pop()
+        if isinstance(o, _IMMUTABLE) or id(o) in seen:
+            continue
+        seen[id(o)] = o
+        if isinstance(o, types.FunctionType):
+            stack.extend(c.cell_contents for c in o.__closure__ or ())
+            stack.extend(o.__defaults__ or ())
+        else:
+            stack.extend(gc.get_referents(o))
+    return seen
+
+
+def test_thread_sub_envs_share_no_mutable_state():
+    """The sub-envs of a thread-backed vector env (with the filter, randomized objects, tactile
+    noise, after steps and autoresets that switched models) share no mutable object: no array,
+    MjModel, MjData, RNG, solver or scratch buffer. Shared are only immutable values (tuples,
+    dtypes, frozen specs) and their classes' own attributes (``metadata``)."""
+    envs = make_vec(ENV_ID, "vector-thread", [GraspSafetyFilter, _Outermost], num_envs=3,
+                    horizon_s=0.012, randomize=True, tactile_noise=0.05)
+    try:
+        envs.reset(seed=[1, 2, 3])
+        for u in actions(9, 9, 10.0):
+            envs.step(np.concatenate([u, u[:1]]))
+        subs = envs.get_attr("outermost")
+        assert len({id(e) for e in subs}) == 3
+        graphs = [_object_graph(e) for e in subs]
+        classes = _object_graph(*[vars(type(w)) for e in subs for w in _chain(e)])
+        for a in range(3):
+            for b in range(a + 1, 3):
+                shared = [graphs[a][k] for k in graphs[a].keys() & graphs[b].keys()
+                          if k not in classes]
+                mutable = [o for o in shared if not _immutable(o)]
+                assert mutable == [], (a, b, [type(o) for o in mutable])
+        assert any(isinstance(o, np.random.Generator) for o in graphs[1].values())
+    finally:
+        envs.close()
+
+
+def _chain(env):
+    while True:
+        yield env
+        if not hasattr(env, "env"):
+            return
+        env = env.env
+
+
+def _immutable(o):
+    if isinstance(o, (tuple, frozenset, np.dtype)):
+        return True
+    params = getattr(type(o), "__dataclass_params__", None)
+    return params is not None and params.frozen
+
+
+@pytest.mark.parametrize("mode", VEC_MODES)
+def test_step_and_reset_return_fresh_arrays(mode):
+    """Nothing ``step`` or ``reset`` returned changes at a later step: observations, rewards,
+    flags and every info array (the filter's report too) are new arrays each time."""
+    envs = make_vec(ENV_ID, mode, [GraspSafetyFilter], horizon_s=0.012)
+    try:
+        kept = [envs.reset(seed=[0, 1])]
+        for u in actions(10, 9, 10.0):
+            kept.append(envs.step(u))
+        copies = [tuple(_copied(x) for x in out) for out in kept]
+        for u in actions(3, 9, 10.0, seed=8):
+            envs.step(u)
+        for k, (out, copy) in enumerate(zip(kept, copies)):
+            for x, y in zip(out, copy):
+                assert_same(x, y, f"step {k}")
+        for a, b in zip(kept, kept[1:]):
+            assert not np.shares_memory(a[0], b[0])
+            if len(a) == 5:
+                for x, y in zip(a[1:4], b[1:4]):
+                    assert not np.shares_memory(x, y)
+                for key in ("object_pos", "time"):
+                    assert not np.shares_memory(a[4][key], b[4][key])
+    finally:
+        envs.close()
+
+
+def _copied(x):
+    if isinstance(x, dict):
+        return {k: _copied(v) for k, v in x.items()}
+    if isinstance(x, np.ndarray) and x.dtype != object:
+        return x.copy()
+    if isinstance(x, np.ndarray):
+        out = np.empty_like(x)
+        out[:] = [_copied(v) for v in x]
+        return out
+    return x
+
+
+def test_close_stops_the_worker_threads():
+    """close() ends every worker thread, also with a step pending, and so does dropping an
+    env that was not closed; closing twice is fine."""
+    assert worker_threads() == []
+    envs = make_vec(ENV_ID, "vector-thread", num_envs=3, horizon_s=0.03)
+    assert len(worker_threads()) == 2 and envs.unwrapped.threads == worker_threads()
+    assert envs.unwrapped.processes == []
+    envs.reset(seed=0)
+    envs.step_async(np.zeros((3, 9), np.float32))
+    envs.close()
+    envs.close()
+    assert worker_threads() == []
+    envs = make_vec(ENV_ID, "vector-thread", horizon_s=0.03)
+    envs.reset(seed=0)
+    assert len(worker_threads()) == 1
+    del envs
+    gc.collect()
+    assert worker_threads() == []
+
+
+def test_the_backend_and_its_options_are_checked():
+    with pytest.raises(ValueError, match=r"backend must be one of 'thread', 'process', got 'fork'"):
+        BlindGraspVectorEnv(2, backend="fork")
+    with pytest.raises(ValueError, match="backend='process'"):
+        BlindGraspVectorEnv(2, backend="thread", spin_s=1e-3)
+    with pytest.raises(ValueError, match="backend='process'"):
+        BlindGraspVectorEnv(2, backend="thread", context="spawn")
+    assert worker_threads() == []
