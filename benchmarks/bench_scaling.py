@@ -2,7 +2,8 @@
 and on Ray, and the vector envs of ``gymnasium.make_vec``, measured in one run.
 
     python benchmarks/bench_scaling.py [--json PATH] [--parts ceiling,evaluate,vector]
-        [--episodes 32] [--horizon-s 10] [--repeat 3]
+        [--episodes 32] [--horizon-s 10] [--repeat 3] [--vec-steps 4000] [--filter-steps N]
+        [--no-four]
 
 1. **Ceiling**: ``benchmarks/bench_env.py`` (the compiled step, every hand) alone, then two copies
    side by side; the ratio is 2 x (wall time of one) / (wall time of the two): 2.0 on two free
@@ -14,15 +15,20 @@ and on Ray, and the vector envs of ``gymnasium.make_vec``, measured in one run.
    apart (a cluster is started once for many commands). Every parallel run's per-episode
    results are checked against the serial run's (timings aside).
 3. **Vector env**: ``gymnasium.make_vec(..., num_envs=2)`` in each mode -- ``sync`` and ``async``
-   (Gymnasium's ``SyncVectorEnv`` / ``AsyncVectorEnv``) and ``vector_entry_point`` (the
-   registered ``BlindGraspVectorEnv``) -- against one env, all stepping the hold torque for
-   ``--vec-steps`` steps (env steps/s; episodes reset as they end), interleaved, each the best
-   of ``--repeat`` tries with the load average of each try. Then timed runs of each (the least
-   disturbed of ``--repeat``) for the breakdown of a step of the pair: wall time, CPU time of the calling process and of each
-   worker (Linux), the time inside each sub-env's ``env.step`` (a timing wrapper in whichever
-   process steps it), the caller's info batching and the bytes a worker pickles per step; and
-   the round trip of a message to another process (what a step-by-step exchange pays).
-   ``--parts vector`` runs this part alone.
+   (Gymnasium's ``SyncVectorEnv`` / ``AsyncVectorEnv``) and the registered ``BlindGraspVectorEnv``
+   on each backend, ``vector-process`` (worker processes) and ``vector-thread`` (worker
+   threads) -- against one env, all stepping the hold torque (``--vec-steps`` env steps a run;
+   episodes reset as they end); then the same with the safety filter on every sub-env
+   (``GraspSafetyFilter``, ``--filter-steps``) against one filtered env, and 4 sub-envs of
+   sync and both backends against one env (``--no-four`` leaves them out). All interleaved,
+   each the best of ``--repeat`` tries, with the load average of each try and each try's ratio
+   (the spread). The JSON's ``vector_entry_point`` row is the default backend's. Then timed runs
+   of each plain 2-env mode (the least disturbed of ``--repeat``) for the breakdown of a step of
+   the pair: wall time, CPU time of the calling thread and of each worker process or thread
+   (Linux), the time inside each sub-env's ``env.step`` (a timing wrapper in whichever process
+   or thread steps it), the caller's info batching and the bytes a worker pickles per step;
+   and the round trip of a message to another process, and of a command to a worker thread
+   (what a step-by-step exchange pays). ``--parts vector`` runs this part alone.
 """
 
 from __future__ import annotations
@@ -174,7 +180,11 @@ def evaluate_scaling(episodes: int, horizon_s: float, tmp: Path, ray: bool,
 
 
 # ---------------------------------------------------------------------------- 3. make_vec
-VECTOR_MODES = ("sync", "async", "vector_entry_point")
+#: the vector envs of the breakdown; "vector_entry_point" in the results is the row of the
+#: registered env's default backend (kept under that key for older readers)
+VECTOR_MODES = ("sync", "async", "vector-process", "vector-thread")
+FILTER_MODES = ("sync", "async", "vector-process", "vector-thread")
+FOUR_MODES = ("sync", "vector-process", "vector-thread")
 
 
 class StepTimer(gym.Wrapper):
@@ -185,10 +195,10 @@ class StepTimer(gym.Wrapper):
         self.timing = [0.0, 0.0, 0]
 
     def step(self, action):
-        t, c = time.perf_counter(), time.process_time()
+        t, c = time.perf_counter(), time.thread_time()
         out = self.env.step(action)
         self.timing[0] += time.perf_counter() - t
-        self.timing[1] += time.process_time() - c
+        self.timing[1] += time.thread_time() - c
         self.timing[2] += 1
         return out
 
@@ -196,51 +206,62 @@ class StepTimer(gym.Wrapper):
         return list(self.timing)
 
 
-def _process_cpu_s(pid: int) -> float | None:
-    """User + system CPU seconds of process ``pid`` (Linux's /proc; None elsewhere)."""
+def _cpu_s(pid: int, tid: int | None = None) -> float | None:
+    """User + system CPU seconds of process ``pid`` or of its thread ``tid`` (Linux's /proc;
+    None elsewhere)."""
+    path = f"/proc/{pid}/stat" if tid is None else f"/proc/{pid}/task/{tid}/stat"
     try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        fields = Path(path).read_text().rsplit(")", 1)[1].split()
     except OSError:
         return None
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _make_vec(mode: str, timed: bool):
-    wrappers = [StepTimer] if timed else []
-    if mode == "vector_entry_point":
-        return gym.make_vec(ENV_ID, num_envs=2, vectorization_mode=mode, env_wrappers=wrappers)
-    return gym.make_vec(ENV_ID, num_envs=2, vectorization_mode=mode, wrappers=wrappers)
+def _wrappers(timed: bool, filtered: bool) -> list:
+    from blindgrasp_gym.wrappers import GraspSafetyFilter
+
+    return ([GraspSafetyFilter] if filtered else []) + ([StepTimer] if timed else [])
 
 
-def _single_env(steps: int, timed: bool = False) -> dict:
+def _make_vec(mode: str, timed: bool, num_envs: int = 2, filtered: bool = False):
+    wrappers = _wrappers(timed, filtered)
+    if mode.startswith("vector"):
+        return gym.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point",
+                            env_wrappers=wrappers, backend=mode.split("-")[1])
+    return gym.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode=mode, wrappers=wrappers)
+
+
+def _single_env(steps: int, timed: bool = False, filtered: bool = False) -> dict:
     env = gym.make(ENV_ID)
-    if timed:
-        env = StepTimer(env)
+    for wrap in _wrappers(timed, filtered):
+        env = wrap(env)
     _, info = env.reset(seed=0)
     u = np.asarray(info["hold_torque"], dtype=np.float32)
     env.step(u)
-    t0, c0 = time.perf_counter(), time.process_time()
+    t0, c0 = time.perf_counter(), time.thread_time()
     for _ in range(steps):
         _, _, term, trunc, _ = env.step(u)
         if term or trunc:
             env.reset()
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    wall, cpu = time.perf_counter() - t0, time.thread_time() - c0
     out = {"steps_per_s": steps / wall, "wall_us": wall / steps * 1e6,
            "main_cpu_us": cpu / steps * 1e6}
     if timed:
-        w, c, n = env.step_timing()
+        w, c, n = env.get_wrapper_attr("step_timing")()
         out["env_step_us"] = [w / n * 1e6]
     env.close()
     return out
 
 
-def _vector(mode: str, steps: int, timed: bool = False) -> dict:
-    """Env steps/s of 2 sub-envs in ``mode`` (hold torque; episodes reset as they end). Timed:
-    also the CPU time per vector step of the calling process and of each worker, the time
-    inside each sub-env's ``env.step`` and in the caller's info batching, and the bytes a worker
-    pickles per step (Gymnasium's async worker sends ``(obs, reward, flags, info)`` with the
-    observation in shared memory)."""
-    vec = _make_vec(mode, timed)
+def _vector(mode: str, steps: int, timed: bool = False, num_envs: int = 2,
+            filtered: bool = False) -> dict:
+    """Env steps/s of ``num_envs`` sub-envs in ``mode`` (hold torque; episodes reset as they
+    end; ``steps`` env steps in all). Timed: also the CPU time per vector step of the calling
+    thread and of each worker (process or thread), the time inside each sub-env's ``env.step``
+    and in the caller's info batching, and the bytes a worker pickles per step (Gymnasium's
+    async worker sends ``(obs, reward, flags, info)`` with the observation in shared
+    memory)."""
+    vec = _make_vec(mode, timed, num_envs, filtered)
     _, infos = vec.reset(seed=0)
     us = np.asarray(infos["hold_torque"], dtype=np.float32)
     for _ in range(3):
@@ -248,7 +269,7 @@ def _vector(mode: str, steps: int, timed: bool = False) -> dict:
     batching = [0.0]
     if timed:
         base = vec.unwrapped
-        name = "_stack" if mode == "vector_entry_point" else "_add_info"
+        name = "_stack" if mode.startswith("vector") else "_add_info"
         inner = getattr(base, name)
 
         def timed_batching(*args, **kwargs):
@@ -258,23 +279,25 @@ def _vector(mode: str, steps: int, timed: bool = False) -> dict:
             return out
         setattr(base, name, timed_batching)
         before = vec.call("step_timing")
-    pids = [p.pid for p in getattr(vec.unwrapped, "processes", [])]
-    cpu0 = [_process_cpu_s(pid) for pid in pids]
-    t0, c0 = time.perf_counter(), time.process_time()
-    for _ in range(steps):
+    workers = [(p.pid, None) for p in getattr(vec.unwrapped, "processes", [])]
+    workers += [(os.getpid(), t.native_id) for t in getattr(vec.unwrapped, "threads", [])]
+    cpu0 = [_cpu_s(*w) for w in workers]
+    n_steps = max(1, steps // num_envs)
+    t0, c0 = time.perf_counter(), time.thread_time()
+    for _ in range(n_steps):
         vec.step(us)                           # next-step autoreset: episodes restart by themselves
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    out = {"steps_per_s": 2 * steps / wall, "wall_us": wall / steps * 1e6,
-           "main_cpu_us": cpu / steps * 1e6}
+    wall, cpu = time.perf_counter() - t0, time.thread_time() - c0
+    out = {"steps_per_s": num_envs * n_steps / wall, "wall_us": wall / n_steps * 1e6,
+           "main_cpu_us": cpu / n_steps * 1e6}
     if timed:
         after = vec.call("step_timing")
-        workers = [_process_cpu_s(pid) for pid in pids]
-        out["worker_cpu_us"] = [None if a is None or b is None else (b - a) / steps * 1e6
-                                for a, b in zip(cpu0, workers)]
+        cpu1 = [_cpu_s(*w) for w in workers]
+        out["worker_cpu_us"] = [None if a is None or b is None else (b - a) / n_steps * 1e6
+                                for a, b in zip(cpu0, cpu1)]
         out["env_step_us"] = [(a[0] - b[0]) / (a[2] - b[2]) * 1e6 for a, b in zip(after, before)]
         out["env_step_cpu_us"] = [(a[1] - b[1]) / (a[2] - b[2]) * 1e6
                                   for a, b in zip(after, before)]
-        out["info_batching_us"] = batching[0] / steps * 1e6
+        out["info_batching_us"] = batching[0] / n_steps * 1e6
         out["pickled_bytes_per_worker_step"] = _async_message_bytes(us[0]) if mode == "async" \
             else 0
     vec.close()
@@ -292,24 +315,49 @@ def _async_message_bytes(u: np.ndarray) -> int:
                             protocol=pickle.HIGHEST_PROTOCOL))
 
 
-def vector_env(steps: int, repeat: int) -> dict:
-    """One env, then 2 sub-envs in each mode, interleaved ``repeat`` times (so that a busy
-    spell of the machine spreads over all of them), each the best of its tries; then as many
-    timed runs of each for the breakdown (the one of least wall time)."""
-    tries: dict[str, list[dict]] = {"single": [], **{m: [] for m in VECTOR_MODES}}
+def _configs(four: bool) -> list[tuple[str, str, int, bool]]:
+    """(row name, mode, sub-envs, with the filter) of the throughput table; "single" rows are
+    one env. Each row's ratio is to the one-env row with the same filter setting."""
+    rows = [("single", "single", 1, False), *[(m, m, 2, False) for m in VECTOR_MODES],
+            ("single+filter", "single", 1, True),
+            *[(f"{m}+filter", m, 2, True) for m in FILTER_MODES]]
+    if four:
+        rows += [(f"{m}, 4 envs", m, 4, False) for m in FOUR_MODES]
+    return rows
+
+
+def vector_env(steps: int, repeat: int, filter_steps: int | None = None,
+               four: bool = True) -> dict:
+    """One env, then 2 sub-envs in each mode (and 4 in some), with and without the safety
+    filter, interleaved ``repeat`` times (so that a busy spell of the machine spreads over all
+    of them), each the best of its tries; then as many timed runs of each plain 2-env mode for
+    the breakdown (the one of least wall time)."""
+    from blindgrasp_gym.vector import DEFAULT_BACKEND
+
+    filter_steps = filter_steps or max(1, steps // 4)
+    configs = _configs(four)
+    tries: dict[str, list[dict]] = {name: [] for name, *_ in configs}
     loads = []
     for _ in range(repeat):
         loads.append(os.getloadavg()[0])
-        tries["single"].append(_single_env(steps))
-        for mode in VECTOR_MODES:
-            tries[mode].append(_vector(mode, steps))
+        for name, mode, n, filtered in configs:
+            k = filter_steps if filtered else steps
+            tries[name].append(_single_env(k, filtered=filtered) if mode == "single"
+                               else _vector(mode, k, num_envs=n, filtered=filtered))
     best = {k: max(v, key=lambda r: r["steps_per_s"]) for k, v in tries.items()}
-    one = best["single"]["steps_per_s"]
-    runs = {k: {**b, "ratio_to_one_env": b["steps_per_s"] / one,
-                "repeats_steps_per_s": [r["steps_per_s"] for r in tries[k]]}
-            for k, b in best.items()}
+    runs: dict[str, dict] = {}
+    for name, _mode, n, filtered in configs:
+        one = best["single+filter" if filtered else "single"]["steps_per_s"]
+        runs[name] = {**best[name], "num_envs": n, "filter": filtered,
+                      "ratio_to_one_env": best[name]["steps_per_s"] / one,
+                      "repeats_steps_per_s": [r["steps_per_s"] for r in tries[name]],
+                      "repeats_ratio_to_one_env": [
+                          r["steps_per_s"] / o["steps_per_s"] for r, o in
+                          zip(tries[name], tries["single+filter" if filtered else "single"])]}
+    runs["vector_entry_point"] = {**runs[f"vector-{DEFAULT_BACKEND}"],
+                                  "backend": DEFAULT_BACKEND}
     load_before = os.getloadavg()[0]
-    timed: dict[str, list[dict]] = {k: [] for k in tries}
+    timed: dict[str, list[dict]] = {k: [] for k in ("single", *VECTOR_MODES)}
     for _ in range(repeat):
         timed["single"].append(_single_env(steps, timed=True))
         for mode in VECTOR_MODES:
@@ -317,28 +365,73 @@ def vector_env(steps: int, repeat: int) -> dict:
     breakdown = {k: min(v, key=lambda r: r["wall_us"]) for k, v in timed.items()}
     one_cpu = breakdown["single"]["main_cpu_us"]
     for mode in VECTOR_MODES:          # the ratio if every process had a CPU of its own
+        if mode == "vector-thread":
+            continue                   # threads share the GIL: no such bound
         busiest = max([breakdown[mode]["main_cpu_us"],
                        *[x for x in breakdown[mode]["worker_cpu_us"] if x is not None]])
         breakdown[mode]["cpu_bound_ratio"] = 2 * one_cpu / busiest
-    return {"env": ENV_ID, "steps": steps, "load_average_per_try": loads, "runs": runs,
+    breakdown["vector_entry_point"] = breakdown[f"vector-{DEFAULT_BACKEND}"]
+    return {"env": ENV_ID, "steps": steps, "filter_steps": filter_steps,
+            "default_backend": DEFAULT_BACKEND, "load_average_per_try": loads, "runs": runs,
             "ratio": runs["async"]["ratio_to_one_env"],
             "ratio_vector_entry_point": runs["vector_entry_point"]["ratio_to_one_env"],
+            "ratio_vector_thread": runs["vector-thread"]["ratio_to_one_env"],
+            "ratio_vector_process": runs["vector-process"]["ratio_to_one_env"],
             "breakdown": breakdown, "breakdown_load_average": [load_before,
                                                                os.getloadavg()[0]]}
 
 
+def thread_wake_latency(n: int = 2000) -> dict:
+    """Round trip of a bare command to a worker thread on the thread backend's semaphores
+    (release one, acquire the other: two wake-ups and two GIL hand-overs), in µs."""
+    import threading
+
+    from blindgrasp_gym.vector import _ThreadSemaphore
+
+    go, done = _ThreadSemaphore(), _ThreadSemaphore()
+    stop = [False]
+
+    def echo() -> None:
+        while True:
+            go.acquire()
+            if stop[0]:
+                return
+            done.release()
+    thread = threading.Thread(target=echo, daemon=True)
+    thread.start()
+    for _ in range(100):
+        go.release()
+        done.acquire()
+    t0 = time.perf_counter()
+    for _ in range(n):
+        go.release()
+        done.acquire()
+    out = (time.perf_counter() - t0) / n * 1e6
+    stop[0] = True
+    go.release()
+    thread.join()
+    return {"round_trip_us": out}
+
+
 def _print_vector(vec: dict) -> None:
-    runs, one = vec["runs"], vec["runs"]["single"]["steps_per_s"]
-    print(f"make_vec, 2 envs / one env ({vec['steps']} steps, load average per try "
-          + ", ".join(f"{x:.2f}" for x in vec["load_average_per_try"]) + "):")
+    runs = vec["runs"]
+    print(f"make_vec / one env ({vec['steps']} env steps a run, {vec['filter_steps']} with the "
+          "filter; load average per try " + ", ".join(f"{x:.2f}" for x in
+                                                      vec["load_average_per_try"])
+          + f"; default backend {vec['default_backend']}):")
+    print(f"  {'':<24} {'env steps/s':>11} {'ratio':>6}   ratio per try")
     for name, r in runs.items():
-        print(f"  {name:<19} {r['steps_per_s']:>7.0f} env steps/s  {r['ratio_to_one_env']:.2f}x"
-              + ("" if name == "single" else f"  (one env: {one:.0f})"))
+        if name == "vector_entry_point":
+            continue
+        print(f"  {name:<24} {r['steps_per_s']:>11.0f} {r['ratio_to_one_env']:>5.2f}x   "
+              + " ".join(f"{x:.2f}" for x in r["repeats_ratio_to_one_env"]))
     print("  breakdown per step of the pair (least disturbed timed run, load average "
           + " -> ".join(f"{x:.2f}" for x in vec["breakdown_load_average"]) + "), us:")
     print(f"  {'mode':<19} {'wall':>6} {'caller CPU':>11} {'worker CPU':>13} "
           f"{'in env.step':>13} {'info batching':>14} {'pickled B':>10} {'CPU-bound':>10}")
     for name, b in vec["breakdown"].items():
+        if name == "vector_entry_point":
+            continue
         workers = "/".join(f"{x:.0f}" for x in b.get("worker_cpu_us", []) if x is not None)
         inside = "/".join(f"{x:.0f}" for x in b.get("env_step_us", []))
         print(f"  {name:<19} {b['wall_us']:>6.0f} {b['main_cpu_us']:>11.0f} {workers or '-':>13} "
@@ -346,11 +439,14 @@ def _print_vector(vec: dict) -> None:
               f"{b.get('pickled_bytes_per_worker_step', 0):>10}"
               + (f" {b['cpu_bound_ratio']:>9.2f}x" if "cpu_bound_ratio" in b else ""))
     print("  (CPU-bound: 2 x one env's CPU per step / the busiest process's CPU per step of the "
-          "pair, the ratio if each process had a CPU of its own and waking cost nothing)")
+          "pair, the ratio if each process had a CPU of its own and waking cost nothing; none "
+          "for threads, which share the GIL)")
     lat = vec["pipe_round_trip"]["overhead_us"]
     print("  pipe round trip to a process, less its work: "
           + ", ".join(f"{v:.0f} us with {k.replace('us_work', '')} us of work"
                       for k, v in lat.items()))
+    print(f"  semaphore round trip to a worker thread: "
+          f"{vec['thread_round_trip']['round_trip_us']:.0f} us")
 
 
 def main() -> None:
@@ -361,7 +457,13 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=32, help="evaluate's episodes per run")
     p.add_argument("--horizon-s", type=float, default=10.0, help="simulated seconds an episode")
     p.add_argument("--env-steps", type=int, default=4000, help="bench_env.py --steps")
-    p.add_argument("--vec-steps", type=int, default=4000, help="steps of the vector-env part")
+    p.add_argument("--vec-steps", type=int, default=4000,
+                   help="env steps of each run of the vector-env part")
+    p.add_argument("--filter-steps", type=int, default=None,
+                   help="env steps of each run with the safety filter (default: a quarter of "
+                        "--vec-steps)")
+    p.add_argument("--no-four", dest="four", action="store_false",
+                   help="leave out the 4-env rows of the vector-env part")
     p.add_argument("--repeat", type=int, default=3,
                    help="tries of each measurement; the least disturbed one counts (on a shared "
                         "machine whole runs are sometimes much slower)")
@@ -387,8 +489,10 @@ def main() -> None:
             results["evaluate"] = evaluate_scaling(args.episodes, args.horizon_s, tmp, args.ray,
                                                    args.repeat)
     if "vector" in parts:
-        results["vector_env"] = vec = vector_env(args.vec_steps, args.repeat)
+        results["vector_env"] = vec = vector_env(args.vec_steps, args.repeat, args.filter_steps,
+                                                 args.four)
         vec["pipe_round_trip"] = wake_latency()
+        vec["thread_round_trip"] = thread_wake_latency()
 
     print(f"machine: {os.cpu_count()} CPUs, {platform.processor() or platform.machine()}; load "
           f"average {load[0]:.2f} at the start, {os.getloadavg()[0]:.2f} at the end; best of "
