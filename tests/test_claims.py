@@ -153,3 +153,82 @@ def test_a_claim_about_one_of_its_runs_puts_the_control_in_all_of_them_at_once()
     # a control that fails too satisfies it: no evidence
     claims = S._with_controls(study, results, "physical", _FakeRunner(failed), _Bar())
     assert claims[0]["control_holds"] and claims[1]["control_holds"]
+
+
+def _slip_run(beta_req=None, *, e=None, mu=0.9, **kw):
+    """A §5.4.1 run of 5000 steps: its error converges to r (or ``e``), and ``beta_req`` (a
+    function of the trace's (steps, 3) array) sets the ideal contact's required friction."""
+    r = _result(_converging() if e is None else e, friction=mu, **kw)
+    if beta_req is not None:
+        b = np.full((len(r.trace["t"]), 3), 0.3)
+        beta_req(b)
+        r.trace["beta_req"] = b
+    return r
+
+
+def _ch5_slip(**runs):
+    res = {"conventional-centroid": _slip_run(lambda b: b.__setitem__((slice(100, None), 0), 1.8)),
+           "conventional-gfo": _slip_run(lambda b: b.__setitem__((slice(0, 120), 1), np.inf)),
+           "gfo": _slip_run(lambda b: None)}
+    return [c["holds"] for c in S._ch5_slip_claims({**res, **runs})]
+
+
+def test_ch5_slip_needs_more_friction_than_mu_after_the_step_while_holding_at_r():
+    """§5.4.1, Fig 5.7: a law that holds the object at r (Fig 5.6) while its contacts need
+    β_req,i > μ would slip. A contact that would separate (β_req = inf) needs more than any μ."""
+    assert _ch5_slip() == [True, True, True]
+
+    def only_at_the_step(b):
+        b[:10, 0] = 1.8                                        # t ≤ 0.03 s: within the grace
+    assert _ch5_slip(**{"conventional-centroid": _slip_run(only_at_the_step)})[0] is False
+    assert _ch5_slip(**{"conventional-centroid": _slip_run(lambda b: None)})[0] is False
+    # the zero and hold controls: their contacts need more than μ, and they lose the object
+    lost = dict(success=False, failure="off_fingertip", failure_time=1.0)
+    needs = _slip_run(lambda b: b.__setitem__((slice(100, None), 0), 1.8), **lost)
+    assert _ch5_slip(**{"conventional-centroid": needs, "conventional-gfo": needs}) \
+        == [False, False, True]
+    # kept, but never brought back to r: not the law of Fig 5.6
+    off_r = _slip_run(lambda b: b.__setitem__((slice(100, None), 0), 1.8), e=_standing_still())
+    assert _ch5_slip(**{"conventional-centroid": off_r})[0] is False
+    # the proposed GFO: one step with a contact that would separate breaks "β_i < μ at all times"
+    assert _ch5_slip(gfo=_slip_run(lambda b: b.__setitem__((2000, 2), np.inf)))[2] is False
+    assert _ch5_slip(gfo=_slip_run(lambda b: b.__setitem__((2000, 2), 0.91)))[2] is False
+    assert _ch5_slip(gfo=_slip_run(lambda b: None, **lost))[2] is False
+
+
+def test_ch5_slip_in_the_physical_contact_reads_the_contact_sensor_at_the_cone():
+    """Without ``beta_req`` (the physical contact) the claims read the sensor's β, which
+    MuJoCo's contact holds at μ while it slides: at the cone counts, below it does not."""
+    def at(value):
+        r = _slip_run()
+        r.trace["beta"][100:, 0] = value
+        return r
+    res = {"conventional-centroid": at(0.9), "conventional-gfo": at(0.899), "gfo": at(0.5)}
+    assert [c["holds"] for c in S._ch5_slip_claims(res)] == [True, True, True]
+    res["conventional-gfo"] = at(0.85)
+    assert [c["holds"] for c in S._ch5_slip_claims(res)] == [True, False, True]
+    assert "contact sensor" in S._ch5_slip_claims(res)[0]["evidence"]
+
+
+def test_evidence_intervals_of_flagged_steps():
+    t = np.arange(1, 11) * 0.5
+    assert S._intervals(t, np.zeros(10, bool)) == "never"
+    flags = np.array([0, 1, 1, 0, 1, 0, 1, 1, 1, 1], bool)
+    assert S._intervals(t, flags) == "1.000–1.500 s, 2.500–2.500 s, 3.500–5.000 s"
+    assert S._intervals(t, flags, most=1) == "1.000–1.500 s (+2 more)"
+
+
+def test_ch6_exact_nominal_claim_needs_a_lost_grasp_near_12_3_s():
+    """§6.5.1: tracked, then lost at 12.3 s. A run kept for the 15 s (what the ideal mode gave
+    without the thesis's stop rule) does not count, nor a loss at once or one of another kind."""
+    claims = S.STUDIES["ch6-exact"].claims
+    fil = _result(_converging())
+
+    def nominal(**kw):
+        return claims({"computed-torque": _result(_converging(n=4000), **kw),
+                       "computed-torque + filter": fil})[0]["holds"]
+    assert nominal(success=False, failure="contact_lost", failure_time=12.28)
+    assert not nominal()                                              # kept for the whole run
+    assert not nominal(success=False, failure="contact_lost", failure_time=0.27)
+    assert not nominal(success=False, failure="slip", failure_time=12.2)
+    assert not nominal(success=False, failure="joint_limit", failure_time=9.3)

@@ -40,15 +40,26 @@ def test_study_report_structure(name, tmp_path):
 
 
 def test_ch5_slip_the_proposed_gfo_keeps_beta_below_mu(tmp_path):
-    """The chapter-5 headline: with the friction margin the GFO keeps β below μ and the grasp,
-    while the conventional centroid law and the ε = 0 GFO reach the cone and lose it (2 s are
-    enough to see it)."""
+    """The chapter-5 headline (2 s are enough to see it). In the study's ideal contact every
+    law keeps the grasp, and only the GFO's holding forces stay inside the friction cone: the
+    conventional centroid law and the ε = 0 GFO need β_req > μ after the step. In the physical
+    contact beside it those two reach the cone and lose the grasp; the GFO keeps it."""
+    from blindgrasp_gym.experiments import studies as S
+
     report = run_study("ch5-slip", tmp_path, progress=False, horizon_s=2.0, controls=False)
+    assert report["contact"] == "ideal"
     m = {r["label"]: r["metrics"] for r in report["runs"]}
-    mu = m["gfo"]["friction"]
-    assert m["gfo"]["success"] and m["gfo"]["max_required_friction"] < mu
+    assert all(v["success"] for v in m.values())
+    assert "above μ 0.9: never" in report["claims"][2]["evidence"]
     for label in ("conventional-centroid", "conventional-gfo"):
-        assert not m[label]["success"] and m[label]["max_required_friction"] >= mu - 1e-3
+        r = S._run(next(x for x in S.STUDIES["ch5-slip"].runs if x.label == label), "ideal",
+                   2.0, None)
+        assert r.success and S._first_slip_time(r, r.friction, 0.05) is not None
+    p = report["physical"]["runs"]
+    mu = p["gfo"]["friction"]
+    assert p["gfo"]["success"] and p["gfo"]["max_required_friction"] < mu
+    for label in ("conventional-centroid", "conventional-gfo"):
+        assert not p[label]["success"] and p[label]["max_required_friction"] >= mu - 1e-3
 
 
 def test_ch6_blind_filter_claim_holds_and_no_control_satisfies_it(tmp_path):

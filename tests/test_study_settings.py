@@ -47,3 +47,48 @@ def test_chapter_6_simulation_stops_at_the_fingertip_workspace_not_at_a_joint_li
     t, jm = np.asarray(r.trace["t"]), np.asarray(r.trace["joint_margin"])
     over = t[jm < -1e-3]
     assert len(over) and over[0] < r.failure_time - 0.1     # well before the episode ends
+
+
+def test_ideal_stop_is_checked_and_stamped_on_the_runs():
+    import pytest
+
+    run = S.Run("a", "BlindGrasp/HandModel1-SetPoint-v0", {}, "zero")
+    for bad in (("glue",), "separation"):
+        with pytest.raises(ValueError, match="ideal_stop"):
+            S.Study("toy", "", "", [run], lambda res: [], contact="ideal", ideal_stop=bad)
+    S.Study("toy", "", "", [run], lambda res: [], contact="ideal", ideal_stop=("separation",))
+    assert run.ideal_stop == ("separation",)
+    # §6.5.1–6.5.2 stop at a lost contact only; §5.4.1 is "not stopped if slip occurs"
+    for name in ("ch6-exact", "ch6-blind", "ch6-passivity"):
+        assert all(r.ideal_stop == ("separation",) for r in S.STUDIES[name].runs)
+    assert S.STUDIES["ch5-slip"].contact == "ideal"
+    assert all(r.ideal_stop == () for r in S.STUDIES["ch5-slip"].runs)
+
+
+def _ch6_exact_nominal(stop, agent=None, horizon_s=0.5):
+    from dataclasses import replace
+
+    run = replace(next(r for r in S.STUDIES["ch6-exact"].runs if r.label == "computed-torque"),
+                  ideal_stop=stop)
+    return S._run(run, "ideal", horizon_s, None, agent=agent)
+
+
+def test_the_stop_rule_ends_an_ideal_run_where_a_fingertip_would_let_go():
+    """With zero torque the fingertips of the ch6-exact grasp would let go at about 0.22 s:
+    the ideal contact's adhesion alone holds them (f_n ≤ 0). Under the stop rule the run ends
+    ``contact_lost`` once that lasts longer than the env's 0.05 s grace; without it, it runs on."""
+    stopped = _ch6_exact_nominal(("separation",), agent="zero")
+    assert stopped.failure == "contact_lost" and 0.1 < stopped.failure_time < 0.45
+    b = stopped.trace["beta_req"]
+    assert b.shape == (stopped.steps, 3) and np.isinf(b[-17:]).any(axis=1).all()
+    free = _ch6_exact_nominal((), agent="zero")
+    assert free.failure != "contact_lost" and (free.failure_time or 0.5) > stopped.failure_time
+    assert np.isinf(free.trace["beta_req"]).any()
+
+
+def test_stopping_on_slip_would_end_the_computed_torque_run_at_its_first_step():
+    """Why slip does not end a thesis-mode run: the nominal's first command needs β_req = 0.93
+    > μ = 0.9 for one step (measured), and the thesis runs on through slip (§5.4.1)."""
+    r = _ch6_exact_nominal(("slip",), horizon_s=0.1)
+    assert r.failure == "slip" and r.steps == 1
+    assert _ch6_exact_nominal(("separation",), horizon_s=0.1).success

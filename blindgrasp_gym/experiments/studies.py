@@ -43,6 +43,9 @@ class Run:
     #: agent settings of the ideal mode only, over ``agent_kwargs`` (the thesis's own gains
     #: where the physical mode's 3 ms sampling cannot run them)
     ideal_agent_kwargs: dict = field(default_factory=dict)
+    #: the grasp-constraint violations that end this run in the ideal mode besides the env's
+    #: own endings (:data:`IDEAL_STOPS`; the study's ``ideal_stop``, stamped on each run)
+    ideal_stop: tuple[str, ...] = ()
 
 
 @dataclass
@@ -60,10 +63,78 @@ class Study:
     #: neglects sampling (§4.7; Remark 4.15), so its studies control at the physics step,
     #: ``control_dt = 0.0005`` s, a zero-order hold 6× shorter than the physical mode's 3 ms
     ideal_env: dict = field(default_factory=dict)
+    #: the thesis's stop rule in the ideal mode: which grasp-constraint violations end a run
+    #: there besides the env's own endings (a contact off the fingertip workspace, §6.5.1),
+    #: names from :data:`IDEAL_STOPS`; () runs on through every other violation, as §5.4.1
+    #: ("the simulations are not stopped if slip occurs") and §6.5.2 (on through joint-limit
+    #: violations) do
+    ideal_stop: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        bad = [k for k in self.ideal_stop if k not in IDEAL_STOPS]
+        if bad or isinstance(self.ideal_stop, str):
+            raise ValueError(f"study {self.name!r}: ideal_stop={self.ideal_stop!r}; give a tuple "
+                             f"of {tuple(IDEAL_STOPS)}")
         for run in self.runs:
             run.ideal_env = {**self.ideal_env, **run.ideal_env}
+            run.ideal_stop = tuple(dict.fromkeys((*self.ideal_stop, *run.ideal_stop)))
+
+
+#: The violations a study's ``ideal_stop`` can make end an ideal-mode run (the env's info of
+#: ``contact="ideal"``, :mod:`blindgrasp_gym.sensing.hold_force`), each with the failure it is
+#: reported as:
+#:
+#: * ``"separation"`` → ``contact_lost``: a fingertip held on by the ideal contact's adhesion
+#:   alone (f_n ≤ 0 of the holding force, ``info["ideal_separating"]``) for longer than the
+#:   env's ``contact_grace_s`` — the physical contact's ``contact_lost`` rule, where that
+#:   fingertip would have let go;
+#: * ``"slip"`` → ``slip``: a contact needs more friction than μ, β_req,i > μ (3.2);
+#: * ``"joint_limit"`` → ``joint_limit``: a joint beyond its limit by more than MuJoCo's soft
+#:   1e-3 rad (the env's cost rule).
+IDEAL_STOPS = {"separation": "contact_lost", "slip": "slip", "joint_limit": "joint_limit"}
+
+
+class _IdealMode(gym.Wrapper):
+    """An ideal-contact run as the studies run it: it records each step's required friction
+    β_req,i of the holding force (``info["ideal_required_friction"]``, inf where a contact
+    would separate) for the claims (:attr:`beta`, the trace's ``beta_req``), and ends the
+    episode on the violations named in ``stop`` (:data:`IDEAL_STOPS`), with ``info["failure"]``
+    the failure it is reported as and ``info["ideal_stop"]`` the rule."""
+
+    def __init__(self, env: gym.Env, stop: tuple[str, ...] = ()):
+        super().__init__(env)
+        self.stop = stop
+        self.beta: list[np.ndarray] = []
+        self._separated = np.zeros(0)
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self.beta = []
+        self._separated = np.zeros(len(self.env.unwrapped.fingers))
+        return obs, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if "ideal_required_friction" not in info:      # an unstable step's info
+            return obs, reward, terminated, truncated, info
+        beta = np.asarray(info["ideal_required_friction"], dtype=float)
+        self.beta.append(beta.copy())
+        base = self.env.unwrapped
+        sep = np.asarray(info["ideal_separating"], dtype=bool)
+        self._separated = np.where(sep, self._separated + base.control_dt, 0.0)
+        if terminated or not self.stop:
+            return obs, reward, terminated, truncated, info
+        hit = None
+        if "separation" in self.stop and self._separated.max() > base.contact_grace_s:
+            hit = "separation"
+        elif "slip" in self.stop and (beta > float(info["friction"])).any():
+            hit = "slip"
+        elif "joint_limit" in self.stop and float(np.min(info["joint_margin"])) < -1e-3:
+            hit = "joint_limit"
+        if hit is not None:
+            info = {**info, "failure": IDEAL_STOPS[hit], "ideal_stop": hit}
+            terminated, truncated = True, False
+        return obs, reward, terminated, truncated, info
 
 
 def _late_rms(r: EpisodeResult, frac: float = 0.5) -> float:
@@ -281,36 +352,112 @@ def _ch4_tracking_claims(res):
 
 
 # -------------------------------------------------------------------------------- §5.4.1
+#: §5.4.1 simulates with ode45 a grasp whose contacts hold ("the simulations are not stopped if
+#: slip occurs") and reports the required friction β_i the laws' contact forces need (Fig 5.7):
+#: the ideal contact, whose β_req is that of the force holding each fingertip on
+#: (``sensing.hold_force``). Control stays sampled at T_s = 3 ms, as §5.4.1's.
+_CH5_SIMULATION = "ideal"
 _SLIP_ENV = dict(object="box_200x033x033", friction=0.9, joint_damping=0.001, horizon_s=15.0,
                  task_kwargs={"wrench": [0, 0, -1.0, 0, 0, 0], "step_time": 0.0})
 
 
-def _first_slip_time(r: EpisodeResult, mu: float) -> float | None:
-    """When max_i β_i first reaches μ (the contact force at the friction cone), or None."""
-    b = r.trace["beta"].max(axis=1) if len(r.trace["beta"]) else np.zeros(0)
-    k = np.flatnonzero(b >= mu - 1e-3)
-    return float(r.trace["t"][k[0]]) if k.size else None
+def _required_friction(r: EpisodeResult) -> tuple[np.ndarray, bool]:
+    """The run's required friction per step, (steps, n), and whether it is the ideal contact's:
+    β_req,i = ‖f_t‖ / f_n of the force that holds fingertip i on the object (inf where f_n ≤ 0,
+    the contact would separate; the trace's ``beta_req``), else the contact sensor's β_i of the
+    physical contact (the trace's ``beta``)."""
+    if "beta_req" in r.trace:
+        return r.trace["beta_req"], True
+    return r.trace["beta"], False
+
+
+def _above_cone(r: EpisodeResult, mu: float) -> tuple[np.ndarray, np.ndarray]:
+    """(times, per-step flags) where a contact needs more friction than μ (3.2): in the ideal
+    contact β_req,i > μ, a contact that would separate included (no μ holds it); in the
+    physical contact max_i β_i at μ (MuJoCo's contact slides there: β cannot exceed μ)."""
+    b, ideal = _required_friction(r)
+    n = min(len(b), len(r.trace["t"]))
+    b, t = b[:n], r.trace["t"][:n]
+    if not n:
+        return t, np.zeros(0, dtype=bool)
+    return t, ((b > mu).any(axis=1) if ideal else b.max(axis=1) >= mu - 1e-3)
+
+
+def _first_slip_time(r: EpisodeResult, mu: float, after: float = 0.0) -> float | None:
+    """When a contact first needs more friction than μ (:func:`_above_cone`) later than
+    ``after`` s, or None."""
+    t, above = _above_cone(r, mu)
+    k = np.flatnonzero(above & (t > after))
+    return float(t[k[0]]) if k.size else None
+
+
+def _intervals(t: np.ndarray, flags: np.ndarray, most: int = 3) -> str:
+    """The first ``most`` stretches of consecutive flagged steps, as "t0–t1 s" (none: "never")."""
+    k = np.flatnonzero(flags)
+    if not k.size:
+        return "never"
+    cuts = np.flatnonzero(np.diff(k) > 1)
+    starts, ends = np.r_[k[0], k[cuts + 1]], np.r_[k[cuts], k[-1]]
+    out = [f"{t[a]:.3f}–{t[b]:.3f} s" for a, b in zip(starts[:most], ends[:most])]
+    return ", ".join(out) + (f" (+{len(starts) - most} more)" if len(starts) > most else "")
+
+
+def _max_required_friction(r: EpisodeResult) -> float:
+    """max over the run and the contacts of :func:`_required_friction` (inf: a contact of the
+    ideal contact would separate)."""
+    b, _ = _required_friction(r)
+    return float(np.max(b)) if b.size else 0.0
+
+
+def _friction_evidence(r: EpisodeResult, mu: float) -> str:
+    """What the run's contacts needed: max β per contact, when a contact needed more than μ,
+    and (ideal contact) when one would separate."""
+    b, ideal = _required_friction(r)
+    t, above = _above_cone(r, mu)
+    b = b[:len(t)]
+    peaks = [float(np.max(col[np.isfinite(col)])) if np.isfinite(col).any() else None
+             for col in b.T] if len(b) else []
+    peak = ", ".join("–" if v is None else f"{v:.2f}" for v in peaks)
+    text = (f"{'β_req' if ideal else 'β (contact sensor)'} finite max per contact ({peak}), "
+            f"above μ {mu:g}: {_intervals(t, above)}")
+    if ideal:
+        text += f"; a contact would separate (f_n ≤ 0): {_intervals(t, np.isinf(b).any(axis=1))}"
+    return text
+
+
+def _holds_at_reference(r: EpisodeResult) -> bool:
+    """The law keeps the grasp for the whole run and holds the object at r against the step
+    (final ‖e_p‖ < 0.01 m): Fig 5.6, where the three laws' errors are the same."""
+    return r.success and r.final_pos_error < 0.01
 
 
 def _ch5_slip_claims(res):
+    """§5.4.1 (Fig 5.7): the required friction β_i = ‖f_t‖ / f_n of each law's contacts, in a
+    simulation that enforces the contact ("the simulations are not stopped if slip occurs"): a
+    law needs more friction than μ where β_i > μ — it would slip. In the ideal contact β_i is
+    β_req of the holding force (:mod:`blindgrasp_gym.sensing.hold_force`); in the physical
+    contact, the contact sensor's β at the cone. A claim that a law needs more friction than μ
+    also requires that it holds the object at the reference (as all three laws do in Fig 5.6),
+    so that a control that loses the object does not satisfy it."""
     cc, cg, g = res["conventional-centroid"], res["conventional-gfo"], res["gfo"]
     mu = g.friction
-    t_cc, t_cg = _first_slip_time(cc, mu), _first_slip_time(cg, mu)
+    # "After the step": past the 0.05 s grace time after the step at t = 0.
+    t_cc, t_cg = _first_slip_time(cc, mu, 0.05), _first_slip_time(cg, mu, 0.05)
     return [
-        # Slip "after the step" is slip of a grasp that was held: past the 0.05 s grace time.
-        _claim("Conventional-centroid needs more friction than μ: its contacts reach the cone "
-               "and slip while it holds the object",
-               t_cc is not None and t_cc > 0.05,
-               f"max β {cc.max_required_friction:.3f} vs μ {mu}, first at the cone at "
-               f"{t_cc} s; {_desc(cc)}", about=("conventional-centroid",)),
-        _claim("Conventional GFO (ε = 0) reaches the cone and slips after the step",
-               t_cg is not None and t_cg > 0.05,
-               f"max β {cg.max_required_friction:.3f}, first at the cone at {t_cg} s; "
-               f"{_desc(cg)}", about=("conventional-gfo",)),
+        _claim("Conventional-centroid needs more friction than μ (β_i > μ after the step) while "
+               "it holds the object at the reference",
+               t_cc is not None and _holds_at_reference(cc),
+               f"{_friction_evidence(cc, mu)}; {_desc(cc)}, final ‖e_p‖ "
+               f"{cc.final_pos_error:.4f} m", about=("conventional-centroid",)),
+        _claim("Conventional GFO (ε = 0) needs more friction than μ after the step while it "
+               "holds the object at the reference",
+               t_cg is not None and _holds_at_reference(cg),
+               f"{_friction_evidence(cg, mu)}; {_desc(cg)}, final ‖e_p‖ "
+               f"{cg.final_pos_error:.4f} m", about=("conventional-gfo",)),
         _claim("The proposed GFO keeps β_i < μ at all times and holds the object at the "
                "reference against the disturbance (final ‖e_p‖ < 0.01 m)",
-               g.success and g.max_required_friction < mu and g.final_pos_error < 0.01,
-               f"max β {g.max_required_friction:.3f} < μ {mu}; {_desc(g)}, final ‖e_p‖ "
+               g.success and _max_required_friction(g) < mu and g.final_pos_error < 0.01,
+               f"{_friction_evidence(g, mu)}; {_desc(g)}, final ‖e_p‖ "
                f"{g.final_pos_error:.4f} m", about=("gfo",)),
     ]
 
@@ -413,11 +560,38 @@ _BLIND_FILTER = dict(config="thesis", object_mass=0.21, slip_margin=0.03, tip_ma
 #: §6.5.1–6.5.2 simulate the hand (6.1) and the object (6.3) under the grasp relation (6.5)
 #: with ode3: the contacts roll but neither slip nor separate — slip appears only as β_i ≥ μ
 #: (Fig 6.5d), and the nominal runs on through joint-limit violations and singular
-#: configurations (§6.5.2: at 0.461 s and 0.498 s, stopped at 0.928 s). The runs stop "if the
-#: contact points exceed the fingertip workspace" (§6.5.1), −π/2 < a < π/2, −π < b < 0: the
-#: env's ``off_fingertip`` ending. So these studies run the ideal contact. Control stays
-#: sampled at 3 ms: chapter 6's u_k = u(kT) is piecewise constant (6.1).
+#: configurations (§6.5.2: at 0.461 s and 0.498 s, stopped at 0.928 s). So these studies run
+#: the ideal contact, with the stop rule :data:`_CH6_STOP`. Control stays sampled at 3 ms:
+#: chapter 6's u_k = u(kT) is piecewise constant (6.1).
 _CH6_SIMULATION = "ideal"
+#: The §6.5.1–6.5.2 stop rule in the ideal mode: the runs stop "if the contact points exceed
+#: the fingertip workspace" (§6.5.1, −π/2 < a < π/2, −π < b < 0; Fig 6.5: "the simulation is
+#: stopped when b_fi exceeds the constraint boundary", "resulting in loss of contact"). The env
+#: ends such a run itself (``off_fingertip``). The ideal contact adds the loss of contact the
+#: thesis's rolling model cannot show: a fingertip that the adhesion alone keeps on (f_n ≤ 0
+#: of its holding force) for longer than the env's grace time has let go — ``contact_lost``,
+#: the physical contact's own rule (``"separation"`` of :data:`IDEAL_STOPS`). Slip
+#: (β_req,i > μ) and joint-limit violations are reported, not ended: the thesis's runs go on
+#: through them (§5.4.1: "not stopped if slip occurs"; §6.5.2: joint limits exceeded at
+#: 0.461 s and 0.498 s, stopped at 0.928 s).
+_CH6_STOP = ("separation",)
+
+
+def _violation_times(r: EpisodeResult) -> str:
+    """When the run's grasp constraints were first violated (a joint past its limit; in the
+    ideal contact also β_req,i > μ and a contact that would separate), as evidence text."""
+    if not r.trace or not len(r.trace["t"]):
+        return ""
+    t = r.trace["t"]
+    jm = r.trace.get("joint_margin", np.zeros(0))
+    parts = [f"a joint past its limit: {_intervals(t[:len(jm)], jm < -1e-3, 2)}"] \
+        if len(jm) else []
+    if "beta_req" in r.trace:
+        b = r.trace["beta_req"]
+        tb = t[:len(b)]
+        parts[:0] = [f"β_req > μ: {_intervals(tb, (b > r.friction).any(axis=1), 2)}",
+                     f"a contact would separate: {_intervals(tb, np.isinf(b).any(axis=1), 2)}"]
+    return " (" + "; ".join(parts) + ")" if parts else ""
 
 
 def _ch6_pair_claims(nominal: str, filtered: str, first: str, window: tuple[float, float],
@@ -431,13 +605,15 @@ def _ch6_pair_claims(nominal: str, filtered: str, first: str, window: tuple[floa
             _claim(first, (not nom.success) and nom.failure in kinds
                    and lo <= nom.failure_time <= hi and _progress(nom, part) > 0.1,
                    f"nominal alone: {_desc(nom)}, progress {_progress(nom, part):.2f}, "
-                   f"{nom.cost_steps} violation steps", about=(nominal,)),
+                   f"{nom.cost_steps} violation steps{_violation_times(nom)}",
+                   about=(nominal,)),
             _claim("With the filter every grasp constraint holds for the whole run, and the "
                    "object still moves towards the reference",
                    fil.success and fil.cost_steps == 0 and _progress(fil, part) > 0.1,
                    f"filtered: {_desc(fil)}, progress {_progress(fil, part):.2f}, "
                    f"{fil.cost_steps} violation steps, {fil.interventions} interventions, "
-                   f"{fil.fallbacks} fallbacks", about=(f"{filtered}:filter",)),
+                   f"{fil.fallbacks} fallbacks{_violation_times(fil)}",
+                   about=(f"{filtered}:filter",)),
         ]
     return claims
 
@@ -447,7 +623,7 @@ def _ch6_passivity_claims(res):
     return [
         _claim("The filter keeps the grasp of the passivity nominal (no violated constraint)",
                fil.success and fil.cost_steps == 0,
-               f"{_desc(fil)}, {fil.cost_steps} violation steps",
+               f"{_desc(fil)}, {fil.cost_steps} violation steps{_violation_times(fil)}",
                about=("passivity + filter:filter",)),
         _claim("The passivity nominal converges to a steady state short of the reference "
                "(the thesis: 0.190 of π/2 rad)",
@@ -597,7 +773,7 @@ STUDIES: dict[str, Study] = {
         " N, table 5.1 gains: conventional centroid vs conventional GFO vs the proposed GFO",
         [Run(a, "BlindGrasp/Allegro10x-Disturbance-v0", _SLIP_ENV, a)
          for a in ("conventional-centroid", "conventional-gfo", "gfo")],
-        _ch5_slip_claims),
+        _ch5_slip_claims, contact=_CH5_SIMULATION),
     "ch5-hardware": Study(
         "ch5-hardware", "§5.4.2, Table 5.2, Fig 5.9–5.12",
         "Allegro (real scale, simulated): conventional centroid (5.13)–(5.15) vs the proposed "
@@ -623,7 +799,7 @@ STUDIES: dict[str, Study] = {
                          "The nominal tracks the reference, then fails (the thesis: joint limits, "
                          "rolling off and slip, lost at 12.3 s)", (6.0, 15.0),
                          ("contact_lost", "off_fingertip", "dropped"), "p"),
-        contact=_CH6_SIMULATION),
+        contact=_CH6_SIMULATION, ideal_stop=_CH6_STOP),
     "ch6-blind": Study(
         "ch6-blind", "§6.5.2, Fig 6.7–6.8",
         "Hand Model 1, 0.26 m cube, blind PID (6.117)–(6.119) with r = x(0) + (0, 0, 0, 0, 0, π/2)"
@@ -635,7 +811,8 @@ STUDIES: dict[str, Study] = {
         _ch6_pair_claims("blind PID", "blind PID + filter",
                          "The nominal alone turns the object, then a contact leaves the fingertip "
                          "surface within about a second (the thesis: b_cf2 at 0.928 s)",
-                         (0.3, 2.0), ("off_fingertip",), "g"), contact=_CH6_SIMULATION),
+                         (0.3, 2.0), ("off_fingertip",), "g"), contact=_CH6_SIMULATION,
+        ideal_stop=_CH6_STOP),
     "ch6-passivity": Study(
         "ch6-passivity", "§6.5.2, Fig 6.9",
         "Hand Model 1, 0.26 m cube, the passivity law [116] with r = x(0) + (0, 0, 0, 0, 0, π/2)"
@@ -644,7 +821,7 @@ STUDIES: dict[str, Study] = {
         [Run("passivity + filter", "BlindGrasp/HandModel1-SetPoint-v0", _TWIST, "passivity",
              filter={**_BLIND_FILTER, "tip_rate_margin": 1.5, "joint_rate_margin": 0.1,
                      "alpha2": cubic(3.0)})],
-        _ch6_passivity_claims, contact=_CH6_SIMULATION),
+        _ch6_passivity_claims, contact=_CH6_SIMULATION, ideal_stop=_CH6_STOP),
     "ch6-hardware": Study(
         "ch6-hardware", "§6.5.3, Fig 6.11–6.13",
         "Allegro (real scale, simulated), the 0.0375 m-radius 0.09 kg sphere, the hardware gains "
@@ -702,17 +879,35 @@ def _run(run: Run, contact: str, horizon_s: float | None, max_episodes: int | No
     """One run (an EpisodeResult, or a list for multi-episode runs) in contact mode
     ``contact``, optionally with another agent or without its filter (the controls)."""
     env = gym.make(run.env_id, **_env_kwargs(run, contact, horizon_s))
-    filt = run.filter if use_filter else None
-    wrapped = GraspSafetyFilter(env, **filt) if filt is not None else env
+    wrapped = _wrapped(env, run, contact, use_filter)
     name = agent or run.agent
     akw = _agent_kwargs(run, contact) if agent is None else {}
     n_eps = run.episodes if max_episodes is None else min(run.episodes, max_episodes)
     eps = []
     for seed in range(n_eps):
         policy = make_agent(name, env, **{**akw, **({"seed": seed} if name == "random" else {})})
-        eps.append(run_episode(wrapped, policy, seed=seed, keep_trace=run.episodes == 1))
+        eps.append(_with_ideal_trace(run_episode(wrapped, policy, seed=seed,
+                                                 keep_trace=run.episodes == 1), wrapped))
     env.close()
     return eps if run.episodes > 1 else eps[0]
+
+
+def _wrapped(env: gym.Env, run: Run, contact: str, use_filter: bool) -> gym.Env:
+    """``env`` as the study steps it: through the run's safety filter (unless ``use_filter``
+    is False) and, in the ideal mode, :class:`_IdealMode` with the run's ``ideal_stop``."""
+    filt = run.filter if use_filter else None
+    wrapped = GraspSafetyFilter(env, **filt) if filt is not None else env
+    return _IdealMode(wrapped, run.ideal_stop) if contact == "ideal" else wrapped
+
+
+def _with_ideal_trace(result: EpisodeResult, wrapped: gym.Env) -> EpisodeResult:
+    """``result`` with the ideal mode's β_req per step in its trace (``beta_req``, (steps, n),
+    inf where a contact would separate), when it keeps one."""
+    if isinstance(wrapped, _IdealMode) and result.trace:
+        n = len(wrapped.unwrapped.fingers)
+        result.trace["beta_req"] = (np.array(wrapped.beta) if wrapped.beta
+                                    else np.zeros((0, n)))
+    return result
 
 
 def _episode(item: tuple) -> EpisodeResult | RuntimeError:
@@ -723,12 +918,12 @@ def _episode(item: tuple) -> EpisodeResult | RuntimeError:
     env = None
     try:
         env = gym.make(run.env_id, **_env_kwargs(run, contact, horizon_s))
-        filt = run.filter if use_filter else None
-        wrapped = GraspSafetyFilter(env, **filt) if filt is not None else env
+        wrapped = _wrapped(env, run, contact, use_filter)
         name = agent or run.agent
         akw = _agent_kwargs(run, contact) if agent is None else {}
         policy = make_agent(name, env, **{**akw, **({"seed": seed} if name == "random" else {})})
-        return run_episode(wrapped, policy, seed=seed, keep_trace=run.episodes == 1)
+        return _with_ideal_trace(run_episode(wrapped, policy, seed=seed,
+                                             keep_trace=run.episodes == 1), wrapped)
     except RuntimeError as exc:
         return exc
     finally:
@@ -899,7 +1094,8 @@ def run_study(name: str, out: Path | None = None, progress: bool = True,
                              "agent": _agent_kwargs(r, mode),
                              "filter": None if r.filter is None else
                              {k: getattr(v, "label", repr(v)) if callable(v) else v
-                              for k, v in r.filter.items()}},
+                              for k, v in r.filter.items()},
+                             **({"ideal_stop": list(r.ideal_stop)} if mode == "ideal" else {})},
                   "metrics": _metrics(results[r.label])} for r in study.runs],
         "claims": claims,
         "physical": physical,
@@ -950,8 +1146,11 @@ def _plot(study: Study, results: dict, path: Path) -> None:
         color = f"C{i % 10}"
         end = "kept" if r.success else f"{r.failure} at {r.failure_time:.2f} s"
         name = f"{label} ({end})"
-        series = (r.trace["e_p"], r.trace["e_gamma"], r.trace["beta"].max(axis=1),
-                  r.trace["contact_margin"])
+        beta, ideal = _required_friction(r)
+        mu_r = r.friction
+        # the ideal contact's β_req, inf where a contact would separate: drawn at 3 μ
+        beta = np.minimum(beta.max(axis=1), 3 * mu_r) if len(beta) else np.zeros(0)
+        series = (r.trace["e_p"], r.trace["e_gamma"], beta, r.trace["contact_margin"])
         for a, y in zip(ax, series):
             tt = t[:len(y)]
             a.plot(tt, y, color=color, label=name if a is ax[0] else None)
@@ -966,7 +1165,8 @@ def _plot(study: Study, results: dict, path: Path) -> None:
                   label="grey: a contact off the fingertip surface")
     ax[0].set_ylabel("position error\n‖e_p‖ [m]")
     ax[1].set_ylabel("orientation error\n‖e_γ‖ [rad]")
-    ax[2].set_ylabel("required friction\nmax_i β_i = ‖f_t‖ / f_n")
+    ax[2].set_ylabel("required friction\nmax_i β_i = ‖f_t‖ / f_n" + (
+        "\n(ideal: β_req of the holding\nforce, at most 3μ)" if ideal else ""))
     ax[3].set_ylabel("min fingertip margin [rad]\n(contact to the edge of\nthe fingertip workspace)")
     ax[3].set_xlabel("t [s]   (✗: the run ended with a failure there)")
     ax[0].set_title(f"{study.name} ({study.section})")
