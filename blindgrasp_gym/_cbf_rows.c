@@ -583,7 +583,7 @@ done:
  * contact_frames for next step's error envelope. Only elementwise IEEE operations are done
  * here; the cubic class-K terms k h^3 are evaluated by the ``power`` callable the caller passes
  * (numpy.power, which the reference uses: its vectorised pow is not the C library's), and the
- * dot products stay in NumPy, so both paths give the same bits. */
+ * products A u stay in NumPy, so both paths give the same bits. */
 
 static int get_bool(PyObject *obj, Buf *buf, Py_ssize_t len, const char *name, int writable) {
   buf->held = 0;
@@ -866,6 +866,151 @@ static PyObject *robust_pre(PyObject *self, PyObject *args) {
   }
 done:
   for (int k = 0; k < 13; k++)
+    if (buf[k].held) PyBuffer_Release(&buf[k].b);
+  return result;
+}
+
+PyDoc_STRVAR(robust_pre_step_doc,
+"robust_pre_step(n, w, ls, flags, params, obs, icontact, itouchrow, iforce, Lambda, touch,\n"
+"                remembered, o_rows, touch_rows, lost_s, E, pred_rows, pred_frames, pred_on,\n"
+"                mass) -> int\n\n"
+"What robust_pre does, with the envelope's measured rows L f formed here, and the mass\n"
+"observer. flags (touch_hold, envelope, has_prediction, mass_observer); params (dt,\n"
+"touch_hold_s + 1e-12, decay, g (3), |g|^2, k, the mass guess). L = Lambda R^T of the last\n"
+"step's contact frames pred_frames (n x 3 x 3) and f = obs[iforce] * touch: L[k][j] =\n"
+"(Lam[k][0] R[j][0] + Lam[k][1] R[j][1]) + Lam[k][2] R[j][2] and (L f)[k] = (L[k][0] f[0] +\n"
+"L[k][1] f[1]) + L[k][2] f[2], the order of GraspConstraintFilter._pyramid_rows and\n"
+"_rows_times_force. Mass observer (every finger touching, |g|^2 > 0): the summed force t\n"
+"(finger by finger), m = -((t0 g0 + t1 g1) + t2 g2) / |g|^2 held in [0.2, 5] x the guess,\n"
+"mass[0] += k (m - mass[0]). Returns how many fingers are only remembered.");
+
+static PyObject *robust_pre_step(PyObject *self, PyObject *args) {
+  int n, w, ls, f_hold, f_env, f_pred, f_mass;
+  PyObject *objs[16];
+  if (!PyArg_ParseTuple(args, "iii(iiii)OOOOOOOOOOOOOOOO", &n, &w, &ls, &f_hold, &f_env,
+                        &f_pred, &f_mass, &objs[0], &objs[1], &objs[2], &objs[3], &objs[4],
+                        &objs[5], &objs[6], &objs[7], &objs[8], &objs[9], &objs[10],
+                        &objs[11], &objs[12], &objs[13], &objs[14], &objs[15]))
+    return NULL;
+  if (n < 1 || n > MAXN || w < 1 || w > 16 || ls < 1 || ls > MAXLS) {
+    PyErr_SetString(PyExc_ValueError, "robust_pre_step: sizes out of range");
+    return NULL;
+  }
+  Py_ssize_t nobs = PyObject_Length(objs[1]);
+  if (nobs < 0) return NULL;
+  enum { PAR, OBS, IC, ITR, IFO, LAM, TOUCH, REM, OROWS, TROWS, LOST, EE, PR, PFR, PON, MASS };
+  const Py_ssize_t len[16] = {9, nobs, n, n * w, 3 * n, 3 * ls, n, n, nobs, n * w, n, n,
+                              n * ls, 9 * n, n, 1};
+  static const char *names[16] = {"params", "obs", "icontact", "itouchrow", "iforce",
+                                  "Lambda", "touch", "remembered", "o_rows", "touch_rows",
+                                  "lost_s", "E", "pred_rows", "pred_frames", "pred_on",
+                                  "mass"};
+  static const int writable[16] = {0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 0, 0, 0, 1};
+  Buf buf[16];
+  memset(buf, 0, sizeof(buf));
+  PyObject *result = NULL;
+  void *p[16];
+  for (int k = 0; k < 16; k++) {
+    p[k] = NULL;
+    /* no prediction (or no envelope): unused */
+    if (!(f_env && f_pred) && (k == PR || k == PFR || k == PON || k == LAM)) continue;
+    if (!f_mass && k == MASS) continue;
+    int rc = (k == TOUCH || k == REM || k == PON)
+                 ? get_bool(objs[k], &buf[k], len[k], names[k], writable[k])
+                 : get_buf(objs[k], &buf[k], len[k], names[k], writable[k]);
+    if (rc < 0) goto done;
+    p[k] = buf[k].b.buf;
+  }
+  {
+    const double *par = p[PAR], *obs = p[OBS], *ic = p[IC], *itr = p[ITR], *ifo = p[IFO],
+                 *lam = p[LAM], *pr = p[PR], *pfr = p[PFR];
+    unsigned char *touch = p[TOUCH], *rem = p[REM];
+    const unsigned char *pon = p[PON];
+    double *orows = p[OROWS], *trows = p[TROWS], *lost = p[LOST], *E = p[EE],
+           *mass = p[MASS];
+    const double dt = par[0], hold = par[1], decay = par[2];
+    for (int i = 0; i < n; i++) {
+      Py_ssize_t c = (Py_ssize_t)ic[i];
+      if (!(ic[i] >= 0 && ic[i] < nobs)) {
+        PyErr_SetString(PyExc_IndexError, "robust_pre_step: index out of range");
+        goto done;
+      }
+      touch[i] = obs[c] > 0.5;
+      for (int k = 0; k < w; k++) {
+        const double j = itr[i * w + k];
+        if (!(j >= 0 && j < nobs)) {
+          PyErr_SetString(PyExc_IndexError, "robust_pre_step: index out of range");
+          goto done;
+        }
+      }
+      for (int a = 0; a < 3; a++)
+        if (!(ifo[3 * i + a] >= 0 && ifo[3 * i + a] < nobs)) {
+          PyErr_SetString(PyExc_IndexError, "robust_pre_step: index out of range");
+          goto done;
+        }
+    }
+    int nrem = 0;
+    if (f_hold) {  /* _remember_touch */
+      for (int i = 0; i < n; i++) {
+        if (touch[i])
+          for (int k = 0; k < w; k++) trows[i * w + k] = obs[(Py_ssize_t)itr[i * w + k]];
+        lost[i] = touch[i] ? 0.0 : lost[i] + dt;
+        rem[i] = !touch[i] && lost[i] <= hold;
+        nrem += rem[i];
+      }
+      if (nrem) {
+        memcpy(orows, obs, sizeof(double) * nobs);
+        for (int i = 0; i < n; i++)
+          if (rem[i])
+            for (int k = 0; k < w; k++) orows[(Py_ssize_t)itr[i * w + k]] = trows[i * w + k];
+      }
+    } else {
+      for (int i = 0; i < n; i++) rem[i] = 0;
+    }
+    if (f_env) {  /* _update_error_envelope, with measured = L f of this step's force */
+      for (int i = 0; i < n; i++) {
+        double Ei = E[i] * decay;
+        if (f_pred) {
+          const double t = touch[i] ? 1.0 : 0.0, *R = pfr + 9 * i;
+          double f[3], e = 0.0;
+          for (int a = 0; a < 3; a++) f[a] = obs[(Py_ssize_t)ifo[3 * i + a]] * t;
+          for (int k = 0; k < ls; k++) {
+            const double *lk = lam + 3 * k;
+            double L[3];
+            for (int j = 0; j < 3; j++)
+              L[j] = (lk[0] * R[3 * j] + lk[1] * R[3 * j + 1]) + lk[2] * R[3 * j + 2];
+            const double me = (L[0] * f[0] + L[1] * f[1]) + L[2] * f[2];
+            const double d = pr[i * ls + k] - me;
+            if (k == 0)
+              e = d;
+            else
+              e = (e >= d || isnan(e)) ? e : d;                 /* np.max */
+          }
+          if (pon[i]) Ei = (Ei >= e || isnan(Ei)) ? Ei : e;    /* np.maximum */
+        }
+        E[i] = (Ei >= 0.0 || isnan(Ei)) ? Ei : 0.0;
+      }
+    }
+    if (f_mass) {  /* _observe_mass with touch: every finger touching */
+      int all = 1;
+      for (int i = 0; i < n; i++) all = all && touch[i];
+      const double *g = par + 3, gg = par[6], k = par[7], guess = par[8];
+      if (all && gg != 0.0) {
+        double t[3];
+        for (int a = 0; a < 3; a++) t[a] = obs[(Py_ssize_t)ifo[a]];
+        for (int i = 1; i < n; i++)
+          for (int a = 0; a < 3; a++) t[a] += obs[(Py_ssize_t)ifo[3 * i + a]];
+        double m = -((t[0] * g[0] + t[1] * g[1]) + t[2] * g[2]) / gg;
+        const double lo = 0.2 * guess, hi = 5.0 * guess;
+        if (lo > m) m = lo;   /* Python's max(m, lo), then min(., hi) */
+        if (hi < m) m = hi;
+        mass[0] += k * (m - mass[0]);
+      }
+    }
+    result = PyLong_FromLong(nrem);
+  }
+done:
+  for (int k = 0; k < 16; k++)
     if (buf[k].held) PyBuffer_Release(&buf[k].b);
   return result;
 }
@@ -1202,6 +1347,7 @@ static PyMethodDef methods[] = {
     {"cbf_rows", cbf_rows, METH_VARARGS, cbf_rows_doc},
     {"robust_terms", robust_terms, METH_VARARGS, robust_terms_doc},
     {"robust_pre", robust_pre, METH_VARARGS, robust_pre_doc},
+    {"robust_pre_step", robust_pre_step, METH_VARARGS, robust_pre_step_doc},
     {"robust_post", robust_post, METH_VARARGS, robust_post_doc},
     {NULL, NULL, 0, NULL},
 };

@@ -15,9 +15,11 @@ r = p_c − p_t, ω = J_r q̇ (a rigid body's point velocity v_p = v_s + ω × r
 The same module holds the robust configuration's per-step ingredients
 (:class:`CompiledRobustTerms`: touch memory, the error envelope, the measured contact-location
 rows, the joint observer, the margin, the backup trigger, the active set and the next step's
-predictions) and the step's elementwise helpers (the touched forces, the mass observer's summed
-force, the finiteness checks, the rate-limited torque box, the clip, the skip test's
-comparisons), bit-identical to their NumPy reference expressions.
+predictions, the mass observer) and the step's elementwise helpers (the touched forces, the
+mass observer's summed force, the finiteness checks, the rate-limited torque box, the clip, the
+skip test's comparisons), bit-identical to their NumPy reference expressions. What these pack
+from the settings each step is packed again only after a write to a ``FilterSettings`` or
+``ClassK`` field (:func:`settings_writes`).
 
 It covers the blind model with the built-in class-K functions (:func:`linear`, :func:`cubic`);
 the exact-model mode (privileged object state) and custom α functions use the Python reference,
@@ -40,13 +42,28 @@ if TYPE_CHECKING:
     from .safety_filter import FilterSettings
 
 __all__ = ["load_rows_kernel", "load_robust_kernel", "ROBUST_FUNCTIONS", "CompiledRows",
-           "CompiledRobustTerms",
+           "CompiledRobustTerms", "settings_written", "settings_writes",
            "alpha_code", "MAX_FINGERS", "MAX_JOINTS",
            "MAX_PYRAMID_FACES"]
 
 # The kernel's fixed array sizes (MAXN, MAXM, MAXLS in _cbf_rows.c); larger problems use the
 # NumPy reference.
 MAX_FINGERS, MAX_JOINTS, MAX_PYRAMID_FACES = 4, 16, 8
+
+# How many writes to a FilterSettings or ClassK field there have been (in this process): what
+# the compiled paths pack from the settings each step (the kernels' parameter arrays, which
+# ingredients run compiled) is packed again only after a write, not on every step.
+_writes = [0]
+
+
+def settings_written() -> None:
+    """Note a write to a ``FilterSettings`` or ``ClassK`` field (their ``__setattr__``)."""
+    _writes[0] += 1
+
+
+def settings_writes() -> int:
+    """The count :func:`settings_written` keeps: equal counts, the same settings."""
+    return _writes[0]
 
 
 def load_rows_kernel() -> tuple[Any, str]:
@@ -58,7 +75,7 @@ def load_rows_kernel() -> tuple[Any, str]:
 #: The compiled functions of the robust configuration's per-step path, in the order
 #: :func:`load_robust_kernel` gives them.
 ROBUST_FUNCTIONS = ("robust_terms", "robust_pre", "robust_post", "touch_forces", "force_sum",
-                    "all_ge", "finite_sum", "box", "clip")
+                    "all_ge", "finite_sum", "box", "clip", "robust_pre_step")
 
 
 def load_robust_kernel() -> tuple[Any, ...] | None:
@@ -115,17 +132,27 @@ class CompiledRows:
         self.Lambda = np.ascontiguousarray(Lambda[:l_s, :3], dtype=float)
         self.q_min = np.ascontiguousarray(q_min, dtype=float)
         self.q_max = np.ascontiguousarray(q_max, dtype=float)
+        self._params: np.ndarray | None = None
+        self._params_key: tuple[int, Any] = (-1, None)
 
     def params(self) -> np.ndarray | None:
         """The packed parameters, or None when α₁ or α₂ has since been set to a custom
-        function (the caller then uses the reference)."""
+        function (the caller then uses the reference). One kept array: packed again after a
+        write to the settings (:func:`settings_writes`) or a new object size; the object mass
+        (the mass observer moves it) is written on every call."""
         s, o = self.settings, self.obj
-        a1, a2 = alpha_code(s.alpha1), alpha_code(s.alpha2)
-        if a1 is None or a2 is None:
-            return None
-        return np.array([o.mass, *o.size, *self.gravity, self.damping, s.slip_margin,
-                         s.joint_margin, s.joint_rate_margin, s.tip_margin, s.tip_rate_margin,
-                         s.nu, *a1, *a2], dtype=float)
+        p = self._params
+        if p is None or self._params_key != (_writes[0], o.size):
+            a1, a2 = alpha_code(s.alpha1), alpha_code(s.alpha2)
+            if a1 is None or a2 is None:
+                return None
+            p = self._params = np.array(
+                [o.mass, *o.size, *self.gravity, self.damping, s.slip_margin, s.joint_margin,
+                 s.joint_rate_margin, s.tip_margin, s.tip_rate_margin, s.nu, *a1, *a2],
+                dtype=float)
+            self._params_key = (_writes[0], o.size)
+        p[0] = o.mass
+        return p
 
     def build(self, params: np.ndarray, q: np.ndarray, qd: np.ndarray, touch: np.ndarray,
               loc: np.ndarray, normals: np.ndarray, xi: np.ndarray, p_t: np.ndarray,
@@ -172,7 +199,9 @@ class CompiledRobustTerms:
     same elementwise arithmetic in the same order as the NumPy reference methods of
     :class:`~blindgrasp_gym.wrappers.safety_filter.GraspConstraintFilter`, with the cubic
     class-K terms evaluated by ``numpy.power`` (as the reference does), so both give the same
-    bits (``tests/test_compiled_rows_robust.py``). The dot products stay in NumPy.
+    bits (``tests/test_compiled_rows_robust.py``). The products A u stay in NumPy (one per
+    step, :meth:`post`); the error envelope's L f and the mass observer's (Σ f)·g are
+    written out in one fixed order in both paths (:meth:`pre_step`).
 
     The output arrays (:attr:`b_model`, :attr:`q0`, :attr:`frames`, :meth:`touch_forces`'s)
     are reused by the next call. :attr:`all_ge` is ``bool(numpy.all(x >= lo))`` on two float64
@@ -182,7 +211,7 @@ class CompiledRobustTerms:
                  l_s: int, n_obs: int, icontact: np.ndarray, itouchrow: np.ndarray,
                  iforce: np.ndarray, names: list[str]) -> None:
         (self.kernel, self.pre_kernel, self.post_kernel, self.force_kernel, self.sum_kernel,
-         self.all_ge, self._finite_sum, self._box, self._clip) = kernels
+         self.all_ge, self._finite_sum, self._box, self._clip, self.pre_step_kernel) = kernels
         self.names = tuple(names)
         self.rows = l_s * n + 2 * m + 4 * n
         self.n, self.m, self.l_s = n, m, l_s
@@ -198,6 +227,8 @@ class CompiledRobustTerms:
         self.remembered = np.zeros(n, dtype=bool)
         self.o_rows = np.zeros(n_obs)
         self.pre_params = np.zeros(3)
+        self.step_params = np.zeros(9)
+        self.mass = np.zeros(1)
         nl = 4 * n
         self.cube_in = np.zeros(2 * nl + m)
         self.cube_out = np.zeros(2 * nl + m)
@@ -205,6 +236,7 @@ class CompiledRobustTerms:
         self.q0 = np.empty(m)
         self.frames = np.empty((n, 3, 3))
         self.params = np.zeros(9)
+        self._params_key: tuple[int, float] = (-1, math.nan)
         self._none_m = np.zeros(m)
 
     @staticmethod
@@ -221,13 +253,17 @@ class CompiledRobustTerms:
                  xi_prev_touch: np.ndarray, xi_rate: np.ndarray, qd_prev: np.ndarray,
                  qdd_pred: np.ndarray | None, joint_bias: np.ndarray, E: np.ndarray,
                  normals: np.ndarray) -> bool:
-        """Update ``b`` and the observers' state in place; True when the backup triggers."""
-        s = settings
-        a2 = cast(tuple[int, float], alpha_code(s.alpha2))
-        a1 = cast(tuple[int, float], alpha_code(s.alpha1))
+        """Update ``b`` and the observers' state in place; True when the backup triggers.
+        The kernel's parameters are packed from ``settings`` again after a write to them."""
         p = self.params
-        p[0], p[1], p[2], p[3], p[4] = dt, s.tip_rate_margin, s.nu, s.joint_observer, s.margin_gain
-        p[5], p[6], p[7], p[8] = s.backup_trigger, a2[0], a2[1], a1[1]
+        if self._params_key != (_writes[0], dt):
+            s = settings
+            a2 = cast(tuple[int, float], alpha_code(s.alpha2))
+            a1 = cast(tuple[int, float], alpha_code(s.alpha1))
+            p[0], p[1], p[2], p[3] = dt, s.tip_rate_margin, s.nu, s.joint_observer
+            p[4], p[5], p[6], p[7], p[8] = (s.margin_gain, s.backup_trigger, a2[0], a2[1],
+                                            a1[1])
+            self._params_key = (_writes[0], dt)
         return bool(self.kernel(
             self.n, self.m, self.l_s, flags, p, np.power, self.cube_in, self.cube_out, xi, touch,
             qd, H, B, b, xi_prev, xi_prev_touch, xi_rate, qd_prev,
@@ -294,6 +330,28 @@ class CompiledRobustTerms:
                                pred_rows if have else p, measured if have else p, pred_on)
         return (self.o_rows, self.remembered) if nrem else (obs, None), self.touch
 
+    def pre_step(self, obs: np.ndarray, flags: tuple[int, int, int, int], params: np.ndarray,
+                 Lambda: np.ndarray, touch_rows: np.ndarray, lost_s: np.ndarray,
+                 E: np.ndarray, pred_rows: np.ndarray | None, pred_frames: np.ndarray | None,
+                 pred_on: np.ndarray, mass: float
+                 ) -> tuple[tuple[np.ndarray, np.ndarray | None], np.ndarray, float]:
+        """Touch memory, the error envelope with its measured rows L f formed in C from the
+        last step's contact frames, and the mass observer (``robust_pre_step``), state updated
+        in place: ((the observation the rows are built from, which fingers are only
+        remembered: None when none is), which touch in ``obs``, the new object mass).
+        ``flags``: (touch memory, envelope, a prediction, mass observer); ``params``: (dt,
+        touch_hold_s + 1e-12, decay, g (3), ‖g‖², the observer's gain T_s/τ (≤ 1), the mass
+        guess)."""
+        m = self.mass
+        m[0] = mass
+        have = pred_rows is not None
+        p = params
+        nrem = self.pre_step_kernel(
+            self.n, self.width, self.l_s, flags, p, obs, self.icontact, self.itouchrow,
+            self.iforce, Lambda, self.touch, self.remembered, self.o_rows, touch_rows, lost_s,
+            E, pred_rows if have else p, pred_frames if have else p, pred_on, m)
+        return ((self.o_rows, self.remembered) if nrem else (obs, None)), self.touch, float(m[0])
+
     def active(self, Au: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, list[str]]:
         """(slack A u − b̂, the names of the rows with slack < 1e-6 (1 + |b̂|)) at the torque
         whose A u is ``Au`` (``robust_post``)."""
@@ -301,6 +359,24 @@ class CompiledRobustTerms:
         names = self.post_kernel(self.rows, self.l_s * self.n, self.m, (1, 0, 0), 0.0,
                                  self.names, Au, b, slack, Au, Au, Au, Au, Au, Au)
         return slack, names
+
+    def post(self, Au: np.ndarray, b: np.ndarray, eps: float, b_model: np.ndarray,
+             slip: bool, joint: bool) -> tuple[np.ndarray, list[str], np.ndarray | None,
+                                               np.ndarray | None]:
+        """:meth:`active` and :meth:`predictions` in one ``robust_post`` call from the one
+        product ``Au`` = A u (its first rows are the no-slip rows' A u, the next m the q_max
+        rows'): (slack, active names, the pyramid rows' prediction (n, l_s) when ``slip``,
+        the joint one when ``joint``)."""
+        ns, m = self.l_s * self.n, self.m
+        slack = np.empty(self.rows)
+        pred = np.empty(ns) if slip else None
+        qdd = np.empty(m) if joint else None
+        dummy = self.q0
+        names = self.post_kernel(
+            self.rows, ns, m, (1, int(slip), int(joint)), eps, self.names, Au, b, slack,
+            Au[:ns] if slip else dummy, b_model, dummy if pred is None else pred,
+            Au[ns:ns + m] if joint else dummy, self.q0, dummy if qdd is None else qdd)
+        return slack, names, (None if pred is None else pred.reshape(self.n, self.l_s)), qdd
 
     def predictions(self, eps: float, Aslip_u: np.ndarray | None, b_model: np.ndarray,
                     Ajoint_u: np.ndarray | None, q0: np.ndarray

@@ -45,11 +45,6 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-try:        # what np.einsum(..., optimize=False) calls, without its Python wrapper: the same result
-    from numpy._core.multiarray import c_einsum as _c_einsum
-except ImportError:                                # pragma: no cover (another NumPy layout)
-    _c_einsum = np.einsum
-
 from ..agents.registry import AGENTS, make_agent
 from ..grasp.fingertip_surface import flat_contact_coordinate_rates
 from ..grasp.friction import contact_frames, friction_pyramid, inscribed_pyramid_coefficient
@@ -57,7 +52,9 @@ from ..models.nominal import NominalHand
 from ..models.objects import object_spec
 from ..qp import DenseQP, QPResult
 from .cbf_rows import (MAX_FINGERS, MAX_JOINTS, MAX_PYRAMID_FACES, CompiledRobustTerms,
-                       CompiledRows, load_robust_kernel, load_rows_kernel, unsupported)
+                       CompiledRows, load_robust_kernel, load_rows_kernel, settings_written,
+                       unsupported)
+from .cbf_rows import _writes as _settings_writes
 from .grasp_model import BlindObjectModel, ObjectState, grasp_dynamics
 
 # MuJoCo's functions the filter calls each step, looked up once
@@ -75,6 +72,10 @@ class ClassK:
     derivative: a named, picklable value (the compiled rows read ``kind`` and ``k``)."""
 
     __slots__ = ("kind", "k")
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        object.__setattr__(self, name, value)
+        settings_written()         # the compiled paths pack (kind, k) again
 
     def __init__(self, kind: str, k: float):
         if kind not in ("linear", "cubic"):
@@ -134,6 +135,31 @@ def _derivative(alpha: Callable[[float], float], h: float) -> float:
         return float(d(h))
     eps = 1e-6 * max(1.0, abs(h))
     return (alpha(h + eps) - alpha(h - eps)) / (2 * eps)
+
+
+def _pyramid_rows(Lambda: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """L = Λ R_cpᵀ per contact, (n, l_s, 3), from Λ (l_s, 3) and the contact frames R_cp
+    (n, 3, 3): L[i, k, j] = (Λ[k, 0] R[i, j, 0] + Λ[k, 1] R[i, j, 1]) + Λ[k, 2] R[i, j, 2], each
+    product and sum one IEEE operation in that order (what ``robust_pre_step`` in
+    ``_cbf_rows.c`` computes, so both give the same bits)."""
+    lam = Lambda[None, :, None, :]
+    R = frames[:, None, :, :]
+    return (lam[..., 0] * R[..., 0] + lam[..., 1] * R[..., 1]) + lam[..., 2] * R[..., 2]
+
+
+def _rows_times_force(L: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """L f per contact, (n, l_s), from L (n, l_s, 3) and the forces f (n, 3):
+    (L[i, k, 0] f[i, 0] + L[i, k, 1] f[i, 1]) + L[i, k, 2] f[i, 2] (``robust_pre_step``'s
+    order)."""
+    F = f[:, None, :]
+    return (L[..., 0] * F[..., 0] + L[..., 1] * F[..., 1]) + L[..., 2] * F[..., 2]
+
+
+def _dot3(a: Any, b: Any) -> float:
+    """(a₀b₀ + a₁b₁) + a₂b₂ of two 3-vectors in Python floats (``robust_pre_step``'s
+    order)."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    return (a0 * float(b[0]) + a1 * float(b[1])) + a2 * float(b[2])
 
 
 def _finite_sum(x: np.ndarray) -> bool:
@@ -288,6 +314,10 @@ class FilterSettings:
     backup_release: int = 0              # also trigger when the rate limit was released on this
     #                                      many of the last 10 steps (0: off)
     config: str = "thesis"               # the name of the configuration these came from
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        object.__setattr__(self, name, value)
+        settings_written()         # what the filter packs from the settings is packed again
 
     def validate(self) -> FilterSettings:
         """Raise ``ValueError`` naming the first bad setting (and what it accepts)."""
@@ -575,6 +605,7 @@ class GraspConstraintFilter:
         self._slip_nan = (math.nan,) * self.n_slip
         self._nominal_buffers: tuple[Any, ...] | None = None
         self._gg: tuple[Any, float] = (None, 0.0)   # (gravity, ‖gravity‖²) of the mass observer
+        self._plan: tuple[Any, ...] = (-1,)   # made by _step_plan on the first step
         robust = load_robust_kernel()
         #: the robustness ingredients' compiled path (None: the NumPy reference methods)
         self._robust = (CompiledRobustTerms(robust, n=self.n, m=self.m, l_s=s.l_s,
@@ -629,7 +660,7 @@ class GraspConstraintFilter:
         n = self.n
         self.error_envelope = np.zeros(n)        # E_i (N): measured no-slip prediction error
         self._pred_rows: np.ndarray | None = None    # (n, l_s) L f̂(u) predicted last step
-        self._pred_L: np.ndarray | None = None   # (n, l_s, 3) the rows' L = Λ R_cpᵀ then
+        self._pred_frames: np.ndarray | None = None   # (n, 3, 3) their contact frames R_cp
         self._pred_on = np.zeros(n, dtype=bool)
         self._touch_rows = np.zeros((n, self._itouchrow.shape[1]))
         self._lost_s = np.full(n, math.inf)      # time since each finger last touched
@@ -736,22 +767,22 @@ class GraspConstraintFilter:
 
     def _robust_pre(self, obs: np.ndarray
                     ) -> tuple[tuple[np.ndarray, np.ndarray | None], np.ndarray]:
-        """:meth:`_remember_touch` and :meth:`_update_error_envelope` by the compiled
-        :meth:`CompiledRobustTerms.pre` (the same bits; the einsum stays in NumPy): ((the
-        observation the rows are built from, which fingers are only remembered or None),
-        which touch in ``obs``)."""
-        s = self.settings
-        envelope = s.margin_gain > 0
-        measured = None
-        robust = cast(CompiledRobustTerms, self._robust)
-        if envelope and self._pred_rows is not None:
-            measured = _c_einsum("nkj,nj->nk", cast(np.ndarray, self._pred_L),
-                                 robust.touch_forces(obs))
-        return robust.pre(
-            obs, s.touch_hold_s > 0, envelope, self.control_dt, s.touch_hold_s,
-            math.exp(-self.control_dt / s.margin_decay_s), self._touch_rows, self._lost_s,
-            self.error_envelope, self._pred_rows if envelope else None, measured,
-            self._pred_on)
+        """:meth:`_remember_touch`, :meth:`_update_error_envelope` and
+        :meth:`_observe_mass` by the compiled :meth:`CompiledRobustTerms.pre_step` (the same
+        bits; the parameters from the step's plan, :meth:`_step_plan`): ((the observation the
+        rows are built from, which fingers are only remembered or None), which touch in
+        ``obs``)."""
+        plan = self._plan
+        flags = plan[11]
+        pred = self._pred_rows if flags[1] else None
+        if pred is not None:
+            flags = (flags[0], flags[1], 1, flags[3])
+        out, touch, mass = cast(CompiledRobustTerms, self._robust).pre_step(
+            obs, flags, plan[10], self.Lambda, self._touch_rows, self._lost_s,
+            self.error_envelope, pred, self._pred_frames, self._pred_on, self.object.mass)
+        if flags[3]:
+            self.object.mass = mass
+        return out, touch
 
     def _observe_mass(self, obs: np.ndarray, touch: np.ndarray | None = None) -> None:
         """``mass_observer_s`` τ: the blind model's object mass from touch. With every
@@ -771,17 +802,12 @@ class GraspConstraintFilter:
                     return
             elif not touch.all():
                 return
-        cached = self._gg
-        if cached[0] is g:
-            gg = cached[1]
-        else:
-            gg = float(g @ g)
-            self._gg = (g, gg)
+        gg = self._gravity_norm2()
         if gg == 0.0 or (touch is None and not bool(np.all(obs[self._icontact] > 0.5))):
             return
         if total is None:
             total = obs[self._iforce].sum(axis=0)
-        m = -float(total @ g) / gg
+        m = -_dot3(total, g) / gg
         m = min(max(m, 0.2 * self.mass_guess), 5.0 * self.mass_guess)
         k = min(1.0, self.control_dt / self.settings.mass_observer_s)
         self.object.mass += k * (m - self.object.mass)
@@ -819,7 +845,8 @@ class GraspConstraintFilter:
         E = self.error_envelope * decay
         if self._pred_rows is not None:
             f = obs[self._iforce] * (obs[self._icontact] > 0.5)[:, None]
-            measured = np.einsum("nkj,nj->nk", cast(np.ndarray, self._pred_L), f)
+            measured = _rows_times_force(
+                _pyramid_rows(self.Lambda, cast(np.ndarray, self._pred_frames)), f)
             e = np.max(self._pred_rows - measured, axis=1)
             E = np.where(self._pred_on, np.maximum(E, e), E)
         self.error_envelope = np.maximum(E, 0.0)
@@ -994,6 +1021,41 @@ class GraspConstraintFilter:
         return A, b, barriers
 
     # ------------------------------------------------------------------ solve
+    def _step_plan(self) -> tuple[Any, ...]:
+        """What ``solve`` decides from the settings alone, made again after a write to them
+        (or another compiled path: ``_robust``, ``backup_policy``): (the settings writes it was
+        made at, ``_robust``, ``backup_policy``, touch memory and the envelope compiled, the
+        robust terms compiled, the envelope's decay e^{−T_s/τ}, the rate limit's step (N·m)
+        or None, the active set and the predictions in one compiled call after the step)."""
+        s, robust = self.settings, self._robust
+        pre_fast = robust is not None and (s.touch_hold_s > 0 or s.margin_gain > 0)
+        fast = (robust is not None and (
+            s.measured_rates or s.joint_observer > 0 or s.margin_gain > 0
+            or self.backup_policy is not None) and CompiledRobustTerms.applies(s))
+        decay = math.exp(-self.control_dt / s.margin_decay_s)
+        du = None if s.rate_limit is None else s.rate_limit * self.u_max
+        one_post = fast and not self.n_ceiling and s.lipschitz is None
+        g = self.gravity
+        mass = s.mass_observer_s > 0
+        pre_params = np.array([self.control_dt, s.touch_hold_s + 1e-12, decay, *g,
+                               self._gravity_norm2(), min(1.0, self.control_dt / s.mass_observer_s)
+                               if mass else 0.0, self.mass_guess])
+        pre_flags = (int(s.touch_hold_s > 0), int(s.margin_gain > 0), 0, int(mass))
+        plan = (_settings_writes[0], robust, self.backup_policy, pre_fast, fast, decay, du,
+                one_post, g, self.mass_guess, pre_params, pre_flags)
+        self._plan = plan
+        return plan
+
+    def _gravity_norm2(self) -> float:
+        """‖g‖² of the mass observer ((g₀g₀ + g₁g₁) + g₂g₂), kept while ``gravity`` is."""
+        g = self.gravity
+        cached = self._gg
+        if cached[0] is g:
+            return cached[1]
+        gg = _dot3(g, g)
+        self._gg = (g, gg)
+        return gg
+
     def solve(self, obs: np.ndarray, u_nom: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
         t0 = time.perf_counter()
         obs = np.asarray(obs, dtype=float)
@@ -1003,6 +1065,12 @@ class GraspConstraintFilter:
         reason = None
         s = self.settings
         robust = self._robust
+        plan = self._plan
+        if (plan[0] != _settings_writes[0] or plan[1] is not robust
+                or plan[2] is not self.backup_policy or plan[8] is not self.gravity
+                or plan[9] != self.mass_guess):
+            plan = self._step_plan()
+        pre_fast, plan_fast, du, one_post = plan[3], plan[4], plan[6], plan[7]
         finite = robust.finite_sum if robust is not None else _finite_sum
         nom_ok = u_nom.shape == (self.m,) and finite(u_nom)
         rows_fallback = None      # why u_nom was replaced by zero torque ("rows" fallback)
@@ -1020,15 +1088,17 @@ class GraspConstraintFilter:
         b_model = None
         built = False             # the rows were built this step (report["barriers"] holds them)
         fast = False              # the compiled robust terms ran (CompiledRobustTerms)
+        Au = None                 # A u at the torque u (one product for the slack, active set
+        #                           and the next step's predictions)
+        post = False              # active set and predictions left for one compiled call below
         if reason is None:
             remembered: np.ndarray | None
-            if self._robust is not None and (s.touch_hold_s > 0 or s.margin_gain > 0):
-                # the same as the reference lines below, touch memory and the envelope compiled
-                (o_rows, remembered), touch_obs = self._robust_pre(obs)
+            if pre_fast:
+                # the same as the reference lines below, touch memory, the envelope and the
+                # mass observer compiled
+                (o_rows, remembered), _ = self._robust_pre(obs)
                 if s.touch_hold_s <= 0:
                     remembered = None
-                if s.mass_observer_s > 0:
-                    self._observe_mass(obs, touch_obs)
             else:
                 o_rows, remembered = (self._remember_touch(obs) if s.touch_hold_s > 0
                                       else (obs, None))
@@ -1048,12 +1118,10 @@ class GraspConstraintFilter:
                 if remembered is not None and remembered.any():
                     report["remembered"] = [f for f, r in zip(self.fingers, remembered) if r]
                 low = None
-                fast = (self._robust is not None and (
-                    s.measured_rates or s.joint_observer > 0 or s.margin_gain > 0
-                    or self.backup_policy is not None) and CompiledRobustTerms.applies(s))
+                fast = plan_fast
                 if fast:        # the same as the reference lines below, in one compiled call
                     low = self._robust_terms(o_rows, obs, b)
-                    b_model = cast(CompiledRobustTerms, self._robust).b_model
+                    b_model = cast(CompiledRobustTerms, robust).b_model
                 else:
                     b_model = b[:ns].copy()
                     if s.measured_rates:
@@ -1069,8 +1137,7 @@ class GraspConstraintFilter:
                 if self.backup_policy is not None:
                     u_nom = self._backup_nominal(obs, u_nom, report, low)
                 xl, xu = self._qp_xl, self._qp_xu
-                if s.rate_limit is not None and self._u_applied is not None:
-                    du = s.rate_limit * self.u_max
+                if du is not None and self._u_applied is not None:
                     if robust is not None:
                         xl, xu = robust.box(xl, xu, self._u_applied, du)
                     else:
@@ -1079,18 +1146,23 @@ class GraspConstraintFilter:
                 # (the compiled rows are checked in C)
                 if self._rows is None and not math.isfinite(A.sum() + b.sum()):
                     reason = "non-finite constraints"
-                elif s.skip_feasible and self._meets(u_nom, xl, xu, A, b):
+                elif s.skip_feasible and (Au := self._meets(u_nom, xl, xu, A, b)) is not None:
                     # u_nom meets every row and bound: it is the QP's solution, no solve
                     u = u_nom.copy()
                     report["skipped"] = True
-                    slack, report["active"] = self._active(A, b, u, fast)
+                    if one_post:
+                        post = True
+                    else:
+                        slack, report["active"], Au = self._active(A, b, u, fast, Au)
                     self.last_A, self.last_b = A, b
                 else:
-                    res = self.qp.solve(self._qp_P, -2.0 * u_nom, self._qp_A, self._qp_b, A, b,
+                    Au = None
+                    c = -2.0 * u_nom
+                    res = self.qp.solve(self._qp_P, c, self._qp_A, self._qp_b, A, b,
                                         self._qp_hu, xl, xu)
                     if not res.solved and xl is not self._qp_xl:
                         # infeasible within the rate limit: the full torque range next
-                        res = self.qp.solve(self._qp_P, -2.0 * u_nom, self._qp_A, self._qp_b,
+                        res = self.qp.solve(self._qp_P, c, self._qp_A, self._qp_b,
                                             A, b, self._qp_hu, self._qp_xl, self._qp_xu)
                         report["rate_limit_released"] = True
                     if not res.solved and s.relax is not None:
@@ -1102,11 +1174,14 @@ class GraspConstraintFilter:
                         x = cast(np.ndarray, res.x)   # a solved QPResult has its x
                         u = (robust.clip(x, -self.u_max, self.u_max) if robust is not None
                              else np.minimum(np.maximum(x, -self.u_max), self.u_max))
-                        slack, report["active"] = self._active(A, b, u, fast)
+                        if one_post:
+                            post = True
+                        else:
+                            slack, report["active"], Au = self._active(A, b, u, fast)
                         self.last_A, self.last_b = A, b
                     else:
                         reason = f"QP {res.status}"
-        a = self.settings.lipschitz
+        a = s.lipschitz
         state = None
         if a is not None:
             state = np.concatenate([obs[self._iq], obs[self._iqd]])
@@ -1123,25 +1198,36 @@ class GraspConstraintFilter:
             report["fallback"] = True
             report["reason"] = reason
             self.stats["fallbacks"] += 1
+            post = False
             if built:
-                slack = A @ u - b
+                Au = A @ u
+                slack = Au - b
         else:
             self.last_x = obs[self.layout["x"]].copy()
         self.prev_u, self.prev_state = u, state
         self._u_applied = u
-        self._was_relaxed = bool(report.get("relaxed"))
+        self._was_relaxed = "relaxed" in report
         if s.backup_release:
             k, now = int(self.stats["steps"]) % 10, "rate_limit_released" in report
             self._n_released += now - self._released[k]
             self._released[k] = now
         if built and fast:               # next step's predictions below, in one compiled call
             r, m = ns, self.m
-            pred, qdd = cast(CompiledRobustTerms, self._robust).predictions(
-                s.slip_margin, A[:ns] @ u if s.margin_gain > 0 else None,
-                cast(np.ndarray, b_model),
-                A[r:r + m] @ u if s.joint_observer > 0 else None,
-                cast(CompiledRobustTerms, self._robust).q0)
+            rob = cast(CompiledRobustTerms, robust)
+            if post:                     # with the slack and the active set
+                slack, report["active"], pred, qdd = rob.post(
+                    A @ u if Au is None else Au, b, s.slip_margin, cast(np.ndarray, b_model), s.margin_gain > 0,
+                    s.joint_observer > 0)
+            else:
+                if Au is None:
+                    Au = A @ u
+                pred, qdd = rob.predictions(
+                    s.slip_margin, Au[:ns] if s.margin_gain > 0 else None,
+                    cast(np.ndarray, b_model), Au[r:r + m] if s.joint_observer > 0 else None,
+                    rob.q0)
         if built:                        # no-slip rows: predicted pyramid margin at u (N)
+            if Au is None and not fast and (s.margin_gain > 0 or s.joint_observer > 0):
+                Au = A @ u
             report["barriers"].defer(self._slip_names,
                                      _SlipMargin(self._touch, s.l_s, slack[:ns]), self._slip_nan)
             if self.n_ceiling:           # ceiling rows: f_max − predicted normal force at u (N)
@@ -1152,14 +1238,14 @@ class GraspConstraintFilter:
                 if fast:
                     self._pred_rows = pred
                 else:
-                    self._pred_rows = (A[:ns] @ u - b_model
+                    self._pred_rows = (cast(np.ndarray, Au)[:ns] - b_model
                                        + s.slip_margin).reshape(self.n, s.l_s)
-                if fast:
-                    frames = cast(CompiledRobustTerms, self._robust).frames
+                if fast:         # (the kernel's kept array: the next step's rewrites it)
+                    frames = cast(CompiledRobustTerms, robust).frames.copy()
                 else:
                     normals = np.where(self._touch[:, None], o_rows[self._inormal], self._ez)
                     frames = contact_frames(normals)
-                self._pred_L = self.Lambda @ frames.transpose(0, 2, 1)
+                self._pred_frames = frames     # L = Λ R_cpᵀ of them: _pyramid_rows
                 self._pred_on = self._touch.copy()
                 report["error_envelope"] = self.error_envelope.copy()
         else:
@@ -1179,49 +1265,61 @@ class GraspConstraintFilter:
                     h, Bv = self._H[r:r + m], self._B[r:r + m]
                     # q_max rows: s = −1, so q0 = −s q̈₀ = the drift term itself
                     q0 = self._row_drift(b_joint, h, -obs[self._iqd], Bv)
-                    self._qdd_pred = -(A[r:r + m] @ u) + q0
+                    self._qdd_pred = -cast(np.ndarray, Au)[r:r + m] + q0
         report["u"] = u.copy()
         if nom_ok:
             d = u - report["u_nom"]
-            report["correction"] = math.sqrt(float(d @ d))
+            correction = math.sqrt(float(d @ d))
         else:
-            report["correction"] = math.inf
+            correction = math.inf
+        report["correction"] = correction
         # Counted when the change exceeds the QP tolerance by far (0.1 % of the torque limit).
-        report["intervened"] = report["correction"] > 1e-3 * self.u_max
-        report["solve_time_s"] = time.perf_counter() - t0
+        intervened = correction > 1e-3 * self.u_max
+        report["intervened"] = intervened
+        dt = report["solve_time_s"] = time.perf_counter() - t0
         st = self.stats
         st["steps"] += 1
-        st["interventions"] += int(report["intervened"])
-        st["time_s"] += report["solve_time_s"]
+        st["interventions"] += int(intervened)
+        st["time_s"] += dt
         return u, report
 
     def _meets(self, u: np.ndarray, xl: np.ndarray, xu: np.ndarray, A: np.ndarray,
-               b: np.ndarray) -> bool:
-        """Whether ``u`` meets every bound and row, xl ≤ u ≤ xu and A u ≥ b (``skip_feasible``):
-        the same comparisons compiled when the robust terms are (no temporary arrays)."""
+               b: np.ndarray) -> np.ndarray | None:
+        """A u when ``u`` meets every bound and row, xl ≤ u ≤ xu and A u ≥ b
+        (``skip_feasible``), else None: the same comparisons compiled when the robust terms
+        are (no temporary arrays)."""
         robust = self._robust
         if robust is not None:
             ge = robust.all_ge
-            return bool(ge(u, xl) and ge(xu, u) and ge(A @ u, b))
-        return bool(np.all(u >= xl)) and bool(np.all(u <= xu)) and bool(np.all(A @ u >= b))
-
-    def _active(self, A: np.ndarray, b: np.ndarray, u: np.ndarray, fast: bool
-                ) -> tuple[np.ndarray, list[str]]:
-        """(slack A u − b̂ of every row, the names of the rows with slack < 1e-6 (1 + |b̂|))."""
-        if fast:             # the compiled kernel covers the rows it built, NumPy the ceiling
+            if not (ge(u, xl) and ge(xu, u)):
+                return None
             Au = A @ u
+            return Au if ge(Au, b) else None
+        if not (bool(np.all(u >= xl)) and bool(np.all(u <= xu))):
+            return None
+        Au = A @ u
+        return Au if bool(np.all(Au >= b)) else None
+
+    def _active(self, A: np.ndarray, b: np.ndarray, u: np.ndarray, fast: bool,
+                Au: np.ndarray | None = None) -> tuple[np.ndarray, list[str], np.ndarray]:
+        """(slack A u − b̂ of every row, the names of the rows with slack < 1e-6 (1 + |b̂|),
+        A u); ``Au``: A u when the caller has it."""
+        if Au is None:
+            Au = A @ u
+        if fast:             # the compiled kernel covers the rows it built, NumPy the ceiling
             if not self.n_ceiling:
-                return cast(CompiledRobustTerms, self._robust).active(Au, b)
+                return (*cast(CompiledRobustTerms, self._robust).active(Au, b), Au)
             nc = self.n_core
             core, names = cast(CompiledRobustTerms, self._robust).active(
                 np.ascontiguousarray(Au[:nc]), np.ascontiguousarray(b[:nc]))
             extra = Au[nc:] - b[nc:]
             tol = 1e-6 * (1.0 + np.abs(b[nc:]))
             return (np.concatenate([core, extra]),
-                    names + [self._ceiling_names[k] for k in np.flatnonzero(extra < tol).tolist()])
-        slack = A @ u - b
+                    names + [self._ceiling_names[k] for k in np.flatnonzero(extra < tol).tolist()],
+                    Au)
+        slack = Au - b
         return slack, [self.names[k] for k in np.flatnonzero(
-            slack < 1e-6 * (1.0 + np.abs(b))).tolist()]
+            slack < 1e-6 * (1.0 + np.abs(b))).tolist()], Au
 
     def _with_ceiling(self, A: np.ndarray, b: np.ndarray, b_model: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray]:
