@@ -57,6 +57,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import queue
+import sys
 import threading
 import time
 import traceback
@@ -719,8 +720,11 @@ class BlindGraspVectorEnv(VectorEnv):
         be, so a thread is always asked to close, ``terminate`` or not) and sub-env 0."""
         threads = self.backend == "thread"
         for i, (pipe, worker) in enumerate(zip(self._pipes, self._workers), start=1):
-            if worker is threading.current_thread():
-                continue             # collected in a worker thread: it ends on its close
+            if threads and sys.is_finalizing():
+                continue                             # daemon threads are being stopped
+            if worker is threading.current_thread():  # collected in this worker thread: it
+                self._send(i, ("close", None))        # ends on the close, once this returns
+                continue
             if (threads or not terminate) and worker.is_alive():
                 try:
                     self._send(i, ("close", None))
