@@ -100,17 +100,18 @@ class _Waiter:
         self.off = 0                     # waits left that sleep at once
 
     def acquire(self, sem: Any, timeout: float) -> bool:
+        if self.spin_s <= 0.0:
+            return sem.acquire(timeout=timeout)
         if sem.acquire(False):
             return True
-        if self.spin_s > 0.0:
-            if self.off == 0:
-                end = time.perf_counter() + self.spin_s
-                while time.perf_counter() < end:
-                    if sem.acquire(False):
-                        return True
-                self.off = self.BACKOFF
-            else:
-                self.off -= 1
+        if self.off == 0:
+            end = time.perf_counter() + self.spin_s
+            while time.perf_counter() < end:
+                if sem.acquire(False):
+                    return True
+            self.off = self.BACKOFF
+        else:
+            self.off -= 1
         return sem.acquire(timeout=timeout)
 
 
