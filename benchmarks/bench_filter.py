@@ -23,7 +23,8 @@ minimum; every run's sum is in the JSON.
 ``--stages`` times, instead, where one filter step goes (the default configuration on the
 ``--stages-hand``, DAQP, each nominal): each stage of ``GraspConstraintFilter.solve`` is wrapped
 by a timer (the nominal model's MuJoCo calls, the compiled rows with their arguments, the
-robust terms before and after, the mass observer, the QP, …), in filtered episodes as above;
+robust terms before and after, the mass observer, the QP, …; a stage marked "apart" is one
+that a version of the filter folds into another), in filtered episodes as above;
 the median per step of each stage and of the whole step are printed (and saved with
 ``--json``). The wrappers add ~0.3 µs per wrapped call; "the rest" is the whole step less the
 stages.
@@ -183,8 +184,8 @@ def bench(hand: str, steps: int, config: str = "robust", nominal: str = "hold",
 
 
 #: (label, object path, method) of the stages --stages times, in the order of a step
-STAGES = (("touch memory + error envelope", "", "_robust_pre"),
-          ("mass observer", "", "_observe_mass"),
+STAGES = (("touch memory + error envelope (+ mass observer)", "", "_robust_pre"),
+          ("mass observer (apart)", "", "_observe_mass"),
           ("nominal model's MuJoCo calls", "", "_nominal_terms"),
           ("rows' parameters", "_rows", "params"),
           ("compiled rows (kernel call)", "_rows", "build"),
@@ -192,8 +193,9 @@ STAGES = (("touch memory + error envelope", "", "_robust_pre"),
           ("backup switch", "", "_backup_nominal"),
           ("skip test (u_nom meets every row)", "", "_meets"),
           ("QP (DenseQP, DAQP)", "qp", "solve"),
-          ("slack + active set", "", "_active"),
-          ("next step's predictions", "_robust", "predictions"))
+          ("slack + active set (apart)", "", "_active"),
+          ("next step's predictions (apart)", "_robust", "predictions"),
+          ("slack, active set, predictions (one call)", "_robust", "post"))
 
 
 def stages(hand: str, steps: int, nominal: str) -> dict:

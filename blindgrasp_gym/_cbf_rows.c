@@ -13,7 +13,17 @@
 #include <Python.h>
 #include <float.h>
 #include <math.h>
+#include <stdint.h>
 #include <string.h>
+
+/* The rows kernel is compiled twice on x86-64 Linux with GCC, for AVX2 and for the baseline,
+ * and the loader picks the one the CPU runs (an ifunc). Wider vectors compute more entries at
+ * once; ISO C (-std=c11) contracts no FMA and reorders no sum, so both give the same bits. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+#define WIDE_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define WIDE_CLONES
+#endif
 
 #define MAXN 4   /* grasping fingers */
 #define MAXM 16  /* joints */
@@ -38,6 +48,19 @@ static int get_buf(PyObject *obj, Buf *buf, Py_ssize_t len, const char *name, in
     return -1;
   }
   return 0;
+}
+
+/* Whether every entry is finite (isfinite: the exponent bits not all ones), as an OR over the
+ * entries' bits, which the compiler vectorises (a loop that stops at the first non-finite
+ * entry does not). */
+static int all_finite(const double *x, Py_ssize_t len) {
+  uint64_t bad = 0;
+  for (Py_ssize_t k = 0; k < len; k++) {
+    uint64_t u;
+    memcpy(&u, x + k, sizeof(u));
+    bad |= (uint64_t)((u & 0x7ff0000000000000ULL) == 0x7ff0000000000000ULL);
+  }
+  return bad == 0;
 }
 
 static void cross(const double *a, const double *b, double *c) {
@@ -214,20 +237,21 @@ static double alpha(int kind, double k, double h) { return kind ? k * h * h * h 
 static double alpha_d(int kind, double k, double h) { return kind ? 3 * k * h * h : k; }
 
 PyDoc_STRVAR(cbf_rows_doc,
-"cbf_rows(n, m, ls, order, nsite, obs_q, obs_qd, touch, loc, normals, xi, site_xpos, site_xmat,\n"
-"         sites, Jp, Jr, dJp, dJr, Minv, bias, gravity_torque, Lambda, params, q_min, q_max,\n"
-"         At, b, H, Bv) -> int\n\n"
-"Fill At (m x rows, the transpose of A), b, H, Bv (rows) of the safety filter's constraints\n"
+"cbf_rows(n, m, ls, order, nsite, row_major, obs_q, obs_qd, touch, loc, normals, xi,\n"
+"         site_xpos, site_xmat, sites, Jp, Jr, dJp, dJr, Minv, bias, gravity_torque, Lambda,\n"
+"         params, q_min, q_max, At, b, H, Bv) -> int\n\n"
+"Fill At (A itself, rows x m, when row_major, else m x rows: the transpose of A), b, H, Bv\n"
+"(rows) of the safety filter's constraints\n"
 "A u >= b. Returns 0, or 1 when the blind model's B matrix (6.78) is singular, 2 when A or b\n"
 "holds a non-finite value (the caller then falls back). See\n"
 "blindgrasp_gym/wrappers/cbf_rows.py for the arguments.");
 
 #define NARG 24
-static PyObject *cbf_rows(PyObject *self, PyObject *args) {
-  int n, m, ls, o0, o1, o2, nsite;
+WIDE_CLONES static PyObject *cbf_rows(PyObject *self, PyObject *args) {
+  int n, m, ls, o0, o1, o2, nsite, row_major;
   PyObject *objs[NARG];
-  if (!PyArg_ParseTuple(args, "iii(iii)iOOOOOOOOOOOOOOOOOOOOOOOO", &n, &m, &ls, &o0, &o1, &o2,
-                        &nsite, &objs[0], &objs[1], &objs[2], &objs[3], &objs[4], &objs[5],
+  if (!PyArg_ParseTuple(args, "iii(iii)iiOOOOOOOOOOOOOOOOOOOOOOOO", &n, &m, &ls, &o0, &o1, &o2,
+                        &nsite, &row_major, &objs[0], &objs[1], &objs[2], &objs[3], &objs[4], &objs[5],
                         &objs[6], &objs[7], &objs[8], &objs[9], &objs[10], &objs[11],
                         &objs[12], &objs[13], &objs[14], &objs[15], &objs[16], &objs[17],
                         &objs[18], &objs[19], &objs[20], &objs[21], &objs[22], &objs[23]))
@@ -277,7 +301,7 @@ static PyObject *cbf_rows(PyObject *self, PyObject *args) {
       memcpy(Rpf + 9 * i, in[SXMAT] + 9 * k, 9 * sizeof(double));
     }
     for (int j = 0; j < m; j++) cor[j] = in[BIAS][j] - in[GRAV][j];
-    double *At = (double *)buf[AT].b.buf, *b = (double *)buf[BB].b.buf,
+    double *Aout = (double *)buf[AT].b.buf, *b = (double *)buf[BB].b.buf,
            *H = (double *)buf[HH].b.buf, *Bv = (double *)buf[BV].b.buf;
     /* params: mass (kg), size h w d (m), gravity (3, m/s^2), joint damping, eps (N), delta_q,
      * beta_q, delta_r, beta_r, nu, alpha1 kind (0 linear, 1 cubic), alpha1 k, alpha2 kind, k */
@@ -461,7 +485,9 @@ static PyObject *cbf_rows(PyObject *self, PyObject *args) {
       x0[a] = s + acc[m];
     }
 
-#define A_(r, j) At[(j) * rows + (r)]
+    /* A row by row here (each row's entries side by side), then into the caller's layout */
+    double At[(MAXLS * MAXN + 2 * MAXM + 4 * MAXN) * MAXM];
+#define A_(r, j) At[(r) * m + (j)]
     /* No slip (6.81): Lambda R_cp^T (F u + f0) >= eps per touching finger. */
     for (int i = 0; i < n; i++) {
       double x = nrm[i][0], y = nrm[i][1], z = nrm[i][2];
@@ -562,9 +588,12 @@ static PyObject *cbf_rows(PyObject *self, PyObject *args) {
       }
     }
 #undef A_
-    int finite = 1;
-    for (Py_ssize_t k = 0; k < (Py_ssize_t)m * rows && finite; k++) finite = isfinite(At[k]);
-    for (int r = 0; r < rows && finite; r++) finite = isfinite(b[r]);
+    if (row_major)
+      memcpy(Aout, At, sizeof(double) * (size_t)m * rows);
+    else
+      for (int r = 0; r < rows; r++)
+        for (int j = 0; j < m; j++) Aout[j * rows + r] = At[r * m + j];
+    const int finite = all_finite(At, (Py_ssize_t)m * rows) && all_finite(b, rows);
     result = PyLong_FromLong(finite ? 0 : 2);
   }
 done:

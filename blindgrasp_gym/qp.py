@@ -181,8 +181,10 @@ class DenseQP:
         """DAQP's layout: simple bounds on all n variables first (±inf where not given), then
         the rows [A; G] with the equality rows' sense 5. DAQP keeps references to the arrays
         it is given (it does not copy C-contiguous float arrays): every matrix and vector sent
-        here is a fresh one or one the caller passes again each time it changes; the bounds
-        are written into two arrays of this object's, which are sent again at every update."""
+        here is a fresh one or one the caller passes again each time it changes (a C-ordered
+        float64 [A; G] is sent as it is, no copy); the bounds are written into two arrays of
+        this object's, which are sent again at every update (the parts named in ``constant``
+        written at setup only)."""
         n, p = self.n, self.p
         model = self._daqp
         send_P, send_c, send_A, send_b = self._daqp_sends
@@ -208,11 +210,15 @@ class DenseQP:
                 bl[:n] = -np.inf
             else:
                 bl[:n] = x_l
-            if p:
+            # a constant part is written at setup only (the solver keeps what setup sent)
+            const = self.constant if model is not None else frozenset()
+            if p and "b" not in const:
                 bu[n:n + p] = b
                 bl[n:n + p] = b
-            bu[n + p:] = h_u
-            bl[n + p:] = h_l
+            if "h_u" not in const:
+                bu[n + p:] = h_u
+            if "h_l" not in const:
+                bl[n + p:] = h_l
         if model is None:
             model = self._daqp_mod.Model()
             model.settings = {"iter_limit": self._daqp_iter_limit, **self.daqp_settings}

@@ -1,7 +1,9 @@
 """The safety filter's small compiled helpers (``blindgrasp_gym/_cbf_rows.c``) against the NumPy
 expressions they stand for, bit for bit: the touched forces of the error envelope, the mass
-observer's summed force, the skip test's comparisons, and the rows built from MuJoCo's site
-arrays against the rows built from the fingertips' own."""
+observer's summed force, the skip test's comparisons, the rows built from MuJoCo's site
+arrays against the rows built from the fingertips' own, the step's touch memory, envelope and
+mass observer in one call against the reference methods, the rows in either layout, and the
+parameters packed again after a write to the settings."""
 
 import numpy as np
 import pytest
@@ -80,3 +82,82 @@ def test_rows_from_mujocos_site_arrays_are_the_rows_from_the_fingertips(flt):
     with pytest.raises(ValueError, match="site id"):
         flt._rows.build(*args, xpos, xmat, Jp, Jr, dJp, dJr, Minv, bias,
                         np.full(n, float(len(xpos))), grav)
+
+
+def _random_state(flt, rng):
+    n, ls = flt.n, flt.settings.l_s
+    return dict(E=rng.random(n) * 0.1, lost=rng.choice([0.0, 0.05, 0.2, np.inf], n),
+                trows=rng.standard_normal((n, flt._itouchrow.shape[1])),
+                pred=rng.standard_normal((n, ls)), on=rng.random(n) < 0.7,
+                frames=rng.standard_normal((n, 3, 3)), mass=float(rng.uniform(0.05, 0.5)))
+
+
+def test_pre_step_is_the_reference_touch_memory_envelope_and_mass_observer(flt):
+    """``robust_pre_step`` (touch memory, the error envelope with its L f formed in C, the mass
+    observer) against the NumPy reference methods from the same state, bit for bit."""
+    env = BlindGraspEnv(hand="Allegro")
+    ref = GraspConstraintFilter(env)
+    ref._robust = None
+    rng = np.random.default_rng(2)
+    for k, obs in enumerate(_observations(flt, 60)):
+        st = _random_state(flt, rng)
+        for f in (flt, ref):
+            f.reset()
+            f.error_envelope, f._lost_s = st["E"].copy(), st["lost"].copy()
+            f._touch_rows = st["trows"].copy()
+            f._pred_rows = None if k % 5 == 0 else st["pred"].copy()
+            f._pred_on, f._pred_frames = st["on"].copy(), st["frames"].copy()
+            f.object.mass = st["mass"]
+        flt._step_plan()
+        (o_rows, remembered), touch = flt._robust_pre(obs)
+        o_ref, rem_ref = ref._remember_touch(obs)
+        ref._observe_mass(obs)
+        ref._update_error_envelope(obs)
+        assert o_rows.tobytes() == o_ref.tobytes()
+        assert (remembered if remembered is not None else np.zeros(flt.n, bool)).tolist() \
+            == rem_ref.tolist()
+        assert touch.tolist() == (obs[flt._icontact] > 0.5).tolist()
+        for a, b in ((flt.error_envelope, ref.error_envelope), (flt._lost_s, ref._lost_s),
+                     (flt._touch_rows, ref._touch_rows)):
+            assert a.tobytes() == b.tobytes()
+        assert flt.object.mass == ref.object.mass
+
+
+def test_rows_in_either_layout_are_the_same_numbers(flt):
+    """The rows kernel writes A row by row for DAQP (``row_major``) or by columns for PIQP:
+    the same bits either way."""
+    env = BlindGraspEnv(hand="Allegro")
+    obs, _ = env.reset(seed=5)
+    o = np.asarray(obs, dtype=float)
+    rows = flt._rows
+    assert rows.row_major                  # the default solver is DAQP
+    out = []
+    for row_major in (True, False):
+        rows.row_major = row_major
+        try:
+            A, b, _ = flt.constraints(o)
+        finally:
+            rows.row_major = True
+        assert A.flags.c_contiguous == row_major and A.flags.f_contiguous != row_major
+        out.append((np.ascontiguousarray(A).tobytes(), b.tobytes(), flt._H.tobytes(),
+                    flt._B.tobytes()))
+    assert out[0] == out[1]
+
+
+def test_a_write_to_the_settings_repacks_what_the_step_packs(flt):
+    """The kernels' parameters are packed once and again after any write to the settings or
+    to a class-K function (in place included), not on every step."""
+    s = flt.settings
+    p = flt._rows.params()
+    assert flt._rows.params() is p                     # kept
+    nu, k2 = s.nu, s.alpha2.k
+    try:
+        s.nu = nu + 0.5
+        assert flt._rows.params()[13] == nu + 0.5
+        s.alpha2.k = k2 + 1.0                          # in place
+        assert flt._rows.params()[17] == k2 + 1.0
+        flt.object.mass = 0.123                        # the mass: every call
+        assert flt._rows.params()[0] == 0.123
+    finally:
+        s.nu, s.alpha2.k = nu, k2
+    assert flt._rows.params()[13] == nu and flt._rows.params()[17] == k2

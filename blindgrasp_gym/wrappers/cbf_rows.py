@@ -69,6 +69,9 @@ def settings_writes() -> int:
 def load_rows_kernel() -> tuple[Any, str]:
     """(the compiled ``cbf_rows`` function or None, why not)."""
     module, why = import_extension("_cbf_rows")
+    if module is not None and not hasattr(module, "robust_pre_step"):
+        return None, ("blindgrasp_gym._cbf_rows is an older build (its cbf_rows takes other "
+                      "arguments): pip install -e . rebuilds it")
     return (module.cbf_rows if module is not None else None), why
 
 
@@ -118,11 +121,12 @@ class CompiledRows:
     def __init__(self, kernel: Callable[..., int], *, n: int, m: int, l_s: int,
                  order: Iterable[int], gravity: Iterable[float], settings: FilterSettings,
                  obj: BlindObjectModel, damping: float, Lambda: np.ndarray, q_min: np.ndarray,
-                 q_max: np.ndarray) -> None:
+                 q_max: np.ndarray, row_major: bool = False) -> None:
         why = unsupported(n, m, l_s, settings)
         if why:
             raise ValueError(why)
         self.kernel = kernel
+        self.row_major = bool(row_major)
         self.n, self.m, self.l_s = n, m, l_s
         self.order = tuple(int(k) for k in order)
         self.rows = l_s * n + 2 * m + 4 * n
@@ -167,19 +171,22 @@ class CompiledRows:
         of which the kernel takes those rows, and C q̇ = ``coriolis`` − ``gravity_torque`` (the
         bias force at q̇ and at q̇ = 0), formed in the kernel (without ``sites``: the ids
         0…n−1 and a zero gravity torque, the same numbers since x − 0 is x). Fresh arrays each
-        call (A is the transpose view of a C-ordered (m, rows) array, i.e. Fortran-ordered,
-        which PIQP takes without a copy). Raises ``np.linalg.LinAlgError`` when the blind
-        model's B̂ (6.78) is singular, ``FloatingPointError`` when a row is not finite."""
+        call: A is C-ordered with ``row_major`` (what DAQP takes without a copy), else the
+        transpose view of a C-ordered (m, rows) array, i.e. Fortran-ordered (PIQP's). Raises
+        ``np.linalg.LinAlgError`` when the blind model's B̂ (6.78) is singular,
+        ``FloatingPointError`` when a row is not finite."""
         if sites is None:
             p_t = np.ascontiguousarray(p_t, dtype=float)
             R_pf = np.ascontiguousarray(R_pf, dtype=float)
             coriolis = np.ascontiguousarray(coriolis, dtype=float)
             sites, gravity_torque = np.arange(self.n, dtype=float), np.zeros(self.m)
-        At = np.empty((self.m, self.rows))
+        row_major = self.row_major
+        At = np.empty((self.rows, self.m) if row_major else (self.m, self.rows))
         b = np.empty(self.rows)
         H = np.empty(self.rows)
         B = np.empty(self.rows)
-        code = self.kernel(self.n, self.m, self.l_s, self.order, len(p_t), q, qd, touch, loc,
+        code = self.kernel(self.n, self.m, self.l_s, self.order, len(p_t), row_major, q, qd,
+                           touch, loc,
                            normals, xi, p_t, R_pf, sites, Jp, Jr, dJp, dJr, Minv, coriolis,
                            gravity_torque, self.Lambda, params, self.q_min, self.q_max, At, b,
                            H, B)
@@ -187,7 +194,7 @@ class CompiledRows:
             raise np.linalg.LinAlgError("Singular matrix (blind model B̂ of (6.78))")
         if code == 2:
             raise FloatingPointError("non-finite constraint rows")
-        return At.T, b, H, B
+        return (At if row_major else At.T), b, H, B
 
 
 class CompiledRobustTerms:

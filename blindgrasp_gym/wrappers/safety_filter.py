@@ -302,6 +302,7 @@ class FilterSettings:
     measured_rates: bool = False         # contact-location rows also with touch's measured ξ̇
     joint_observer: float = 0.0          # gain (0–1) of the joint-acceleration bias observer
     location_observer: float = 0.0       # gain (0–1) of the contact-location ḧ bias observer
+    rolling_observer: float = 0.0        # gain (0–1) of that observer measured by the joints
     relax: float | None = None           # ρ: an infeasible QP is softened, not the GFO fallback
     relax_slip_weight: float = 10.0      # w of the no-slip rows' slack in that QP (CBF rows: 1)
     mass_observer_s: float = 0.0         # τ of the object-mass estimate from touch (0: off)
@@ -328,7 +329,7 @@ class FilterSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 bad(name, "a finite number > 0")
-        for name in ("joint_observer", "location_observer"):
+        for name in ("joint_observer", "location_observer", "rolling_observer"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0 <= v <= 1):
                 bad(name, "a gain in [0, 1] (0: off)")
@@ -624,7 +625,8 @@ class GraspConstraintFilter:
                 self._rows = CompiledRows(
                     kernel, n=self.n, m=self.m, l_s=s.l_s, order=self.order,
                     gravity=self.gravity, settings=s, obj=self.object, damping=self.damping,
-                    Lambda=self.Lambda, q_min=self.q_min, q_max=self.q_max)
+                    Lambda=self.Lambda, q_min=self.q_min, q_max=self.q_max,
+                    row_major=s.solver == "daqp")     # DAQP takes A row by row, PIQP by columns
         self.reset()
 
     @property
@@ -670,6 +672,10 @@ class GraspConstraintFilter:
         self.location_bias = np.zeros(4 * n)     # ḧ bias of the contact-location rows
         self._loc_pred = None
         self._loc_c0: np.ndarray | None = None
+        self.rolling_bias = np.zeros(4 * n)      # ḧ bias of those rows, joint-measured
+        self._roll_prev: tuple[np.ndarray, np.ndarray] | None = None   # (ḣ, on) last step
+        self._roll_pred: np.ndarray | None = None   # the rows' s ḧ(u) predicted last step
+        self._roll_c0: np.ndarray | None = None     # their s ḧ₀ this step
         self.joint_bias = np.zeros(self.m)       # d̂: measured − predicted q̈ (rad/s²)
         self.object.mass = self.mass_guess       # m̂_o (the mass observer moves it)
         self._qdd_pred: np.ndarray | None = None  # q̈ = Q u + q0 predicted last step
@@ -733,6 +739,37 @@ class GraspConstraintFilter:
         b[rows] = np.where(on, np.maximum(b[rows], b_meas), b[rows])
         if s.location_observer > 0:
             b[rows] -= np.where(on, self.location_bias, 0.0)
+
+    def _rolling_rows(self, b: np.ndarray, b_loc: np.ndarray) -> None:
+        """``rolling_observer`` γ: a bias observer on ḧ of the contact-location rows
+        (6.89)–(6.98) whose measurement is the blind model's own rate ḣ, i.e. the flat-object
+        rolling kinematics (6.104)–(6.106) at the measured q, q̇ (the joint encoders), not
+        touch's twice-differenced ξ (``location_observer``):
+        d̂ ← d̂ + γ ((ḣ_k − ḣ_{k−1})/T_s − ḧ_predicted − d̂), with ḧ_predicted = Â u + s ḧ₀ of
+        the last step at the torque it sent; the rows then ask Â u + s ḧ₀ + d̂ for (6.98).
+        What it removes is the model's *dynamics* error: at rest the blind model's object
+        (the virtual frame, a cuboid guess) predicts a rolling acceleration for the torque
+        that holds the object still, and the row stays active on a contact far from its edge
+        (docs/safety_filter.md §5). ``b_loc`` is the rows' b̂ as the rows kernel built them
+        (before the measured-rate rows and the other observers); ``b`` is updated in place.
+        The barrier values h, B of the rows give ḣ = B − α₁(h) + β_r."""
+        s = self.settings
+        r0 = self.n_slip + 2 * self.m
+        rows = slice(r0, r0 + 4 * self.n)
+        h, B = self._H[rows], self._B[rows]
+        on = np.isfinite(h) & np.repeat(self._touch, 4)
+        h, B = np.where(on, h, 1.0), np.where(on, B, 0.0)
+        dh = B - _vec(s.alpha1, h) + s.tip_rate_margin
+        c0 = -self._row_drift(b_loc, h, dh, B)
+        prev, pred = self._roll_prev, self._roll_pred
+        if prev is not None and pred is not None:
+            ddh = (dh - prev[0]) / self.control_dt
+            self.rolling_bias = np.where(on & prev[1], self.rolling_bias + s.rolling_observer * (
+                ddh - pred - self.rolling_bias), 0.0)
+        else:
+            self.rolling_bias = np.zeros(4 * self.n)
+        self._roll_prev, self._roll_c0 = (dh, on), c0
+        b[rows] -= np.where(on, self.rolling_bias, 0.0)
 
     def _robust_terms(self, o_rows: np.ndarray, obs: np.ndarray, b: np.ndarray) -> bool:
         """:meth:`_measured_location_rows`, :meth:`_joint_rows_with_bias`, the no-slip margin,
@@ -875,12 +912,12 @@ class GraspConstraintFilter:
         q, qd = obs[self._sq], obs[self._sqd]          # views (slices of the layout)
         xpos, xmat, sites, Jp, Jr, dJp, dJr, Minv, bias, grav = self._nominal_terms(q, qd)
         n = self.n
-        g = obs[self._igather]        # the touch readings in one gather, then views of it
-        touch, normals, xi = g[:n], g[4 * n:7 * n].reshape(n, 3), g[7 * n:].reshape(n, 2)
+        g = obs[self._igather]        # the touch readings in one gather, then flat views of
+        touch, normals, xi = g[:n], g[4 * n:7 * n], g[7 * n:]    # it (the kernels take those)
         self._touch = touch > 0.5
         self._rows_obs = (obs, normals, xi)
         A, b, H, Bv = cast(CompiledRows, rows).build(    # rows is not None: params is not
-            params, q, qd, touch, g[n:4 * n].reshape(n, 3), normals, xi, xpos, xmat, Jp, Jr,
+            params, q, qd, touch, g[n:4 * n], normals, xi, xpos, xmat, Jp, Jr,
             dJp, dJr, Minv, bias, sites, grav)
         self._H, self._B = H, Bv
         ns = self.n_slip
@@ -1119,6 +1156,9 @@ class GraspConstraintFilter:
                     report["remembered"] = [f for f, r in zip(self.fingers, remembered) if r]
                 low = None
                 fast = plan_fast
+                r_loc = ns + 2 * self.m            # the contact-location rows' first row
+                b_loc = (b[r_loc:r_loc + 4 * self.n].copy() if s.rolling_observer > 0
+                         else None)                # as the rows kernel built them
                 if fast:        # the same as the reference lines below, in one compiled call
                     low = self._robust_terms(o_rows, obs, b)
                     b_model = cast(CompiledRobustTerms, robust).b_model
@@ -1132,6 +1172,8 @@ class GraspConstraintFilter:
                     if s.margin_gain > 0:       # robust margin: ε + κ E_i on finger i's rows
                         b[:ns] += np.repeat(s.margin_gain * self.error_envelope * self._touch,
                                             s.l_s)
+                if b_loc is not None:
+                    self._rolling_rows(b, b_loc)
                 if self.n_ceiling:
                     A, b = self._with_ceiling(A, b, cast(np.ndarray, b_model))
                 if self.backup_policy is not None:
@@ -1250,6 +1292,11 @@ class GraspConstraintFilter:
                 report["error_envelope"] = self.error_envelope.copy()
         else:
             self._pred_rows = None
+        if s.rolling_observer > 0:
+            self._roll_pred = None
+            if built and self._roll_c0 is not None:
+                r0 = ns + 2 * self.m
+                self._roll_pred = A[r0:r0 + 4 * self.n] @ u + self._roll_c0
         if s.location_observer > 0 and s.measured_rates:
             self._loc_pred = None
             if built and self._loc_c0 is not None:
