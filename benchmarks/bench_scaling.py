@@ -28,7 +28,8 @@ and on Ray, and the vector envs of ``gymnasium.make_vec``, measured in one run.
    (Linux), the time inside each sub-env's ``env.step`` (a timing wrapper in whichever process
    or thread steps it), the caller's info batching and the bytes a worker pickles per step;
    and the round trip of a message to another process, and of a command to a worker thread
-   (what a step-by-step exchange pays). ``--parts vector`` runs this part alone.
+   (what a step-by-step exchange pays); and which long calls of a step release the GIL (a
+   counting thread's speed during each). ``--parts vector`` runs this part alone.
 """
 
 from __future__ import annotations
@@ -413,6 +414,52 @@ def thread_wake_latency(n: int = 2000) -> dict:
     return {"round_trip_us": out}
 
 
+def gil_release() -> dict:
+    """Which of a step's long calls let another Python thread run: a thread counting in a loop
+    beside one call of each, its rate during the call over its rate alone (about 1 where the
+    call releases the GIL and a CPU is free, 0 where it holds the GIL). The compiled snapshot
+    and filter kernels are not in it: their C (``_snapshot.c``, ``_cbf_rows.c``) never releases
+    the GIL, and one call is too short to time this way."""
+    import threading
+
+    import mujoco
+
+    from blindgrasp_gym.envs.blind_grasp import BlindGraspEnv
+    from blindgrasp_gym.models.scene import build_scene
+
+    env = BlindGraspEnv()
+    env.reset(seed=0)
+    count, stop = [0], [False]
+
+    def spin() -> None:
+        while not stop[0]:
+            count[0] += 1
+    thread = threading.Thread(target=spin, daemon=True)
+    thread.start()
+    time.sleep(0.02)
+    c0, t0 = count[0], time.perf_counter()
+    time.sleep(0.1)
+    alone = (count[0] - c0) / (time.perf_counter() - t0)
+    bodies = "".join(f'<body pos="{0.1 * i} 0 1"><freejoint/><geom type="box" size=".05 .05 .05"/>'
+                     '</body>' for i in range(400))
+    spec = mujoco.MjSpec.from_string(f"<mujoco><worldbody>{bodies}</worldbody></mujoco>")
+    calls = {"mj_step, 3000 substeps": lambda: mujoco.mj_step(env.model, env.data, nstep=3000),
+             "MjSpec.compile, 400 bodies": spec.compile,
+             "build_scene (Python spec building, then compile)":
+                 lambda: build_scene(env.hand, env.object_base, env.options),
+             "env.reset (settling: mj_step, mj_forward and Python)": lambda: env.reset(seed=1)}
+    out = {}
+    for name, call in calls.items():
+        c0, t0 = count[0], time.perf_counter()
+        call()
+        dt = time.perf_counter() - t0
+        out[name] = {"call_ms": dt * 1e3, "other_thread_rate": (count[0] - c0) / dt / alone}
+    stop[0] = True
+    thread.join()
+    env.close()
+    return out
+
+
 def _print_vector(vec: dict) -> None:
     runs = vec["runs"]
     print(f"make_vec / one env ({vec['steps']} env steps a run, {vec['filter_steps']} with the "
@@ -447,6 +494,10 @@ def _print_vector(vec: dict) -> None:
                       for k, v in lat.items()))
     print(f"  semaphore round trip to a worker thread: "
           f"{vec['thread_round_trip']['round_trip_us']:.0f} us")
+    print("  another Python thread's speed during a call, over its speed alone (1: the call "
+          "releases the GIL, 0: it holds it):")
+    for name, r in vec["gil_release"].items():
+        print(f"    {name:<54} {r['other_thread_rate']:.2f}  ({r['call_ms']:.1f} ms)")
 
 
 def main() -> None:
@@ -493,6 +544,7 @@ def main() -> None:
                                                  args.four)
         vec["pipe_round_trip"] = wake_latency()
         vec["thread_round_trip"] = thread_wake_latency()
+        vec["gil_release"] = gil_release()
 
     print(f"machine: {os.cpu_count()} CPUs, {platform.processor() or platform.machine()}; load "
           f"average {load[0]:.2f} at the start, {os.getloadavg()[0]:.2f} at the end; best of "
