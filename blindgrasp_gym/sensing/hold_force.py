@@ -75,42 +75,53 @@ class HoldForceReader:
 
     def read(self, model: mujoco.MjModel, data: mujoco.MjData) -> HoldForce:
         n = self.n
-        constraint = np.zeros((n, 3))
-        normal_sum = np.zeros((n, 3))
+        # per fingertip: the constraint force on the object and the sum of the normals, in 𝒫
+        acc = [[0.0] * 6 for _ in range(n)]
         count = [0] * n
-        f6 = self._f6
-        for k in range(data.ncon):
-            c = data.contact[k]
-            g1, g2 = int(c.geom1), int(c.geom2)
-            if g2 == self._obj and g1 in self._finger_of:
-                i, sign = self._finger_of[g1], 1.0
-            elif g1 == self._obj and g2 in self._finger_of:
-                i, sign = self._finger_of[g2], -1.0      # the frame's normal points at the tip
-            else:
-                continue
-            if c.efc_address < 0:
-                continue
-            mujoco.mj_contactForce(model, data, k, f6)
-            frame = c.frame.reshape(3, 3)
-            # f6[:3] is geom1's force on geom2 in the contact frame: on the object when sign > 0
-            constraint[i] += sign * (frame.T @ f6[:3])
-            normal_sum[i] += sign * frame[0]
-            count[i] += 1
-        adhesion = data.actuator_force[self._adhesion]
-        force = np.zeros((n, 3))
-        normal = np.zeros((n, 3))
-        fn = np.zeros(n)
-        ft = np.zeros(n)
+        ncon = data.ncon
+        if ncon:
+            con = data.contact
+            g1s, g2s = con.geom1.tolist(), con.geom2.tolist()
+            adr = con.efc_address.tolist()
+            frames = con.frame.tolist()
+            f6, fo, obj = self._f6, self._finger_of, self._obj
+            for k in range(ncon):
+                g1, g2 = g1s[k], g2s[k]
+                if g2 == obj and g1 in fo:
+                    i, sign = fo[g1], 1.0
+                elif g1 == obj and g2 in fo:
+                    i, sign = fo[g2], -1.0      # the frame's normal points at the fingertip
+                else:
+                    continue
+                if adr[k] < 0:
+                    continue
+                # f6[:3]: geom1's force on geom2 in the contact frame (rows n, t1, t2)
+                mujoco.mj_contactForce(model, data, k, f6)
+                a, b, c = f6[0] * sign, f6[1] * sign, f6[2] * sign
+                F, v = frames[k], acc[i]
+                for j in range(3):
+                    v[j] += a * F[j] + b * F[3 + j] + c * F[6 + j]
+                    v[3 + j] += sign * F[j]
+                count[i] += 1
+        adhesion = data.actuator_force[self._adhesion].tolist()
+        force, normal = np.zeros((n, 3)), np.zeros((n, 3))
+        fn, ft = np.zeros(n), np.zeros(n)
         beta = np.full(n, math.inf)
         for i in range(n):
             if count[i] == 0:
                 continue
-            nrm = normal_sum[i] / (np.linalg.norm(normal_sum[i]) or 1.0)
+            v = acc[i]
+            norm = math.sqrt(v[3] * v[3] + v[4] * v[4] + v[5] * v[5]) or 1.0
+            nx, ny, nz = v[3] / norm, v[4] / norm, v[5] / norm
             # the adhesion, A_i / c_i along −n_k on the object at each of the c_i contacts
-            f = constraint[i] - abs(float(adhesion[i])) / count[i] * normal_sum[i]
-            force[i], normal[i] = f, nrm
-            fn[i] = float(f @ nrm)
-            ft[i] = float(np.linalg.norm(f - fn[i] * nrm))
-            if fn[i] > 0:
-                beta[i] = ft[i] / fn[i]
+            pull = abs(adhesion[i]) / count[i]
+            fx, fy, fz = v[0] - pull * v[3], v[1] - pull * v[4], v[2] - pull * v[5]
+            f_n = fx * nx + fy * ny + fz * nz
+            tx, ty, tz = fx - f_n * nx, fy - f_n * ny, fz - f_n * nz
+            f_t = math.sqrt(tx * tx + ty * ty + tz * tz)
+            force[i] = (fx, fy, fz)
+            normal[i] = (nx, ny, nz)
+            fn[i], ft[i] = f_n, f_t
+            if f_n > 0:
+                beta[i] = f_t / f_n
         return HoldForce(force, normal, fn, ft, beta, ~(fn > 0))
