@@ -267,5 +267,7 @@ def test_daqp_and_piqp_agree_on_generated_filter_qps(seed, n, q, infeasible):
         assert d.status == p.status == "primal_infeasible" and d.x is None and p.x is None
         return
     assert d.solved and p.solved, (d.status, p.status)
-    assert np.all(G @ d.x >= h - 1e-8) and np.all(np.abs(d.x) <= 1 + 1e-9)
+    # DAQP takes a row as met within its primal tolerance (primal_tol, 1e-6 by default): a
+    # generated example (seed=50, n=5, q=27) ends 3.9e-7 inside it
+    assert np.all(G @ d.x >= h - 1e-6) and np.all(np.abs(d.x) <= 1 + 1e-9)
     np.testing.assert_allclose(d.x, p.x, atol=1e-6)

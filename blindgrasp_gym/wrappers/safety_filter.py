@@ -547,6 +547,11 @@ class GraspConstraintFilter:
         self.damping = float(base.options.joint_damping if s.joint_damping is None
                              else s.joint_damping)
         self.nominal = NominalHand(self.hand, options=base.options)
+        # The blind model (6.78) takes the hand's C(q, q̇) q̇ alone (the bias force less
+        # gravity: the links' gravity is compensated). This model is the filter's own, so it
+        # is built without gravity: its bias force is C q̇ at once (one MuJoCo pass fewer a
+        # step), and its gravity_torque() is zero.
+        self.nominal.model.opt.gravity[:] = 0.0
         self.mu_lin = inscribed_pyramid_coefficient(s.mu_hat, s.l_s)
         self.Lambda = friction_pyramid(self.mu_lin, s.l_s)
         self.n_slip = s.l_s * self.n
@@ -582,7 +587,7 @@ class GraspConstraintFilter:
         self._ilocation = np.stack([idx(f"{f}/location") for f in self.fingers])
         self._inormal = np.stack([idx(f"{f}/normal") for f in self.fingers])
         self._ixi = np.stack([idx(f"{f}/xi") for f in self.fingers])
-        self._sq, self._sqd = lay["q"], lay["qdot"]
+        self._sq, self._sqd, self._sx = lay["q"], lay["qdot"], lay["x"]
         # contact flags, locations, normals and ξ of every finger, in that order (one gather)
         self._igather = np.concatenate([self._icontact, self._ilocation.ravel(),
                                         self._inormal.ravel(), self._ixi.ravel()])
@@ -798,7 +803,7 @@ class GraspConstraintFilter:
         else:
             normals, xi = o_rows[self._inormal], o_rows[self._ixi]
         return cast(CompiledRobustTerms, self._robust)(
-            flags, self.control_dt, s, xi, self._touch, obs[self._iqd],
+            flags, self.control_dt, s, xi, self._touch, obs[self._sqd],
             self._H, self._B, b, xp, xpt, self._xi_rate, qp, self._qdd_pred, self.joint_bias,
             self.error_envelope, normals)
 
@@ -930,21 +935,18 @@ class GraspConstraintFilter:
         (the kernel forms C q̇ = bias − gravity) — what :meth:`NominalHand.update`,
         ``site_jacobians_and_rates``, ``mass_matrix_inverse``, ``coriolis_torque``,
         ``tip_positions`` and ``tip_rotations`` give (the same MuJoCo calls on the same inputs,
-        so the same numbers), in one pass: the gravity torque first (q̇ = 0), then one
-        ``mj_comVel`` for the Jacobian rates and the bias force, instead of four. The arrays
-        are kept between steps (the caller uses them before the next call)."""
+        so the same numbers), in one pass: one ``mj_comVel`` for the Jacobian rates and the
+        bias force, which is C q̇ itself (the filter's nominal model has no gravity, so the
+        gravity torque is the kept zeros), instead of four. The arrays are kept between steps
+        (the caller uses them before the next call)."""
         buf = self._nominal_buffers
         if buf is None:
             buf = self._nominal_buffers = self._nominal_setup()
         mm, d, qpos, qvel, grav, bias, Minv, eye, fingers, out = buf
         qpos[:] = q
-        qvel[:] = 0.0
+        qvel[:] = qd
         _mj_kinematics(mm, d)
         _mj_comPos(mm, d)
-        # gravity alone: the bias force at q̇ = 0 (NominalHand.gravity_torque)
-        _mj_comVel(mm, d)
-        _mj_rne(mm, d, 0, grav)
-        qvel[:] = qd
         _mj_comVel(mm, d)
         for jp, jr, djp, djr, sid, xpos, body in fingers:
             _mj_jacSite(mm, d, jp, jr, sid)
@@ -1245,7 +1247,7 @@ class GraspConstraintFilter:
                 Au = A @ u
                 slack = Au - b
         else:
-            self.last_x = obs[self.layout["x"]].copy()
+            self.last_x = obs[self._sx].copy()
         self.prev_u, self.prev_state = u, state
         self._u_applied = u
         self._was_relaxed = "relaxed" in report
