@@ -190,6 +190,7 @@ STAGES = (("touch memory + error envelope (+ mass observer)", "", "_robust_pre")
           ("rows' parameters", "_rows", "params"),
           ("compiled rows (kernel call)", "_rows", "build"),
           ("robust terms (measured rates, joint observer, margin, trigger)", "", "_robust_terms"),
+          ("robust terms' kernel (called by _rows_fast)", "_robust", "kernel"),
           ("backup switch", "", "_backup_nominal"),
           ("skip test (u_nom meets every row)", "", "_meets"),
           ("QP (DenseQP, DAQP)", "qp", "solve"),
@@ -214,6 +215,8 @@ def stages(hand: str, steps: int, nominal: str) -> dict:
         return call
     for label, path, name in STAGES:
         owner = getattr(flt, path) if path else flt
+        if name == "kernel" and not hasattr(flt, "_rows_fast"):
+            continue            # (a filter without it calls the kernel inside _robust_terms)
         if owner is not None and hasattr(owner, name):
             setattr(owner, name, timed(label, getattr(owner, name)))
     policy = make_agent(nominal, env) if nominal in ("random", "robust-pid") else None

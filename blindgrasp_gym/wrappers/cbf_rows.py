@@ -264,18 +264,22 @@ class CompiledRobustTerms:
         The kernel's parameters are packed from ``settings`` again after a write to them."""
         p = self.params
         if self._params_key != (_writes[0], dt):
-            s = settings
-            a2 = cast(tuple[int, float], alpha_code(s.alpha2))
-            a1 = cast(tuple[int, float], alpha_code(s.alpha1))
-            p[0], p[1], p[2], p[3] = dt, s.tip_rate_margin, s.nu, s.joint_observer
-            p[4], p[5], p[6], p[7], p[8] = (s.margin_gain, s.backup_trigger, a2[0], a2[1],
-                                            a1[1])
-            self._params_key = (_writes[0], dt)
+            self.pack(settings, dt)
         return bool(self.kernel(
             self.n, self.m, self.l_s, flags, p, np.power, self.cube_in, self.cube_out, xi, touch,
             qd, H, B, b, xi_prev, xi_prev_touch, xi_rate, qd_prev,
             self._none_m if qdd_pred is None else qdd_pred, joint_bias, E, normals,
             self.b_model, self.q0, self.frames))
+
+    def pack(self, settings: FilterSettings, dt: float) -> None:
+        """Pack the kernel's parameters (:attr:`params`) from ``settings``: (dt, β_r, ν̂, the
+        joint observer's gain, κ, the backup trigger, α₂'s kind and k, α₁'s k)."""
+        s, p = settings, self.params
+        a2 = cast(tuple[int, float], alpha_code(s.alpha2))
+        a1 = cast(tuple[int, float], alpha_code(s.alpha1))
+        p[0], p[1], p[2], p[3] = dt, s.tip_rate_margin, s.nu, s.joint_observer
+        p[4], p[5], p[6], p[7], p[8] = (s.margin_gain, s.backup_trigger, a2[0], a2[1], a1[1])
+        self._params_key = (_writes[0], dt)
 
     def finite_sum(self, x: np.ndarray) -> bool:
         """``math.isfinite(x.sum())``: told from the entries when it can be (no entry is

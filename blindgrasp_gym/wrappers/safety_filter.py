@@ -807,6 +807,57 @@ class GraspConstraintFilter:
             self._H, self._B, b, xp, xpt, self._xi_rate, qp, self._qdd_pred, self.joint_bias,
             self.error_envelope, normals)
 
+    def _rows_fast(self, o_rows: np.ndarray, obs: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, dict, bool]:
+        """:meth:`constraints` by the compiled rows, then :meth:`_robust_terms`, in one method
+        (the default configuration's step: the same calls of the same kernels, without the
+        layers between them): (Â, b̂ with the robust terms, the barrier values, the backup
+        trigger). Raises as :meth:`constraints` does."""
+        rows = cast(CompiledRows, self._rows)
+        params = rows.params()
+        if params is None:          # (a custom α: the plan does not choose this method then)
+            A, b, barriers = self.constraints(o_rows)
+            return A, b, barriers, self._robust_terms(o_rows, obs, b)
+        self._rows_obs = None
+        sq, sqd = self._sq, self._sqd
+        q, qd = o_rows[sq], o_rows[sqd]
+        xpos, xmat, sites, Jp, Jr, dJp, dJr, Minv, bias, grav = self._nominal_terms(q, qd)
+        n = self.n
+        g = o_rows[self._igather]
+        touch, normals, xi = g[:n], g[4 * n:7 * n], g[7 * n:]
+        tb = self._touch = touch > 0.5
+        A, b, H, Bv = rows.build(params, q, qd, touch, g[n:4 * n], normals, xi, xpos, xmat, Jp,
+                                 Jr, dJp, dJr, Minv, bias, sites, grav)
+        self._H, self._B = H, Bv
+        # _robust_terms
+        s = self.settings
+        meas = bool(s.measured_rates)
+        joint = s.joint_observer > 0
+        has_prev = self._xi_prev is not None
+        if meas and not has_prev:
+            self._xi_prev = np.zeros((n, 2))
+            self._xi_prev_touch = np.zeros(n, dtype=bool)
+        qdd_pred, qd_prev = self._qdd_pred, self._qd_prev
+        jpred = qdd_pred is not None and qd_prev is not None
+        if joint and qd_prev is None:
+            qd_prev = self._qd_prev = np.zeros(self.m)
+        flags = (meas, has_prev, joint, jpred, s.margin_gain > 0,
+                 self.backup_policy is not None)
+        robust = cast(CompiledRobustTerms, self._robust)
+        dt = self.control_dt
+        p = robust.params
+        if robust._params_key != (_settings_writes[0], dt):
+            robust.pack(s, dt)
+        low = robust.kernel(
+            n, self.m, robust.l_s, flags, p, np.power, robust.cube_in, robust.cube_out, xi, tb,
+            obs[sqd], H, Bv, b, self._xi_prev if meas else self._xi_rate,
+            self._xi_prev_touch if meas else tb, self._xi_rate,
+            qd_prev if joint else self.joint_bias,
+            robust._none_m if qdd_pred is None else qdd_pred, self.joint_bias,
+            self.error_envelope, normals, robust.b_model, robust.q0, robust.frames)
+        ns = self.n_slip
+        return A, b, BarrierValues.deferred(self._cbf_names, H[ns:], Bv[ns:]), bool(low)
+
     def _robust_pre(self, obs: np.ndarray
                     ) -> tuple[tuple[np.ndarray, np.ndarray | None], np.ndarray]:
         """:meth:`_remember_touch`, :meth:`_update_error_envelope` and
@@ -1062,10 +1113,13 @@ class GraspConstraintFilter:
     # ------------------------------------------------------------------ solve
     def _step_plan(self) -> tuple[Any, ...]:
         """What ``solve`` decides from the settings alone, made again after a write to them
-        (or another compiled path: ``_robust``, ``backup_policy``): (the settings writes it was
-        made at, ``_robust``, ``backup_policy``, touch memory and the envelope compiled, the
-        robust terms compiled, the envelope's decay e^{−T_s/τ}, the rate limit's step (N·m)
-        or None, the active set and the predictions in one compiled call after the step)."""
+        (or another compiled path: ``_robust``, ``backup_policy``, ``_rows``, the gravity or
+        the mass guess): (the settings writes it was made at, ``_robust``, ``backup_policy``,
+        touch memory and the envelope compiled, the robust terms compiled, the envelope's
+        decay e^{−T_s/τ}, the rate limit's step (N·m) or None, the active set and the
+        predictions in one compiled call after the step, the gravity, the mass guess,
+        ``robust_pre_step``'s parameters and flags, the rows and the robust terms in one
+        method (:meth:`_rows_fast`), ``_rows``)."""
         s, robust = self.settings, self._robust
         pre_fast = robust is not None and (s.touch_hold_s > 0 or s.margin_gain > 0)
         fast = (robust is not None and (
@@ -1080,8 +1134,12 @@ class GraspConstraintFilter:
                                self._gravity_norm2(), min(1.0, self.control_dt / s.mass_observer_s)
                                if mass else 0.0, self.mass_guess])
         pre_flags = (int(s.touch_hold_s > 0), int(s.margin_gain > 0), 0, int(mass))
+        # (the rolling observer takes the location rows as the kernel built them, before the
+        # robust terms: it keeps the two calls apart)
+        fused = (pre_fast and fast and self._rows is not None
+                 and not getattr(s, "rolling_observer", 0.0) > 0)
         plan = (_settings_writes[0], robust, self.backup_policy, pre_fast, fast, decay, du,
-                one_post, g, self.mass_guess, pre_params, pre_flags)
+                one_post, g, self.mass_guess, pre_params, pre_flags, fused, self._rows)
         self._plan = plan
         return plan
 
@@ -1107,7 +1165,7 @@ class GraspConstraintFilter:
         plan = self._plan
         if (plan[0] != _settings_writes[0] or plan[1] is not robust
                 or plan[2] is not self.backup_policy or plan[8] is not self.gravity
-                or plan[9] != self.mass_guess):
+                or plan[9] != self.mass_guess or plan[13] is not self._rows):
             plan = self._step_plan()
         pre_fast, plan_fast, du, one_post = plan[3], plan[4], plan[6], plan[7]
         finite = robust.finite_sum if robust is not None else _finite_sum
@@ -1145,8 +1203,12 @@ class GraspConstraintFilter:
                     self._observe_mass(obs)
                 if s.margin_gain > 0:
                     self._update_error_envelope(obs)
+            low = None
             try:
-                A, b, barriers = self.constraints(o_rows)
+                if plan[12]:    # the compiled rows and robust terms in one method
+                    A, b, barriers, low = self._rows_fast(o_rows, obs)
+                else:
+                    A, b, barriers = self.constraints(o_rows)
             except np.linalg.LinAlgError as exc:
                 reason = f"singular model ({exc})"
             except FloatingPointError:
@@ -1156,13 +1218,13 @@ class GraspConstraintFilter:
                 built = True
                 if remembered is not None and remembered.any():
                     report["remembered"] = [f for f, r in zip(self.fingers, remembered) if r]
-                low = None
                 fast = plan_fast
                 r_loc = ns + 2 * self.m            # the contact-location rows' first row
                 b_loc = (b[r_loc:r_loc + 4 * self.n].copy() if s.rolling_observer > 0
                          else None)                # as the rows kernel built them
                 if fast:        # the same as the reference lines below, in one compiled call
-                    low = self._robust_terms(o_rows, obs, b)
+                    if not plan[12]:     # (else _rows_fast ran them)
+                        low = self._robust_terms(o_rows, obs, b)
                     b_model = cast(CompiledRobustTerms, robust).b_model
                 else:
                     b_model = b[:ns].copy()
