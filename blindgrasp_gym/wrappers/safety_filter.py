@@ -481,7 +481,8 @@ def _robust(hand: str) -> dict[str, Any]:
 #: :class:`FilterSettings`; ``benchmarks/bench_filter_robustness.py --ablation`` turns each off.
 ROBUST_SETTINGS: dict[str, Any] = dict(margin_gain=1.0, margin_decay_s=0.3, touch_hold_s=0.1,
                                        rate_limit=0.02, measured_rates=True,
-                                       joint_observer=0.2, relax=1e4, mass_observer_s=0.2,
+                                       joint_observer=0.2, rolling_observer=0.3, relax=1e4,
+                                       mass_observer_s=0.2,
                                        fallback="rows", backup="robust-pid", backup_release=4,
                                        backup_hold_s=0.1)
 #: How the product default solves its QP (not robustness ingredients, so not in the ablation):
@@ -550,8 +551,12 @@ class GraspConstraintFilter:
         # The blind model (6.78) takes the hand's C(q, q̇) q̇ alone (the bias force less
         # gravity: the links' gravity is compensated). This model is the filter's own, so it
         # is built without gravity: its bias force is C q̇ at once (one MuJoCo pass fewer a
-        # step), and its gravity_torque() is zero.
-        self.nominal.model.opt.gravity[:] = 0.0
+        # step), and its gravity_torque() is zero. The thesis configuration keeps gravity and
+        # subtracts it (C q̇ = bias − gravity, as before), so that its published studies'
+        # torques stay the same bits.
+        self._gravity_free = s.config != "thesis"
+        if self._gravity_free:
+            self.nominal.model.opt.gravity[:] = 0.0
         self.mu_lin = inscribed_pyramid_coefficient(s.mu_hat, s.l_s)
         self.Lambda = friction_pyramid(self.mu_lin, s.l_s)
         self.n_slip = s.l_s * self.n
@@ -988,16 +993,26 @@ class GraspConstraintFilter:
         ``tip_positions`` and ``tip_rotations`` give (the same MuJoCo calls on the same inputs,
         so the same numbers), in one pass: one ``mj_comVel`` for the Jacobian rates and the
         bias force, which is C q̇ itself (the filter's nominal model has no gravity, so the
-        gravity torque is the kept zeros), instead of four. The arrays are kept between steps
-        (the caller uses them before the next call)."""
+        gravity torque is the kept zeros), instead of four; in the thesis configuration (a
+        model with gravity) the gravity torque first (q̇ = 0), then that pass. The arrays are
+        kept between steps (the caller uses them before the next call)."""
         buf = self._nominal_buffers
         if buf is None:
             buf = self._nominal_buffers = self._nominal_setup()
         mm, d, qpos, qvel, grav, bias, Minv, eye, fingers, out = buf
         qpos[:] = q
-        qvel[:] = qd
-        _mj_kinematics(mm, d)
-        _mj_comPos(mm, d)
+        if self._gravity_free:
+            qvel[:] = qd
+            _mj_kinematics(mm, d)
+            _mj_comPos(mm, d)
+        else:
+            qvel[:] = 0.0
+            _mj_kinematics(mm, d)
+            _mj_comPos(mm, d)
+            # gravity alone: the bias force at q̇ = 0 (NominalHand.gravity_torque)
+            _mj_comVel(mm, d)
+            _mj_rne(mm, d, 0, grav)
+            qvel[:] = qd
         _mj_comVel(mm, d)
         for jp, jr, djp, djr, sid, xpos, body in fingers:
             _mj_jacSite(mm, d, jp, jr, sid)
