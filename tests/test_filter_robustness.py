@@ -80,7 +80,8 @@ def test_the_default_is_the_robust_configuration_and_the_thesis_one_stays():
 @pytest.mark.parametrize("name,value", [
     ("margin_gain", -1.0), ("margin_gain", float("nan")), ("margin_decay_s", 0.0),
     ("touch_hold_s", -0.1), ("rate_limit", 0.0), ("rate_limit", 3.0), ("rate_limit", "fast"),
-    ("joint_observer", 1.5), ("location_observer", -0.1), ("fallback", 3), ("relax", 0.0), ("relax", float("inf")), ("slip_margin", -0.1),
+    ("joint_observer", 1.5), ("location_observer", -0.1), ("rolling_observer", 1.5),
+    ("rolling_observer", float("nan")), ("fallback", 3), ("relax", 0.0), ("relax", float("inf")), ("slip_margin", -0.1),
     ("mu_hat", 0.0), ("l_s", 2), ("lipschitz", -1.0), ("object_mass", 0.0),
     ("mass_observer_s", -0.2), ("measured_rates", "yes"), ("exact", 1),
     ("backup", "pray"), ("backup_trigger", float("nan")), ("backup_hold_s", 0.0),
@@ -250,7 +251,7 @@ def test_measured_rates_tighten_a_location_row_the_model_thinks_is_still():
     """Touch says finger 0's contact drifts towards a_max at 3 rad/s; the flat-object model
     does not see it. The a_max row then demands more than the model's own row."""
     env = BlindGraspEnv(hand="HandModel1")
-    f = GraspSafetyFilter(env, mass_observer_s=0.0)
+    f = GraspSafetyFilter(env, mass_observer_s=0.0, rolling_observer=0.0)
     obs, _ = f.reset(seed=0)
     flt = f.filter
     o = np.array(obs, dtype=float)
@@ -263,6 +264,40 @@ def test_measured_rates_tighten_a_location_row_the_model_thinks_is_still():
     assert flt.last_b[row] > b_model[row] + 1.0
     other = flt.names.index("a_min/f0")       # drifting away from a_min: the model's row stays
     assert flt.last_b[other] == pytest.approx(b_model[other])
+
+
+def test_rolling_observer_learns_the_models_rolling_acceleration_at_rest():
+    """The joints say nothing moves (q̇ = 0 and ξ fixed, step after step); the blind model
+    predicts a rolling acceleration s ḧ(u) = Â u + s ḧ₀ of the location rows for the torque
+    it sends. With γ = 1 the observer's d̂ is exactly measured − predicted = −(Â u + s ḧ₀) of
+    the last step, and the rows ask Â u + s ḧ₀ + d̂ ≥ …, i.e. their b̂ moves by −d̂."""
+    env = BlindGraspEnv(hand="HandModel1")
+    f = GraspSafetyFilter(env, rolling_observer=1.0)
+    obs, _ = f.reset(seed=0)
+    flt = f.filter
+    o = np.array(obs, dtype=float)
+    o[flt._iqd] = 0.0
+    r0 = flt.n_slip + 2 * flt.m
+    rows = slice(r0, r0 + 4 * flt.n)
+    on = np.repeat(o[flt._icontact] > 0.5, 4)
+    assert on.any()
+    u_pid = info_hold(f, o)
+    for _ in range(5):
+        pred = None if flt._roll_pred is None else flt._roll_pred.copy()
+        flt.solve(o, u_pid)
+    assert pred is not None and np.abs(pred[on]).max() > 1e-3   # the model sees rolling
+    np.testing.assert_allclose(flt.rolling_bias[on], -pred[on], rtol=1e-9, atol=1e-9)
+    assert np.all(flt.rolling_bias[~on] == 0.0)
+    _, b_kernel, _ = flt.constraints(o)       # the rows as the kernel builds them
+    np.testing.assert_allclose(flt.last_b[rows][on], b_kernel[rows][on] - flt.rolling_bias[on],
+                               rtol=1e-9, atol=1e-9)
+    # off (the thesis configuration): no bias, the kernel's rows
+    g = GraspSafetyFilter(BlindGraspEnv(hand="HandModel1"), config="thesis")
+    g.reset(seed=0)
+    for _ in range(5):
+        g.filter.solve(o, u_pid)
+    assert g.filter.settings.rolling_observer == 0.0
+    assert np.all(g.filter.rolling_bias == 0.0)
 
 
 def test_random_and_push_away_draw_a_new_sequence_per_episode_seed():
@@ -389,11 +424,13 @@ def test_backup_takes_over_when_a_contact_enters_its_margin_and_hands_back():
     blind model's rolling prediction is wrong there), and without the backup the contact
     leaves the fingertip at 2.5 s. With it, the first step whose measured location barrier is
     below ``backup_trigger`` switches the nominal to the robust PID for ``backup_hold_s``,
-    then back to the policy, and the grasp is kept."""
-    def run(backup):
+    then back to the policy, and the grasp is kept. (The rolling observer, on by default,
+    removes that model error: with it the grasp is kept without the backup.)"""
+    def run(backup, rolling=0.0):
         env = gym.make(f"BlindGrasp/Allegro-SetPoint-v{VERSIONS['Allegro']}", randomize=True,
                        horizon_s=3.0)
-        f = GraspSafetyFilter(env, backup=backup, backup_release=0, backup_hold_s=0.5)
+        f = GraspSafetyFilter(env, backup=backup, backup_release=0, backup_hold_s=0.5,
+                              rolling_observer=rolling)
         policy = make_agent("push-away", env)
         obs, info = f.reset(seed=112)
         policy.reset()
@@ -424,6 +461,9 @@ def test_backup_takes_over_when_a_contact_enters_its_margin_and_hands_back():
     on = [k for k, v in enumerate(flags) if v]
     assert on[-1] == last_low + hold - 1               # held for backup_hold_s, then handed back
     assert flt.stats["backup_switches"] >= 1 and flt.stats["backup_steps"] == len(on)
+    info, flags, low, flt2 = run(None, rolling=FilterSettings.for_hand("Allegro").rolling_observer)
+    assert flt2.settings.rolling_observer > 0
+    assert info["failure"] is None and info["time"] >= 3.0 - 1e-9 and not any(flags)
 
 
 def _slip_normal_forces(flt, o, u):
