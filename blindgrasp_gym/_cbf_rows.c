@@ -631,44 +631,61 @@ static int get_bool(PyObject *obj, Buf *buf, Py_ssize_t len, const char *name, i
 PyDoc_STRVAR(robust_terms_doc,
 "robust_terms(n, m, ls, flags, params, power, cube_in, cube_out, xi, touch, qd, H, Bv, b,\n"
 "             xi_prev, xi_prev_touch, xi_rate, qd_prev, qdd_pred, joint_bias, E, normals,\n"
-"             b_model, q0, frames) -> int\n\n"
+"             b_model, q0, frames[, (rolling, has_rolling_prediction, gain), rolling_bias,\n"
+"             rolling_dh, rolling_on, rolling_pred, rolling_c0]) -> int\n\n"
 "flags (measured_rates, has_xi_prev, joint_observer, has_joint_prediction, margin, backup);\n"
 "params (dt, beta_r, nu, joint gain, margin gain kappa, backup trigger, alpha2 kind, alpha2 k,\n"
-"alpha1 k) with alpha1 linear. Updates b, the observers' state and the outputs in place;\n"
+"alpha1 k) with alpha1 linear. cube_in / cube_out hold 3 * 4n + m entries. The optional\n"
+"rolling part is GraspConstraintFilter._rolling_rows (rolling_observer), on the location\n"
+"rows' b as they came in, after the rest: its bias, last rate and on flags updated in place,\n"
+"rolling_c0 written. Updates b, the observers' state and the outputs in place;\n"
 "returns 1 when a contact-location barrier is below the backup trigger, else 0.");
 
 static PyObject *robust_terms(PyObject *self, PyObject *args) {
   int n, m, ls, f_meas, f_prev, f_joint, f_jpred, f_margin, f_backup;
-  PyObject *power, *objs[20];
-  if (!PyArg_ParseTuple(args, "iii(iiiiii)OOOOOOOOOOOOOOOOOOOOO", &n, &m, &ls, &f_meas, &f_prev,
-                        &f_joint, &f_jpred, &f_margin, &f_backup, &objs[0], &power, &objs[1],
-                        &objs[2], &objs[3], &objs[4], &objs[5], &objs[6], &objs[7], &objs[8],
-                        &objs[9], &objs[10], &objs[11], &objs[12], &objs[13], &objs[14],
-                        &objs[15], &objs[16], &objs[17], &objs[18], &objs[19]))
+  int f_roll = 0, f_rpred = 0;
+  double rgain = 0.0;
+  PyObject *power, *objs[25] = {NULL};
+  if (!PyArg_ParseTuple(args, "iii(iiiiii)OOOOOOOOOOOOOOOOOOOOO|(iid)OOOOO", &n, &m, &ls,
+                        &f_meas, &f_prev, &f_joint, &f_jpred, &f_margin, &f_backup, &objs[0],
+                        &power, &objs[1], &objs[2], &objs[3], &objs[4], &objs[5], &objs[6],
+                        &objs[7], &objs[8], &objs[9], &objs[10], &objs[11], &objs[12],
+                        &objs[13], &objs[14], &objs[15], &objs[16], &objs[17], &objs[18],
+                        &objs[19], &f_roll, &f_rpred, &rgain, &objs[20], &objs[21], &objs[22],
+                        &objs[23], &objs[24]))
     return NULL;
+  if (f_roll && (objs[20] == NULL || objs[24] == NULL)) {
+    PyErr_SetString(PyExc_TypeError, "robust_terms: the rolling observer needs its arrays");
+    return NULL;
+  }
   if (n < 1 || n > MAXN || m < 1 || m > MAXM || ls < 1 || ls > MAXLS) {
     PyErr_SetString(PyExc_ValueError, "robust_terms: sizes out of range");
     return NULL;
   }
-  const int rows = ls * n + 2 * m + 4 * n, ns = ls * n, nl = 4 * n, ncube = 2 * nl + m;
+  const int rows = ls * n + 2 * m + 4 * n, ns = ls * n, nl = 4 * n, ncube = 3 * nl + m;
   enum { PAR, CIN, COUT, XI, TOUCH, QD, HH, BV, BB, XIP, XIPT, XIR, QDP, QDDP, JB, EE, NRM, BM,
-         Q0, FR };
-  const Py_ssize_t len[20] = {9, ncube, ncube, 2 * n, n, m, rows, rows, rows, 2 * n, n, 2 * n,
-                              m, m, m, n, 3 * n, ns, m, 9 * n};
-  static const char *names[20] = {"params", "cube_in", "cube_out", "xi", "touch", "qd", "H",
+         Q0, FR, RB, RDH, RON, RPR, RC0 };
+  const Py_ssize_t len[25] = {9, ncube, ncube, 2 * n, n, m, rows, rows, rows, 2 * n, n, 2 * n,
+                              m, m, m, n, 3 * n, ns, m, 9 * n, nl, nl, nl, nl, nl};
+  static const char *names[25] = {"params", "cube_in", "cube_out", "xi", "touch", "qd", "H",
                                   "Bv", "b", "xi_prev", "xi_prev_touch", "xi_rate", "qd_prev",
                                   "qdd_pred", "joint_bias", "E", "normals", "b_model", "q0",
-                                  "frames"};
+                                  "frames", "rolling_bias", "rolling_dh", "rolling_on",
+                                  "rolling_pred", "rolling_c0"};
   /* written: cube_in, cube_out, b, xi_prev, xi_prev_touch, xi_rate, qd_prev, joint_bias,
-   * b_model, q0, frames */
-  static const int writable[20] = {0, 1, 1, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 0, 1, 0, 0, 1, 1, 1};
-  Buf buf[20];
+   * b_model, q0, frames, and the rolling observer's bias, rate, on flags and c0 */
+  static const int writable[25] = {0, 1, 1, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 0, 1, 0, 0, 1, 1, 1,
+                                   1, 1, 1, 0, 1};
+  Buf buf[25];
   memset(buf, 0, sizeof(buf));
   PyObject *result = NULL;
-  void *p[20];
-  for (int k = 0; k < 20; k++) {
-    int rc = (k == TOUCH || k == XIPT) ? get_bool(objs[k], &buf[k], len[k], names[k], writable[k])
-                                       : get_buf(objs[k], &buf[k], len[k], names[k], writable[k]);
+  void *p[25] = {NULL};
+  const int nobj = f_roll ? 25 : 20;
+  for (int k = 0; k < nobj; k++) {
+    if (k == RPR && !f_rpred) continue;        /* no last prediction: unused */
+    int rc = (k == TOUCH || k == XIPT || k == RON)
+                 ? get_bool(objs[k], &buf[k], len[k], names[k], writable[k])
+                 : get_buf(objs[k], &buf[k], len[k], names[k], writable[k]);
     if (rc < 0) goto done;
     p[k] = buf[k].b.buf;
   }
@@ -685,8 +702,19 @@ static PyObject *robust_terms(PyObject *self, PyObject *args) {
     static const int comp[4] = {0, 0, 1, 1};
     static const double sg[4] = {1.0, -1.0, 1.0, -1.0};
     const int r0 = ns + 2 * m;          /* the contact-location rows */
-    double a1h[4 * MAXN], dhm[4 * MAXN], dhs[4 * MAXN], Bm[4 * MAXN];
+    double a1h[4 * MAXN], dhm[4 * MAXN], dhs[4 * MAXN], Bm[4 * MAXN], bloc[4 * MAXN];
     int on[4 * MAXN], any_on = 0, loc = 0;
+    for (int r = 0; r < nl; r++) bloc[r] = b[r0 + r];         /* as the rows kernel built them */
+    /* the rolling observer's rows (_rolling_rows): on, h and B there (1 and 0 where off) */
+    int ron[4 * MAXN];
+    double rh[4 * MAXN], rB[4 * MAXN];
+    if (f_roll)
+      for (int r = 0; r < nl; r++) {
+        ron[r] = isfinite(H[r0 + r]) && touch[r / 4];
+        rh[r] = ron[r] ? H[r0 + r] : 1.0;
+        rB[r] = ron[r] ? Bv[r0 + r] : 0.0;
+        cin[2 * nl + m + r] = rB[r];
+      }
 
     for (int r = 0; r < ns; r++) bm[r] = b[r];                  /* b_model: before the margin */
     /* measured contact-location rates (_measured_location_rows) */
@@ -736,7 +764,7 @@ static PyObject *robust_terms(PyObject *self, PyObject *args) {
       for (int j = 0; j < m; j++) cin[2 * nl + j] = Bv[ns + j];
     }
     /* alpha2 of B (location rows, measured location rows, q_max rows) */
-    if (a2cubic && (loc || f_joint)) {
+    if (a2cubic && (loc || f_joint || f_roll)) {
       PyObject *three = PyLong_FromLong(3);
       if (three == NULL) goto done;
       PyObject *r = PyObject_CallFunctionObjArgs(power, objs[CIN], three, objs[COUT], NULL);
@@ -786,13 +814,34 @@ static PyObject *robust_terms(PyObject *self, PyObject *args) {
         F[6] = t1[2]; F[7] = t2[2]; F[8] = z;
       }
     }
+    if (f_roll) { /* _rolling_rows: the bias of the rows' second derivative, measured by the
+                   * model's own rate at the measured q, qd */
+      double *rb = p[RB], *rdh = p[RDH], *rc0 = p[RC0];
+      unsigned char *rpon = p[RON];
+      const double *rpr = p[RPR];
+      for (int r = 0; r < nl; r++) {
+        const double dh = rB[r] - a1k * rh[r] + beta_r;
+        /* c0 = -_row_drift(b_loc, h, dh, B) = -(b_loc - nu + alpha1'(h) dh + alpha2(B)) */
+        const double c0 = -(bloc[r] - nu + a1k * dh + cout[2 * nl + m + r]);
+        if (f_rpred) {
+          const double ddh = (dh - rdh[r]) / dt;
+          rb[r] = (ron[r] && rpon[r]) ? rb[r] + rgain * (ddh - rpr[r] - rb[r]) : 0.0;
+        } else {
+          rb[r] = 0.0;
+        }
+        rdh[r] = dh;
+        rpon[r] = (unsigned char)ron[r];
+        rc0[r] = c0;
+        b[r0 + r] = b[r0 + r] - (ron[r] ? rb[r] : 0.0);
+      }
+    }
     int low = 0;
     if (f_backup)
       for (int r = 0; r < nl; r++) low |= H[r0 + r] < trigger;      /* NaN rows do not */
     result = PyLong_FromLong(low);
   }
 done:
-  for (int k = 0; k < 20; k++)
+  for (int k = 0; k < 25; k++)
     if (buf[k].held) PyBuffer_Release(&buf[k].b);
   return result;
 }

@@ -237,8 +237,12 @@ class CompiledRobustTerms:
         self.step_params = np.zeros(9)
         self.mass = np.zeros(1)
         nl = 4 * n
-        self.cube_in = np.zeros(2 * nl + m)
-        self.cube_out = np.zeros(2 * nl + m)
+        self.cube_in = np.zeros(3 * nl + m)
+        self.cube_out = np.zeros(3 * nl + m)
+        # the rolling observer's last rates and on flags, and this step's c0 (kept arrays)
+        self.roll_dh = np.zeros(nl)
+        self.roll_on = np.zeros(nl, dtype=bool)
+        self.roll_c0 = np.zeros(nl)
         self.b_model = np.empty(l_s * n)
         self.q0 = np.empty(m)
         self.frames = np.empty((n, 3, 3))
@@ -259,9 +263,11 @@ class CompiledRobustTerms:
                  H: np.ndarray, B: np.ndarray, b: np.ndarray, xi_prev: np.ndarray,
                  xi_prev_touch: np.ndarray, xi_rate: np.ndarray, qd_prev: np.ndarray,
                  qdd_pred: np.ndarray | None, joint_bias: np.ndarray, E: np.ndarray,
-                 normals: np.ndarray) -> bool:
+                 normals: np.ndarray, rolling: tuple[Any, ...] = ()) -> bool:
         """Update ``b`` and the observers' state in place; True when the backup triggers.
-        The kernel's parameters are packed from ``settings`` again after a write to them."""
+        The kernel's parameters are packed from ``settings`` again after a write to them.
+        ``rolling``: the rolling observer's part, ((1, a last prediction, gain γ), its bias,
+        :attr:`roll_dh`, :attr:`roll_on`, the last prediction, :attr:`roll_c0`), or ()."""
         p = self.params
         if self._params_key != (_writes[0], dt):
             self.pack(settings, dt)
@@ -269,7 +275,7 @@ class CompiledRobustTerms:
             self.n, self.m, self.l_s, flags, p, np.power, self.cube_in, self.cube_out, xi, touch,
             qd, H, B, b, xi_prev, xi_prev_touch, xi_rate, qd_prev,
             self._none_m if qdd_pred is None else qdd_pred, joint_bias, E, normals,
-            self.b_model, self.q0, self.frames))
+            self.b_model, self.q0, self.frames, *rolling))
 
     def pack(self, settings: FilterSettings, dt: float) -> None:
         """Pack the kernel's parameters (:attr:`params`) from ``settings``: (dt, β_r, ν̂, the

@@ -807,10 +807,26 @@ class GraspConstraintFilter:
             normals, xi = ro[1], ro[2]
         else:
             normals, xi = o_rows[self._inormal], o_rows[self._ixi]
-        return cast(CompiledRobustTerms, self._robust)(
+        robust = cast(CompiledRobustTerms, self._robust)
+        return robust(
             flags, self.control_dt, s, xi, self._touch, obs[self._sqd],
             self._H, self._B, b, xp, xpt, self._xi_rate, qp, self._qdd_pred, self.joint_bias,
-            self.error_envelope, normals)
+            self.error_envelope, normals, self._rolling_args(s, robust))
+
+    def _rolling_args(self, s: FilterSettings, robust: CompiledRobustTerms
+                      ) -> tuple[Any, ...]:
+        """The compiled robust terms' arguments of :meth:`_rolling_rows` (``rolling_observer``
+        on; () when off), the observer's state as kept arrays: the kernel updates the bias,
+        the last rates and on flags in place and writes this step's c0, which the state
+        attributes then name (the same values the reference gives)."""
+        if not s.rolling_observer > 0:
+            return ()
+        pred = self._roll_pred if self._roll_prev is not None else None
+        self._roll_prev = (robust.roll_dh, robust.roll_on)
+        self._roll_c0 = robust.roll_c0
+        return ((1, int(pred is not None), float(s.rolling_observer)), self.rolling_bias,
+                robust.roll_dh, robust.roll_on, robust.roll_c0 if pred is None else pred,
+                robust.roll_c0)
 
     def _rows_fast(self, o_rows: np.ndarray, obs: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray, dict, bool]:
@@ -834,8 +850,8 @@ class GraspConstraintFilter:
         A, b, H, Bv = rows.build(params, q, qd, touch, g[n:4 * n], normals, xi, xpos, xmat, Jp,
                                  Jr, dJp, dJr, Minv, bias, sites, grav)
         self._H, self._B = H, Bv
-        # _robust_terms
         s = self.settings
+        # _robust_terms
         meas = bool(s.measured_rates)
         joint = s.joint_observer > 0
         has_prev = self._xi_prev is not None
@@ -859,7 +875,8 @@ class GraspConstraintFilter:
             self._xi_prev_touch if meas else tb, self._xi_rate,
             qd_prev if joint else self.joint_bias,
             robust._none_m if qdd_pred is None else qdd_pred, self.joint_bias,
-            self.error_envelope, normals, robust.b_model, robust.q0, robust.frames)
+            self.error_envelope, normals, robust.b_model, robust.q0, robust.frames,
+            *self._rolling_args(s, robust))
         ns = self.n_slip
         return A, b, BarrierValues.deferred(self._cbf_names, H[ns:], Bv[ns:]), bool(low)
 
@@ -1149,10 +1166,7 @@ class GraspConstraintFilter:
                                self._gravity_norm2(), min(1.0, self.control_dt / s.mass_observer_s)
                                if mass else 0.0, self.mass_guess])
         pre_flags = (int(s.touch_hold_s > 0), int(s.margin_gain > 0), 0, int(mass))
-        # (the rolling observer takes the location rows as the kernel built them, before the
-        # robust terms: it keeps the two calls apart)
-        fused = (pre_fast and fast and self._rows is not None
-                 and not getattr(s, "rolling_observer", 0.0) > 0)
+        fused = pre_fast and fast and self._rows is not None
         plan = (_settings_writes[0], robust, self.backup_policy, pre_fast, fast, decay, du,
                 one_post, g, self.mass_guess, pre_params, pre_flags, fused, self._rows)
         self._plan = plan
@@ -1235,8 +1249,10 @@ class GraspConstraintFilter:
                     report["remembered"] = [f for f, r in zip(self.fingers, remembered) if r]
                 fast = plan_fast
                 r_loc = ns + 2 * self.m            # the contact-location rows' first row
-                b_loc = (b[r_loc:r_loc + 4 * self.n].copy() if s.rolling_observer > 0
-                         else None)                # as the rows kernel built them
+                # as the rows kernel built them (the compiled robust terms run the rolling
+                # observer themselves)
+                b_loc = (b[r_loc:r_loc + 4 * self.n].copy()
+                         if s.rolling_observer > 0 and not fast else None)
                 if fast:        # the same as the reference lines below, in one compiled call
                     if not plan[12]:     # (else _rows_fast ran them)
                         low = self._robust_terms(o_rows, obs, b)
