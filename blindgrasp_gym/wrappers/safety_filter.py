@@ -1352,8 +1352,10 @@ class GraspConstraintFilter:
             r, m = ns, self.m
             rob = cast(CompiledRobustTerms, robust)
             if post:                     # with the slack and the active set
+                if Au is None:
+                    Au = A @ u
                 slack, report["active"], pred, qdd = rob.post(
-                    A @ u if Au is None else Au, b, s.slip_margin, cast(np.ndarray, b_model), s.margin_gain > 0,
+                    Au, b, s.slip_margin, cast(np.ndarray, b_model), s.margin_gain > 0,
                     s.joint_observer > 0)
             else:
                 if Au is None:
@@ -1391,7 +1393,8 @@ class GraspConstraintFilter:
             self._roll_pred = None
             if built and self._roll_c0 is not None:
                 r0 = ns + 2 * self.m
-                self._roll_pred = A[r0:r0 + 4 * self.n] @ u + self._roll_c0
+                self._roll_pred = (A[r0:r0 + 4 * self.n] @ u if Au is None
+                                   else Au[r0:r0 + 4 * self.n]) + self._roll_c0
         if s.location_observer > 0 and s.measured_rates:
             self._loc_pred = None
             if built and self._loc_c0 is not None:
