@@ -43,7 +43,12 @@ Keyword arguments besides the env's own (which ``make_vec`` passes through):
 * ``env_wrappers``: callables applied to each sub-env in order, e.g. ``[GraspSafetyFilter]``
   (``make_vec``'s ``wrappers=`` is refused in this mode by Gymnasium);
 * ``autoreset_mode``: a ``gymnasium.vector.AutoresetMode`` or its value;
-* ``backend``: ``"process"`` (the default) or ``"thread"``; anything else is a ``ValueError``;
+* ``backend``: ``"process"`` (the default) or ``"thread"``; anything else is a ``ValueError``.
+  Measured with ``benchmarks/bench_scaling.py --parts vector`` (docs/scaling.md, "Thread
+  backend"), on a loaded 2-CPU machine only: for 2 plain sub-envs threads tied or lost to
+  processes, so processes stay the default (their 1 ms poll also saves the wake-ups on a quiet
+  machine, which a thread cannot do); with the safety filter and with 4 sub-envs threads were
+  ahead;
 * ``context`` (processes only): the multiprocessing start method (None: the default, as
   ``AsyncVectorEnv``, but ``"spawn"`` with a ``render_mode``: sub-env 0 renders in this
   process, and a process forked after it made its OpenGL context hangs in its own);
@@ -376,7 +381,8 @@ class _EnvFactory:
 
 class BlindGraspVectorEnv(VectorEnv):
     """``num_envs`` BlindGrasp envs stepped in parallel: sub-env 0 in this process, the others
-    in worker processes, exchanging through shared memory (see the module docstring)."""
+    in worker processes (``backend="process"``, the default) or worker threads
+    (``backend="thread"``), exchanging through shared memory (see the module docstring)."""
 
     def __init__(self, num_envs: int = 1, *, env_wrappers: Sequence[Callable[[Env], Env]] = (),
                  autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
