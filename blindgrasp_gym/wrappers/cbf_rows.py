@@ -14,8 +14,8 @@ r = p_c − p_t, ω = J_r q̇ (a rigid body's point velocity v_p = v_s + ω × r
 
 The same module holds the robust configuration's per-step ingredients
 (:class:`CompiledRobustTerms`: touch memory, the error envelope, the measured contact-location
-rows, the joint observer, the margin, the backup trigger, the active set and the next step's
-predictions, the mass observer) and the step's elementwise helpers (the touched forces, the
+rows, the joint and rolling observers, the margin, the backup trigger, the active set and the
+next step's predictions, the mass observer) and the step's elementwise helpers (the touched forces, the
 mass observer's summed force, the finiteness checks, the rate-limited torque box, the clip, the
 skip test's comparisons), bit-identical to their NumPy reference expressions. What these pack
 from the settings each step is packed again only after a write to a ``FilterSettings`` or
