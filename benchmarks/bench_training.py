@@ -10,7 +10,11 @@ resets (printed), and the throughput difference is the filter's per-step cost ra
 exploratory setting where, without the filter, episodes end within a few steps. Each
 configuration runs ``--repeat`` times, interleaved with the others (so that a slow spell of the
 shared machine hits all of them), and the fastest run is reported; every run's step time is in
-the JSON. ``--engine sb3,rllib`` runs RLlib's PPO (``train --engine rllib``: 1 or 2 env
+the JSON. The filter's cost is also given per round (the filtered run against the unfiltered
+one of the same round, which shared the machine's state): the median over the rounds and
+their spread (``filter_cost`` in the JSON). On a machine whose cores other jobs keep busy, run
+it with ``OMP_NUM_THREADS=1``: torch's default threads then spin against those jobs and every
+configuration runs ~20x slower (33-45 steps/s), which hides the filter's cost. ``--engine sb3,rllib`` runs RLlib's PPO (``train --engine rllib``: 1 or 2 env
 runners) beside SB3's (``DummyVecEnv`` / ``SubprocVecEnv``) on the same settings and prints the
 ratio; it needs the ``[rllib]`` extra, in its own environment (gymnasium 1.2.2).
 """
@@ -19,6 +23,8 @@ from __future__ import annotations
 
 import argparse
 import tempfile
+
+import numpy as np
 
 from blindgrasp_gym.training import TrainConfig, train
 from _common import least_disturbed, save_json  # benchmarks/_common.py (on sys.path)
@@ -87,16 +93,24 @@ def main() -> None:
         return next(r for r in rows if (r["engine"], r["n_envs"], r["filter"]) == (e, n, f))[
             "steps_per_s"]
 
+    costs = []
     for e in engines:
         for n in (1, 2):
             a, b = rate(e, n, False), rate(e, n, True)
-            print(f"{e}, {n} env(s): the filter costs {100 * (1 - b / a):.0f} % of throughput")
+            per_round = sorted(100 * (1 - f["steps_per_s"] / u["steps_per_s"])
+                               for u, f in zip(runs[(n, False, e)], runs[(n, True, e)]))
+            med = float(np.median(per_round))
+            costs.append({"engine": e, "n_envs": n, "fastest_runs": 100 * (1 - b / a),
+                          "per_round": per_round, "median": med})
+            print(f"{e}, {n} env(s): the filter costs {100 * (1 - b / a):.0f} % of throughput "
+                  f"(fastest runs); per round: median {med:.0f} %, spread "
+                  f"{per_round[0]:.0f}–{per_round[-1]:.0f} % over {len(per_round)} rounds")
     if len(engines) == 2:
         for n in (1, 2):
             for f in (False, True):
                 print(f"{n} env(s), filter {f}: RLlib / SB3 = "
                       f"{rate('rllib', n, f) / rate('sb3', n, f):.2f}")
-    save_json(args.json, rows)
+    save_json(args.json, {"runs": rows, "filter_cost": costs})
 
 
 if __name__ == "__main__":
