@@ -291,8 +291,8 @@ def test_rolling_observer_learns_the_models_rolling_acceleration_at_rest():
     _, b_kernel, _ = flt.constraints(o)       # the rows as the kernel builds them
     np.testing.assert_allclose(flt.last_b[rows][on], b_kernel[rows][on] - flt.rolling_bias[on],
                                rtol=1e-9, atol=1e-9)
-    # off (the thesis configuration): no bias, the kernel's rows
-    g = GraspSafetyFilter(BlindGraspEnv(hand="HandModel1"), config="thesis")
+    # off (the default): no bias, the kernel's rows
+    g = GraspSafetyFilter(BlindGraspEnv(hand="HandModel1"))
     g.reset(seed=0)
     for _ in range(5):
         g.filter.solve(o, u_pid)
@@ -424,7 +424,7 @@ def test_backup_takes_over_when_a_contact_enters_its_margin_and_hands_back():
     blind model's rolling prediction is wrong there), and without the backup the contact
     leaves the fingertip at 2.5 s. With it, the first step whose measured location barrier is
     below ``backup_trigger`` switches the nominal to the robust PID for ``backup_hold_s``,
-    then back to the policy, and the grasp is kept. (The rolling observer, on by default,
+    then back to the policy, and the grasp is kept. (The rolling observer, off by default,
     removes that model error: with it the grasp is kept without the backup.)"""
     def run(backup, rolling=0.0):
         env = gym.make(f"BlindGrasp/Allegro-SetPoint-v{VERSIONS['Allegro']}", randomize=True,
@@ -461,8 +461,9 @@ def test_backup_takes_over_when_a_contact_enters_its_margin_and_hands_back():
     on = [k for k, v in enumerate(flags) if v]
     assert on[-1] == last_low + hold - 1               # held for backup_hold_s, then handed back
     assert flt.stats["backup_switches"] >= 1 and flt.stats["backup_steps"] == len(on)
-    info, flags, low, flt2 = run(None, rolling=FilterSettings.for_hand("Allegro").rolling_observer)
-    assert flt2.settings.rolling_observer > 0
+    info, flags, low, flt2 = run(None, rolling=0.3)
+    assert flt2.settings.rolling_observer == 0.3
+    assert FilterSettings.for_hand("Allegro").rolling_observer == 0.0
     assert info["failure"] is None and info["time"] >= 3.0 - 1e-9 and not any(flags)
 
 

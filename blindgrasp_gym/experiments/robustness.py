@@ -48,7 +48,6 @@ ABLATIONS: dict[str, dict[str, Any]] = {
     "robust-no-rate_limit": {"rate_limit": None},
     "robust-no-measured_rates": {"measured_rates": False},
     "robust-no-joint_observer": {"joint_observer": 0.0},
-    "robust-no-rolling_observer": {"rolling_observer": 0.0},
     "robust-no-mass_observer_s": {"mass_observer_s": 0.0},
     "robust-no-relax": {"relax": None, "fallback": "gfo"},
     "robust-thesis_object": {"object_mass": "thesis", "object_size": "thesis"},

@@ -481,8 +481,7 @@ def _robust(hand: str) -> dict[str, Any]:
 #: :class:`FilterSettings`; ``benchmarks/bench_filter_robustness.py --ablation`` turns each off.
 ROBUST_SETTINGS: dict[str, Any] = dict(margin_gain=1.0, margin_decay_s=0.3, touch_hold_s=0.1,
                                        rate_limit=0.02, measured_rates=True,
-                                       joint_observer=0.2, rolling_observer=0.3, relax=1e4,
-                                       mass_observer_s=0.2,
+                                       joint_observer=0.2, relax=1e4, mass_observer_s=0.2,
                                        fallback="rows", backup="robust-pid", backup_release=4,
                                        backup_hold_s=0.1)
 #: How the product default solves its QP (not robustness ingredients, so not in the ablation):
