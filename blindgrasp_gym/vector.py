@@ -45,10 +45,10 @@ Keyword arguments besides the env's own (which ``make_vec`` passes through):
 * ``autoreset_mode``: a ``gymnasium.vector.AutoresetMode`` or its value;
 * ``backend``: ``"process"`` (the default) or ``"thread"``; anything else is a ``ValueError``.
   Measured with ``benchmarks/bench_scaling.py --parts vector`` (docs/scaling.md, "Thread
-  backend"), on a loaded 2-CPU machine only: for 2 plain sub-envs threads tied or lost to
-  processes, so processes stay the default (their 1 ms poll also saves the wake-ups on a quiet
-  machine, which a thread cannot do); with the safety filter and with 4 sub-envs threads were
-  ahead;
+  backend"), on a loaded 2-CPU machine only: for 2 plain sub-envs threads did not beat
+  processes (a tie, a loss, a win within the spread), so processes stay the default (their
+  1 ms poll also saves the wake-ups whenever a CPU is free, which a thread cannot do); with the
+  safety filter threads were ahead in every run, with 4 sub-envs in two runs of three;
 * ``context`` (processes only): the multiprocessing start method (None: the default, as
   ``AsyncVectorEnv``, but ``"spawn"`` with a ``render_mode``: sub-env 0 renders in this
   process, and a process forked after it made its OpenGL context hangs in its own);
