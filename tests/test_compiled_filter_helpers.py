@@ -161,3 +161,22 @@ def test_a_write_to_the_settings_repacks_what_the_step_packs(flt):
     finally:
         s.nu, s.alpha2.k = nu, k2
     assert flt._rows.params()[13] == nu and flt._rows.params()[17] == k2
+
+
+def test_the_gravity_free_nominal_model_gives_c_qdot(flt):
+    """The robust filter's own nominal model has no gravity, so its bias force is C q̇: the
+    bias force less the gravity torque of the model with gravity, to rounding. The thesis
+    configuration keeps gravity (and the two passes), for its bits."""
+    from blindgrasp_gym.models.nominal import NominalHand
+    env = BlindGraspEnv(hand="Allegro")
+    obs, _ = env.reset(seed=4)
+    o = np.asarray(obs, dtype=float)
+    q, qd = o[flt._sq], o[flt._sqd] + 0.3
+    assert flt._gravity_free and not flt.nominal.model.opt.gravity.any()
+    bias = flt._nominal_terms(q, qd)[8].copy()
+    ref = NominalHand(flt.hand, options=env.unwrapped.options)
+    ref.update(q, qd)
+    want = ref.coriolis_torque()
+    np.testing.assert_allclose(bias, want, rtol=0, atol=1e-12 * (1.0 + np.abs(want).max()))
+    thesis = GraspConstraintFilter(env, config="thesis")
+    assert not thesis._gravity_free and thesis.nominal.model.opt.gravity.any()
