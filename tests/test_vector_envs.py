@@ -402,6 +402,10 @@ def _object_graph(*roots):
         if isinstance(o, types.FunctionType):
             stack.extend(c.cell_contents for c in o.__closure__ or ())
             stack.extend(o.__defaults__ or ())
+        elif _immutable(o) and hasattr(o, "__dict__"):
+            # a frozen dataclass: its fields, not its instance dict (which Python 3.11+ makes
+            # an object only once something reads __dict__, e.g. another test's replace())
+            stack.extend(vars(o).values())
         else:
             stack.extend(gc.get_referents(o))
     return seen
