@@ -216,9 +216,13 @@ def test_reset_drives_to_the_pregrasp_posture_and_waits_for_the_object():
         AllegroHardwareEnv(channel=ch, pregrasp=np.full(16, 9.0))
 
 
+@pytest.mark.compiled
 def test_thesis_controller_holds_the_grasp_for_2_s_through_the_hardware_path():
     """robust-pid (the §6.5.3 hardware gains) with the safety filter, through the CAN codec,
-    the loop and the tactile emulation, keeps the simulated device's object for 2 s."""
+    the loop and the tactile emulation, keeps the simulated device's object for 2 s. The
+    device runs in real time beside the loop, so this needs the compiled filter: the NumPy
+    reference's step (~1 ms median, ~2 ms p99 on the Allegro on 2 shared cores) leaves too
+    little of the 3 ms period, and the pure-Python CI pass lost this grasp once."""
     from blindgrasp_gym.wrappers import GraspSafetyFilter
     ch = next(_channels)
     dev = SimulatedAllegro(channel=ch).start()

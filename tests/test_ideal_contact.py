@@ -94,7 +94,7 @@ def _hold_run(steps, wrench=None, squeeze=0.0, fingers=(1, 2), **kw):
     return env, info, np.abs(newton).max()
 
 
-@pytest.mark.parametrize("pure_python", [False, True])
+@pytest.mark.parametrize("pure_python", [pytest.param(False, marks=pytest.mark.compiled), True])
 def test_holding_force_balances_the_weight_at_rest(monkeypatch, pure_python):
     if pure_python:
         from blindgrasp_gym.compiled import PURE_PYTHON_VARIABLE
