@@ -786,21 +786,11 @@ class GraspConstraintFilter:
         need, by the compiled :class:`CompiledRobustTerms` (the same bits): ``b`` updated in
         place; returns the backup trigger."""
         s = self.settings
-        n, m = self.n, self.m
-        meas = bool(s.measured_rates)
-        joint = s.joint_observer > 0
-        has_prev = self._xi_prev is not None
-        if meas and not has_prev:
-            self._xi_prev = np.zeros((n, 2))
-            self._xi_prev_touch = np.zeros(n, dtype=bool)
-        jpred = self._qdd_pred is not None and self._qd_prev is not None
-        if joint and self._qd_prev is None:
-            self._qd_prev = np.zeros(m)
+        flags = self._observer_flags()
+        meas, joint = flags[0], flags[2]
         xp = cast(np.ndarray, self._xi_prev) if meas else self._xi_rate
         xpt = self._xi_prev_touch if meas else self._touch
         qp = cast(np.ndarray, self._qd_prev) if joint else self.joint_bias
-        flags = (meas, has_prev, joint, jpred, s.margin_gain > 0,
-                 self.backup_policy is not None)
         ro = self._rows_obs            # what the compiled rows gathered from o_rows
         if ro is not None and ro[0] is o_rows:
             normals, xi = ro[1], ro[2]
@@ -811,6 +801,23 @@ class GraspConstraintFilter:
             flags, self.control_dt, s, xi, self._touch, obs[self._sqd],
             self._H, self._B, b, xp, xpt, self._xi_rate, qp, self._qdd_pred, self.joint_bias,
             self.error_envelope, normals, self._rolling_args(s, robust))
+
+    def _observer_flags(self) -> tuple[bool, bool, bool, bool, bool, bool]:
+        """The compiled robust terms' flags (measured rates, a ξ of the last step, the joint
+        observer, a q̈ prediction of the last step, the margin, the backup), with the
+        observers' first-step state made (zeros) where they need one."""
+        s = self.settings
+        meas = bool(s.measured_rates)
+        joint = s.joint_observer > 0
+        has_prev = self._xi_prev is not None
+        if meas and not has_prev:
+            self._xi_prev = np.zeros((self.n, 2))
+            self._xi_prev_touch = np.zeros(self.n, dtype=bool)
+        jpred = self._qdd_pred is not None and self._qd_prev is not None
+        if joint and self._qd_prev is None:
+            self._qd_prev = np.zeros(self.m)
+        return (meas, has_prev, joint, jpred, s.margin_gain > 0,
+                self.backup_policy is not None)
 
     def _rolling_args(self, s: FilterSettings, robust: CompiledRobustTerms
                       ) -> tuple[Any, ...]:
@@ -851,18 +858,9 @@ class GraspConstraintFilter:
         self._H, self._B = H, Bv
         s = self.settings
         # _robust_terms
-        meas = bool(s.measured_rates)
-        joint = s.joint_observer > 0
-        has_prev = self._xi_prev is not None
-        if meas and not has_prev:
-            self._xi_prev = np.zeros((n, 2))
-            self._xi_prev_touch = np.zeros(n, dtype=bool)
+        flags = self._observer_flags()
+        meas, joint = flags[0], flags[2]
         qdd_pred, qd_prev = self._qdd_pred, self._qd_prev
-        jpred = qdd_pred is not None and qd_prev is not None
-        if joint and qd_prev is None:
-            qd_prev = self._qd_prev = np.zeros(self.m)
-        flags = (meas, has_prev, joint, jpred, s.margin_gain > 0,
-                 self.backup_policy is not None)
         robust = cast(CompiledRobustTerms, self._robust)
         dt = self.control_dt
         p = robust.params
