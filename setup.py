@@ -3,7 +3,9 @@
 * ``blindgrasp_gym._snapshot``, the env's per-step readout. It takes the MuJoCo bindings' arrays
   (no MuJoCo headers, no version coupling) and builds NumPy arrays, so it compiles against
   NumPy's headers.
-* ``blindgrasp_gym._cbf_rows``, the safety filter's constraint rows (pure math on arrays).
+* ``blindgrasp_gym._cbf_rows``, the safety filter's constraint rows (pure math on arrays). With
+  NumPy's headers it reads NumPy arrays through NumPy's C API (``CBF_NUMPY``), without them
+  through the buffer protocol (the same results, slower calls).
 
 Without a C compiler the install still succeeds and both fall back to their Python reference
 paths (``env.unwrapped.snapshot_backend`` and ``GraspConstraintFilter.backend`` say which runs)."""
@@ -24,6 +26,8 @@ flags = ["-O2", "-std=c11"]
 # -O3 lets GCC vectorise the rows' products across independent entries; ISO C (no FMA
 # contraction, no -ffast-math) keeps every entry's additions in source order, so the same bits
 ext = [Extension("blindgrasp_gym._cbf_rows", ["blindgrasp_gym/_cbf_rows.c"],
+                 include_dirs=np_include,
+                 define_macros=[("CBF_NUMPY", "1")] if np_include else [],
                  extra_compile_args=["-O3", "-std=c11"], optional=True)]
 if np_include:
     ext.append(Extension("blindgrasp_gym._snapshot", ["blindgrasp_gym/_snapshot.c"],

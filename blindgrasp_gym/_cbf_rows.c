@@ -16,6 +16,16 @@
 #include <stdint.h>
 #include <string.h>
 
+/* Built with NumPy's headers (setup.py defines CBF_NUMPY when NumPy is there at build time),
+ * a NumPy array argument is read through NumPy's public C API (its data pointer, type and
+ * flags) instead of the buffer protocol, whose export and release of each of the ~80 arrays a
+ * filter step passes cost ~0.15 us apiece; any other object, or an array the fast test turns
+ * down, goes through the buffer protocol as before (the same checks, the same errors). */
+#ifdef CBF_NUMPY
+#define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
+#include <numpy/arrayobject.h>
+#endif
+
 /* The rows kernel is compiled twice on x86-64 Linux with GCC, for AVX2 and for the baseline,
  * and the loader picks the one the CPU runs (an ifunc). Wider vectors compute more entries at
  * once; ISO C (-std=c11) contracts no FMA and reorders no sum, so both give the same bits. */
@@ -36,12 +46,43 @@ typedef struct {
   int held;
 } Buf;
 
-static int get_buf(PyObject *obj, Buf *buf, Py_ssize_t len, const char *name, int writable) {
+/* obj's memory as a C-contiguous buffer (buf->b.buf, .len in bytes, .format), writable when
+ * asked: a NumPy array of float64 (kind 'd') or bool (kind '?') that is C-contiguous,
+ * aligned, in native byte order (and writeable when asked) directly, with nothing held
+ * (buf->held = 0); anything else by PyObject_GetBuffer (buf->held = 1: the caller releases
+ * it). -1 with the buffer protocol's error set when it refuses. The caller checks the format
+ * and length either way. */
+static int get_any(PyObject *obj, Buf *buf, char kind, int writable) {
   buf->held = 0;
+#ifdef CBF_NUMPY
+  if (PyArray_Check(obj)) {
+    PyArrayObject *a = (PyArrayObject *)obj;
+    const int type = PyArray_TYPE(a);
+    if ((kind == 'd' ? type == NPY_DOUBLE : type == NPY_BOOL) && PyArray_IS_C_CONTIGUOUS(a) &&
+        PyArray_ISALIGNED(a) && PyArray_ISNOTSWAPPED(a) && (!writable || PyArray_ISWRITEABLE(a))) {
+      buf->b.buf = PyArray_DATA(a);
+      buf->b.len = PyArray_NBYTES(a);
+      buf->b.format = kind == 'd' ? "d" : "?";
+      return 0;
+    }
+  }
+#else
+  (void)kind;
+#endif
   if (PyObject_GetBuffer(obj, &buf->b,
                          PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
     return -1;
   buf->held = 1;
+  return 0;
+}
+
+static void release(Buf *buf) {
+  if (buf->held) PyBuffer_Release(&buf->b);
+  buf->held = 0;
+}
+
+static int get_buf(PyObject *obj, Buf *buf, Py_ssize_t len, const char *name, int writable) {
+  if (get_any(obj, buf, 'd', writable) < 0) return -1;
   if (buf->b.format == NULL || strcmp(buf->b.format, "d") != 0 || buf->b.len != 8 * len) {
     PyErr_Format(PyExc_ValueError, "%s: expected a C-contiguous float64 array of %zd items "
                  "(got %zd bytes)", name, len, buf->b.len);
@@ -49,6 +90,8 @@ static int get_buf(PyObject *obj, Buf *buf, Py_ssize_t len, const char *name, in
   }
   return 0;
 }
+
+static int get_bool(PyObject *obj, Buf *buf, Py_ssize_t len, const char *name, int writable);
 
 /* Whether every entry is finite (isfinite: the exponent bits not all ones), as an OR over the
  * entries' bits, which the compiler vectorises (a loop that stops at the first non-finite
@@ -239,22 +282,24 @@ static double alpha_d(int kind, double k, double h) { return kind ? 3 * k * h * 
 PyDoc_STRVAR(cbf_rows_doc,
 "cbf_rows(n, m, ls, order, nsite, row_major, obs_q, obs_qd, touch, loc, normals, xi,\n"
 "         site_xpos, site_xmat, sites, Jp, Jr, dJp, dJr, Minv, bias, gravity_torque, Lambda,\n"
-"         params, q_min, q_max, At, b, H, Bv) -> int\n\n"
+"         params, q_min, q_max, At, b, H, Bv[, touched]) -> int\n\n"
 "Fill At (A itself, rows x m, when row_major, else m x rows: the transpose of A), b, H, Bv\n"
 "(rows) of the safety filter's constraints\n"
 "A u >= b. Returns 0, or 1 when the blind model's B matrix (6.78) is singular, 2 when A or b\n"
-"holds a non-finite value (the caller then falls back). See\n"
+"holds a non-finite value (the caller then falls back). The optional touched (a bool array of\n"
+"n) gets touch > 0.5, which fingers the rows take as touching, first of all. See\n"
 "blindgrasp_gym/wrappers/cbf_rows.py for the arguments.");
 
 #define NARG 24
 WIDE_CLONES static PyObject *cbf_rows(PyObject *self, PyObject *args) {
   int n, m, ls, o0, o1, o2, nsite, row_major;
-  PyObject *objs[NARG];
-  if (!PyArg_ParseTuple(args, "iii(iii)iiOOOOOOOOOOOOOOOOOOOOOOOO", &n, &m, &ls, &o0, &o1, &o2,
-                        &nsite, &row_major, &objs[0], &objs[1], &objs[2], &objs[3], &objs[4], &objs[5],
-                        &objs[6], &objs[7], &objs[8], &objs[9], &objs[10], &objs[11],
-                        &objs[12], &objs[13], &objs[14], &objs[15], &objs[16], &objs[17],
-                        &objs[18], &objs[19], &objs[20], &objs[21], &objs[22], &objs[23]))
+  PyObject *objs[NARG], *touched_obj = NULL;
+  if (!PyArg_ParseTuple(args, "iii(iii)iiOOOOOOOOOOOOOOOOOOOOOOOO|O", &n, &m, &ls, &o0, &o1,
+                        &o2, &nsite, &row_major, &objs[0], &objs[1], &objs[2], &objs[3],
+                        &objs[4], &objs[5], &objs[6], &objs[7], &objs[8], &objs[9], &objs[10],
+                        &objs[11], &objs[12], &objs[13], &objs[14], &objs[15], &objs[16],
+                        &objs[17], &objs[18], &objs[19], &objs[20], &objs[21], &objs[22],
+                        &objs[23], &touched_obj))
     return NULL;
   if (n < 3 || n > MAXN || m < 1 || m > MAXM || ls < 3 || ls > MAXLS || o0 < 0 || o0 >= n ||
       o1 < 0 || o1 >= n || o2 < 0 || o2 >= n || nsite < n) {
@@ -274,13 +319,19 @@ WIDE_CLONES static PyObject *cbf_rows(PyObject *self, PyObject *args) {
                                     "site_xmat", "sites", "Jp", "Jr", "dJp", "dJr", "Minv",
                                     "bias", "gravity_torque", "Lambda", "params", "q_min",
                                     "q_max", "At", "b", "H", "Bv"};
-  Buf buf[NARG];
+  Buf buf[NARG], tbuf;
   memset(buf, 0, sizeof(buf));
+  memset(&tbuf, 0, sizeof(tbuf));
   PyObject *result = NULL;
   const double *in[NARG];
   for (int k = 0; k < NARG; k++) {
     if (get_buf(objs[k], &buf[k], len[k], names[k], k >= AT) < 0) goto done;
     in[k] = (const double *)buf[k].b.buf;
+  }
+  if (touched_obj != NULL && touched_obj != Py_None) {
+    if (get_bool(touched_obj, &tbuf, n, "touched", 1) < 0) goto done;
+    unsigned char *touched = tbuf.b.buf;
+    for (int i = 0; i < n; i++) touched[i] = in[TOUCH][i] > 0.5;   /* as touch[] below */
   }
   {
     const double *q = in[Q_], *qd = in[QD], *touchf = in[TOUCH], *loc = in[LOC],
@@ -599,6 +650,7 @@ WIDE_CLONES static PyObject *cbf_rows(PyObject *self, PyObject *args) {
 done:
   for (int k = 0; k < NARG; k++)
     if (buf[k].held) PyBuffer_Release(&buf[k].b);
+  release(&tbuf);
   return result;
 }
 #undef NARG
@@ -614,12 +666,14 @@ done:
  * (numpy.power, which the reference uses: its vectorised pow is not the C library's), and the
  * products A u stay in NumPy, so both paths give the same bits. */
 
+/* The exponent robust_terms passes to ``power``: the cube's 3 as a read-only 0-d float64 array
+ * (with NumPy's headers; else the int 3), made once at import. numpy.power(x, 3) converts the
+ * int to that same float64 3.0 and runs the same loop (the same bits); a ready array saves the
+ * conversion (~0.5 us a call). */
+static PyObject *cube_exponent = NULL;
+
 static int get_bool(PyObject *obj, Buf *buf, Py_ssize_t len, const char *name, int writable) {
-  buf->held = 0;
-  if (PyObject_GetBuffer(obj, &buf->b,
-                         PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
-    return -1;
-  buf->held = 1;
+  if (get_any(obj, buf, '?', writable) < 0) return -1;
   if (buf->b.format == NULL || strcmp(buf->b.format, "?") != 0 || buf->b.len != len) {
     PyErr_Format(PyExc_ValueError, "%s: expected a C-contiguous bool array of %zd items", name,
                  len);
@@ -631,27 +685,29 @@ static int get_bool(PyObject *obj, Buf *buf, Py_ssize_t len, const char *name, i
 PyDoc_STRVAR(robust_terms_doc,
 "robust_terms(n, m, ls, flags, params, power, cube_in, cube_out, xi, touch, qd, H, Bv, b,\n"
 "             xi_prev, xi_prev_touch, xi_rate, qd_prev, qdd_pred, joint_bias, E, normals,\n"
-"             b_model, q0, frames[, (rolling, has_rolling_prediction, gain), rolling_bias,\n"
-"             rolling_dh, rolling_on, rolling_pred, rolling_c0]) -> int\n\n"
+"             b_model, q0, frames[, (rolling, has_rolling_prediction, gain, h_on),\n"
+"             rolling_bias,"
+" rolling_dh, rolling_on, rolling_pred, rolling_c0]) -> int\n\n"
 "flags (measured_rates, has_xi_prev, joint_observer, has_joint_prediction, margin, backup);\n"
 "params (dt, beta_r, nu, joint gain, margin gain kappa, backup trigger, alpha2 kind, alpha2 k,\n"
 "alpha1 k) with alpha1 linear. cube_in / cube_out hold 3 * 4n + m entries. The optional\n"
 "rolling part is GraspConstraintFilter._rolling_rows (rolling_observer), on the location\n"
 "rows' b as they came in, after the rest: its bias, last rate and on flags updated in place,\n"
+"a bias that loosens a row applied only where the row's h >= h_on (-inf: everywhere),\n"
 "rolling_c0 written. Updates b, the observers' state and the outputs in place;\n"
 "returns 1 when a contact-location barrier is below the backup trigger, else 0.");
 
 static PyObject *robust_terms(PyObject *self, PyObject *args) {
   int n, m, ls, f_meas, f_prev, f_joint, f_jpred, f_margin, f_backup;
   int f_roll = 0, f_rpred = 0;
-  double rgain = 0.0;
+  double rgain = 0.0, rgate = -INFINITY;
   PyObject *power, *objs[25] = {NULL};
-  if (!PyArg_ParseTuple(args, "iii(iiiiii)OOOOOOOOOOOOOOOOOOOOO|(iid)OOOOO", &n, &m, &ls,
+  if (!PyArg_ParseTuple(args, "iii(iiiiii)OOOOOOOOOOOOOOOOOOOOO|(iidd)OOOOO", &n, &m, &ls,
                         &f_meas, &f_prev, &f_joint, &f_jpred, &f_margin, &f_backup, &objs[0],
                         &power, &objs[1], &objs[2], &objs[3], &objs[4], &objs[5], &objs[6],
                         &objs[7], &objs[8], &objs[9], &objs[10], &objs[11], &objs[12],
                         &objs[13], &objs[14], &objs[15], &objs[16], &objs[17], &objs[18],
-                        &objs[19], &f_roll, &f_rpred, &rgain, &objs[20], &objs[21], &objs[22],
+                        &objs[19], &f_roll, &f_rpred, &rgain, &rgate, &objs[20], &objs[21], &objs[22],
                         &objs[23], &objs[24]))
     return NULL;
   if (f_roll && (objs[20] == NULL || objs[24] == NULL)) {
@@ -765,10 +821,8 @@ static PyObject *robust_terms(PyObject *self, PyObject *args) {
     }
     /* alpha2 of B (location rows, measured location rows, q_max rows) */
     if (a2cubic && (loc || f_joint || f_roll)) {
-      PyObject *three = PyLong_FromLong(3);
-      if (three == NULL) goto done;
-      PyObject *r = PyObject_CallFunctionObjArgs(power, objs[CIN], three, objs[COUT], NULL);
-      Py_DECREF(three);
+      PyObject *r = PyObject_CallFunctionObjArgs(power, objs[CIN], cube_exponent, objs[COUT],
+                                                 NULL);
       if (r == NULL) goto done;
       Py_DECREF(r);
       for (int k = 0; k < ncube; k++) cout[k] = a2k * cout[k];
@@ -832,7 +886,8 @@ static PyObject *robust_terms(PyObject *self, PyObject *args) {
         rdh[r] = dh;
         rpon[r] = (unsigned char)ron[r];
         rc0[r] = c0;
-        b[r0 + r] = b[r0 + r] - (ron[r] ? rb[r] : 0.0);
+        /* a loosening bias (> 0) only where h >= h_on; a tightening one everywhere */
+        b[r0 + r] = b[r0 + r] - ((ron[r] && (rb[r] <= 0.0 || rh[r] >= rgate)) ? rb[r] : 0.0);
       }
     }
     int low = 0;
@@ -844,6 +899,52 @@ done:
   for (int k = 0; k < 25; k++)
     if (buf[k].held) PyBuffer_Release(&buf[k].b);
   return result;
+}
+
+/* Touch flags (obs contact > 0.5) with the index checks of the rows touch memory keeps
+ * (icontact, itouchrow: n and n x w observation indices as floats; a NaN index fails too).
+ * -1 with IndexError set (naming fn) on an index out of range, else 0. */
+static int read_touch(int n, int w, Py_ssize_t nobs, const double *obs, const double *ic,
+                      const double *itr, unsigned char *touch, const char *fn) {
+  for (int i = 0; i < n; i++) {
+    int bad = !(ic[i] >= 0 && ic[i] < nobs);
+    for (int k = 0; k < w && !bad; k++)
+      bad = !(itr[i * w + k] >= 0 && itr[i * w + k] < nobs);
+    if (bad) {
+      PyErr_Format(PyExc_IndexError, "%s: index out of range", fn);
+      return -1;
+    }
+    touch[i] = obs[(Py_ssize_t)ic[i]] > 0.5;
+  }
+  return 0;
+}
+
+/* Touch memory (GraspConstraintFilter._remember_touch): keep each touching finger's rows,
+ * count the time since touch was lost, and restore the rows of the fingers lost for at most
+ * hold s into orows (a copy of obs, written only when one is). Off (f_hold 0): none is
+ * remembered. Returns how many fingers are only remembered. */
+static int remember_touch(int f_hold, int n, int w, Py_ssize_t nobs, const double *obs,
+                          const double *itr, const unsigned char *touch, double dt, double hold,
+                          double *trows, double *lost, unsigned char *rem, double *orows) {
+  int nrem = 0;
+  if (!f_hold) {
+    for (int i = 0; i < n; i++) rem[i] = 0;
+    return 0;
+  }
+  for (int i = 0; i < n; i++) {
+    if (touch[i])
+      for (int k = 0; k < w; k++) trows[i * w + k] = obs[(Py_ssize_t)itr[i * w + k]];
+    lost[i] = touch[i] ? 0.0 : lost[i] + dt;
+    rem[i] = !touch[i] && lost[i] <= hold;
+    nrem += rem[i];
+  }
+  if (nrem) {
+    memcpy(orows, obs, sizeof(double) * nobs);
+    for (int i = 0; i < n; i++)
+      if (rem[i])
+        for (int k = 0; k < w; k++) orows[(Py_ssize_t)itr[i * w + k]] = trows[i * w + k];
+  }
+  return nrem;
 }
 
 PyDoc_STRVAR(robust_pre_doc,
@@ -893,39 +994,9 @@ static PyObject *robust_pre(PyObject *self, PyObject *args) {
     const unsigned char *pon = p[PON];
     double *orows = p[OROWS], *trows = p[TROWS], *lost = p[LOST], *E = p[EE];
     const double dt = par[0], hold = par[1], decay = par[2];
-    for (int i = 0; i < n; i++) {
-      Py_ssize_t c = (Py_ssize_t)ic[i];
-      if (c < 0 || c >= nobs) {
-        PyErr_SetString(PyExc_IndexError, "robust_pre: index out of range");
-        goto done;
-      }
-      touch[i] = obs[c] > 0.5;
-      for (int k = 0; k < w; k++) {
-        Py_ssize_t j = (Py_ssize_t)itr[i * w + k];
-        if (j < 0 || j >= nobs) {
-          PyErr_SetString(PyExc_IndexError, "robust_pre: index out of range");
-          goto done;
-        }
-      }
-    }
-    int nrem = 0;
-    if (f_hold) {  /* _remember_touch */
-      for (int i = 0; i < n; i++) {
-        if (touch[i])
-          for (int k = 0; k < w; k++) trows[i * w + k] = obs[(Py_ssize_t)itr[i * w + k]];
-        lost[i] = touch[i] ? 0.0 : lost[i] + dt;
-        rem[i] = !touch[i] && lost[i] <= hold;
-        nrem += rem[i];
-      }
-      if (nrem) {
-        memcpy(orows, obs, sizeof(double) * nobs);
-        for (int i = 0; i < n; i++)
-          if (rem[i])
-            for (int k = 0; k < w; k++) orows[(Py_ssize_t)itr[i * w + k]] = trows[i * w + k];
-      }
-    } else {
-      for (int i = 0; i < n; i++) rem[i] = 0;
-    }
+    if (read_touch(n, w, nobs, obs, ic, itr, touch, "robust_pre") < 0) goto done;
+    const int nrem = remember_touch(f_hold, n, w, nobs, obs, itr, touch, dt, hold, trows, lost,
+                                    rem, orows);
     if (f_env) {  /* _update_error_envelope, with measured = L f of this step's force */
       for (int i = 0; i < n; i++) {
         double Ei = E[i] * decay;
@@ -1007,44 +1078,16 @@ static PyObject *robust_pre_step(PyObject *self, PyObject *args) {
     double *orows = p[OROWS], *trows = p[TROWS], *lost = p[LOST], *E = p[EE],
            *mass = p[MASS];
     const double dt = par[0], hold = par[1], decay = par[2];
+    if (read_touch(n, w, nobs, obs, ic, itr, touch, "robust_pre_step") < 0) goto done;
     for (int i = 0; i < n; i++) {
-      Py_ssize_t c = (Py_ssize_t)ic[i];
-      if (!(ic[i] >= 0 && ic[i] < nobs)) {
-        PyErr_SetString(PyExc_IndexError, "robust_pre_step: index out of range");
-        goto done;
-      }
-      touch[i] = obs[c] > 0.5;
-      for (int k = 0; k < w; k++) {
-        const double j = itr[i * w + k];
-        if (!(j >= 0 && j < nobs)) {
-          PyErr_SetString(PyExc_IndexError, "robust_pre_step: index out of range");
-          goto done;
-        }
-      }
       for (int a = 0; a < 3; a++)
         if (!(ifo[3 * i + a] >= 0 && ifo[3 * i + a] < nobs)) {
           PyErr_SetString(PyExc_IndexError, "robust_pre_step: index out of range");
           goto done;
         }
     }
-    int nrem = 0;
-    if (f_hold) {  /* _remember_touch */
-      for (int i = 0; i < n; i++) {
-        if (touch[i])
-          for (int k = 0; k < w; k++) trows[i * w + k] = obs[(Py_ssize_t)itr[i * w + k]];
-        lost[i] = touch[i] ? 0.0 : lost[i] + dt;
-        rem[i] = !touch[i] && lost[i] <= hold;
-        nrem += rem[i];
-      }
-      if (nrem) {
-        memcpy(orows, obs, sizeof(double) * nobs);
-        for (int i = 0; i < n; i++)
-          if (rem[i])
-            for (int k = 0; k < w; k++) orows[(Py_ssize_t)itr[i * w + k]] = trows[i * w + k];
-      }
-    } else {
-      for (int i = 0; i < n; i++) rem[i] = 0;
-    }
+    const int nrem = remember_touch(f_hold, n, w, nobs, obs, itr, touch, dt, hold, trows, lost,
+                                    rem, orows);
     if (f_env) {  /* _update_error_envelope, with measured = L f of this step's force */
       for (int i = 0; i < n; i++) {
         double Ei = E[i] * decay;
@@ -1171,12 +1214,13 @@ PyDoc_STRVAR(all_ge_doc,
 static PyObject *all_ge(PyObject *self, PyObject *args) {
   PyObject *xo, *lo;
   if (!PyArg_ParseTuple(args, "OO", &xo, &lo)) return NULL;
-  Py_buffer bx, bl;
-  if (PyObject_GetBuffer(xo, &bx, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
-  if (PyObject_GetBuffer(lo, &bl, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
-    PyBuffer_Release(&bx);
+  Buf gx, gl;
+  if (get_any(xo, &gx, 'd', 0) < 0) return NULL;
+  if (get_any(lo, &gl, 'd', 0) < 0) {
+    release(&gx);
     return NULL;
   }
+  const Py_buffer bx = gx.b, bl = gl.b;
   PyObject *result = NULL;
   if (bx.format == NULL || strcmp(bx.format, "d") != 0 || bl.format == NULL ||
       strcmp(bl.format, "d") != 0 || bx.len != bl.len) {
@@ -1187,8 +1231,8 @@ static PyObject *all_ge(PyObject *self, PyObject *args) {
     for (Py_ssize_t k = 0; k < bx.len / 8 && ok; k++) ok = x[k] >= l[k];
     result = PyBool_FromLong(ok);
   }
-  PyBuffer_Release(&bx);
-  PyBuffer_Release(&bl);
+  release(&gx);
+  release(&gl);
   return result;
 }
 
@@ -1209,8 +1253,7 @@ static PyObject *touch_forces(PyObject *self, PyObject *args) {
   Buf buf[4];
   memset(buf, 0, sizeof(buf));
   PyObject *result = NULL;
-  if (PyObject_GetBuffer(objs[0], &buf[0].b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) goto done;
-  buf[0].held = 1;
+  if (get_any(objs[0], &buf[0], 'd', 0) < 0) goto done;
   if (buf[0].b.format == NULL || strcmp(buf[0].b.format, "d") != 0) {
     PyErr_SetString(PyExc_ValueError, "touch_forces: obs must be float64");
     goto done;
@@ -1265,8 +1308,7 @@ static PyObject *force_sum(PyObject *self, PyObject *args) {
   Buf buf[4];
   memset(buf, 0, sizeof(buf));
   PyObject *result = NULL;
-  if (PyObject_GetBuffer(objs[0], &buf[0].b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) goto done;
-  buf[0].held = 1;
+  if (get_any(objs[0], &buf[0], 'd', 0) < 0) goto done;
   if (buf[0].b.format == NULL || strcmp(buf[0].b.format, "d") != 0) {
     PyErr_SetString(PyExc_ValueError, "force_sum: obs must be float64");
     goto done;
@@ -1309,13 +1351,11 @@ done:
 }
 
 /* A float64 C-contiguous array's buffer (any length), or -1 with the error set. */
-static int get_vec(PyObject *obj, Py_buffer *b, int writable, const char *name) {
-  if (PyObject_GetBuffer(obj, b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT |
-                                     (writable ? PyBUF_WRITABLE : 0)) < 0)
-    return -1;
-  if (b->format == NULL || strcmp(b->format, "d") != 0) {
+static int get_vec(PyObject *obj, Buf *g, int writable, const char *name) {
+  if (get_any(obj, g, 'd', writable) < 0) return -1;
+  if (g->b.format == NULL || strcmp(g->b.format, "d") != 0) {
     PyErr_Format(PyExc_ValueError, "%s: expected a C-contiguous float64 array", name);
-    PyBuffer_Release(b);
+    release(g);
     return -1;
   }
   return 0;
@@ -1328,10 +1368,10 @@ PyDoc_STRVAR(finite_sum_doc,
 "partial sum, in any order, can overflow), -1 otherwise (the caller then sums).");
 
 static PyObject *finite_sum(PyObject *self, PyObject *arg) {
-  Py_buffer b;
-  if (get_vec(arg, &b, 0, "finite_sum") < 0) return NULL;
-  const double *x = (const double *)b.buf;
-  const Py_ssize_t len = b.len / 8;
+  Buf g;
+  if (get_vec(arg, &g, 0, "finite_sum") < 0) return NULL;
+  const double *x = (const double *)g.b.buf;
+  const Py_ssize_t len = g.b.len / 8;
   double big = 0.0;
   int finite = 1;
   for (Py_ssize_t k = 0; k < len; k++) {
@@ -1342,7 +1382,7 @@ static PyObject *finite_sum(PyObject *self, PyObject *arg) {
     }
     if (a > big) big = a;
   }
-  PyBuffer_Release(&b);
+  release(&g);
   if (!finite) return PyLong_FromLong(0);
   return PyLong_FromLong(big < DBL_MAX / (double)(len > 0 ? len : 1) / 2 ? 1 : -1);
 }
@@ -1356,11 +1396,14 @@ static PyObject *box(PyObject *self, PyObject *args) {
   PyObject *o[5];
   double half;
   if (!PyArg_ParseTuple(args, "OOOdOO", &o[0], &o[1], &o[2], &half, &o[3], &o[4])) return NULL;
+  Buf g[5];
   Py_buffer b[5];
   int got = 0;
   PyObject *result = NULL;
-  for (; got < 5; got++)
-    if (get_vec(o[got], &b[got], got >= 3, "box") < 0) goto done;
+  for (; got < 5; got++) {
+    if (get_vec(o[got], &g[got], got >= 3, "box") < 0) goto done;
+    b[got] = g[got].b;
+  }
   {
     const Py_ssize_t len = b[0].len;
     for (int k = 1; k < 5; k++)
@@ -1379,7 +1422,7 @@ static PyObject *box(PyObject *self, PyObject *args) {
     result = Py_None;
   }
 done:
-  for (int k = 0; k < got; k++) PyBuffer_Release(&b[k]);
+  for (int k = 0; k < got; k++) release(&g[k]);
   return result;
 }
 
@@ -1391,12 +1434,13 @@ static PyObject *clip(PyObject *self, PyObject *args) {
   PyObject *xo, *oo;
   double lo, hi;
   if (!PyArg_ParseTuple(args, "OddO", &xo, &lo, &hi, &oo)) return NULL;
-  Py_buffer bx, bo;
-  if (get_vec(xo, &bx, 0, "clip") < 0) return NULL;
-  if (get_vec(oo, &bo, 1, "clip") < 0) {
-    PyBuffer_Release(&bx);
+  Buf gx, go;
+  if (get_vec(xo, &gx, 0, "clip") < 0) return NULL;
+  if (get_vec(oo, &go, 1, "clip") < 0) {
+    release(&gx);
     return NULL;
   }
+  const Py_buffer bx = gx.b, bo = go.b;
   PyObject *result = NULL;
   if (bx.len != bo.len) {
     PyErr_SetString(PyExc_ValueError, "clip: x and out of one length");
@@ -1410,8 +1454,8 @@ static PyObject *clip(PyObject *self, PyObject *args) {
     Py_INCREF(Py_None);
     result = Py_None;
   }
-  PyBuffer_Release(&bx);
-  PyBuffer_Release(&bo);
+  release(&gx);
+  release(&go);
   return result;
 }
 
@@ -1435,4 +1479,18 @@ static struct PyModuleDef module = {
     "Compiled constraint rows of the safety filter (see blindgrasp_gym.wrappers.cbf_rows).", -1,
     methods};
 
-PyMODINIT_FUNC PyInit__cbf_rows(void) { return PyModule_Create(&module); }
+PyMODINIT_FUNC PyInit__cbf_rows(void) {
+#ifdef CBF_NUMPY
+  import_array();
+  if (cube_exponent == NULL) {
+    PyObject *three = PyArray_SimpleNew(0, NULL, NPY_DOUBLE);
+    if (three == NULL) return NULL;
+    *(double *)PyArray_DATA((PyArrayObject *)three) = 3.0;
+    PyArray_CLEARFLAGS((PyArrayObject *)three, NPY_ARRAY_WRITEABLE);
+    cube_exponent = three;
+  }
+#else
+  if (cube_exponent == NULL && (cube_exponent = PyLong_FromLong(3)) == NULL) return NULL;
+#endif
+  return PyModule_Create(&module);
+}

@@ -107,7 +107,11 @@ def run_episode(env, policy, seed: int, *, max_steps: int | None = None,
         ep.append(float(np.linalg.norm(e[:3])))
         eg.append(float(np.linalg.norm(e[3:])))
         if "required_friction" in info:
-            b = np.asarray(info["required_friction"], dtype=float)
+            # the ideal contact's MuJoCo force includes its adhesion: there the friction the
+            # contact needs is β_req of the holding force (inf where it would separate, which,
+            # like a contact that let go, needs none and counts 0)
+            b = np.asarray(info.get("ideal_required_friction", info["required_friction"]),
+                           dtype=float)
             beta.append(np.where(np.isfinite(b), b, 0.0))
             torque.append(np.asarray(info["torque"]))
             cmargin.append(float(np.min(info["contact_margin"])))

@@ -195,3 +195,36 @@ def test_held_is_not_reached():
     pid_env = BlindGraspEnv(hand="HandModel1", horizon_s=3.0)
     pid = run_episode(pid_env, make_agent("robust-pid", pid_env), seed=0)
     assert pid.success and pid.reached
+
+
+def test_robust_pid_error_limit_saturates_the_error_it_acts_on():
+    """``error_limit=(p_max, γ_max)``: 10 cm from r the law acts as if r were p_max away
+    along the same direction (e_p scaled to ‖e_p‖ = p_max; the orientation error, inside
+    its limit here, untouched); inside the limits it is the thesis law."""
+    from blindgrasp_gym.agents.blind_state import blind_state, task_error
+
+    env = BlindGraspEnv(hand="HandModel1")
+    obs, _ = env.reset(seed=0)
+    base = env.unwrapped
+    sat = make_agent("robust-pid", env, error_limit=(0.01, 1.0))
+    thesis = make_agent("robust-pid", env)
+    lay = sat.layout
+    x = blind_state(thesis.nominal, obs, lay, thesis.order, base.R0).x
+    far = np.array(obs, dtype=float)
+    far[lay["r"]] = x - np.array([0.06, 0.0, -0.08, 0.02, 0.0, 0.0])      # ‖e_p‖ = 0.1 m
+    e = task_error(x, far[lay["r"]])
+    near = far.copy()
+    r = far[lay["r"]].copy()
+    r[:3] = x[:3] - 0.01 * e[:3] / np.linalg.norm(e[:3])
+    near[lay["r"]] = r
+    sat.reset()
+    thesis.reset()
+    u_sat, u_near = sat.act(far), thesis.act(near)
+    np.testing.assert_allclose(u_sat, u_near, rtol=1e-9, atol=1e-12)
+    thesis.reset()
+    assert np.abs(thesis.act(far) - u_sat).max() > 1e-3             # the limit changed it
+    loose = make_agent("robust-pid", env, error_limit=(1.0, 10.0))   # the set point's error
+    thesis.reset()                                                    # is inside these
+    np.testing.assert_array_equal(loose.act(obs), thesis.act(obs))  # inside: the thesis law
+    with pytest.raises(ValueError, match="error_limit"):
+        make_agent("robust-pid", env, error_limit=(0.0, 1.0))

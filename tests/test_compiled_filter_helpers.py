@@ -123,6 +123,33 @@ def test_pre_step_is_the_reference_touch_memory_envelope_and_mass_observer(flt):
         assert flt.object.mass == ref.object.mass
 
 
+@pytest.mark.parametrize("which", ["icontact", "itouchrow", "iforce"])
+@pytest.mark.parametrize("bad", [-1.0, 1e9, float("nan")])
+def test_touch_memory_refuses_an_observation_index_out_of_range(flt, which, bad):
+    """Both compiled entry points of touch memory (``robust_pre``, ``robust_pre_step``) check
+    every observation index they read (NaN too) and raise an IndexError naming themselves,
+    rather than read past the observation."""
+    r = flt._robust
+    obs = next(_observations(flt, 1))
+    saved = {k: getattr(r, k).copy() for k in ("icontact", "itouchrow", "iforce")}
+    try:
+        getattr(r, which)[1] = bad
+        n, ls = flt.n, r.l_s
+        E, lost = np.zeros(n), np.zeros(n)
+        trows = np.zeros(n * r.width)
+        on = np.zeros(n, dtype=bool)
+        step_params = np.array([0.003, 0.1, 0.99, 0.0, 0.0, -9.81, 96.2, 0.1, 0.05])
+        with pytest.raises(IndexError, match="robust_pre_step: index out of range"):
+            r.pre_step(obs, (1, 1, 0, 1), step_params, flt.Lambda[:ls, :3].copy(), trows, lost,
+                       E, None, None, on, 0.05)
+        if which != "iforce":           # robust_pre reads no force
+            with pytest.raises(IndexError, match="robust_pre: index out of range"):
+                r.pre(obs, True, True, 0.003, 0.1, 0.99, trows, lost, E, None, None, on)
+    finally:
+        for k, v in saved.items():
+            getattr(r, k)[:] = v
+
+
 def test_rows_in_either_layout_are_the_same_numbers(flt):
     """The rows kernel writes A row by row for DAQP (``row_major``) or by columns for PIQP:
     the same bits either way."""

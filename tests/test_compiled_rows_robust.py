@@ -32,7 +32,8 @@ def _episode(hand, agent, seed, steps, reference, **settings):
         if term or trunc:
             break
     flt = f.filter
-    state = [flt.error_envelope, flt.joint_bias, flt._xi_rate, np.array([flt.object.mass])]
+    state = [flt.error_envelope, flt.joint_bias, flt._xi_rate, np.array([flt.object.mass]),
+             flt.rolling_bias]
     return np.array(us), reps, state, dict(flt.stats, time_s=0)
 
 
@@ -56,6 +57,8 @@ def test_compiled_robust_terms_give_the_reference_torques_bit_for_bit(hand, agen
     dict(alpha2=linear(10.0)), dict(alpha1=linear(3.3), alpha2=cubic(1.0)),
     dict(backup=None, margin_gain=0.0), dict(measured_rates=False, joint_observer=0.5),
     dict(config="thesis", margin_gain=1.0, backup="robust-pid"),
+    dict(rolling_observer=0.3), dict(rolling_observer=0.3, rolling_observer_h=1.0),
+    dict(rolling_observer=0.3, rolling_observer_rest=0.5), dict(workspace_radius=0.003),
 ])
 def test_compiled_robust_terms_match_with_other_settings(settings):
     u, rep, state, _ = _episode("Allegro", "push-away", 5, 300, reference=False, **settings)

@@ -81,13 +81,16 @@ def test_the_default_is_the_robust_configuration_and_the_thesis_one_stays():
     ("margin_gain", -1.0), ("margin_gain", float("nan")), ("margin_decay_s", 0.0),
     ("touch_hold_s", -0.1), ("rate_limit", 0.0), ("rate_limit", 3.0), ("rate_limit", "fast"),
     ("joint_observer", 1.5), ("location_observer", -0.1), ("rolling_observer", 1.5),
-    ("rolling_observer", float("nan")), ("fallback", 3), ("relax", 0.0), ("relax", float("inf")), ("slip_margin", -0.1),
+    ("rolling_observer", float("nan")), ("rolling_observer_h", float("nan")), ("rolling_observer_h", "high"), ("rolling_observer_rest", 0.0), ("rolling_observer_rest", float("inf")), ("fallback", 3), ("relax", 0.0), ("relax", float("inf")), ("slip_margin", -0.1),
     ("mu_hat", 0.0), ("l_s", 2), ("lipschitz", -1.0), ("object_mass", 0.0),
     ("mass_observer_s", -0.2), ("measured_rates", "yes"), ("exact", 1),
     ("backup", "pray"), ("backup_trigger", float("nan")), ("backup_hold_s", 0.0),
     ("backup_release", 11), ("backup_release", 1.5), ("backup_release", -1),
     ("normal_force_max", 0.0), ("normal_force_max", float("nan")), ("normal_force_max", "5"),
     ("relax_slip_weight", 0.0), ("relax_slip_weight", float("inf")),
+    ("backup_kwargs", 3), ("backup_kwargs", {1: 2}), ("backup_kwargs", {"nope": 1}),
+    ("workspace_radius", 0.0), ("workspace_radius", float("nan")), ("workspace_radius", "far"),
+    ("workspace_gains", (1.0,)), ("workspace_gains", (1.0, 0.0)), ("workspace_gains", "fast"),
 ])
 def test_bad_settings_raise_a_value_error_naming_them(name, value):
     with pytest.raises(ValueError, match=f"safety-filter setting {name}="):
@@ -266,13 +269,80 @@ def test_measured_rates_tighten_a_location_row_the_model_thinks_is_still():
     assert flt.last_b[other] == pytest.approx(b_model[other])
 
 
+def test_rolling_observer_h_keeps_the_thesis_row_near_the_edge():
+    """``rolling_observer_h``: the observer's bias d̂ learns on every row, but a bias that
+    loosens a row (d̂ > 0, b̂ lowered) is applied only where the row's h is at least the
+    gate; a tightening one (d̂ < 0) everywhere. So the rows' b̂ is the kernel's minus d̂
+    where h ≥ gate and minus min(d̂, 0) elsewhere: with a gate above every h, no row is
+    loosened; with one below every h, it is the ungated observer."""
+    for gate in (None, -10.0, 1.5, 10.0):
+        f = GraspSafetyFilter(BlindGraspEnv(hand="HandModel1"), rolling_observer=1.0,
+                              rolling_observer_h=gate)
+        obs, _ = f.reset(seed=0)
+        flt = f.filter
+        o = np.array(obs, dtype=float)
+        o[flt._iqd] = 0.0
+        u_pid = info_hold(f, o)
+        for _ in range(5):
+            flt.solve(o, u_pid)
+        r0 = flt.n_slip + 2 * flt.m
+        rows = slice(r0, r0 + 4 * flt.n)
+        on = np.repeat(o[flt._icontact] > 0.5, 4)
+        bias, b = flt.rolling_bias.copy(), flt.last_b[rows].copy()
+        _, b_kernel, _ = flt.constraints(o)
+        h = flt._H[rows]
+        loosen = bias > 0
+        assert (loosen & on).any() and (~loosen & on).any()        # both signs occur
+        far = h >= (-np.inf if gate is None else gate)
+        want = b_kernel[rows] - np.where(far | ~loosen, bias, 0.0)
+        np.testing.assert_allclose(b[on], want[on], rtol=1e-9, atol=1e-9)
+        if gate == 10.0:
+            assert np.all(b[on] >= b_kernel[rows][on] - 1e-9)      # nothing loosened
+        if gate == 1.5:
+            assert (far & on).any() and (~far & on).any()          # the gate splits the rows
+
+
+def test_rolling_observer_rest_loosens_only_while_the_joints_are_still():
+    """``rolling_observer_rest``: the bias learns every step, but a loosening bias applies
+    only while every measured |q̇| is below the setting. Against a twin filter without the
+    observer fed the same observations, the location rows' b̂ is the twin's minus d̂ with
+    the joints still (q̇ = 0), and minus only the tightening part min(d̂, 0) with one joint
+    at 1.5 × the setting: then no row is loosened."""
+    rest = 0.05
+    for qd, still in ((0.0, True), (1.5 * rest, False)):
+        f = GraspSafetyFilter(BlindGraspEnv(hand="HandModel1"), rolling_observer=1.0,
+                              rolling_observer_rest=rest)
+        twin = GraspSafetyFilter(BlindGraspEnv(hand="HandModel1"), rolling_observer=0.0)
+        obs, _ = f.reset(seed=0)
+        twin.reset(seed=0)
+        flt = f.filter
+        o = np.array(obs, dtype=float)
+        o[flt._iqd] = 0.0
+        o[flt._iqd[0]] = qd
+        u_pid = info_hold(f, o)
+        for _ in range(5):
+            flt.solve(o, u_pid)
+            twin.filter.solve(o, u_pid)
+        r0 = flt.n_slip + 2 * flt.m
+        rows = slice(r0, r0 + 4 * flt.n)
+        on = np.repeat(o[flt._icontact] > 0.5, 4)
+        bias, b = flt.rolling_bias.copy(), flt.last_b[rows].copy()
+        b_off = twin.filter.last_b[rows]
+        loosen = bias > 0
+        assert (loosen & on).any() and (~loosen & on).any()        # both signs occur
+        want = b_off - (bias if still else np.where(loosen, 0.0, bias))
+        np.testing.assert_allclose(b[on], want[on], rtol=1e-9, atol=1e-9)
+        if not still:
+            assert np.all(b[on] >= b_off[on] - 1e-9)                # nothing loosened
+
+
 def test_rolling_observer_learns_the_models_rolling_acceleration_at_rest():
     """The joints say nothing moves (q̇ = 0 and ξ fixed, step after step); the blind model
     predicts a rolling acceleration s ḧ(u) = Â u + s ḧ₀ of the location rows for the torque
     it sends. With γ = 1 the observer's d̂ is exactly measured − predicted = −(Â u + s ḧ₀) of
     the last step, and the rows ask Â u + s ḧ₀ + d̂ ≥ …, i.e. their b̂ moves by −d̂."""
     env = BlindGraspEnv(hand="HandModel1")
-    f = GraspSafetyFilter(env, rolling_observer=1.0)
+    f = GraspSafetyFilter(env, rolling_observer=1.0, rolling_observer_h=None)   # no gate
     obs, _ = f.reset(seed=0)
     flt = f.filter
     o = np.array(obs, dtype=float)
@@ -291,12 +361,12 @@ def test_rolling_observer_learns_the_models_rolling_acceleration_at_rest():
     _, b_kernel, _ = flt.constraints(o)       # the rows as the kernel builds them
     np.testing.assert_allclose(flt.last_b[rows][on], b_kernel[rows][on] - flt.rolling_bias[on],
                                rtol=1e-9, atol=1e-9)
-    # off (the default): no bias, the kernel's rows
-    g = GraspSafetyFilter(BlindGraspEnv(hand="HandModel1"))
+    # off (the thesis configuration's value): no bias, the kernel's rows
+    g = GraspSafetyFilter(BlindGraspEnv(hand="HandModel1"), rolling_observer=0.0)
     g.reset(seed=0)
     for _ in range(5):
         g.filter.solve(o, u_pid)
-    assert g.filter.settings.rolling_observer == 0.0
+    assert FilterSettings.for_hand("HandModel1", "thesis").rolling_observer == 0.0
     assert np.all(g.filter.rolling_bias == 0.0)
 
 
@@ -425,12 +495,13 @@ def test_backup_takes_over_when_a_contact_enters_its_margin_and_hands_back():
     leaves the fingertip at 2.5 s. With it, the first step whose measured location barrier is
     below ``backup_trigger`` switches the nominal to the robust PID for ``backup_hold_s``,
     then back to the policy, and the grasp is kept. (The rolling observer, off by default,
-    removes that model error: with it the grasp is kept without the backup.)"""
+    removes that model error: with it the grasp is kept without the backup. So does the
+    default's workspace row, which is left out here: this is the backup's test.)"""
     def run(backup, rolling=0.0):
         env = gym.make(f"BlindGrasp/Allegro-SetPoint-v{VERSIONS['Allegro']}", randomize=True,
                        horizon_s=3.0)
         f = GraspSafetyFilter(env, backup=backup, backup_release=0, backup_hold_s=0.5,
-                              rolling_observer=rolling)
+                              rolling_observer=rolling, workspace_radius=None)
         policy = make_agent("push-away", env)
         obs, info = f.reset(seed=112)
         policy.reset()
@@ -479,9 +550,10 @@ def _slip_normal_forces(flt, o, u):
 def test_normal_force_ceiling_row_is_the_blind_models_normal_force(config):
     """``normal_force_max``: one row per finger, f_max − f̂_n(u) ≥ 0, with f̂_n the blind
     model's normal force — the same affine map as the no-slip rows, without their robust
-    margin. Its slack at any u equals f_max − f̂_n(u) from grasp_dynamics."""
+    margin. Its slack at any u equals f_max − f̂_n(u) from grasp_dynamics. (Without the
+    robust configuration's workspace row, which would come after these rows.)"""
     env = BlindGraspEnv(hand="HandModel1")
-    f = GraspSafetyFilter(env, config=config, normal_force_max=4.0)
+    f = GraspSafetyFilter(env, config=config, normal_force_max=4.0, workspace_radius=None)
     obs, info = f.reset(seed=0)
     flt = f.filter
     assert flt.rows == flt.n_core + flt.n and flt.names[-flt.n:] == [
@@ -554,3 +626,56 @@ def test_backup_also_takes_over_when_the_rate_limit_keeps_being_released():
     assert counts[first] >= 4 or relaxed[first - 1]
     assert all(c < 4 for c in counts[:first]) and not any(relaxed[:first - 1])
     assert f.filter.stats["backup_steps"] == sum(backup)
+
+
+def test_backup_kwargs_reach_the_backup_agent():
+    """``backup_kwargs``: the backup agent is built with them (robust-pid's ``error_limit``
+    here), and without them it is the registry's agent as before."""
+    env = BlindGraspEnv(hand="HandModel1")
+    f = GraspSafetyFilter(env, backup_kwargs={"error_limit": [0.01, 0.2]})
+    assert f.filter.backup_policy.error_limit == (0.01, 0.2)
+    assert GraspSafetyFilter(BlindGraspEnv(hand="HandModel1")).filter.backup_policy.error_limit \
+        is None
+
+
+def _centroid_drift(hand, seed, horizon_s, **filter_kw):
+    """Zero torque through the filter: the largest ‖p̂_a − r_p‖ − ‖p̂_a − r_p‖(0) over the run
+    (p̂_a the nominal fingertip centroid at the measured q, as the workspace row builds it),
+    the smallest workspace barrier h the reports give (NaN without the row), the outcome."""
+    from blindgrasp_gym.models.nominal import NominalHand
+
+    env = gym.make(f"BlindGrasp/{hand}-SetPoint-v{VERSIONS[hand]}", randomize=True,
+                   horizon_s=horizon_s)
+    f = GraspSafetyFilter(env, **filter_kw)
+    obs, _ = f.reset(seed=seed)
+    base = env.unwrapped
+    nom = NominalHand(base.hand)
+    lay = base.obs_layout
+
+    def dist(o):
+        nom.update(o[lay["q"]], o[lay["qdot"]])
+        return float(np.linalg.norm(nom.tip_positions().mean(axis=0) - o[lay["r"]][:3]))
+
+    d0, drift, h_min = dist(obs), 0.0, np.inf
+    m = env.action_space.shape[0]
+    while True:
+        obs, _, term, trunc, info = f.step(np.zeros(m))
+        drift = max(drift, dist(obs) - d0)
+        h = info["safety_filter"]["barriers"].get("workspace/centroid", (np.nan, np.nan))[0]
+        h_min = min(h_min, h) if np.isfinite(h) else h_min
+        if term or trunc:
+            return drift, h_min, info["failure"]
+
+
+def test_workspace_row_stops_the_grasp_drifting_under_zero_torque():
+    """``workspace_radius`` d: under zero torque the default filter without the row lets the
+    held object sink, the fingertips following it, far beyond d in a second on the real-scale
+    Allegro; with the row the fingertip centroid stays within d of where it started (relative
+    to the reference), and the row's own barrier h stays ≥ 0 up to the sampled-data error."""
+    d = 0.003
+    drift_off, h_off, _ = _centroid_drift("Allegro", 3003, 1.0, workspace_radius=None)
+    assert drift_off > 3 * d and not np.isfinite(h_off)       # no row, no barrier value
+    drift_on, h_on, failure = _centroid_drift("Allegro", 3003, 1.0, workspace_radius=d)
+    assert failure is None
+    assert drift_on < 1.05 * d
+    assert h_on > -0.05 * d

@@ -143,6 +143,33 @@ def test_a_contact_held_on_by_the_adhesion_alone_reads_as_separating():
     assert not info["ideal_separating"][1:].any()
 
 
+def test_evaluate_reads_the_holding_forces_required_friction_in_the_ideal_contact():
+    """``run_episode``'s ``max_required_friction`` (and its trace's β) is β_req of the
+    holding force in the ideal contact, not the MuJoCo contact force's ratio, which includes
+    the adhesion pulling the fingertip on; a separating contact (β_req = inf) counts 0."""
+    from blindgrasp_gym.agents import make_agent
+    from blindgrasp_gym.evaluation import run_episode
+
+    class Recorder(gym.Wrapper):
+        def reset(self, **kw):
+            self.ideal, self.physical = [], []
+            return self.env.reset(**kw)
+
+        def step(self, a):
+            out = self.env.step(a)
+            self.ideal.append(np.asarray(out[4]["ideal_required_friction"], dtype=float))
+            self.physical.append(np.asarray(out[4]["required_friction"], dtype=float))
+            return out
+
+    env = Recorder(BlindGraspEnv(hand="HandModel1", contact="ideal", horizon_s=0.3))
+    r = run_episode(env, make_agent("robust-pid", env), seed=0)
+    ideal, physical = np.array(env.ideal), np.array(env.physical)
+    want = np.where(np.isfinite(ideal), ideal, 0.0)
+    np.testing.assert_array_equal(r.trace["beta"], want)
+    assert r.max_required_friction == want.max()
+    assert not np.allclose(ideal[np.isfinite(ideal)], physical[np.isfinite(ideal)])
+
+
 def test_the_holding_force_is_privileged_and_only_in_the_ideal_contact():
     env = BlindGraspEnv(hand="HandModel1", contact="ideal", horizon_s=0.1)
     obs, info = env.reset(seed=0)

@@ -220,7 +220,9 @@ def test_cbf_rows_match_finite_differences_in_time():
     from blindgrasp_gym.grasp.friction import contact_frame
     from blindgrasp_gym.wrappers.safety_filter import _derivative
     env = BlindGraspEnv(hand="HandModel1", delta_r=[0, 0, 0, 0, 0, 0.5])
-    f = GraspSafetyFilter(env, exact=True)
+    # the thesis configuration: these are its rows as assembled (the robust configuration's
+    # observer biases on b̂ are tested in tests/test_filter_robustness.py)
+    f = GraspSafetyFilter(env, config="thesis", exact=True)
     obs, info = f.reset(seed=0)
     pol = make_agent("robust-pid", env)
     for _ in range(40):                         # a moving state: fingers rolling on the cube

@@ -43,6 +43,12 @@ class RobustPIDPolicy(Policy):
                     while every |e_j| < tol_j (the thesis's per-component reference tolerances,
                     e.g. ±0.008 m and ±0.06 rad); None: never stops
     nominal         a :class:`NominalHand` (e.g. perturbed); default: the exact hand
+    error_limit     (p_max, γ_max): the error the law acts on, e of (4.17) and its integral,
+                    is e_p scaled to ‖e_p‖ ≤ p_max (m) and e_γ to ‖e_γ‖ ≤ γ_max (rad), a
+                    saturated error in the spirit of (6.119)'s saturated integrator: far from r
+                    the law pulls towards it with the force of an error p_max, not K_p ‖e_p‖
+                    (a backup taking over a grasp that drifted centimetres); None: the thesis
+                    law
     """
 
     def __init__(self, env, *, M_hat=0.01, K1=1.0, K2=2.5, eps: float = 0.001,
@@ -51,8 +57,16 @@ class RobustPIDPolicy(Policy):
                  tactile: bool = False, gravity_compensation: bool = False,
                  object_mass_guess: float = 0.0,
                  dither: tuple[float, float, float] | None = None,
-                 nominal: NominalHand | None = None):
+                 nominal: NominalHand | None = None,
+                 error_limit: tuple[float, float] | None = None):
         super().__init__(env)
+        if error_limit is not None:
+            lim = np.asarray(error_limit, dtype=float)
+            if lim.shape != (2,) or not np.all(np.isfinite(lim)) or np.any(lim <= 0):
+                raise ValueError(f"robust-pid error_limit={error_limit!r}: must be None or "
+                                 "(p_max, γ_max), two finite numbers > 0 (m, rad)")
+            error_limit = (float(lim[0]), float(lim[1]))
+        self.error_limit = error_limit
         base = env.unwrapped
         Kp, Ki, Kd = pid_gains(M_hat, K1, K2, eps)
         self.K_p = Kp if K_p is None else _gain(K_p)
@@ -89,6 +103,11 @@ class RobustPIDPolicy(Policy):
         s = blind_state(self.nominal, obs, self.layout, self.order, self.R0)
         nom, p_t, x = self.nominal, s.p_t, s.x
         e = task_error(x, obs[self.layout["r"]])
+        if self.error_limit is not None:
+            for part, lim in zip((slice(0, 3), slice(3, 6)), self.error_limit):
+                norm = float(np.linalg.norm(e[part]))
+                if norm > lim:
+                    e[part] *= lim / norm
         de = s.dx  # set point: ṙ = 0
         tol = self.integral_tol
         if tol is None:

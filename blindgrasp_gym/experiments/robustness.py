@@ -54,6 +54,7 @@ ABLATIONS: dict[str, dict[str, Any]] = {
     "robust-thesis_mu_hat": {"mu_hat": "thesis"},
     "robust-thesis_alpha": {"alpha1": "thesis", "alpha2": "thesis"},
     "robust-no-backup": {"backup": None},
+    "robust-no-workspace_radius": {"workspace_radius": None},
     # the rate-limit-release trigger off, the backup held 0.5 s as before it existed
     "robust-no-backup_release": {"backup_release": 0, "backup_hold_s": 0.5},
 }

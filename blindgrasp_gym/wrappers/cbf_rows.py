@@ -162,7 +162,8 @@ class CompiledRows:
               loc: np.ndarray, normals: np.ndarray, xi: np.ndarray, p_t: np.ndarray,
               R_pf: np.ndarray, Jp: np.ndarray, Jr: np.ndarray, dJp: np.ndarray,
               dJr: np.ndarray, Minv: np.ndarray, coriolis: np.ndarray,
-              sites: np.ndarray | None = None, gravity_torque: np.ndarray | None = None
+              sites: np.ndarray | None = None, gravity_torque: np.ndarray | None = None,
+              touched: np.ndarray | None = None
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(A (rows, m), b, H, B) with A u ≥ b, all entries of A and b finite, from the
         fingertips' positions ``p_t`` (n, 3), rotations ``R_pf`` (n, 3, 3) and the Coriolis
@@ -172,7 +173,9 @@ class CompiledRows:
         bias force at q̇ and at q̇ = 0), formed in the kernel (without ``sites``: the ids
         0…n−1 and a zero gravity torque, the same numbers since x − 0 is x). Fresh arrays each
         call: A is C-ordered with ``row_major`` (what DAQP takes without a copy), else the
-        transpose view of a C-ordered (m, rows) array, i.e. Fortran-ordered (PIQP's). Raises
+        transpose view of a C-ordered (m, rows) array, i.e. Fortran-ordered (PIQP's).
+        ``touched`` (a bool array of n), when given, is written ``touch > 0.5``: which fingers
+        the rows take as touching (what NumPy's comparison gives, without its call). Raises
         ``np.linalg.LinAlgError`` when the blind model's B̂ (6.78) is singular,
         ``FloatingPointError`` when a row is not finite."""
         if sites is None:
@@ -189,7 +192,7 @@ class CompiledRows:
                            touch, loc,
                            normals, xi, p_t, R_pf, sites, Jp, Jr, dJp, dJr, Minv, coriolis,
                            gravity_torque, self.Lambda, params, self.q_min, self.q_max, At, b,
-                           H, B)
+                           H, B, touched)
         if code == 1:
             raise np.linalg.LinAlgError("Singular matrix (blind model B̂ of (6.78))")
         if code == 2:
@@ -210,9 +213,10 @@ class CompiledRobustTerms:
     step, :meth:`post`); the error envelope's L f and the mass observer's (Σ f)·g are
     written out in one fixed order in both paths (:meth:`pre_step`).
 
-    The output arrays (:attr:`b_model`, :attr:`q0`, :attr:`frames`, :meth:`touch_forces`'s)
-    are reused by the next call. :attr:`all_ge` is ``bool(numpy.all(x >= lo))`` on two float64
-    arrays (compiled, no temporary array)."""
+    The output arrays (:attr:`b_model`, :attr:`q0`, :attr:`frames`, :meth:`touch_forces`'s,
+    the predictions :attr:`pred` and :attr:`qdd` of :meth:`post`) are reused by the next
+    call. :attr:`all_ge` is ``bool(numpy.all(x >= lo))`` on two float64 arrays (compiled, no
+    temporary array)."""
 
     def __init__(self, kernels: tuple[Callable[..., Any], ...], *, n: int, m: int,
                  l_s: int, n_obs: int, icontact: np.ndarray, itouchrow: np.ndarray,
@@ -249,6 +253,10 @@ class CompiledRobustTerms:
         self.params = np.zeros(9)
         self._params_key: tuple[int, float] = (-1, math.nan)
         self._none_m = np.zeros(m)
+        # kept outputs of the predictions (:meth:`post`, :meth:`predictions`): the filter's
+        # state to its next step, never handed out (the next call overwrites them)
+        self.pred = np.empty((n, l_s))
+        self.qdd = np.empty(m)
 
     @staticmethod
     def applies(settings: FilterSettings) -> bool:
@@ -266,7 +274,7 @@ class CompiledRobustTerms:
                  normals: np.ndarray, rolling: tuple[Any, ...] = ()) -> bool:
         """Update ``b`` and the observers' state in place; True when the backup triggers.
         The kernel's parameters are packed from ``settings`` again after a write to them.
-        ``rolling``: the rolling observer's part, ((1, a last prediction, gain γ), its bias,
+        ``rolling``: the rolling observer's part, ((1, a last prediction, gain γ, h_on), its bias,
         :attr:`roll_dh`, :attr:`roll_on`, the last prediction, :attr:`roll_c0`), or ()."""
         p = self.params
         if self._params_key != (_writes[0], dt):
@@ -299,7 +307,7 @@ class CompiledRobustTerms:
     def box(self, lo: np.ndarray, hi: np.ndarray, centre: np.ndarray, half: float
             ) -> tuple[np.ndarray, np.ndarray]:
         """(``np.maximum(lo, centre - half)``, ``np.minimum(hi, centre + half)``), fresh
-        arrays."""
+        arrays (the QP's arguments: a caller may keep them)."""
         out_lo, out_hi = np.empty(self.m), np.empty(self.m)
         try:
             self._box(lo, hi, centre, half, out_lo, out_hi)
@@ -382,32 +390,30 @@ class CompiledRobustTerms:
                                                np.ndarray | None]:
         """:meth:`active` and :meth:`predictions` in one ``robust_post`` call from the one
         product ``Au`` = A u (its first rows are the no-slip rows' A u, the next m the q_max
-        rows'): (slack, active names, the pyramid rows' prediction (n, l_s) when ``slip``,
-        the joint one when ``joint``)."""
+        rows'): (slack, a fresh array, active names, the pyramid rows' prediction (n, l_s)
+        when ``slip``, the joint one when ``joint``; the predictions are the kept arrays
+        :attr:`pred` and :attr:`qdd`, which the next call overwrites: the filter's state for
+        its next step)."""
         ns, m = self.l_s * self.n, self.m
         slack = np.empty(self.rows)
-        pred = np.empty(ns) if slip else None
-        qdd = np.empty(m) if joint else None
-        dummy = self.q0
+        pred, qdd, dummy = self.pred, self.qdd, self.q0
         names = self.post_kernel(
             self.rows, ns, m, (1, int(slip), int(joint)), eps, self.names, Au, b, slack,
-            Au[:ns] if slip else dummy, b_model, dummy if pred is None else pred,
-            Au[ns:ns + m] if joint else dummy, self.q0, dummy if qdd is None else qdd)
-        return slack, names, (None if pred is None else pred.reshape(self.n, self.l_s)), qdd
+            Au[:ns] if slip else dummy, b_model, pred, Au[ns:ns + m] if joint else dummy,
+            self.q0, qdd)
+        return slack, names, (pred if slip else None), (qdd if joint else None)
 
     def predictions(self, eps: float, Aslip_u: np.ndarray | None, b_model: np.ndarray,
                     Ajoint_u: np.ndarray | None, q0: np.ndarray
                     ) -> tuple[np.ndarray | None, np.ndarray | None]:
         """(the pyramid rows' prediction A u − b̂_model + ε as (n, l_s), the joint one
-        −A u + q0), each where its A u is given (``robust_post``)."""
+        −A u + q0), each where its A u is given (``robust_post``; the kept arrays of
+        :meth:`post`)."""
         ns, m = self.l_s * self.n, self.m
-        pred = np.empty(ns) if Aslip_u is not None else None
-        qdd = np.empty(m) if Ajoint_u is not None else None
-        dummy = self.q0
-        self.post_kernel(self.rows, ns, m, (0, int(pred is not None), int(qdd is not None)),
+        slip, joint = Aslip_u is not None, Ajoint_u is not None
+        pred, qdd, dummy = self.pred, self.qdd, self.q0
+        self.post_kernel(self.rows, ns, m, (0, int(slip), int(joint)),
                          eps, self.names, dummy, dummy, dummy,
-                         dummy if Aslip_u is None else Aslip_u, b_model,
-                         dummy if pred is None else pred,
-                         dummy if Ajoint_u is None else Ajoint_u, q0,
-                         dummy if qdd is None else qdd)
-        return (None if pred is None else pred.reshape(self.n, self.l_s)), qdd
+                         dummy if Aslip_u is None else Aslip_u, b_model, pred,
+                         dummy if Ajoint_u is None else Ajoint_u, q0, qdd)
+        return (pred if slip else None), (qdd if joint else None)

@@ -303,6 +303,8 @@ class FilterSettings:
     joint_observer: float = 0.0          # gain (0–1) of the joint-acceleration bias observer
     location_observer: float = 0.0       # gain (0–1) of the contact-location ḧ bias observer
     rolling_observer: float = 0.0        # gain (0–1) of that observer measured by the joints
+    rolling_observer_h: float | None = None  # it loosens only rows with h ≥ this (rad); None: all
+    rolling_observer_rest: float | None = None  # ... and only while every |q̇| < this (rad/s)
     relax: float | None = None           # ρ: an infeasible QP is softened, not the GFO fallback
     relax_slip_weight: float = 10.0      # w of the no-slip rows' slack in that QP (CBF rows: 1)
     mass_observer_s: float = 0.0         # τ of the object-mass estimate from touch (0: off)
@@ -311,7 +313,10 @@ class FilterSettings:
     backup: str | None = None            # agent that replaces u_nom while a trigger holds (simplex)
     backup_trigger: float = 0.0          # a contact-location barrier h below this triggers (rad)
     backup_hold_s: float = 0.5           # the backup stays on this long after the last trigger (s)
+    backup_kwargs: dict | None = None    # keyword arguments of the backup agent (None: its defaults)
     normal_force_max: float | None = None  # ceiling on each contact's predicted normal force (N)
+    workspace_radius: float | None = None  # p̂_a stays this much nearer r than ‖p̂_a − r‖ at reset (m)
+    workspace_gains: tuple = (2.0, 10.0)   # its linear class-K gains k₁, k₂ (1/s)
     backup_release: int = 0              # also trigger when the rate limit was released on this
     #                                      many of the last 10 steps (0: off)
     config: str = "thesis"               # the name of the configuration these came from
@@ -333,6 +338,15 @@ class FilterSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0 <= v <= 1):
                 bad(name, "a gain in [0, 1] (0: off)")
+        v = self.rolling_observer_h
+        if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v)):
+            bad("rolling_observer_h", "None (the observer loosens every row) or a finite "
+                "barrier value h in rad (it loosens only rows with h at least that)")
+        v = self.rolling_observer_rest
+        if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            bad("rolling_observer_rest", "None (the observer loosens rows whatever the joints "
+                "do) or a joint speed > 0 in rad/s (it loosens rows only while every joint "
+                "moves slower than that)")
         for name in ("slip_margin", "joint_margin", "joint_rate_margin", "tip_margin",
                      "tip_rate_margin", "nu", "margin_gain",
                      "touch_hold_s", "mass_observer_s"):
@@ -363,6 +377,11 @@ class FilterSettings:
         if self.backup is not None:
             if self.backup not in AGENTS:
                 bad("backup", f"None (off) or an agent name: {', '.join(sorted(AGENTS))}")
+        if self.backup_kwargs is not None and not (
+                isinstance(self.backup_kwargs, dict)
+                and all(isinstance(k, str) for k in self.backup_kwargs)):
+            bad("backup_kwargs", "None or a dict of the backup agent's keyword arguments, "
+                                 "e.g. {'error_limit': [0.005, 0.05]} for robust-pid")
         if not (isinstance(self.backup_trigger, (int, float))
                 and math.isfinite(self.backup_trigger)):
             bad("backup_trigger", "a finite barrier value (rad; 0: at the margin δ_r)")
@@ -378,6 +397,16 @@ class FilterSettings:
                 and self.normal_force_max > self.slip_margin / self.mu_hat):
             bad("normal_force_max", "None (off) or a force in N above slip_margin / mu_hat "
                                     "(the least normal force the no-slip rows allow)")
+        if self.workspace_radius is not None and not (
+                isinstance(self.workspace_radius, (int, float))
+                and math.isfinite(self.workspace_radius) and self.workspace_radius > 0):
+            bad("workspace_radius", "None (off) or a distance > 0 in m (how much farther from "
+                                    "the reference than at reset the fingertip centroid may go)")
+        g = self.workspace_gains
+        if not (isinstance(g, (tuple, list)) and len(g) == 2
+                and all(isinstance(x, (int, float)) and math.isfinite(x) and x > 0 for x in g)):
+            bad("workspace_gains", "(k1, k2), two finite gains > 0 in 1/s (the workspace row's "
+                                   "B = ḣ + k1 h, Ḃ + k2 B ≥ ν̂)")
         return self
 
     @classmethod
@@ -470,11 +499,22 @@ def _robust(hand: str) -> dict[str, Any]:
     §6.5.2's α₂ = h³ with β_r = 1 rad/s allows a contact ~1 rad/s² of rolling acceleration
     even 1 rad from the edge, and the filter rewrites 80–90 % of the robust PID's torque;
     §6.5.3's α₁ = 3.3 h lets hostile policies approach the limits faster (more grasps lost on
-    Allegro10x, docs/safety_filter.md)."""
+    Allegro10x, docs/safety_filter.md). The workspace row keeps the fingertip centroid
+    within :data:`WORKSPACE_RADIUS` × the hand's length scale of where it started, relative to
+    the reference (3 mm on the real-scale Allegro, 3 cm on the others)."""
     from ..envs.blind_grasp import RANDOM_FRICTION
+    from ..models.hands import hand_spec
 
     return {**ROBUST_SETTINGS, **ROBUST_SOLVE, "object_mass": None, "object_size": None,
-            "mu_hat": RANDOM_FRICTION[0], "alpha1": linear(2.0), "alpha2": cubic(10.0)}
+            "mu_hat": RANDOM_FRICTION[0], "alpha1": linear(2.0), "alpha2": cubic(10.0),
+            "workspace_radius": WORKSPACE_RADIUS * hand_spec(hand).length_scale,
+            "workspace_gains": WORKSPACE_GAINS}
+
+
+#: The product default's ``workspace_radius`` in units of the hand's length scale (m), and the
+#: row's gains (k₁, k₂) in 1/s (docs/safety_filter.md §1 item 9: tuned on seeds 3000–3007).
+WORKSPACE_RADIUS = 0.03
+WORKSPACE_GAINS = (5.0, 50.0)
 
 
 #: The robustness ingredients of the product default, each a named setting of
@@ -563,7 +603,9 @@ class GraspConstraintFilter:
         #: ceiling's one row per finger when ``normal_force_max`` is set
         self.n_core = self.n_slip + 2 * self.m + 4 * self.n
         self.n_ceiling = self.n if s.normal_force_max is not None else 0
-        self.rows = self.n_core + self.n_ceiling
+        self.n_workspace = 1 if s.workspace_radius is not None else 0
+        self.n_extra = self.n_ceiling + self.n_workspace     # rows after the thesis's
+        self.rows = self.n_core + self.n_extra
         # min ‖u − u_nom‖² = ½ uᵀ(2I)u − 2 u_nomᵀ u; rows Â u ≥ b̂; torque bounds as PIQP's box.
         # The torque bounds change each step under the rate limit, so they are sent each solve.
         self.qp = DenseQP(self.m, 0, self.rows, solver=s.solver,
@@ -572,14 +614,22 @@ class GraspConstraintFilter:
         self._qp_hu = np.full(self.rows, np.inf)
         self._qp_xl, self._qp_xu = np.full(self.m, -self.u_max), np.full(self.m, self.u_max)
         self.fallback_policy = make_agent("gfo", env)     # per-hand gains (registry)
-        self.backup_policy = make_agent(s.backup, env) if s.backup is not None else None
+        self.backup_policy = None
+        if s.backup is not None:
+            try:
+                self.backup_policy = make_agent(s.backup, env, **(s.backup_kwargs or {}))
+            except TypeError as exc:
+                raise ValueError(f"safety-filter setting backup_kwargs={s.backup_kwargs!r}: "
+                                 f"not keyword arguments of the {s.backup!r} agent ({exc})"
+                                 ) from exc
         self._backup_steps = max(1, int(round(s.backup_hold_s / self.control_dt)))
         self.names = ([f"slip/{f}/{j}" for f in self.fingers for j in range(s.l_s)]
                       + [f"q_max/{j}" for j in base.joint_names]
                       + [f"q_min/{j}" for j in base.joint_names]
                       + [f"{k}/{f}" for f in self.fingers
                          for k in ("a_min", "a_max", "b_min", "b_max")]
-                      + [f"f_max/{f}" for f in self.fingers][:self.n_ceiling])
+                      + [f"f_max/{f}" for f in self.fingers][:self.n_ceiling]
+                      + ["workspace/centroid"][:self.n_workspace])
         lay = self.layout
 
         def idx(key: str) -> np.ndarray:
@@ -587,6 +637,11 @@ class GraspConstraintFilter:
             return np.arange(sl.start, sl.stop)
 
         self._iq, self._iqd = idx("q"), idx("qdot")
+        if self.n_workspace and "r" not in lay:
+            raise ValueError("safety-filter setting workspace_radius="
+                             f"{s.workspace_radius!r}: needs the task's reference r in the "
+                             "observation; this env has none (use workspace_radius=None)")
+        self._ir = idx("r") if "r" in lay else np.arange(0)
         self._icontact = np.array([idx(f"{f}/contact")[0] for f in self.fingers])
         self._ilocation = np.stack([idx(f"{f}/location") for f in self.fingers])
         self._inormal = np.stack([idx(f"{f}/normal") for f in self.fingers])
@@ -609,7 +664,8 @@ class GraspConstraintFilter:
         self._loc_sign = np.tile(self._xi_sign, self.n)     # per location row
         self._xi_offset = np.array([math.pi / 2, math.pi / 2, math.pi, 0.0])
         self._cbf_names = self.names[self.n_slip:self.n_core]
-        self._ceiling_names = self.names[self.n_core:]
+        self._ceiling_names = self.names[self.n_core:self.n_core + self.n_ceiling]
+        self._workspace_names = self.names[self.n_core + self.n_ceiling:]
         self._ceiling_nan = (math.nan,) * self.n_ceiling
         self._slip_names = self.names[:self.n_slip]
         self._slip_nan = (math.nan,) * self.n_slip
@@ -689,6 +745,11 @@ class GraspConstraintFilter:
         self.object.mass = self.mass_guess       # m̂_o (the mass observer moves it)
         self._qdd_pred: np.ndarray | None = None  # q̈ = Q u + q0 predicted last step
         self._qd_prev: np.ndarray | None = None
+        self._ws_radius: float | None = None      # the workspace row's d (m), set at step 0
+        self._ws_r_prev: np.ndarray | None = None  # the reference's position last step
+        self._ws_hB: tuple[float, float] = (math.nan, math.nan)   # its h, B this step
+        self._nt_last: tuple[Any, ...] | None = None   # _nominal_terms' arrays of this step
+        self._ones_n = np.ones(self.n)
 
     # ------------------------------------------------------------------ robustness
     def _remember_touch(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -749,7 +810,7 @@ class GraspConstraintFilter:
         if s.location_observer > 0:
             b[rows] -= np.where(on, self.location_bias, 0.0)
 
-    def _rolling_rows(self, b: np.ndarray, b_loc: np.ndarray) -> None:
+    def _rolling_rows(self, b: np.ndarray, b_loc: np.ndarray, qd: np.ndarray) -> None:
         """``rolling_observer`` γ: a bias observer on ḧ of the contact-location rows
         (6.89)–(6.98) whose measurement is the blind model's own rate ḣ, i.e. the flat-object
         rolling kinematics (6.104)–(6.106) at the measured q, q̇ (the joint encoders), not
@@ -760,7 +821,8 @@ class GraspConstraintFilter:
         (the virtual frame, a cuboid guess) predicts a rolling acceleration for the torque
         that holds the object still, and the row stays active on a contact far from its edge
         (docs/safety_filter.md §5). ``b_loc`` is the rows' b̂ as the rows kernel built them
-        (before the measured-rate rows and the other observers); ``b`` is updated in place.
+        (before the measured-rate rows and the other observers); ``b`` is updated in place;
+        ``qd`` the measured joint rates (:meth:`_rolling_gate`).
         The barrier values h, B of the rows give ḣ = B − α₁(h) + β_r."""
         s = self.settings
         r0 = self.n_slip + 2 * self.m
@@ -778,7 +840,9 @@ class GraspConstraintFilter:
         else:
             self.rolling_bias = np.zeros(4 * self.n)
         self._roll_prev, self._roll_c0 = (dh, on), c0
-        b[rows] -= np.where(on, self.rolling_bias, 0.0)
+        gate = self._rolling_gate(qd)
+        bias = self.rolling_bias
+        b[rows] -= np.where(on & ((bias <= 0.0) | (h >= gate)), bias, 0.0)
 
     def _robust_terms(self, o_rows: np.ndarray, obs: np.ndarray, b: np.ndarray) -> bool:
         """:meth:`_measured_location_rows`, :meth:`_joint_rows_with_bias`, the no-slip margin,
@@ -800,7 +864,7 @@ class GraspConstraintFilter:
         return robust(
             flags, self.control_dt, s, xi, self._touch, obs[self._sqd],
             self._H, self._B, b, xp, xpt, self._xi_rate, qp, self._qdd_pred, self.joint_bias,
-            self.error_envelope, normals, self._rolling_args(s, robust))
+            self.error_envelope, normals, self._rolling_args(s, robust, obs[self._sqd]))
 
     def _observer_flags(self) -> tuple[bool, bool, bool, bool, bool, bool]:
         """The compiled robust terms' flags (measured rates, a ξ of the last step, the joint
@@ -819,7 +883,20 @@ class GraspConstraintFilter:
         return (meas, has_prev, joint, jpred, s.margin_gain > 0,
                 self.backup_policy is not None)
 
-    def _rolling_args(self, s: FilterSettings, robust: CompiledRobustTerms
+    def _rolling_gate(self, qd: np.ndarray) -> float:
+        """The h above which :meth:`_rolling_rows` lets a loosening bias (> 0) apply, this
+        step: ``rolling_observer_h`` (−∞ for None: every row), near its edge a contact keeps
+        the thesis row; +∞ (no row) while some joint moves at ``rolling_observer_rest`` or
+        faster, since the observer measures the model's error at rest (the cuboid guess
+        accelerating under the torque that holds the object still) and a moving hand is
+        where the thesis rows are needed. A tightening bias applies everywhere."""
+        s = self.settings
+        rest = s.rolling_observer_rest
+        if rest is not None and not float(np.max(np.abs(qd))) < rest:
+            return math.inf
+        return -math.inf if s.rolling_observer_h is None else float(s.rolling_observer_h)
+
+    def _rolling_args(self, s: FilterSettings, robust: CompiledRobustTerms, qd: np.ndarray
                       ) -> tuple[Any, ...]:
         """The compiled robust terms' arguments of :meth:`_rolling_rows` (``rolling_observer``
         on; () when off), the observer's state as kept arrays: the kernel updates the bias,
@@ -830,7 +907,8 @@ class GraspConstraintFilter:
         pred = self._roll_pred if self._roll_prev is not None else None
         self._roll_prev = (robust.roll_dh, robust.roll_on)
         self._roll_c0 = robust.roll_c0
-        return ((1, int(pred is not None), float(s.rolling_observer)), self.rolling_bias,
+        gate = self._rolling_gate(qd)
+        return ((1, int(pred is not None), float(s.rolling_observer), gate), self.rolling_bias,
                 robust.roll_dh, robust.roll_on, robust.roll_c0 if pred is None else pred,
                 robust.roll_c0)
 
@@ -852,9 +930,9 @@ class GraspConstraintFilter:
         n = self.n
         g = o_rows[self._igather]
         touch, normals, xi = g[:n], g[4 * n:7 * n], g[7 * n:]
-        tb = self._touch = touch > 0.5
+        tb = self._touch = np.empty(n, dtype=bool)   # touch > 0.5, written by the kernel
         A, b, H, Bv = rows.build(params, q, qd, touch, g[n:4 * n], normals, xi, xpos, xmat, Jp,
-                                 Jr, dJp, dJr, Minv, bias, sites, grav)
+                                 Jr, dJp, dJr, Minv, bias, sites, grav, tb)
         self._H, self._B = H, Bv
         s = self.settings
         # _robust_terms
@@ -873,7 +951,7 @@ class GraspConstraintFilter:
             qd_prev if joint else self.joint_bias,
             robust._none_m if qdd_pred is None else qdd_pred, self.joint_bias,
             self.error_envelope, normals, robust.b_model, robust.q0, robust.frames,
-            *self._rolling_args(s, robust))
+            *self._rolling_args(s, robust, obs[sqd]))
         ns = self.n_slip
         return A, b, BarrierValues.deferred(self._cbf_names, H[ns:], Bv[ns:]), bool(low)
 
@@ -989,11 +1067,11 @@ class GraspConstraintFilter:
         n = self.n
         g = obs[self._igather]        # the touch readings in one gather, then flat views of
         touch, normals, xi = g[:n], g[4 * n:7 * n], g[7 * n:]    # it (the kernels take those)
-        self._touch = touch > 0.5
+        self._touch = np.empty(n, dtype=bool)        # touch > 0.5, written by the kernel
         self._rows_obs = (obs, normals, xi)
         A, b, H, Bv = cast(CompiledRows, rows).build(    # rows is not None: params is not
             params, q, qd, touch, g[n:4 * n], normals, xi, xpos, xmat, Jp, Jr,
-            dJp, dJr, Minv, bias, sites, grav)
+            dJp, dJr, Minv, bias, sites, grav, self._touch)
         self._H, self._B = H, Bv
         ns = self.n_slip
         return A, b, BarrierValues.deferred(self._cbf_names, H[ns:], Bv[ns:])
@@ -1035,6 +1113,7 @@ class GraspConstraintFilter:
         _mj_crb(mm, d)
         _mj_factorM(mm, d)
         _mj_solveM(mm, d, Minv, eye)
+        self._nt_last = out                # for the workspace row (the same terms, this step)
         return out
 
     def _nominal_setup(self) -> tuple[Any, ...]:
@@ -1055,6 +1134,7 @@ class GraspConstraintFilter:
         s = self.settings
         n, m, ls = self.n, self.m, s.l_s
         q, qd = obs[self._iq], obs[self._iqd]
+        self._nt_last = None             # (the workspace row then reads the model itself)
         self.nominal.update(q, qd)
         p_t = self.nominal.tip_positions()
         R_pf0 = self.nominal.tip_rotations()
@@ -1156,7 +1236,7 @@ class GraspConstraintFilter:
             or self.backup_policy is not None) and CompiledRobustTerms.applies(s))
         decay = math.exp(-self.control_dt / s.margin_decay_s)
         du = None if s.rate_limit is None else s.rate_limit * self.u_max
-        one_post = fast and not self.n_ceiling and s.lipschitz is None
+        one_post = fast and not self.n_extra and s.lipschitz is None
         g = self.gravity
         mass = s.mass_observer_s > 0
         pre_params = np.array([self.control_dt, s.touch_hold_s + 1e-12, decay, *g,
@@ -1181,8 +1261,15 @@ class GraspConstraintFilter:
 
     def solve(self, obs: np.ndarray, u_nom: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
         t0 = time.perf_counter()
+        obs_in = obs
         obs = np.asarray(obs, dtype=float)
-        u_nom = np.array(u_nom, dtype=float).reshape(-1)   # a copy: the report keeps it
+        # obs is this step's own array when the conversion made one (the env's float32
+        # observation): nothing else holds or writes it, so the state kept from it can be views
+        own_obs = obs is not obs_in and obs.base is None
+        u_nom = np.array(u_nom, dtype=float)   # a copy: the report keeps it
+        if u_nom.ndim != 1:
+            u_nom = u_nom.reshape(-1)
+        u_nom0 = u_nom                         # the policy's (the report's u_nom)
         report: dict[str, Any] = {"u_nom": u_nom, "fallback": False, "status": "solved",
                                   "active": [], "barriers": {}}
         reason = None
@@ -1265,9 +1352,18 @@ class GraspConstraintFilter:
                         b[:ns] += np.repeat(s.margin_gain * self.error_envelope * self._touch,
                                             s.l_s)
                 if b_loc is not None:
-                    self._rolling_rows(b, b_loc)
+                    self._rolling_rows(b, b_loc, obs[self._sqd])
                 if self.n_ceiling:
                     A, b = self._with_ceiling(A, b, cast(np.ndarray, b_model))
+                if self.n_workspace:
+                    jl = slice(ns, ns + self.m)
+                    if s.joint_observer > 0:      # the model's q0 of the q_max rows, + d̂
+                        q0 = (cast(CompiledRobustTerms, robust).q0 if fast else
+                              self._row_drift(b_joint, self._H[jl], -obs[self._iqd],
+                                              self._B[jl])) + self.joint_bias
+                    else:
+                        q0 = self._row_drift(b[jl], self._H[jl], -obs[self._iqd], self._B[jl])
+                    A, b = self._with_workspace(A, b, obs, q0)
                 if self.backup_policy is not None:
                     u_nom = self._backup_nominal(obs, u_nom, report, low)
                 xl, xu = self._qp_xl, self._qp_xu
@@ -1337,7 +1433,7 @@ class GraspConstraintFilter:
                 Au = A @ u
                 slack = Au - b
         else:
-            self.last_x = obs[self._sx].copy()
+            self.last_x = obs[self._sx] if own_obs else obs[self._sx].copy()
         self.prev_u, self.prev_state = u, state
         self._u_applied = u
         self._was_relaxed = "relaxed" in report
@@ -1350,13 +1446,13 @@ class GraspConstraintFilter:
             rob = cast(CompiledRobustTerms, robust)
             if post:                     # with the slack and the active set
                 if Au is None:
-                    Au = A @ u
+                    Au = A.dot(u)        # (A @ u: the same BLAS call, fewer layers)
                 slack, report["active"], pred, qdd = rob.post(
                     Au, b, s.slip_margin, cast(np.ndarray, b_model), s.margin_gain > 0,
                     s.joint_observer > 0)
             else:
                 if Au is None:
-                    Au = A @ u
+                    Au = A.dot(u)
                 pred, qdd = rob.predictions(
                     s.slip_margin, Au[:ns] if s.margin_gain > 0 else None,
                     cast(np.ndarray, b_model), Au[r:r + m] if s.joint_observer > 0 else None,
@@ -1367,22 +1463,30 @@ class GraspConstraintFilter:
             report["barriers"].defer(self._slip_names,
                                      _SlipMargin(self._touch, s.l_s, slack[:ns]), self._slip_nan)
             if self.n_ceiling:           # ceiling rows: f_max − predicted normal force at u (N)
+                nc = self.n_core
                 report["barriers"].defer(self._ceiling_names,
-                                         _SlipMargin(self._touch, 1, slack[self.n_core:]),
+                                         _SlipMargin(self._touch, 1,
+                                                     slack[nc:nc + self.n_ceiling]),
                                          self._ceiling_nan)
+            if self.n_workspace:         # the workspace row: its barrier h (m) and B (m/s)
+                report["barriers"].defer(self._workspace_names, np.array(self._ws_hB[:1]),
+                                         self._ws_hB[1:])
             if s.margin_gain > 0:        # L f̂(u) per row, for next step's measured error
                 if fast:
                     self._pred_rows = pred
                 else:
                     self._pred_rows = (cast(np.ndarray, Au)[:ns] - b_model
                                        + s.slip_margin).reshape(self.n, s.l_s)
-                if fast:         # (the kernel's kept array: the next step's rewrites it)
-                    frames = cast(CompiledRobustTerms, robust).frames.copy()
+                if fast:
+                    # the kernel's kept array, not a copy: the next step reads it (its touch
+                    # memory and envelope, _robust_pre) before its robust terms rewrite it
+                    frames = cast(CompiledRobustTerms, robust).frames
                 else:
                     normals = np.where(self._touch[:, None], o_rows[self._inormal], self._ez)
                     frames = contact_frames(normals)
                 self._pred_frames = frames     # L = Λ R_cpᵀ of them: _pyramid_rows
-                self._pred_on = self._touch.copy()
+                # (not a copy: every step makes _touch afresh and none writes into it)
+                self._pred_on = self._touch
                 report["error_envelope"] = self.error_envelope.copy()
         else:
             self._pred_rows = None
@@ -1410,8 +1514,8 @@ class GraspConstraintFilter:
                     self._qdd_pred = -cast(np.ndarray, Au)[r:r + m] + q0
         report["u"] = u.copy()
         if nom_ok:
-            d = u - report["u_nom"]
-            correction = math.sqrt(float(d @ d))
+            d = u - u_nom0
+            correction = math.sqrt(d.dot(d))      # (d @ d: the same BLAS call)
         else:
             correction = math.inf
         report["correction"] = correction
@@ -1435,7 +1539,7 @@ class GraspConstraintFilter:
             ge = robust.all_ge
             if not (ge(u, xl) and ge(xu, u)):
                 return None
-            Au = A @ u
+            Au = A.dot(u)                 # (A @ u: the same BLAS call, fewer layers)
             return Au if ge(Au, b) else None
         if not (bool(np.all(u >= xl)) and bool(np.all(u <= xu))):
             return None
@@ -1448,8 +1552,8 @@ class GraspConstraintFilter:
         A u); ``Au``: A u when the caller has it."""
         if Au is None:
             Au = A @ u
-        if fast:             # the compiled kernel covers the rows it built, NumPy the ceiling
-            if not self.n_ceiling:
+        if fast:             # the compiled kernel covers the rows it built, NumPy the extra
+            if not self.n_extra:
                 return (*cast(CompiledRobustTerms, self._robust).active(Au, b), Au)
             nc = self.n_core
             core, names = cast(CompiledRobustTerms, self._robust).active(
@@ -1457,7 +1561,7 @@ class GraspConstraintFilter:
             extra = Au[nc:] - b[nc:]
             tol = 1e-6 * (1.0 + np.abs(b[nc:]))
             return (np.concatenate([core, extra]),
-                    names + [self._ceiling_names[k] for k in np.flatnonzero(extra < tol).tolist()],
+                    names + [self.names[nc + k] for k in np.flatnonzero(extra < tol).tolist()],
                     Au)
         slack = Au - b
         return slack, [self.names[k] for k in np.flatnonzero(
@@ -1484,6 +1588,70 @@ class GraspConstraintFilter:
             Ac[off] = 0.0
             bc[off] = -1.0
         return np.concatenate([A, Ac]), np.concatenate([b, bc])
+
+    def _with_workspace(self, A: np.ndarray, b: np.ndarray, obs: np.ndarray, q0: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """(Â, b̂) with the workspace row appended (``workspace_radius``, not in the thesis):
+        the fingertip centroid p̂_a of (4.10), from the joint encoders through the nominal
+        kinematics, stays within d of the task's reference position r_p (the observation's
+        ``r``), h = d − ‖e‖ with e = p̂_a − r_p and d = ``workspace_radius`` + ‖e‖ at the
+        episode's first step (so the reset grasp is inside). A second-order CBF like the
+        joint-limit rows (6.82)–(6.88), with linear class-K functions (h is in metres):
+        B = ḣ + k₁ h, Ḃ + k₂ B ≥ ν̂, (k₁, k₂) = ``workspace_gains`` (s⁻¹). With v = ṗ̂_a − ṙ_p = J_a q̇ − ṙ_p
+        (ṙ_p differenced from the observed r, r̈_p taken as 0) and ê = e/‖e‖:
+        ḣ = −êᵀv, ḧ = −êᵀ(J_a q̈ + J̇_a q̇) − (‖v‖² − (êᵀv)²)/‖e‖, and q̈ = Q u + q0 (6.86)
+        is the joint rows' own map (their Â = −Q, and ``q0`` the model's drift q0 plus the
+        joint observer's bias d̂ where it runs, which the caller has), so
+        the row is −êᵀ J_a Q u ≥ ν̂ + êᵀ(J_a q0 + J̇_a q̇) + (‖v‖² − (êᵀv)²)/‖e‖ − k₁ḣ − k₂B.
+
+        Why: the thesis's rows bound the contacts and the joints, not where the grasp goes.
+        Under a policy that does nothing, the least torque they allow lets the held object
+        sink, the fingers following it, until the joint-limit and contact-location rows
+        meet where no torque satisfies them all (docs/safety_filter.md §1, items 7–9); this
+        row stops the drift within d, where the grasp is still the reset's."""
+        s = self.settings
+        ns, m = self.n_slip, self.m
+        q, qd = obs[self._iq], obs[self._iqd]
+        r_p = np.asarray(obs[self._ir][:3], dtype=float)
+        nom = self.nominal
+        nt, self._nt_last = self._nt_last, None
+        if nt is not None:
+            # the compiled rows' own MuJoCo terms at this step's (q, q̇) (:meth:`_nominal_terms`
+            # ran this step): the same calls as below, so the same numbers
+            tips, jp, djp = nt[0][nom.site_ids], nt[3], nt[5]
+        else:
+            nom.update(q, qd)
+            tips = nom.tip_positions()
+            jp, _, djp, _ = nom.site_jacobians_and_rates()
+        k, n = 1.0 / self.n, self.n    # (ndarray.dot, not @: the same products, less overhead)
+        one = self._ones_n
+        p = one.dot(tips) * k
+        Ja = one.dot(jp.reshape(n, -1)).reshape(3, m) * k
+        dJa = one.dot(djp.reshape(n, -1)).reshape(3, m) * k
+        e = p - r_p
+        ne = math.sqrt(float(e.dot(e)))
+        if self._ws_radius is None:
+            self._ws_radius = float(cast(float, s.workspace_radius)) + ne
+        dr = (np.zeros(3) if self._ws_r_prev is None
+              else (r_p - self._ws_r_prev) / self.control_dt)
+        self._ws_r_prev = r_p
+        h = self._ws_radius - ne
+        if ne < 1e-12:                  # at the reference: no direction, nothing to bound
+            self._ws_hB = (h, math.nan)
+            return np.concatenate([A, np.zeros((1, m))]), np.concatenate([b, [-1.0]])
+        eh = e * (1.0 / ne)
+        v = Ja.dot(qd) - dr
+        ev = float(eh.dot(v))
+        dh = -ev
+        k1, k2 = s.workspace_gains
+        B = dh + k1 * h
+        jl = slice(ns, ns + m)                         # the q_max rows: Â = −Q
+        eJ = eh.dot(Ja)                                # êᵀ J_a; −êᵀ J_a Q = êᵀ J_a Â_qmax
+        a_row = eJ.dot(A[jl])
+        b_row = (s.nu + float(eJ.dot(q0)) + float(eh.dot(dJa.dot(qd)))
+                 + (float(v.dot(v)) - ev * ev) / ne - k1 * dh - k2 * B)
+        self._ws_hB = (h, B)
+        return np.concatenate([A, a_row[None]]), np.concatenate([b, [b_row]])
 
     def _backup_nominal(self, obs: np.ndarray, u_nom: np.ndarray, report: dict[str, Any],
                         low: bool | None = None) -> np.ndarray:
