@@ -1200,6 +1200,134 @@ done:
   return result;
 }
 
+static int get_vec(PyObject *obj, Buf *g, int writable, const char *name);
+
+PyDoc_STRVAR(workspace_row_doc,
+"workspace_row(n, m, ns, a_rows_major, params, site_xpos, site_ids, jp, djp, qd, q0, bias, A,\n"
+"              r_p, state, a_out, out) -> None\n\n"
+"The workspace row of GraspConstraintFilter._with_workspace (its NumPy reference, whose\n"
+"operations this does in the same order): the fingertip centroid p = k sum_i tips_i (k = 1/n,\n"
+"tips = site_xpos[site_ids]), J_a and its rate the same sums of jp, djp (n x 3 x m), e = p - r_p,\n"
+"h = d - |e|, B = -e^T v / |e| + k1 h with v = J_a qd - dr, and the row\n"
+"a_out = (e^T J_a / |e|) A[ns:ns+m] (A row-major, or its transpose m x rows when a_rows_major\n"
+"is 0), out = (b_row, h, B). params = (k1, k2, nu, workspace_radius, dt); state = (d, whether\n"
+"r_prev is set, r_prev (3)), updated in place: d = workspace_radius + |e| at the first call\n"
+"(d NaN), dr = (r_p - r_prev) / dt. At |e| < 1e-12: a_out = 0, out = (-1, h, NaN).");
+
+static PyObject *workspace_row(PyObject *self, PyObject *args) {
+  int n, m, ns, rows_major;
+  PyObject *o[12];
+  if (!PyArg_ParseTuple(args, "iiiiOOOOOOOOOOOO", &n, &m, &ns, &rows_major, &o[0], &o[1],
+                        &o[2], &o[3], &o[4], &o[5], &o[6], &o[7], &o[8], &o[9], &o[10], &o[11]))
+    return NULL;
+  if (n < 1 || n > MAXN || m < 1 || m > MAXM || ns < 0) {
+    PyErr_SetString(PyExc_ValueError, "workspace_row: n, m or ns out of range");
+    return NULL;
+  }
+  enum { PAR, XPOS, SID, JP, DJP, QD, Q0, BIAS, AA, RP, ST, AOUT };
+  static const char *bn[12] = {"params", "site_xpos", "site_ids", "jp", "djp", "qd", "q0",
+                               "bias", "A", "r_p", "state", "a_out"};
+  Buf g[12];
+  int got = 0;
+  PyObject *result = NULL;
+  PyObject *out = NULL;
+  double *p[12];
+  for (; got < 12; got++) {
+    if (get_vec(o[got], &g[got], got == ST || got == AOUT, bn[got]) < 0) goto done;
+    p[got] = (double *)g[got].b.buf;
+  }
+  {
+    const Py_ssize_t len[12] = {5, -1, n, 3 * n * m, 3 * n * m, m, m, m, -1, 3, 5, m};
+    for (int k = 0; k < 12; k++)
+      if (len[k] >= 0 && g[k].b.len != 8 * len[k]) {
+        PyErr_Format(PyExc_ValueError, "workspace_row: %s must have %zd items", bn[k], len[k]);
+        goto done;
+      }
+    const Py_ssize_t nx = g[XPOS].b.len / 24, na = g[AA].b.len / 8;
+    const Py_ssize_t rows = na / m;
+    if (na % m != 0 || ns + m > rows) {
+      PyErr_SetString(PyExc_ValueError, "workspace_row: A must be rows x m with rows >= ns + m");
+      goto done;
+    }
+    for (int i = 0; i < n; i++)
+      if (!(p[SID][i] >= 0 && p[SID][i] < (double)nx)) {
+        PyErr_SetString(PyExc_ValueError, "workspace_row: a site id out of range");
+        goto done;
+      }
+    const double k1 = p[PAR][0], k2 = p[PAR][1], nu = p[PAR][2], radius = p[PAR][3],
+                 dt = p[PAR][4];
+    const double k = 1.0 / n;
+    double *st = p[ST], *aout = p[AOUT];
+    double pc[3], e[3], Ja[3][MAXM], dJa[3][MAXM];
+    for (int c = 0; c < 3; c++) {
+      pc[c] = p[XPOS][3 * (Py_ssize_t)p[SID][0] + c];
+      for (int i = 1; i < n; i++) pc[c] = pc[c] + p[XPOS][3 * (Py_ssize_t)p[SID][i] + c];
+      pc[c] = pc[c] * k;
+      for (int j = 0; j < m; j++) {
+        double s = p[JP][c * m + j], sd = p[DJP][c * m + j];
+        for (int i = 1; i < n; i++) {
+          s = s + p[JP][(i * 3 + c) * m + j];
+          sd = sd + p[DJP][(i * 3 + c) * m + j];
+        }
+        Ja[c][j] = s * k;
+        dJa[c][j] = sd * k;
+      }
+      e[c] = pc[c] - p[RP][c];
+    }
+    const double ne = sqrt((e[0] * e[0] + e[1] * e[1]) + e[2] * e[2]);
+    if (isnan(st[0])) st[0] = radius + ne;
+    double dr[3] = {0.0, 0.0, 0.0};
+    if (st[1] != 0.0)
+      for (int c = 0; c < 3; c++) dr[c] = (p[RP][c] - st[2 + c]) / dt;
+    st[1] = 1.0;
+    for (int c = 0; c < 3; c++) st[2 + c] = p[RP][c];
+    const double h = st[0] - ne;
+    double b_row, B;
+    if (ne < 1e-12) {
+      for (int j = 0; j < m; j++) aout[j] = 0.0;
+      b_row = -1.0;
+      B = NAN;
+    } else {
+      const double inv = 1.0 / ne;
+      double eh[3], v[3], dq[3];
+      for (int c = 0; c < 3; c++) {
+        eh[c] = e[c] * inv;
+        double s = Ja[c][0] * p[QD][0], sd = dJa[c][0] * p[QD][0];
+        for (int j = 1; j < m; j++) {
+          s = s + Ja[c][j] * p[QD][j];
+          sd = sd + dJa[c][j] * p[QD][j];
+        }
+        v[c] = s - dr[c];
+        dq[c] = sd;
+      }
+      const double ev = (eh[0] * v[0] + eh[1] * v[1]) + eh[2] * v[2];
+      const double dh = -ev;
+      B = dh + k1 * h;
+      double eJ[MAXM] = {0.0};
+      for (int j = 0; j < m; j++) eJ[j] = (eh[0] * Ja[0][j] + eh[1] * Ja[1][j]) + eh[2] * Ja[2][j];
+      const double *A = p[AA];
+      for (int c = 0; c < m; c++) {
+        /* A[ns + j][c]: row-major A[(ns + j) * m + c]; its transpose At[c * rows + ns + j] */
+        double s = eJ[0] * (rows_major ? A[(Py_ssize_t)ns * m + c] : A[(Py_ssize_t)c * rows + ns]);
+        for (int j = 1; j < m; j++)
+          s = s + eJ[j] * (rows_major ? A[(Py_ssize_t)(ns + j) * m + c]
+                                      : A[(Py_ssize_t)c * rows + ns + j]);
+        aout[c] = s;
+      }
+      double t1 = eJ[0] * (p[Q0][0] + p[BIAS][0]);
+      for (int j = 1; j < m; j++) t1 = t1 + eJ[j] * (p[Q0][j] + p[BIAS][j]);
+      const double t2 = (eh[0] * dq[0] + eh[1] * dq[1]) + eh[2] * dq[2];
+      const double vv = (v[0] * v[0] + v[1] * v[1]) + v[2] * v[2];
+      b_row = (((nu + t1) + t2) + (vv - ev * ev) / ne - k1 * dh) - k2 * B;
+    }
+    out = Py_BuildValue("(ddd)", b_row, h, B);
+    result = out;
+  }
+done:
+  for (int k = 0; k < got; k++) release(&g[k]);
+  return result;
+}
+
 /* ------------------------------------------------------------------------------------------
  * Elementwise helpers of the filter step (GraspConstraintFilter.solve): each does what a short
  * NumPy expression does (named in its doc string), with the same IEEE operations, without the
@@ -1471,6 +1599,7 @@ static PyMethodDef methods[] = {
     {"robust_pre", robust_pre, METH_VARARGS, robust_pre_doc},
     {"robust_pre_step", robust_pre_step, METH_VARARGS, robust_pre_step_doc},
     {"robust_post", robust_post, METH_VARARGS, robust_post_doc},
+    {"workspace_row", workspace_row, METH_VARARGS, workspace_row_doc},
     {NULL, NULL, 0, NULL},
 };
 

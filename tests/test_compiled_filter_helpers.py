@@ -207,3 +207,49 @@ def test_the_gravity_free_nominal_model_gives_c_qdot(flt):
     np.testing.assert_allclose(bias, want, rtol=0, atol=1e-12 * (1.0 + np.abs(want).max()))
     thesis = GraspConstraintFilter(env, config="thesis")
     assert not thesis._gravity_free and thesis.nominal.model.opt.gravity.any()
+
+
+def test_workspace_row_is_the_references_in_either_layout_and_at_the_reference():
+    """``workspace_row`` (the compiled twin of ``_with_workspace``) against the NumPy reference,
+    bit for bit, on random joint states, rows in the DAQP (C-ordered) and PIQP (Fortran-ordered)
+    layouts, with and without a moving reference, its state (d, r_p last step) updated alike,
+    and the degenerate case of a centroid on the reference."""
+    env = BlindGraspEnv(hand="Allegro")
+    flt = GraspConstraintFilter(env, workspace_radius=0.01)
+    assert flt.n_workspace == 1 and flt._robust is not None
+    obs, _ = env.reset(seed=4)
+    obs = np.asarray(obs, dtype=float)
+    rng = np.random.default_rng(7)
+    m, ns = flt.m, flt.n_slip
+    st_fast, st_ref = flt._ws_state.copy(), flt._ws_state.copy()
+    for k in range(40):
+        o = obs.copy()
+        o[flt._iq] += 0.05 * rng.standard_normal(m)
+        o[flt._iqd] = rng.standard_normal(m)
+        if k % 4 == 1:
+            o[flt._ir[:3]] += 0.002 * rng.standard_normal(3)
+        A = rng.standard_normal((flt.n_core, m))
+        if k % 2:
+            A = np.asfortranarray(A)
+        b = rng.standard_normal(flt.n_core)
+        q0, bias = rng.standard_normal(m), rng.standard_normal(m) * (k % 3 != 0)
+        out = []
+        for fast, st in ((True, st_fast), (False, st_ref)):
+            flt._ws_state = st
+            flt._nominal_terms(o[flt._iq], o[flt._iqd])
+            A2, b2 = flt._with_workspace(A, b, o, q0, bias, fast)
+            out.append((A2, b2, flt._ws_hB))
+        (Af, bf, hf), (Ar, br, hr) = out
+        assert Af.tobytes() == Ar.tobytes() and bf.tobytes() == br.tobytes()
+        np.testing.assert_array_equal(np.array(hf), np.array(hr))
+        assert st_fast.tobytes() == st_ref.tobytes()
+        assert not np.array_equal(Af[-1], 0.0)
+    # the centroid on the reference: no direction, the row is 0 ≥ −1 on both paths
+    flt._nominal_terms(o[flt._iq], o[flt._iqd])
+    tips = flt._nt_last[0][flt.nominal.site_ids]
+    o[flt._ir[:3]] = tips.sum(axis=0) / flt.n
+    for fast in (True, False):
+        flt._nominal_terms(o[flt._iq], o[flt._iqd])
+        A2, b2 = flt._with_workspace(A, b, o, q0, bias, fast)
+        assert abs(flt._ws_hB[0] - flt._ws_state[0]) < 1e-12     # h = d − ‖e‖, ‖e‖ ≈ 0
+        assert not A2[-1].any() and b2[-1] == -1.0 and np.isnan(flt._ws_hB[1])

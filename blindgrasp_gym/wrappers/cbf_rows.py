@@ -78,7 +78,7 @@ def load_rows_kernel() -> tuple[Any, str]:
 #: The compiled functions of the robust configuration's per-step path, in the order
 #: :func:`load_robust_kernel` gives them.
 ROBUST_FUNCTIONS = ("robust_terms", "robust_pre", "robust_post", "touch_forces", "force_sum",
-                    "all_ge", "finite_sum", "box", "clip", "robust_pre_step")
+                    "all_ge", "finite_sum", "box", "clip", "robust_pre_step", "workspace_row")
 
 
 def load_robust_kernel() -> tuple[Any, ...] | None:
@@ -222,9 +222,15 @@ class CompiledRobustTerms:
                  l_s: int, n_obs: int, icontact: np.ndarray, itouchrow: np.ndarray,
                  iforce: np.ndarray, names: list[str]) -> None:
         (self.kernel, self.pre_kernel, self.post_kernel, self.force_kernel, self.sum_kernel,
-         self.all_ge, self._finite_sum, self._box, self._clip, self.pre_step_kernel) = kernels
+         self.all_ge, self._finite_sum, self._box, self._clip, self.pre_step_kernel,
+         self.workspace_kernel) = kernels
+        # every row's name, the thesis's rows first and the filter's extra rows after them:
+        # the slack and the active set (:meth:`active`, :meth:`post`) cover them all
         self.names = tuple(names)
-        self.rows = l_s * n + 2 * m + 4 * n
+        self.rows = len(self.names)
+        if self.rows < l_s * n + 2 * m + 4 * n:
+            raise ValueError(f"CompiledRobustTerms: {self.rows} row names for at least "
+                             f"{l_s * n + 2 * m + 4 * n} rows")
         self.n, self.m, self.l_s = n, m, l_s
         # the observation indices of each finger's contact flag and of the rows touch memory
         # keeps (exact small integers as float64)
@@ -257,6 +263,10 @@ class CompiledRobustTerms:
         # state to its next step, never handed out (the next call overwrites them)
         self.pred = np.empty((n, l_s))
         self.qdd = np.empty(m)
+        # the workspace row's kept output and its parameters (k₁, k₂, ν̂, d₀, dt)
+        self.ws_row = np.empty(m)
+        self.ws_params = np.zeros(5)
+        self._ws_key: tuple[int, float] = (-1, math.nan)
 
     @staticmethod
     def applies(settings: FilterSettings) -> bool:
@@ -376,6 +386,30 @@ class CompiledRobustTerms:
             self.iforce, Lambda, self.touch, self.remembered, self.o_rows, touch_rows, lost_s,
             E, pred_rows if have else p, pred_frames if have else p, pred_on, m)
         return ((self.o_rows, self.remembered) if nrem else (obs, None)), self.touch, float(m[0])
+
+    def workspace(self, settings: FilterSettings, dt: float, ns: int, xpos: np.ndarray,
+                  site_ids: np.ndarray, jp: np.ndarray, djp: np.ndarray, qd: np.ndarray,
+                  q0: np.ndarray, bias: np.ndarray, A: np.ndarray, r_p: np.ndarray,
+                  state: np.ndarray) -> tuple[np.ndarray, float, float, float]:
+        """The workspace row of ``GraspConstraintFilter._with_workspace`` (``workspace_row``,
+        the reference's operations in its order): (its Â row, a kept array the next call
+        overwrites, b̂, h, B), ``state`` (d, whether r_prev is set, r_prev) updated in place.
+        ``xpos``: MuJoCo's ``site_xpos`` at this step's q (the fingertips are rows
+        ``site_ids``); ``jp``, ``djp``: the fingertips' position Jacobians and their rates
+        (n, 3, m); ``A``: the rows so far, C- or Fortran-ordered (the q_max rows from ``ns``)."""
+        p = self.ws_params
+        if self._ws_key != (_writes[0], dt):
+            s = settings
+            p[0], p[1] = s.workspace_gains
+            p[2], p[3], p[4] = s.nu, cast(float, s.workspace_radius), dt
+            self._ws_key = (_writes[0], dt)
+        if A.flags.c_contiguous:
+            At, rows_major = A, 1
+        else:                      # the transpose of a Fortran-ordered A is C-ordered
+            At, rows_major = A.T, 0
+        b_row, h, B = self.workspace_kernel(self.n, self.m, ns, rows_major, p, xpos, site_ids,
+                                            jp, djp, qd, q0, bias, At, r_p, state, self.ws_row)
+        return self.ws_row, b_row, h, B
 
     def active(self, Au: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, list[str]]:
         """(slack A u − b̂, the names of the rows with slack < 1e-6 (1 + |b̂|)) at the torque

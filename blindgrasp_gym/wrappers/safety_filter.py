@@ -642,6 +642,7 @@ class GraspConstraintFilter:
                              f"{s.workspace_radius!r}: needs the task's reference r in the "
                              "observation; this env has none (use workspace_radius=None)")
         self._ir = idx("r") if "r" in lay else np.arange(0)
+        self._ir3 = self._ir[:3]                 # the reference's position r_p
         self._icontact = np.array([idx(f"{f}/contact")[0] for f in self.fingers])
         self._ilocation = np.stack([idx(f"{f}/location") for f in self.fingers])
         self._inormal = np.stack([idx(f"{f}/normal") for f in self.fingers])
@@ -678,7 +679,7 @@ class GraspConstraintFilter:
                                             n_obs=int(getattr(base, "obs_size", None)
                                                       or base.observation_space.shape[0]), icontact=self._icontact,
                                             itouchrow=self._itouchrow, iforce=self._iforce,
-                                            names=self.names[:self.n_core])
+                                            names=self.names)
                         if robust is not None and self.n <= MAX_FINGERS and self.m <= MAX_JOINTS
                         and s.l_s <= MAX_PYRAMID_FACES else None)
         self._site_ids = np.asarray(self.nominal.site_ids)
@@ -745,11 +746,12 @@ class GraspConstraintFilter:
         self.object.mass = self.mass_guess       # m̂_o (the mass observer moves it)
         self._qdd_pred: np.ndarray | None = None  # q̈ = Q u + q0 predicted last step
         self._qd_prev: np.ndarray | None = None
-        self._ws_radius: float | None = None      # the workspace row's d (m), set at step 0
-        self._ws_r_prev: np.ndarray | None = None  # the reference's position last step
+        # the workspace row's state: (d (m), NaN until its first step; whether the reference's
+        # position last step is kept; that position r_p (3))
+        self._ws_state = np.array([math.nan, 0.0, 0.0, 0.0, 0.0])
         self._ws_hB: tuple[float, float] = (math.nan, math.nan)   # its h, B this step
         self._nt_last: tuple[Any, ...] | None = None   # _nominal_terms' arrays of this step
-        self._ones_n = np.ones(self.n)
+        self._zeros_m = np.zeros(self.m)
 
     # ------------------------------------------------------------------ robustness
     def _remember_touch(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -1236,7 +1238,7 @@ class GraspConstraintFilter:
             or self.backup_policy is not None) and CompiledRobustTerms.applies(s))
         decay = math.exp(-self.control_dt / s.margin_decay_s)
         du = None if s.rate_limit is None else s.rate_limit * self.u_max
-        one_post = fast and not self.n_extra and s.lipschitz is None
+        one_post = fast and s.lipschitz is None
         g = self.gravity
         mass = s.mass_observer_s > 0
         pre_params = np.array([self.control_dt, s.touch_hold_s + 1e-12, decay, *g,
@@ -1357,13 +1359,15 @@ class GraspConstraintFilter:
                     A, b = self._with_ceiling(A, b, cast(np.ndarray, b_model))
                 if self.n_workspace:
                     jl = slice(ns, ns + self.m)
-                    if s.joint_observer > 0:      # the model's q0 of the q_max rows, + d̂
+                    if s.joint_observer > 0:      # the model's q0 of the q_max rows, and d̂
                         q0 = (cast(CompiledRobustTerms, robust).q0 if fast else
                               self._row_drift(b_joint, self._H[jl], -obs[self._iqd],
-                                              self._B[jl])) + self.joint_bias
+                                              self._B[jl]))
+                        bias = self.joint_bias
                     else:
                         q0 = self._row_drift(b[jl], self._H[jl], -obs[self._iqd], self._B[jl])
-                    A, b = self._with_workspace(A, b, obs, q0)
+                        bias = self._zeros_m
+                    A, b = self._with_workspace(A, b, obs, q0, bias, fast)
                 if self.backup_policy is not None:
                     u_nom = self._backup_nominal(obs, u_nom, report, low)
                 xl, xu = self._qp_xl, self._qp_xu
@@ -1552,17 +1556,8 @@ class GraspConstraintFilter:
         A u); ``Au``: A u when the caller has it."""
         if Au is None:
             Au = A @ u
-        if fast:             # the compiled kernel covers the rows it built, NumPy the extra
-            if not self.n_extra:
-                return (*cast(CompiledRobustTerms, self._robust).active(Au, b), Au)
-            nc = self.n_core
-            core, names = cast(CompiledRobustTerms, self._robust).active(
-                np.ascontiguousarray(Au[:nc]), np.ascontiguousarray(b[:nc]))
-            extra = Au[nc:] - b[nc:]
-            tol = 1e-6 * (1.0 + np.abs(b[nc:]))
-            return (np.concatenate([core, extra]),
-                    names + [self.names[nc + k] for k in np.flatnonzero(extra < tol).tolist()],
-                    Au)
+        if fast:             # the same in the compiled kernel, every row (the extra ones too)
+            return (*cast(CompiledRobustTerms, self._robust).active(Au, b), Au)
         slack = Au - b
         return slack, [self.names[k] for k in np.flatnonzero(
             slack < 1e-6 * (1.0 + np.abs(b))).tolist()], Au
@@ -1589,8 +1584,8 @@ class GraspConstraintFilter:
             bc[off] = -1.0
         return np.concatenate([A, Ac]), np.concatenate([b, bc])
 
-    def _with_workspace(self, A: np.ndarray, b: np.ndarray, obs: np.ndarray, q0: np.ndarray
-                        ) -> tuple[np.ndarray, np.ndarray]:
+    def _with_workspace(self, A: np.ndarray, b: np.ndarray, obs: np.ndarray, q0: np.ndarray,
+                        bias: np.ndarray, fast: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """(Â, b̂) with the workspace row appended (``workspace_radius``, not in the thesis):
         the fingertip centroid p̂_a of (4.10), from the joint encoders through the nominal
         kinematics, stays within d of the task's reference position r_p (the observation's
@@ -1600,56 +1595,84 @@ class GraspConstraintFilter:
         B = ḣ + k₁ h, Ḃ + k₂ B ≥ ν̂, (k₁, k₂) = ``workspace_gains`` (s⁻¹). With v = ṗ̂_a − ṙ_p = J_a q̇ − ṙ_p
         (ṙ_p differenced from the observed r, r̈_p taken as 0) and ê = e/‖e‖:
         ḣ = −êᵀv, ḧ = −êᵀ(J_a q̈ + J̇_a q̇) − (‖v‖² − (êᵀv)²)/‖e‖, and q̈ = Q u + q0 (6.86)
-        is the joint rows' own map (their Â = −Q, and ``q0`` the model's drift q0 plus the
-        joint observer's bias d̂ where it runs, which the caller has), so
+        is the joint rows' own map (their Â = −Q; ``q0`` the model's drift q0 and ``bias`` the
+        joint observer's bias d̂ where it runs, else zeros, which the caller has), so
         the row is −êᵀ J_a Q u ≥ ν̂ + êᵀ(J_a q0 + J̇_a q̇) + (‖v‖² − (êᵀv)²)/‖e‖ − k₁ḣ − k₂B.
 
         Why: the thesis's rows bound the contacts and the joints, not where the grasp goes.
         Under a policy that does nothing, the least torque they allow lets the held object
         sink, the fingers following it, until the joint-limit and contact-location rows
         meet where no torque satisfies them all (docs/safety_filter.md §1, items 7–9); this
-        row stops the drift within d, where the grasp is still the reset's."""
+        row stops the drift within d, where the grasp is still the reset's.
+
+        Every sum is formed in a fixed order (over the fingers, then the joints, left to
+        right) so that the compiled twin, ``workspace_row`` in ``_cbf_rows.c``, which runs
+        when ``fast`` (the compiled robust terms ran this step), gives the same bits; a test
+        compares the two."""
         s = self.settings
-        ns, m = self.n_slip, self.m
-        q, qd = obs[self._iq], obs[self._iqd]
-        r_p = np.asarray(obs[self._ir][:3], dtype=float)
+        ns, m, n = self.n_slip, self.m, self.n
+        qd = obs[self._iqd]
+        r_p = np.asarray(obs[self._ir3], dtype=float)
         nom = self.nominal
+        st = self._ws_state
         nt, self._nt_last = self._nt_last, None
+        if fast and nt is not None:
+            # the compiled rows' own MuJoCo terms at this step's (q, q̇), in the compiled twin
+            a_row, b_row, h, B = cast(CompiledRobustTerms, self._robust).workspace(
+                s, self.control_dt, ns, nt[0], nt[2], nt[3], nt[5],
+                np.ascontiguousarray(qd, dtype=float), np.ascontiguousarray(q0, dtype=float),
+                bias, A, r_p, st)
+            self._ws_hB = (h, B)
+            return np.concatenate([A, a_row[None]]), np.concatenate([b, [b_row]])
         if nt is not None:
             # the compiled rows' own MuJoCo terms at this step's (q, q̇) (:meth:`_nominal_terms`
             # ran this step): the same calls as below, so the same numbers
             tips, jp, djp = nt[0][nom.site_ids], nt[3], nt[5]
         else:
-            nom.update(q, qd)
+            nom.update(obs[self._iq], qd)
             tips = nom.tip_positions()
             jp, _, djp, _ = nom.site_jacobians_and_rates()
-        k, n = 1.0 / self.n, self.n    # (ndarray.dot, not @: the same products, less overhead)
-        one = self._ones_n
-        p = one.dot(tips) * k
-        Ja = one.dot(jp.reshape(n, -1)).reshape(3, m) * k
-        dJa = one.dot(djp.reshape(n, -1)).reshape(3, m) * k
+        k = 1.0 / n
+        p, Ja, dJa = tips[0], jp[0], djp[0]
+        for i in range(1, n):                          # Σ_i over the fingers, in order
+            p, Ja, dJa = p + tips[i], Ja + jp[i], dJa + djp[i]
+        p, Ja, dJa = p * k, Ja * k, dJa * k            # (3,), (3, m), (3, m)
         e = p - r_p
-        ne = math.sqrt(float(e.dot(e)))
-        if self._ws_radius is None:
-            self._ws_radius = float(cast(float, s.workspace_radius)) + ne
-        dr = (np.zeros(3) if self._ws_r_prev is None
-              else (r_p - self._ws_r_prev) / self.control_dt)
-        self._ws_r_prev = r_p
-        h = self._ws_radius - ne
+        e0, e1, e2 = e.tolist()
+        ne = math.sqrt((e0 * e0 + e1 * e1) + e2 * e2)
+        if math.isnan(st[0]):                          # the first step: d = radius + ‖e‖
+            st[0] = float(cast(float, s.workspace_radius)) + ne
+        dr = ((r_p - st[2:5]) / self.control_dt) if st[1] else np.zeros(3)
+        st[1], st[2:5] = 1.0, r_p
+        h = float(st[0]) - ne
         if ne < 1e-12:                  # at the reference: no direction, nothing to bound
             self._ws_hB = (h, math.nan)
             return np.concatenate([A, np.zeros((1, m))]), np.concatenate([b, [-1.0]])
         eh = e * (1.0 / ne)
-        v = Ja.dot(qd) - dr
-        ev = float(eh.dot(v))
+        h0, h1, h2 = eh.tolist()
+        v, dq = Ja[:, 0] * qd[0], dJa[:, 0] * qd[0]
+        for j in range(1, m):                          # J_a q̇ and J̇_a q̇, Σ_j in order
+            v, dq = v + Ja[:, j] * qd[j], dq + dJa[:, j] * qd[j]
+        v = v - dr
+        v0, v1, v2 = v.tolist()
+        ev = (h0 * v0 + h1 * v1) + h2 * v2
         dh = -ev
         k1, k2 = s.workspace_gains
         B = dh + k1 * h
-        jl = slice(ns, ns + m)                         # the q_max rows: Â = −Q
-        eJ = eh.dot(Ja)                                # êᵀ J_a; −êᵀ J_a Q = êᵀ J_a Â_qmax
-        a_row = eJ.dot(A[jl])
-        b_row = (s.nu + float(eJ.dot(q0)) + float(eh.dot(dJa.dot(qd)))
-                 + (float(v.dot(v)) - ev * ev) / ne - k1 * dh - k2 * B)
+        eJ = (h0 * Ja[0] + h1 * Ja[1]) + h2 * Ja[2]    # êᵀ J_a; −êᵀ J_a Q = êᵀ J_a Â_qmax
+        Aq = A[ns:ns + m]                              # the q_max rows: Â = −Q
+        ej = eJ.tolist()
+        a_row = ej[0] * Aq[0]
+        for j in range(1, m):
+            a_row = a_row + ej[j] * Aq[j]
+        qb = (q0 + bias).tolist()
+        t1 = ej[0] * qb[0]
+        for j in range(1, m):
+            t1 = t1 + ej[j] * qb[j]
+        d0, d1, d2 = dq.tolist()
+        t2 = (h0 * d0 + h1 * d1) + h2 * d2
+        vv = (v0 * v0 + v1 * v1) + v2 * v2
+        b_row = ((((s.nu + t1) + t2) + (vv - ev * ev) / ne) - k1 * dh) - k2 * B
         self._ws_hB = (h, B)
         return np.concatenate([A, a_row[None]]), np.concatenate([b, [b_row]])
 
