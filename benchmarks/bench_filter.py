@@ -191,6 +191,7 @@ STAGES = (("touch memory + error envelope (+ mass observer)", "", "_robust_pre")
           ("compiled rows (kernel call)", "_rows", "build"),
           ("robust terms (measured rates, joint observer, margin, trigger)", "", "_robust_terms"),
           ("robust terms' kernel (called by _rows_fast)", "_robust", "kernel"),
+          ("workspace row (its compiled twin, or NumPy)", "", "_with_workspace"),
           ("backup switch", "", "_backup_nominal"),
           ("skip test (u_nom meets every row)", "", "_meets"),
           ("QP (DenseQP, DAQP)", "qp", "solve"),
