@@ -517,3 +517,14 @@ def test_barrier_values_are_made_when_first_read():
     v.update(d=(7.0, 8.0))
     assert list(v.items())[-1] == ("d", (7.0, 8.0)) and len(v) == 4
     assert not BarrierValues()
+    # a copy of one not yet made stays deferred (SB3 deep-copies every step's info): it is
+    # made on its own first read, apart from the original, and a write to one is not seen
+    # by the other
+    v = made()
+    twin = copy.deepcopy(v)
+    assert twin._parts is not None and v._parts is not None      # neither made by the copy
+    twin["e"] = (9.0, 9.0)
+    assert v == want and twin == {**want, "e": (9.0, 9.0)} and "e" not in v
+    made_first = made()
+    made_first._fill()
+    assert copy.deepcopy(made_first)._parts is None and copy.deepcopy(made_first) == want

@@ -173,7 +173,8 @@ _PENDING = "(barrier values not made yet)"
 class BarrierValues(dict):
     """{row name: (h, B)} of one filter step. The values are tuples of floats (immutable), so a
     deep copy is a plain copy — SB3's ``DummyVecEnv`` deep-copies every step's info, and copying
-    ~50 tuples one by one cost more than the filter step itself.
+    ~50 tuples one by one cost more than the filter step itself; a copy of one not yet made
+    is deferred too.
 
     Built lazily: :meth:`deferred` keeps the step's arrays of h and B (and the row names), and
     the ~50 tuples are made on first use (a read, iteration, ``len``, a copy or pickling), so a
@@ -228,11 +229,18 @@ class BarrierValues(dict):
         return not self == other
 
     def __deepcopy__(self, memo: dict[int, Any]) -> BarrierValues:
-        self._fill()
-        return BarrierValues(self)
+        return self.__copy__()
 
     def __copy__(self) -> BarrierValues:
-        self._fill()
+        """A copy; one not yet made stays deferred, sharing the step's arrays (which nothing
+        changes after :meth:`deferred` and :meth:`defer`), so SB3's per-step deep copy of
+        the info does not make the ~50 tuples either."""
+        parts = self._parts
+        if parts is not None:
+            out = dict.__new__(BarrierValues)
+            out._parts = list(parts)
+            dict.__setitem__(out, _PENDING, None)
+            return out
         return BarrierValues(self)
 
     def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]:
