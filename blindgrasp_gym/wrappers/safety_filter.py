@@ -1056,7 +1056,7 @@ class GraspConstraintFilter:
         """Exact-model mode: the step's privileged info (object state, true contacts)."""
         if "object_inertia" in info:
             self._inertia = np.asarray(info["object_inertia"], dtype=float)
-        self._info = {**info, "object_inertia": getattr(self, "_inertia", None)}
+        self._info = info           # (read only by the exact mode's rows, which copy it)
 
     def constraints(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
         """Â (rows, m), b̂ (rows,) with Â u ≥ b̂ meaning (6.81), (6.88), (6.98) with ν̂, and the
@@ -1160,9 +1160,11 @@ class GraspConstraintFilter:
         exact = None
         if s.exact:
             info = getattr(self, "_info", None)
-            if info is None or info.get("object_inertia") is None:
+            inertia = getattr(self, "_inertia", None)
+            if info is None or inertia is None:
                 raise RuntimeError("exact=True needs observe_info(info) with the reset's info "
                                    "first (the wrapper does this)")
+            info = {**info, "object_inertia": inertia}
             exact = ObjectState.from_info(info)
             found = np.asarray(info["contact_found"])
             p_c = np.where(found[:, None], info["contact_points"], p_c)
