@@ -220,7 +220,7 @@ def test_workspace_row_is_the_references_in_either_layout_and_at_the_reference()
     obs, _ = env.reset(seed=4)
     obs = np.asarray(obs, dtype=float)
     rng = np.random.default_rng(7)
-    m, ns = flt.m, flt.n_slip
+    m = flt.m
     st_fast, st_ref = flt._ws_state.copy(), flt._ws_state.copy()
     for k in range(40):
         o = obs.copy()
