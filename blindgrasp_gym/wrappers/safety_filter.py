@@ -1643,10 +1643,11 @@ class GraspConstraintFilter:
             tips = nom.tip_positions()
             jp, _, djp, _ = nom.site_jacobians_and_rates()
         k = 1.0 / n
-        p, Ja, dJa = tips[0], jp[0], djp[0]
-        for i in range(1, n):                          # Σ_i over the fingers, in order
-            p, Ja, dJa = p + tips[i], Ja + jp[i], dJa + djp[i]
-        p, Ja, dJa = p * k, Ja * k, dJa * k            # (3,), (3, m), (3, m)
+        # every sum below is an add.accumulate's last entry: its partial sums run left to
+        # right, one addition at a time, the compiled twin's order (a BLAS dot need not)
+        p = np.add.accumulate(tips, axis=0)[-1] * k    # Σ_i over the fingers: (3,)
+        Ja = np.add.accumulate(jp, axis=0)[-1] * k     # (3, m)
+        dJa = np.add.accumulate(djp, axis=0)[-1] * k
         e = p - r_p
         e0, e1, e2 = e.tolist()
         ne = math.sqrt((e0 * e0 + e1 * e1) + e2 * e2)
@@ -1660,10 +1661,8 @@ class GraspConstraintFilter:
             return np.concatenate([A, np.zeros((1, m))]), np.concatenate([b, [-1.0]])
         eh = e * (1.0 / ne)
         h0, h1, h2 = eh.tolist()
-        v, dq = Ja[:, 0] * qd[0], dJa[:, 0] * qd[0]
-        for j in range(1, m):                          # J_a q̇ and J̇_a q̇, Σ_j in order
-            v, dq = v + Ja[:, j] * qd[j], dq + dJa[:, j] * qd[j]
-        v = v - dr
+        v = np.add.accumulate(Ja * qd, axis=1)[:, -1] - dr      # J_a q̇ − ṙ_p, Σ_j in order
+        dq = np.add.accumulate(dJa * qd, axis=1)[:, -1]         # J̇_a q̇
         v0, v1, v2 = v.tolist()
         ev = (h0 * v0 + h1 * v1) + h2 * v2
         dh = -ev
@@ -1671,14 +1670,8 @@ class GraspConstraintFilter:
         B = dh + k1 * h
         eJ = (h0 * Ja[0] + h1 * Ja[1]) + h2 * Ja[2]    # êᵀ J_a; −êᵀ J_a Q = êᵀ J_a Â_qmax
         Aq = A[ns:ns + m]                              # the q_max rows: Â = −Q
-        ej = eJ.tolist()
-        a_row = ej[0] * Aq[0]
-        for j in range(1, m):
-            a_row = a_row + ej[j] * Aq[j]
-        qb = (q0 + bias).tolist()
-        t1 = ej[0] * qb[0]
-        for j in range(1, m):
-            t1 = t1 + ej[j] * qb[j]
+        a_row = np.add.accumulate(eJ[:, None] * Aq, axis=0)[-1]
+        t1 = float(np.add.accumulate(eJ * (q0 + bias))[-1])
         d0, d1, d2 = dq.tolist()
         t2 = (h0 * d0 + h1 * d1) + h2 * d2
         vv = (v0 * v0 + v1 * v1) + v2 * v2
