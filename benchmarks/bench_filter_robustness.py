@@ -55,20 +55,23 @@ def main(argv=None) -> int:
     policies = [x for x in a.policies.split(",") if x]
     t0 = time.perf_counter()
     records = run_grid(hands, policies, filters, a.episodes, a.horizon, a.seed, a.workers)
+    # the product default and any variant of it named in --filters (their fallback alone and
+    # robust-pid's tracking are measured for each)
+    robustish = [f for f in filters if f not in ("none", "thesis")] or ["robust"]
     if not a.no_baselines:
         records += run_grid(hands, BASELINES, ["none"], a.episodes, a.horizon, a.seed, a.workers)
-        records += run_grid(hands, ["nan"], ["thesis", "robust"], a.episodes, a.horizon, a.seed,
-                            a.workers)
-        records += run_grid(hands, ["robust-pid"], ["none", "robust"], a.episodes, a.horizon,
+        records += run_grid(hands, ["nan"], ["thesis", *robustish], a.episodes, a.horizon,
+                            a.seed, a.workers)
+        records += run_grid(hands, ["robust-pid"], ["none", *robustish], a.episodes, a.horizon,
                             a.seed, a.workers)
     if a.ablation:
         records += run_grid(hands, policies, list(ABLATIONS), a.episodes, a.horizon, a.seed,
                             a.workers)
     rows = summarise(records)
     print(format_table(rows))
-    tracking = _tracking_effect(records)
+    tracking = [t for f in robustish for t in _tracking_effect(records, f)]
     for t in tracking:
-        print(f"{t['hand']:11s} robust-pid with the filter, on the {t['held']} episodes it holds "
+        print(f"{t['hand']:11s} robust-pid with {t['filter']}, on the {t['held']} episodes it holds "
               f"unfiltered: final |e_p| {t['e_p_none']:.2e} -> {t['e_p_filter']:.2e} m "
               f"({t['e_p_change']:+.1%}), |e_g| {t['e_g_none']:.2e} -> {t['e_g_filter']:.2e} rad "
               f"({t['e_g_change']:+.1%}); mean correction {t['correction_ratio']:.2%} of mean "
@@ -91,14 +94,15 @@ def main(argv=None) -> int:
     return 0
 
 
-def _tracking_effect(records):
-    """robust-pid's final errors with vs without the filter on the seeds it holds unfiltered."""
+def _tracking_effect(records, flt="robust"):
+    """robust-pid's final errors with vs without the filter ``flt`` on the seeds it holds
+    unfiltered."""
     out = []
     for hand in dict.fromkeys(r["hand"] for r in records):
         base = {r["seed"]: r for r in records if r["hand"] == hand and r["policy"] == "robust-pid"
                 and r["filter"] == "none"}
         filt = {r["seed"]: r for r in records if r["hand"] == hand and r["policy"] == "robust-pid"
-                and r["filter"] == "robust"}
+                and r["filter"] == flt}
         seeds = [s for s, r in base.items() if r["success"] and s in filt]
         if not seeds:
             continue
@@ -115,7 +119,7 @@ def _tracking_effect(records):
                if base[s]["final_pos_error"] > 0]
         ratio = [filt[s]["mean_correction"] / filt[s]["mean_nominal_torque"] for s in seeds
                  if filt[s]["mean_nominal_torque"] > 0]
-        out.append({"hand": hand, "held": len(seeds), "e_p_none": ep0, "e_p_filter": ep1,
+        out.append({"hand": hand, "filter": flt, "held": len(seeds), "e_p_none": ep0, "e_p_filter": ep1,
                     "e_p_change": ep1 / ep0 - 1 if ep0 > 0 else 0.0, "e_g_none": eg0,
                     "e_g_filter": eg1, "e_g_change": eg1 / eg0 - 1 if eg0 > 0 else 0.0,
                     "correction_ratio": corr / nom if nom > 0 else 0.0,

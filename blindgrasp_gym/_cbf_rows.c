@@ -276,30 +276,53 @@ static void flat_contact_rates(const double *R, const double *n, const double *w
 }
 
 /* Extended class-K functions: kind 0 linear k h, kind 1 cubic k h^3. */
+/* Turn a contact frame's tangents t1, t2 about its normal so that an edge of the l_s-sided
+ * pyramid (at pi/l_s from t1 in the frame as built) lies along the tangential part of the force
+ * f: with (a, b) = (f.t1, f.t2) = r (cos psi, sin psi), the frame turns by phi = psi - pi/l_s,
+ * (c0, s0) = (cos, sin)(pi/l_s). No turn when f has no finite, non-zero tangential part. The
+ * operations of friction.aligned_frames, in its order (the same bits). */
+static void align_tangents(double *t1, double *t2, const double *f, double c0, double s0) {
+  const double a = (f[0] * t1[0] + f[1] * t1[1]) + f[2] * t1[2];
+  const double b = (f[0] * t2[0] + f[1] * t2[1]) + f[2] * t2[2];
+  const double r2 = a * a + b * b;
+  if (!(r2 > 0.0 && isfinite(r2))) return;
+  const double r = sqrt(r2), cp = a / r, sp = b / r;
+  const double c = cp * c0 + sp * s0, s = sp * c0 - cp * s0;
+  for (int k = 0; k < 3; k++) {
+    const double u = t1[k], v = t2[k];
+    t1[k] = c * u + s * v;
+    t2[k] = c * v - s * u;
+  }
+}
+
 static double alpha(int kind, double k, double h) { return kind ? k * h * h * h : k * h; }
 static double alpha_d(int kind, double k, double h) { return kind ? 3 * k * h * h : k; }
 
 PyDoc_STRVAR(cbf_rows_doc,
 "cbf_rows(n, m, ls, order, nsite, row_major, obs_q, obs_qd, touch, loc, normals, xi,\n"
 "         site_xpos, site_xmat, sites, Jp, Jr, dJp, dJr, Minv, bias, gravity_torque, Lambda,\n"
-"         params, q_min, q_max, At, b, H, Bv[, touched]) -> int\n\n"
+"         params, q_min, q_max, At, b, H, Bv[, touched[, forces, turn]]) -> int\n\n"
 "Fill At (A itself, rows x m, when row_major, else m x rows: the transpose of A), b, H, Bv\n"
 "(rows) of the safety filter's constraints\n"
 "A u >= b. Returns 0, or 1 when the blind model's B matrix (6.78) is singular, 2 when A or b\n"
 "holds a non-finite value (the caller then falls back). The optional touched (a bool array of\n"
-"n) gets touch > 0.5, which fingers the rows take as touching, first of all. See\n"
+"n) gets touch > 0.5, which fingers the rows take as touching, first of all. With forces (3 n,\n"
+"the touched forces) and turn (cos, sin of pi / ls), each contact's pyramid is turned about\n"
+"its normal so that an edge lies along its force's tangential part (FilterSettings\n"
+"pyramid_align). See\n"
 "blindgrasp_gym/wrappers/cbf_rows.py for the arguments.");
 
 #define NARG 24
 WIDE_CLONES static PyObject *cbf_rows(PyObject *self, PyObject *args) {
   int n, m, ls, o0, o1, o2, nsite, row_major;
-  PyObject *objs[NARG], *touched_obj = NULL;
-  if (!PyArg_ParseTuple(args, "iii(iii)iiOOOOOOOOOOOOOOOOOOOOOOOO|O", &n, &m, &ls, &o0, &o1,
+  PyObject *objs[NARG], *touched_obj = NULL, *forces_obj = NULL;
+  double turn_c = 1.0, turn_s = 0.0;
+  if (!PyArg_ParseTuple(args, "iii(iii)iiOOOOOOOOOOOOOOOOOOOOOOOO|OO(dd)", &n, &m, &ls, &o0, &o1,
                         &o2, &nsite, &row_major, &objs[0], &objs[1], &objs[2], &objs[3],
                         &objs[4], &objs[5], &objs[6], &objs[7], &objs[8], &objs[9], &objs[10],
                         &objs[11], &objs[12], &objs[13], &objs[14], &objs[15], &objs[16],
                         &objs[17], &objs[18], &objs[19], &objs[20], &objs[21], &objs[22],
-                        &objs[23], &touched_obj))
+                        &objs[23], &touched_obj, &forces_obj, &turn_c, &turn_s))
     return NULL;
   if (n < 3 || n > MAXN || m < 1 || m > MAXM || ls < 3 || ls > MAXLS || o0 < 0 || o0 >= n ||
       o1 < 0 || o1 >= n || o2 < 0 || o2 >= n || nsite < n) {
@@ -319,9 +342,11 @@ WIDE_CLONES static PyObject *cbf_rows(PyObject *self, PyObject *args) {
                                     "site_xmat", "sites", "Jp", "Jr", "dJp", "dJr", "Minv",
                                     "bias", "gravity_torque", "Lambda", "params", "q_min",
                                     "q_max", "At", "b", "H", "Bv"};
-  Buf buf[NARG], tbuf;
+  Buf buf[NARG], tbuf, fbuf;
   memset(buf, 0, sizeof(buf));
   memset(&tbuf, 0, sizeof(tbuf));
+  memset(&fbuf, 0, sizeof(fbuf));
+  const double *tforce = NULL;   /* the touched forces the pyramids turn to (NULL: none) */
   PyObject *result = NULL;
   const double *in[NARG];
   for (int k = 0; k < NARG; k++) {
@@ -332,6 +357,10 @@ WIDE_CLONES static PyObject *cbf_rows(PyObject *self, PyObject *args) {
     if (get_bool(touched_obj, &tbuf, n, "touched", 1) < 0) goto done;
     unsigned char *touched = tbuf.b.buf;
     for (int i = 0; i < n; i++) touched[i] = in[TOUCH][i] > 0.5;   /* as touch[] below */
+  }
+  if (forces_obj != NULL && forces_obj != Py_None) {
+    if (get_buf(forces_obj, &fbuf, 3 * n, "forces", 0) < 0) goto done;
+    tforce = (const double *)fbuf.b.buf;
   }
   {
     const double *q = in[Q_], *qd = in[QD], *touchf = in[TOUCH], *loc = in[LOC],
@@ -556,6 +585,7 @@ WIDE_CLONES static PyObject *cbf_rows(PyObject *self, PyObject *args) {
       for (int a = 0; a < 3; a++) t1[a] *= k;
       double nn[3] = {x, y, z}, t2[3];
       cross(nn, t1, t2);
+      if (tforce != NULL && touch[i]) align_tangents(t1, t2, tforce + 3 * i, turn_c, turn_s);
       for (int f = 0; f < ls; f++) {
         const int r = i * ls + f;
         H[r] = NAN;
@@ -651,6 +681,7 @@ done:
   for (int k = 0; k < NARG; k++)
     if (buf[k].held) PyBuffer_Release(&buf[k].b);
   release(&tbuf);
+  release(&fbuf);
   return result;
 }
 #undef NARG
@@ -1489,6 +1520,48 @@ static int get_vec(PyObject *obj, Buf *g, int writable, const char *name) {
   return 0;
 }
 
+PyDoc_STRVAR(align_frames_doc,
+"align_frames(n, c0, s0, frames, forces, touch) -> None\n\n"
+"Turn each touching contact's frame (frames: n x 3 x 3, columns t1, t2, normal; in place) about\n"
+"its normal so that an edge of the pyramid lies along the tangential part of its force\n"
+"(forces: n x 3), (c0, s0) = (cos, sin)(pi / l_s): friction.aligned_frames, the same bits.");
+
+static PyObject *align_frames(PyObject *self, PyObject *args) {
+  int n;
+  double c0, s0;
+  PyObject *o[3];
+  if (!PyArg_ParseTuple(args, "iddOOO", &n, &c0, &s0, &o[0], &o[1], &o[2])) return NULL;
+  if (n < 1 || n > MAXN) {
+    PyErr_Format(PyExc_ValueError, "align_frames: n=%d (1..%d)", n, MAXN);
+    return NULL;
+  }
+  Buf g[3];
+  memset(g, 0, sizeof(g));
+  PyObject *result = NULL;
+  if (get_buf(o[0], &g[0], 9 * n, "frames", 1) < 0 || get_buf(o[1], &g[1], 3 * n, "forces", 0) < 0
+      || get_bool(o[2], &g[2], n, "touch", 0) < 0)
+    goto done;
+  {
+    double *F = (double *)g[0].b.buf;
+    const double *f = (const double *)g[1].b.buf;
+    const unsigned char *touch = (const unsigned char *)g[2].b.buf;
+    for (int i = 0; i < n; i++) {
+      if (!touch[i]) continue;
+      double *R = F + 9 * i, t1[3] = {R[0], R[3], R[6]}, t2[3] = {R[1], R[4], R[7]};
+      align_tangents(t1, t2, f + 3 * i, c0, s0);
+      for (int k = 0; k < 3; k++) {
+        R[3 * k] = t1[k];
+        R[3 * k + 1] = t2[k];
+      }
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+  }
+done:
+  for (int k = 0; k < 3; k++) release(&g[k]);
+  return result;
+}
+
 PyDoc_STRVAR(finite_sum_doc,
 "finite_sum(x) -> int\n\n"
 "What math.isfinite(x.sum()) says, where it can be told without the sum: 0 when an entry is\n"
@@ -1600,6 +1673,7 @@ static PyMethodDef methods[] = {
     {"robust_pre_step", robust_pre_step, METH_VARARGS, robust_pre_step_doc},
     {"robust_post", robust_post, METH_VARARGS, robust_post_doc},
     {"workspace_row", workspace_row, METH_VARARGS, workspace_row_doc},
+    {"align_frames", align_frames, METH_VARARGS, align_frames_doc},
     {NULL, NULL, 0, NULL},
 };
 

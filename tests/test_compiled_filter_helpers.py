@@ -253,3 +253,27 @@ def test_workspace_row_is_the_references_in_either_layout_and_at_the_reference()
         A2, b2 = flt._with_workspace(A, b, o, q0, bias, fast)
         assert abs(flt._ws_hB[0] - flt._ws_state[0]) < 1e-12     # h = d − ‖e‖, ‖e‖ ≈ 0
         assert not A2[-1].any() and b2[-1] == -1.0 and np.isnan(flt._ws_hB[1])
+
+
+def test_align_frames_is_the_references_turn_bit_for_bit(flt):
+    """``align_frames`` (the robust path's turned contact frames) and the rows kernel's turned
+    pyramid against :func:`~blindgrasp_gym.grasp.friction.aligned_frames`: the same bits, on
+    random normals and forces (zero, tiny, huge and non-finite ones among them)."""
+    from blindgrasp_gym.grasp.friction import aligned_frames, contact_frames
+
+    rng = np.random.default_rng(3)
+    r, n = flt._robust, flt.n
+    for k in range(200):
+        normals = rng.standard_normal((n, 3))
+        forces = rng.standard_normal((n, 3)) * 10.0 ** rng.integers(-300, 300, (n, 1))
+        if k % 5 == 0:
+            forces[0] = 0.0
+        if k % 7 == 0:
+            forces[1, 0] = [np.nan, np.inf, -np.inf][k % 3]
+        touch = rng.random(n) > 0.3
+        frames = contact_frames(normals)
+        with np.errstate(invalid="ignore"):      # inf × a finger that does not touch
+            want = aligned_frames(frames, forces * touch[:, None], 4)
+        got = frames.copy()
+        r.align(flt._turn, got, forces, touch)
+        np.testing.assert_array_equal(got, want)

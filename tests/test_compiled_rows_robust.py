@@ -59,6 +59,7 @@ def test_compiled_robust_terms_give_the_reference_torques_bit_for_bit(hand, agen
     dict(config="thesis", margin_gain=1.0, backup="robust-pid"),
     dict(rolling_observer=0.3), dict(rolling_observer=0.3, rolling_observer_h=1.0),
     dict(rolling_observer=0.3, rolling_observer_rest=0.5), dict(workspace_radius=0.003),
+    dict(pyramid_align=True), dict(pyramid_align=True, l_s=6, workspace_radius=None),
 ])
 def test_compiled_robust_terms_match_with_other_settings(settings):
     u, rep, state, _ = _episode("Allegro", "push-away", 5, 300, reference=False, **settings)

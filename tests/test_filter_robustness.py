@@ -83,7 +83,7 @@ def test_the_default_is_the_robust_configuration_and_the_thesis_one_stays():
     ("joint_observer", 1.5), ("location_observer", -0.1), ("rolling_observer", 1.5),
     ("rolling_observer", float("nan")), ("rolling_observer_h", float("nan")), ("rolling_observer_h", "high"), ("rolling_observer_rest", 0.0), ("rolling_observer_rest", float("inf")), ("fallback", 3), ("relax", 0.0), ("relax", float("inf")), ("slip_margin", -0.1),
     ("mu_hat", 0.0), ("l_s", 2), ("lipschitz", -1.0), ("object_mass", 0.0),
-    ("mass_observer_s", -0.2), ("measured_rates", "yes"), ("exact", 1),
+    ("mass_observer_s", -0.2), ("measured_rates", "yes"), ("exact", 1), ("pyramid_align", 1),
     ("backup", "pray"), ("backup_trigger", float("nan")), ("backup_hold_s", 0.0),
     ("backup_release", 11), ("backup_release", 1.5), ("backup_release", -1),
     ("normal_force_max", 0.0), ("normal_force_max", float("nan")), ("normal_force_max", "5"),

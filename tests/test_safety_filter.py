@@ -429,6 +429,8 @@ def test_allegro_hardware_demonstration_keeps_the_constraints():
 @pytest.mark.parametrize("env_kw,flt_kw", [
     (dict(joint_damping=0.1), dict(object_mass=0.3, object_size=(0.2, 0.3, 0.25))),
     (dict(), dict(l_s=6, mu_hat=0.6, slip_margin=0.2, alpha1=None, alpha2=None)),
+    (dict(), dict(pyramid_align=True)),
+    (dict(), dict(l_s=6, pyramid_align=True)),
     (dict(hand_gravity=True), dict(joint_margin=0.3, joint_rate_margin=0.2, tip_margin=0.3, tip_rate_margin=0.4,
                                    nu=0.01)),
 ])

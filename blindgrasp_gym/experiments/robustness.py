@@ -58,13 +58,18 @@ ABLATIONS: dict[str, dict[str, Any]] = {
     # the rate-limit-release trigger off, the backup held 0.5 s as before it existed
     "robust-no-backup_release": {"backup_release": 0, "backup_hold_s": 0.5},
 }
+#: Settings tried on top of the product default (``--filters`` takes these names too): each
+#: one setting that is off by default.
+VARIANTS: dict[str, dict[str, Any]] = {
+    "robust-pyramid_align": {"pyramid_align": True},
+}
 
 
 @dataclass(frozen=True)
 class Cell:
     hand: str
     policy: str
-    filter: str          # "none", "thesis", "robust" or an ABLATIONS key
+    filter: str          # "none", "thesis", "robust" or an ABLATIONS or VARIANTS key
     seed: int
     horizon_s: float
 
@@ -120,8 +125,10 @@ def _filter_kwargs(name: str, hand: str) -> dict[str, Any] | None:
         # "thesis": that setting at its thesis value for this hand
         kw = {k: getattr(thesis, k) if v == "thesis" else v for k, v in ABLATIONS[name].items()}
         return {"config": "robust", **kw}
+    if name in VARIANTS:
+        return {"config": "robust", **VARIANTS[name]}
     raise ValueError(f"unknown filter configuration {name!r}; choose none, thesis, robust or "
-                     f"one of {sorted(ABLATIONS)}")
+                     f"one of {sorted(ABLATIONS) + sorted(VARIANTS)}")
 
 
 def run_cell_episode(cell: Cell) -> dict[str, Any]:

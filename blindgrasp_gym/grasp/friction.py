@@ -9,7 +9,7 @@ import numpy as np
 from .vec3 import cross3
 
 __all__ = ["contact_frames", "normal_tangential", "required_friction", "inscribed_pyramid_coefficient",
-           "friction_pyramid", "effective_friction", "contact_frame"]
+           "friction_pyramid", "effective_friction", "contact_frame", "aligned_frames"]
 
 
 def normal_tangential(f: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -87,3 +87,38 @@ def contact_frames(normals: np.ndarray) -> np.ndarray:
         t2 = (y * t1[2] - z * t1[1], z * t1[0] - x * t1[2], x * t1[1] - y * t1[0])
         out.append([[t1[0], t2[0], x], [t1[1], t2[1], y], [t1[2], t2[2], z]])
     return np.array(out).reshape(-1, 3, 3)
+
+
+def aligned_frames(frames: np.ndarray, forces: np.ndarray, l_s: int) -> np.ndarray:
+    """The contact frames ``frames`` (n, 3, 3; columns t₁, t₂, n) turned about their normals so
+    that an edge of each l_s-sided pyramid of (5.22)–(5.24) lies along the tangential part of
+    that contact's force ``forces`` (n, 3), a fresh array.
+
+    The faces of :func:`friction_pyramid` have their normals at θ_j = 2πj / l_s from t₁, so its
+    edges, where the inscribed pyramid reaches the cone of μ = μ' / cos(π / l_s), lie at
+    π / l_s + θ_j. With (f·t₁, f·t₂) = r (cos ψ, sin ψ) the frame turns by φ = ψ − π / l_s:
+    t₁' = cos φ t₁ + sin φ t₂, t₂' = cos φ t₂ − sin φ t₁. The pyramid stays inscribed in the
+    cone, so every force it admits is still inside the cone of μ; a force leaning in one
+    direction gets the cone's full μ there instead of μ cos(π / l_s). A contact whose force has
+    no finite, non-zero tangential part keeps its frame. The operations of ``align_tangents``
+    in ``_cbf_rows.c``, in its order (the same bits)."""
+    R = np.array(frames, dtype=float)
+    f = np.asarray(forces, dtype=float)
+    t1 = R[:, :, 0]
+    t2 = R[:, :, 1]
+    with np.errstate(invalid="ignore", over="ignore"):   # a non-finite force: no turn
+        a = (f[:, 0] * t1[:, 0] + f[:, 1] * t1[:, 1]) + f[:, 2] * t1[:, 2]
+        b = (f[:, 0] * t2[:, 0] + f[:, 1] * t2[:, 1]) + f[:, 2] * t2[:, 2]
+        r2 = a * a + b * b
+    turn = (r2 > 0.0) & np.isfinite(r2)
+    if not turn.any():
+        return R
+    r = np.sqrt(np.where(turn, r2, 1.0))
+    cp, sp = a / r, b / r
+    c0, s0 = math.cos(math.pi / l_s), math.sin(math.pi / l_s)
+    c = (cp * c0 + sp * s0)[:, None]
+    s = (sp * c0 - cp * s0)[:, None]
+    u, v = t1.copy(), t2.copy()
+    R[:, :, 0] = np.where(turn[:, None], c * u + s * v, u)
+    R[:, :, 1] = np.where(turn[:, None], c * v - s * u, v)
+    return R

@@ -69,7 +69,7 @@ def settings_writes() -> int:
 def load_rows_kernel() -> tuple[Any, str]:
     """(the compiled ``cbf_rows`` function or None, why not)."""
     module, why = import_extension("_cbf_rows")
-    if module is not None and not hasattr(module, "robust_pre_step"):
+    if module is not None and not hasattr(module, "align_frames"):
         return None, ("blindgrasp_gym._cbf_rows is an older build (its cbf_rows takes other "
                       "arguments): pip install -e . rebuilds it")
     return (module.cbf_rows if module is not None else None), why
@@ -78,7 +78,8 @@ def load_rows_kernel() -> tuple[Any, str]:
 #: The compiled functions of the robust configuration's per-step path, in the order
 #: :func:`load_robust_kernel` gives them.
 ROBUST_FUNCTIONS = ("robust_terms", "robust_pre", "robust_post", "touch_forces", "force_sum",
-                    "all_ge", "finite_sum", "box", "clip", "robust_pre_step", "workspace_row")
+                    "all_ge", "finite_sum", "box", "clip", "robust_pre_step", "workspace_row",
+                    "align_frames")
 
 
 def load_robust_kernel() -> tuple[Any, ...] | None:
@@ -163,7 +164,8 @@ class CompiledRows:
               R_pf: np.ndarray, Jp: np.ndarray, Jr: np.ndarray, dJp: np.ndarray,
               dJr: np.ndarray, Minv: np.ndarray, coriolis: np.ndarray,
               sites: np.ndarray | None = None, gravity_torque: np.ndarray | None = None,
-              touched: np.ndarray | None = None
+              touched: np.ndarray | None = None, forces: np.ndarray | None = None,
+              turn: tuple[float, float] = (1.0, 0.0)
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(A (rows, m), b, H, B) with A u ≥ b, all entries of A and b finite, from the
         fingertips' positions ``p_t`` (n, 3), rotations ``R_pf`` (n, 3, 3) and the Coriolis
@@ -175,7 +177,11 @@ class CompiledRows:
         call: A is C-ordered with ``row_major`` (what DAQP takes without a copy), else the
         transpose view of a C-ordered (m, rows) array, i.e. Fortran-ordered (PIQP's).
         ``touched`` (a bool array of n), when given, is written ``touch > 0.5``: which fingers
-        the rows take as touching (what NumPy's comparison gives, without its call). Raises
+        the rows take as touching (what NumPy's comparison gives, without its call).
+        ``forces`` (n, 3), when given, turns each touching contact's pyramid about its normal so
+        that an edge lies along that force's tangential part (``pyramid_align``;
+        :func:`~blindgrasp_gym.grasp.friction.aligned_frames`), ``turn`` = (cos, sin)(π / l_s).
+        Raises
         ``np.linalg.LinAlgError`` when the blind model's B̂ (6.78) is singular,
         ``FloatingPointError`` when a row is not finite."""
         if sites is None:
@@ -192,7 +198,7 @@ class CompiledRows:
                            touch, loc,
                            normals, xi, p_t, R_pf, sites, Jp, Jr, dJp, dJr, Minv, coriolis,
                            gravity_torque, self.Lambda, params, self.q_min, self.q_max, At, b,
-                           H, B, touched)
+                           H, B, touched, forces, turn)
         if code == 1:
             raise np.linalg.LinAlgError("Singular matrix (blind model B̂ of (6.78))")
         if code == 2:
@@ -223,7 +229,7 @@ class CompiledRobustTerms:
                  iforce: np.ndarray, names: list[str]) -> None:
         (self.kernel, self.pre_kernel, self.post_kernel, self.force_kernel, self.sum_kernel,
          self.all_ge, self._finite_sum, self._box, self._clip, self.pre_step_kernel,
-         self.workspace_kernel) = kernels
+         self.workspace_kernel, self.align_kernel) = kernels
         # every row's name, the thesis's rows first and the filter's extra rows after them:
         # the slack and the active set (:meth:`active`, :meth:`post`) cover them all
         self.names = tuple(names)
@@ -410,6 +416,14 @@ class CompiledRobustTerms:
         b_row, h, B = self.workspace_kernel(self.n, self.m, ns, rows_major, p, xpos, site_ids,
                                             jp, djp, qd, q0, bias, At, r_p, state, self.ws_row)
         return self.ws_row, b_row, h, B
+
+    def align(self, turn: tuple[float, float], frames: np.ndarray, forces: np.ndarray,
+              touch: np.ndarray) -> None:
+        """Turn the touching contacts' ``frames`` (n, 3, 3) in place so that an edge of each
+        pyramid lies along the tangential part of its force ``forces`` (n, 3) (``align_frames``,
+        :func:`~blindgrasp_gym.grasp.friction.aligned_frames`'s bits); ``turn`` =
+        (cos, sin)(π / l_s)."""
+        self.align_kernel(self.n, turn[0], turn[1], frames, forces, touch)
 
     def active(self, Au: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, list[str]]:
         """(slack A u − b̂, the names of the rows with slack < 1e-6 (1 + |b̂|)) at the torque

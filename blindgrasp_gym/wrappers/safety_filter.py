@@ -47,7 +47,8 @@ import numpy as np
 
 from ..agents.registry import AGENTS, make_agent
 from ..grasp.fingertip_surface import flat_contact_coordinate_rates
-from ..grasp.friction import contact_frames, friction_pyramid, inscribed_pyramid_coefficient
+from ..grasp.friction import (aligned_frames, contact_frames, friction_pyramid,
+                              inscribed_pyramid_coefficient)
 from ..models.nominal import NominalHand
 from ..models.objects import object_spec
 from ..qp import DenseQP, QPResult
@@ -288,6 +289,7 @@ class FilterSettings:
 
     mu_hat: float = 0.9              # friction guess μ̂ (inscribed 4-sided pyramid)
     l_s: int = 4
+    pyramid_align: bool = False      # turn each pyramid so an edge lies along the touched force
     slip_margin: float = 0.03        # no-slip margin ε of (6.81) (N)
     joint_margin: float = 0.1        # joint-limit margin δ_q of (6.82)–(6.84) (rad)
     joint_rate_margin: float = 0.05  # joint-limit rate margin β_q of (6.84) (rad/s)
@@ -366,7 +368,7 @@ class FilterSettings:
         if self.rate_limit is not None and not (
                 isinstance(self.rate_limit, (int, float)) and 0 < self.rate_limit <= 2):
             bad("rate_limit", "None (off) or a fraction of u_max per step in (0, 2]")
-        for name in ("measured_rates", "exact", "skip_feasible"):
+        for name in ("measured_rates", "exact", "skip_feasible", "pyramid_align"):
             if not isinstance(getattr(self, name), bool):
                 bad(name, "True or False")
         if self.fallback not in ("gfo", "rows"):
@@ -606,6 +608,8 @@ class GraspConstraintFilter:
             self.nominal.model.opt.gravity[:] = 0.0
         self.mu_lin = inscribed_pyramid_coefficient(s.mu_hat, s.l_s)
         self.Lambda = friction_pyramid(self.mu_lin, s.l_s)
+        # (cos, sin)(π / l_s): where pyramid_align puts an edge (aligned_frames)
+        self._turn = (math.cos(math.pi / s.l_s), math.sin(math.pi / s.l_s))
         self.n_slip = s.l_s * self.n
         #: the rows of (6.81)–(6.98) (what the compiled kernel builds), then the normal-force
         #: ceiling's one row per finger when ``normal_force_max`` is set
@@ -941,8 +945,10 @@ class GraspConstraintFilter:
         g = o_rows[self._igather]
         touch, normals, xi = g[:n], g[4 * n:7 * n], g[7 * n:]
         tb = self._touch = np.empty(n, dtype=bool)   # touch > 0.5, written by the kernel
+        s = self.settings
         A, b, H, Bv = rows.build(params, q, qd, touch, g[n:4 * n], normals, xi, xpos, xmat, Jp,
-                                 Jr, dJp, dJr, Minv, bias, sites, grav, tb)
+                                 Jr, dJp, dJr, Minv, bias, sites, grav, tb,
+                                 o_rows[self._iforce] if s.pyramid_align else None, self._turn)
         self._H, self._B = H, Bv
         s = self.settings
         # _robust_terms
@@ -1081,7 +1087,8 @@ class GraspConstraintFilter:
         self._rows_obs = (obs, normals, xi)
         A, b, H, Bv = cast(CompiledRows, rows).build(    # rows is not None: params is not
             params, q, qd, touch, g[n:4 * n], normals, xi, xpos, xmat, Jp, Jr,
-            dJp, dJr, Minv, bias, sites, grav, self._touch)
+            dJp, dJr, Minv, bias, sites, grav, self._touch,
+            obs[self._iforce] if self.settings.pyramid_align else None, self._turn)
         self._H, self._B = H, Bv
         ns = self.n_slip
         return A, b, BarrierValues.deferred(self._cbf_names, H[ns:], Bv[ns:])
@@ -1175,7 +1182,10 @@ class GraspConstraintFilter:
         H = np.full(self.n_core, math.nan)        # barrier values h, B per row (NaN: none)
         Bv = np.full(self.n_core, math.nan)
         # No slip (6.81): Λ R_cpᵀ (F u + f0) ≥ ε per touching finger.
-        L = self.Lambda @ contact_frames(normals).transpose(0, 2, 1)       # (n, l_s, 3)
+        frames = contact_frames(normals)
+        if s.pyramid_align:      # an edge along each touched force's tangential part
+            frames = aligned_frames(frames, obs[self._iforce] * touch[:, None], ls)
+        L = self.Lambda @ frames.transpose(0, 2, 1)                         # (n, l_s, 3)
         A[:self.n_slip] = np.einsum("nkj,njm->nkm", L, dyn.F.reshape(n, 3, m)).reshape(-1, m)
         b[:self.n_slip] = s.slip_margin - np.einsum("nkj,nj->nk", L, dyn.f0.reshape(n, 3)).reshape(-1)
         if not touch.all():      # no contact: nothing to keep in the cone
@@ -1495,9 +1505,15 @@ class GraspConstraintFilter:
                     # the kernel's kept array, not a copy: the next step reads it (its touch
                     # memory and envelope, _robust_pre) before its robust terms rewrite it
                     frames = cast(CompiledRobustTerms, robust).frames
+                    if s.pyramid_align:  # turned as the rows' were (aligned_frames)
+                        cast(CompiledRobustTerms, robust).align(
+                            self._turn, frames, o_rows[self._iforce], self._touch)
                 else:
                     normals = np.where(self._touch[:, None], o_rows[self._inormal], self._ez)
                     frames = contact_frames(normals)
+                    if s.pyramid_align:
+                        frames = aligned_frames(
+                            frames, o_rows[self._iforce] * self._touch[:, None], s.l_s)
                 self._pred_frames = frames     # L = Λ R_cpᵀ of them: _pyramid_rows
                 # (not a copy: every step makes _touch afresh and none writes into it)
                 self._pred_on = self._touch
