@@ -52,8 +52,8 @@ def test_random_full_torque_with_the_filter_keeps_the_grasp(hand):
 
 @pytest.mark.parametrize("hand", HANDS)
 def test_push_away_loses_the_grasp_alone_and_the_filter_keeps_it(hand):
-    """1 s; over 15 s the real-scale Allegro still loses half of these grasps with the filter
-    (docs/safety_filter.md §5)."""
+    """1 s; over 15 s, on the held-out seeds of docs/safety_filter.md §3, the filter keeps
+    every one of these grasps."""
     alone = _episode(hand, "push-away", 21, filtered=False)
     assert not alone.success and alone.failure_time < 0.5
     filtered = _episode(hand, "push-away", 21, filtered=True)
@@ -70,7 +70,8 @@ def test_the_default_is_the_robust_configuration_and_the_thesis_one_stays():
     assert s.mu_hat == RANDOM_FRICTION[0]          # Assumption 5.10: μ̂ ≤ μ
     t = GraspSafetyFilter(env, config="thesis").filter.settings
     assert (t.margin_gain, t.touch_hold_s, t.rate_limit, t.measured_rates, t.joint_observer,
-            t.relax, t.mu_hat, t.backup) == (0.0, 0.0, None, False, 0.0, None, 0.9, None)
+            t.relax, t.mu_hat, t.backup, t.pyramid_align) == (0.0, 0.0, None, False, 0.0, None,
+                                                              0.9, None, False)
     a = FilterSettings.for_hand("Allegro", "thesis")
     assert (a.slip_margin, a.mu_hat, a.object_mass) == (0.15, 1.06, 0.05)     # §6.5.3
     with pytest.raises(ValueError, match="unknown safety-filter configuration 'bold'"):
@@ -679,3 +680,20 @@ def test_workspace_row_stops_the_grasp_drifting_under_zero_torque():
     assert failure is None
     assert drift_on < 1.05 * d
     assert h_on > -0.05 * d
+
+
+def test_the_turned_pyramid_corrects_less_of_a_nominal_that_leans_on_friction():
+    """The robust PID on the real-scale Allegro leans on more friction than a face of the
+    μ̂ pyramid allows (docs/safety_filter.md §5): with each pyramid turned so that an edge lies
+    along the touched force (``pyramid_align``, the default) the filter corrects less of its
+    torque than with the pyramid as built, and keeps the grasp (2 s, tuning seeds)."""
+    for seed in (100, 101):
+        env = gym.make(f"BlindGrasp/Allegro-SetPoint-v{VERSIONS['Allegro']}", randomize=True,
+                       horizon_s=2.0)
+        ratio = {}
+        for align in (True, False):
+            r = run_episode(GraspSafetyFilter(env, pyramid_align=align),
+                            make_agent("robust-pid", env), seed=seed, keep_trace=False)
+            assert r.success, (seed, align, r.failure)
+            ratio[align] = r.mean_correction / r.mean_nominal_torque
+        assert ratio[True] < 0.85 * ratio[False], (seed, ratio)

@@ -57,11 +57,7 @@ ABLATIONS: dict[str, dict[str, Any]] = {
     "robust-no-workspace_radius": {"workspace_radius": None},
     # the rate-limit-release trigger off, the backup held 0.5 s as before it existed
     "robust-no-backup_release": {"backup_release": 0, "backup_hold_s": 0.5},
-}
-#: Settings tried on top of the product default (``--filters`` takes these names too): each
-#: one setting that is off by default.
-VARIANTS: dict[str, dict[str, Any]] = {
-    "robust-pyramid_align": {"pyramid_align": True},
+    "robust-no-pyramid_align": {"pyramid_align": False},
 }
 
 
@@ -69,7 +65,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
 class Cell:
     hand: str
     policy: str
-    filter: str          # "none", "thesis", "robust" or an ABLATIONS or VARIANTS key
+    filter: str          # "none", "thesis", "robust" or an ABLATIONS key
     seed: int
     horizon_s: float
 
@@ -125,10 +121,8 @@ def _filter_kwargs(name: str, hand: str) -> dict[str, Any] | None:
         # "thesis": that setting at its thesis value for this hand
         kw = {k: getattr(thesis, k) if v == "thesis" else v for k, v in ABLATIONS[name].items()}
         return {"config": "robust", **kw}
-    if name in VARIANTS:
-        return {"config": "robust", **VARIANTS[name]}
     raise ValueError(f"unknown filter configuration {name!r}; choose none, thesis, robust or "
-                     f"one of {sorted(ABLATIONS) + sorted(VARIANTS)}")
+                     f"one of {sorted(ABLATIONS)}")
 
 
 def run_cell_episode(cell: Cell) -> dict[str, Any]:

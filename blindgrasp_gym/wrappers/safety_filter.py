@@ -533,7 +533,7 @@ ROBUST_SETTINGS: dict[str, Any] = dict(margin_gain=1.0, margin_decay_s=0.3, touc
                                        rate_limit=0.02, measured_rates=True,
                                        joint_observer=0.2, relax=1e4, mass_observer_s=0.2,
                                        fallback="rows", backup="robust-pid", backup_release=4,
-                                       backup_hold_s=0.1)
+                                       backup_hold_s=0.1, pyramid_align=True)
 #: How the product default solves its QP (not robustness ingredients, so not in the ablation):
 #: DAQP warm-started from the last active set (the exact optimum, 5–8× faster than PIQP's
 #: interior point on these QPs) and no solve at all when u_nom already meets every row. The
