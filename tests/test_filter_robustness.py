@@ -85,6 +85,7 @@ def test_the_default_is_the_robust_configuration_and_the_thesis_one_stays():
     ("rolling_observer", float("nan")), ("rolling_observer_h", float("nan")), ("rolling_observer_h", "high"), ("rolling_observer_rest", 0.0), ("rolling_observer_rest", float("inf")), ("fallback", 3), ("relax", 0.0), ("relax", float("inf")), ("slip_margin", -0.1),
     ("mu_hat", 0.0), ("l_s", 2), ("lipschitz", -1.0), ("object_mass", 0.0),
     ("mass_observer_s", -0.2), ("measured_rates", "yes"), ("exact", 1), ("pyramid_align", 1),
+    ("pyramid_align_s", -0.1), ("pyramid_align_s", float("inf")),
     ("backup", "pray"), ("backup_trigger", float("nan")), ("backup_hold_s", 0.0),
     ("backup_release", 11), ("backup_release", 1.5), ("backup_release", -1),
     ("normal_force_max", 0.0), ("normal_force_max", float("nan")), ("normal_force_max", "5"),
@@ -697,3 +698,27 @@ def test_the_turned_pyramid_corrects_less_of_a_nominal_that_leans_on_friction():
             assert r.success, (seed, align, r.failure)
             ratio[align] = r.mean_correction / r.mean_nominal_torque
         assert ratio[True] < 0.85 * ratio[False], (seed, ratio)
+
+
+def test_the_pyramid_turns_to_the_low_passed_touched_force():
+    """``pyramid_align_s`` τ: the force the pyramids turn to is f̄ ← f̄ + (T_s/τ)(f − f̄) of the
+    touched forces, f̄ = f at the first step; τ = 0 turns them to each step's own force."""
+    env = BlindGraspEnv(hand="HandModel1")
+    for tau in (0.1, 0.0):
+        f = GraspSafetyFilter(env, pyramid_align_s=tau)
+        flt = f.filter
+        obs, _ = f.reset(seed=0)
+        pol = make_agent("robust-pid", env)
+        forces = []
+        for _ in range(5):
+            o = np.asarray(obs, dtype=float)
+            forces.append(o[flt._iforce] * (o[flt._icontact] > 0.5)[:, None])
+            obs, *_ = f.step(pol.predict(obs)[0])
+        want = forces[0]
+        k = min(1.0, flt.control_dt / tau) if tau > 0 else 1.0
+        for x in forces[1:]:
+            want = want + k * (x - want)
+        np.testing.assert_allclose(flt._turn_force, want, rtol=1e-12, atol=1e-15)
+        assert not np.allclose(forces[-1], forces[0])        # the forces did change
+    f.reset(seed=0)
+    assert f.filter._turn_force is None                       # a new episode starts afresh

@@ -58,6 +58,8 @@ ABLATIONS: dict[str, dict[str, Any]] = {
     # the rate-limit-release trigger off, the backup held 0.5 s as before it existed
     "robust-no-backup_release": {"backup_release": 0, "backup_hold_s": 0.5},
     "robust-no-pyramid_align": {"pyramid_align": False},
+    # the pyramid turned to each step's own touched force, not low-passed
+    "robust-no-pyramid_align_s": {"pyramid_align_s": 0.0},
 }
 
 

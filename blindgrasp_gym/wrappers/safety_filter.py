@@ -290,6 +290,7 @@ class FilterSettings:
     mu_hat: float = 0.9              # friction guess μ̂ (inscribed 4-sided pyramid)
     l_s: int = 4
     pyramid_align: bool = False      # turn each pyramid so an edge lies along the touched force
+    pyramid_align_s: float = 0.1     # ... low-passed with this time constant (s; 0: this step's)
     slip_margin: float = 0.03        # no-slip margin ε of (6.81) (N)
     joint_margin: float = 0.1        # joint-limit margin δ_q of (6.82)–(6.84) (rad)
     joint_rate_margin: float = 0.05  # joint-limit rate margin β_q of (6.84) (rad/s)
@@ -359,7 +360,7 @@ class FilterSettings:
                 "moves slower than that)")
         for name in ("slip_margin", "joint_margin", "joint_rate_margin", "tip_margin",
                      "tip_rate_margin", "nu", "margin_gain",
-                     "touch_hold_s", "mass_observer_s"):
+                     "touch_hold_s", "mass_observer_s", "pyramid_align_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 bad(name, "a finite number ≥ 0")
@@ -533,7 +534,8 @@ ROBUST_SETTINGS: dict[str, Any] = dict(margin_gain=1.0, margin_decay_s=0.3, touc
                                        rate_limit=0.02, measured_rates=True,
                                        joint_observer=0.2, relax=1e4, mass_observer_s=0.2,
                                        fallback="rows", backup="robust-pid", backup_release=4,
-                                       backup_hold_s=0.1, pyramid_align=True)
+                                       backup_hold_s=0.1, pyramid_align=True,
+                                       pyramid_align_s=0.1)
 #: How the product default solves its QP (not robustness ingredients, so not in the ablation):
 #: DAQP warm-started from the last active set (the exact optimum, 5–8× faster than PIQP's
 #: interior point on these QPs) and no solve at all when u_nom already meets every row. The
@@ -739,6 +741,9 @@ class GraspConstraintFilter:
                       "backup_steps": 0, "backup_switches": 0, "time_s": 0.0}
         n = self.n
         self.error_envelope = np.zeros(n)        # E_i (N): measured no-slip prediction error
+        # the touched forces the pyramids turn to (pyramid_align), low-passed: None until a
+        # solve has made them
+        self._turn_force: np.ndarray | None = None
         self._pred_rows: np.ndarray | None = None    # (n, l_s) L f̂(u) predicted last step
         self._pred_frames: np.ndarray | None = None   # (n, 3, 3) their contact frames R_cp
         self._pred_on = np.zeros(n, dtype=bool)
@@ -948,7 +953,8 @@ class GraspConstraintFilter:
         s = self.settings
         A, b, H, Bv = rows.build(params, q, qd, touch, g[n:4 * n], normals, xi, xpos, xmat, Jp,
                                  Jr, dJp, dJr, Minv, bias, sites, grav, tb,
-                                 o_rows[self._iforce] if s.pyramid_align else None, self._turn)
+                                 self._turned_by(o_rows) if s.pyramid_align else None,
+                                 self._turn)
         self._H, self._B = H, Bv
         s = self.settings
         # _robust_terms
@@ -970,6 +976,27 @@ class GraspConstraintFilter:
             *self._rolling_args(s, robust, obs[sqd]))
         ns = self.n_slip
         return A, b, BarrierValues.deferred(self._cbf_names, H[ns:], Bv[ns:]), bool(low)
+
+    def _update_turn_force(self, o_rows: np.ndarray) -> None:
+        """``pyramid_align``: f̄ ← f̄ + k (f − f̄) with f the forces touch measures in the rows'
+        observation (zero where a finger does not touch) and k = min(1, T_s / τ), τ =
+        ``pyramid_align_s`` (f̄ = f at the first step after a reset, or with τ = 0). Turning
+        each pyramid to this step's force alone made the rows jump with the force's
+        direction from step to step, and the rate-limited QP infeasible more often
+        (docs/safety_filter.md §5)."""
+        f = o_rows[self._iforce] * (o_rows[self._icontact] > 0.5)[:, None]
+        prev, tau = self._turn_force, self.settings.pyramid_align_s
+        if prev is not None and tau > 0:
+            f = prev + min(1.0, self.control_dt / tau) * (f - prev)
+        self._turn_force = f
+
+    def _turned_by(self, obs: np.ndarray) -> np.ndarray:
+        """The touched forces (n, 3) the pyramids turn to: the low-passed ones of the last
+        :meth:`solve` (this step's, inside it), or ``obs``'s own before any solve."""
+        f = self._turn_force
+        if f is None:
+            f = obs[self._iforce] * (obs[self._icontact] > 0.5)[:, None]
+        return f
 
     def _robust_pre(self, obs: np.ndarray
                     ) -> tuple[tuple[np.ndarray, np.ndarray | None], np.ndarray]:
@@ -1088,7 +1115,7 @@ class GraspConstraintFilter:
         A, b, H, Bv = cast(CompiledRows, rows).build(    # rows is not None: params is not
             params, q, qd, touch, g[n:4 * n], normals, xi, xpos, xmat, Jp, Jr,
             dJp, dJr, Minv, bias, sites, grav, self._touch,
-            obs[self._iforce] if self.settings.pyramid_align else None, self._turn)
+            self._turned_by(obs) if self.settings.pyramid_align else None, self._turn)
         self._H, self._B = H, Bv
         ns = self.n_slip
         return A, b, BarrierValues.deferred(self._cbf_names, H[ns:], Bv[ns:])
@@ -1184,7 +1211,7 @@ class GraspConstraintFilter:
         # No slip (6.81): Λ R_cpᵀ (F u + f0) ≥ ε per touching finger.
         frames = contact_frames(normals)
         if s.pyramid_align:      # an edge along each touched force's tangential part
-            frames = aligned_frames(frames, obs[self._iforce] * touch[:, None], ls)
+            frames = aligned_frames(frames, self._turned_by(obs) * touch[:, None], ls)
         L = self.Lambda @ frames.transpose(0, 2, 1)                         # (n, l_s, 3)
         A[:self.n_slip] = np.einsum("nkj,njm->nkm", L, dyn.F.reshape(n, 3, m)).reshape(-1, m)
         b[:self.n_slip] = s.slip_margin - np.einsum("nkj,nj->nk", L, dyn.f0.reshape(n, 3)).reshape(-1)
@@ -1339,6 +1366,8 @@ class GraspConstraintFilter:
                 if s.margin_gain > 0:
                     self._update_error_envelope(obs)
             low = None
+            if s.pyramid_align:
+                self._update_turn_force(o_rows)
             try:
                 if plan[12]:    # the compiled rows and robust terms in one method
                     A, b, barriers, low = self._rows_fast(o_rows, obs)
@@ -1507,13 +1536,14 @@ class GraspConstraintFilter:
                     frames = cast(CompiledRobustTerms, robust).frames
                     if s.pyramid_align:  # turned as the rows' were (aligned_frames)
                         cast(CompiledRobustTerms, robust).align(
-                            self._turn, frames, o_rows[self._iforce], self._touch)
+                            self._turn, frames, cast(np.ndarray, self._turn_force), self._touch)
                 else:
                     normals = np.where(self._touch[:, None], o_rows[self._inormal], self._ez)
                     frames = contact_frames(normals)
                     if s.pyramid_align:
                         frames = aligned_frames(
-                            frames, o_rows[self._iforce] * self._touch[:, None], s.l_s)
+                            frames, cast(np.ndarray, self._turn_force) * self._touch[:, None],
+                            s.l_s)
                 self._pred_frames = frames     # L = Λ R_cpᵀ of them: _pyramid_rows
                 # (not a copy: every step makes _touch afresh and none writes into it)
                 self._pred_on = self._touch
