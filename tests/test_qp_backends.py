@@ -136,13 +136,14 @@ def test_infeasible_filter_qp_falls_back_the_same_way_on_both(tight_piqp, config
     relaxes the QP; both backends do the same, with the same torque and report. (The relaxed
     QP's cost is ~4e17 here: PIQP at its default tolerances stops up to 0.9 N·m from its
     optimum. With the robust configuration's workspace row among the relaxed rows it stops
-    0.013 N·m from DAQP's, beyond the 1e-5 u_max this compares at, so the row is left out:
-    this test is about the infeasible path, which the row does not change.)"""
+    0.013 N·m from DAQP's, beyond the 1e-5 u_max this compares at, so the row is left out,
+    and so is the pyramid turned to the touched force (0.004 N·m on one step): this test is
+    about the infeasible path, which neither changes.)"""
     out = {}
     for solver in BACKENDS:
         env = BlindGraspEnv(hand="HandModel1", horizon_s=0.1)
         f = GraspSafetyFilter(env, config=config, solver=solver, slip_margin=1e6,
-                              workspace_radius=None)
+                              workspace_radius=None, pyramid_align=False)
         obs, _ = f.reset(seed=0)
         us, reps = [], []
         for _ in range(20):
