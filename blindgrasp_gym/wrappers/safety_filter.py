@@ -984,7 +984,7 @@ class GraspConstraintFilter:
         each pyramid to this step's force alone made the rows jump with the force's
         direction from step to step, and the rate-limited QP infeasible more often
         (docs/safety_filter.md §5)."""
-        f = o_rows[self._iforce] * (o_rows[self._icontact] > 0.5)[:, None]
+        f = self._touched_forces(o_rows)
         prev, tau = self._turn_force, self.settings.pyramid_align_s
         if prev is not None and tau > 0:
             f = prev + min(1.0, self.control_dt / tau) * (f - prev)
@@ -995,8 +995,14 @@ class GraspConstraintFilter:
         :meth:`solve` (this step's, inside it), or ``obs``'s own before any solve."""
         f = self._turn_force
         if f is None:
-            f = obs[self._iforce] * (obs[self._icontact] > 0.5)[:, None]
+            f = self._touched_forces(obs)
         return f
+
+    def _touched_forces(self, obs: np.ndarray) -> np.ndarray:
+        """The force each fingertip's touch measures in ``obs`` (n, 3), zero where it does not
+        touch (the NumPy reference of :meth:`CompiledRobustTerms.touch_forces`, a fresh
+        array)."""
+        return obs[self._iforce] * (obs[self._icontact] > 0.5)[:, None]
 
     def _robust_pre(self, obs: np.ndarray
                     ) -> tuple[tuple[np.ndarray, np.ndarray | None], np.ndarray]:
@@ -1077,7 +1083,7 @@ class GraspConstraintFilter:
         decay = math.exp(-self.control_dt / self.settings.margin_decay_s)
         E = self.error_envelope * decay
         if self._pred_rows is not None:
-            f = obs[self._iforce] * (obs[self._icontact] > 0.5)[:, None]
+            f = self._touched_forces(obs)
             measured = _rows_times_force(
                 _pyramid_rows(self.Lambda, cast(np.ndarray, self._pred_frames)), f)
             e = np.max(self._pred_rows - measured, axis=1)
