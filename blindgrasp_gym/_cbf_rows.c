@@ -279,13 +279,16 @@ static void flat_contact_rates(const double *R, const double *n, const double *w
 /* Turn a contact frame's tangents t1, t2 about its normal so that an edge of the l_s-sided
  * pyramid (at pi/l_s from t1 in the frame as built) lies along the tangential part of the force
  * f: with (a, b) = (f.t1, f.t2) = r (cos psi, sin psi), the frame turns by phi = psi - pi/l_s,
- * (c0, s0) = (cos, sin)(pi/l_s). No turn when f has no finite, non-zero tangential part. The
+ * (c0, s0) = (cos, sin)(pi/l_s). No turn when f's tangential part is not finite or r^2 is not
+ * above 1e-290. The
  * operations of friction.aligned_frames, in its order (the same bits). */
 static void align_tangents(double *t1, double *t2, const double *f, double c0, double s0) {
   const double a = (f[0] * t1[0] + f[1] * t1[1]) + f[2] * t1[2];
   const double b = (f[0] * t2[0] + f[1] * t2[1]) + f[2] * t2[2];
   const double r2 = a * a + b * b;
-  if (!(r2 > 0.0 && isfinite(r2))) return;
+  /* (below 1e-290 the squares lose their precision to underflow: such a force has no
+   * direction worth turning to) */
+  if (!(r2 > 1e-290 && isfinite(r2))) return;
   const double r = sqrt(r2), cp = a / r, sp = b / r;
   const double c = cp * c0 + sp * s0, s = sp * c0 - cp * s0;
   for (int k = 0; k < 3; k++) {

@@ -99,8 +99,8 @@ def aligned_frames(frames: np.ndarray, forces: np.ndarray, l_s: int) -> np.ndarr
     π / l_s + θ_j. With (f·t₁, f·t₂) = r (cos ψ, sin ψ) the frame turns by φ = ψ − π / l_s:
     t₁' = cos φ t₁ + sin φ t₂, t₂' = cos φ t₂ − sin φ t₁. The pyramid stays inscribed in the
     cone, so every force it admits is still inside the cone of μ; a force leaning in one
-    direction gets the cone's full μ there instead of μ cos(π / l_s). A contact whose force has
-    no finite, non-zero tangential part keeps its frame. The operations of ``align_tangents``
+    direction gets the cone's full μ there instead of μ cos(π / l_s). A contact keeps its frame
+    where its force's tangential part is not finite or r² is not above 1e-290. The operations of ``align_tangents``
     in ``_cbf_rows.c``, in its order (the same bits)."""
     R = np.array(frames, dtype=float)
     f = np.asarray(forces, dtype=float)
@@ -110,7 +110,8 @@ def aligned_frames(frames: np.ndarray, forces: np.ndarray, l_s: int) -> np.ndarr
         a = (f[:, 0] * t1[:, 0] + f[:, 1] * t1[:, 1]) + f[:, 2] * t1[:, 2]
         b = (f[:, 0] * t2[:, 0] + f[:, 1] * t2[:, 1]) + f[:, 2] * t2[:, 2]
         r2 = a * a + b * b
-    turn = (r2 > 0.0) & np.isfinite(r2)
+    # (below 1e-290 the squares lose their precision to underflow: no direction to turn to)
+    turn = (r2 > 1e-290) & np.isfinite(r2)
     if not turn.any():
         return R
     r = np.sqrt(np.where(turn, r2, 1.0))
