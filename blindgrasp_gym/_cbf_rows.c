@@ -1399,15 +1399,23 @@ static PyObject *all_ge(PyObject *self, PyObject *args) {
 }
 
 PyDoc_STRVAR(touch_forces_doc,
-"touch_forces(n, obs, icontact, iforce, out) -> None\n\n"
+"touch_forces(n, obs, icontact, iforce, out[, k]) -> None\n\n"
 "out (n x 3) = obs[iforce] * (obs[icontact] > 0.5)[:, None]: the force touch measures, zero\n"
 "for a finger that does not touch (the indices as float64, exact small integers). The same\n"
-"products as NumPy's (a float times 1.0 or 0.0).");
+"products as NumPy's (a float times 1.0 or 0.0). With k, that force f low-passed into out\n"
+"instead: out = out + k * (f - out), entry by entry (pyramid_align_s).");
 
 static PyObject *touch_forces(PyObject *self, PyObject *args) {
   int n;
-  PyObject *objs[4];
-  if (!PyArg_ParseTuple(args, "iOOOO", &n, &objs[0], &objs[1], &objs[2], &objs[3])) return NULL;
+  PyObject *objs[4], *gain = NULL;
+  if (!PyArg_ParseTuple(args, "iOOOO|O", &n, &objs[0], &objs[1], &objs[2], &objs[3], &gain))
+    return NULL;
+  double k = 0.0;
+  const int lowpass = gain != NULL && gain != Py_None;
+  if (lowpass) {
+    k = PyFloat_AsDouble(gain);
+    if (k == -1.0 && PyErr_Occurred()) return NULL;
+  }
   if (n < 1 || n > MAXN) {
     PyErr_SetString(PyExc_ValueError, "touch_forces: n out of range");
     return NULL;
@@ -1441,7 +1449,11 @@ static PyObject *touch_forces(PyObject *self, PyObject *args) {
       }
     for (int i = 0; i < n; i++) {
       const double t = obs[(Py_ssize_t)ic[i]] > 0.5 ? 1.0 : 0.0;
-      for (int a = 0; a < 3; a++) out[3 * i + a] = obs[(Py_ssize_t)ifo[3 * i + a]] * t;
+      for (int a = 0; a < 3; a++) {
+        const double f = obs[(Py_ssize_t)ifo[3 * i + a]] * t;
+        double *o = out + 3 * i + a;
+        *o = lowpass ? *o + k * (f - *o) : f;
+      }
     }
     Py_INCREF(Py_None);
     result = Py_None;

@@ -46,6 +46,27 @@ def test_touch_forces_and_force_sum_are_numpys(flt):
             assert total is None
 
 
+def test_the_low_passed_turn_force_is_numpys(flt):
+    """``pyramid_align_s``: the compiled f̄ ← f̄ + k (f − f̄) into the filter's own array is the
+    reference's ``prev + k * (f - prev)``, bit for bit (signed zeros too), and without k it
+    writes this step's touched forces."""
+    r = flt._robust
+    prev = np.zeros((flt.n, 3))
+    want = prev.copy()
+    for k, obs in enumerate(_observations(flt)):
+        f = obs[flt._iforce] * (obs[flt._icontact] > 0.5)[:, None]
+        if k % 10 == 0:
+            r.turn_force(obs, prev, None)
+            want = f
+        else:
+            gain = (0.03, 1.0, 0.5)[k % 3]
+            r.turn_force(obs, prev, gain)
+            want = want + gain * (f - want)
+        assert prev.tobytes() == want.tobytes()
+    with pytest.raises(TypeError):
+        r.turn_force(obs, prev, "fast")
+
+
 def test_all_ge_is_numpys_all(flt):
     ge = flt._robust.all_ge
     rng = np.random.default_rng(1)

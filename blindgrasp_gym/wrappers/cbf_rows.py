@@ -122,7 +122,7 @@ class CompiledRows:
     def __init__(self, kernel: Callable[..., int], *, n: int, m: int, l_s: int,
                  order: Iterable[int], gravity: Iterable[float], settings: FilterSettings,
                  obj: BlindObjectModel, damping: float, Lambda: np.ndarray, q_min: np.ndarray,
-                 q_max: np.ndarray, row_major: bool = False) -> None:
+                 q_max: np.ndarray, row_major: bool = False, spare_rows: int = 0) -> None:
         why = unsupported(n, m, l_s, settings)
         if why:
             raise ValueError(why)
@@ -131,6 +131,11 @@ class CompiledRows:
         self.n, self.m, self.l_s = n, m, l_s
         self.order = tuple(int(k) for k in order)
         self.rows = l_s * n + 2 * m + 4 * n
+        # rows the caller appends after the kernel's (row_major only): A and b are allocated
+        # with them, the kernel writes the first rows, and :attr:`full` holds the whole arrays
+        # of the last call, so that an appended row is written in place, not concatenated
+        self.spare_rows = int(spare_rows) if self.row_major else 0
+        self.full: tuple[np.ndarray, np.ndarray] | None = None
         self.settings, self.obj, self.damping = settings, obj, float(damping)
         self.gravity = tuple(float(g) for g in gravity)
         # Λ (l_s, 3): one contact's block of friction_pyramid.
@@ -190,8 +195,14 @@ class CompiledRows:
             coriolis = np.ascontiguousarray(coriolis, dtype=float)
             sites, gravity_torque = np.arange(self.n, dtype=float), np.zeros(self.m)
         row_major = self.row_major
-        At = np.empty((self.rows, self.m) if row_major else (self.m, self.rows))
-        b = np.empty(self.rows)
+        if self.spare_rows and row_major:
+            Af = np.empty((self.rows + self.spare_rows, self.m))
+            bf = np.empty(self.rows + self.spare_rows)
+            self.full = (Af, bf)
+            At, b = Af[:self.rows], bf[:self.rows]       # C-contiguous views: the first rows
+        else:
+            At = np.empty((self.rows, self.m) if row_major else (self.m, self.rows))
+            b = np.empty(self.rows)
         H = np.empty(self.rows)
         B = np.empty(self.rows)
         code = self.kernel(self.n, self.m, self.l_s, self.order, len(p_t), row_major, q, qd,
@@ -345,6 +356,12 @@ class CompiledRobustTerms:
         touch measures, zero where it does not touch (the same products; a kept array)."""
         self.force_kernel(self.n, obs, self.icontact, self.iforce, self.forces)
         return self.forces
+
+    def turn_force(self, obs: np.ndarray, out: np.ndarray, k: float | None) -> None:
+        """``out`` (n, 3) ← the touched forces of ``obs`` (:meth:`touch_forces`'s), or with
+        ``k`` that force low-passed into it, ``out + k * (f - out)`` (the same bits as NumPy's
+        ``prev + k * (f - prev)``; ``pyramid_align_s``). ``obs`` is float64."""
+        self.force_kernel(self.n, obs, self.icontact, self.iforce, out, k)
 
     def force_sum(self, obs: np.ndarray) -> np.ndarray | None:
         """``obs[iforce].sum(axis=0)`` (3,), the fingertips' summed measured force, when every

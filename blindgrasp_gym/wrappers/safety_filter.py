@@ -657,6 +657,8 @@ class GraspConstraintFilter:
                              "observation; this env has none (use workspace_radius=None)")
         self._ir = idx("r") if "r" in lay else np.arange(0)
         self._ir3 = self._ir[:3]                 # the reference's position r_p
+        self._sr3 = (slice(lay["r"].start, lay["r"].start + 3) if "r" in lay
+                     else slice(0, 0))            # (as a slice: a view)
         self._icontact = np.array([idx(f"{f}/contact")[0] for f in self.fingers])
         self._ilocation = np.stack([idx(f"{f}/location") for f in self.fingers])
         self._inormal = np.stack([idx(f"{f}/normal") for f in self.fingers])
@@ -706,7 +708,10 @@ class GraspConstraintFilter:
                     kernel, n=self.n, m=self.m, l_s=s.l_s, order=self.order,
                     gravity=self.gravity, settings=s, obj=self.object, damping=self.damping,
                     Lambda=self.Lambda, q_min=self.q_min, q_max=self.q_max,
-                    row_major=s.solver == "daqp")     # DAQP takes A row by row, PIQP by columns
+                    row_major=s.solver == "daqp",     # DAQP takes A row by row, PIQP by columns
+                    # the workspace row is written into the rows' own arrays (no ceiling rows
+                    # before it)
+                    spare_rows=self.n_workspace if not self.n_ceiling else 0)
         self.reset()
 
     @property
@@ -984,8 +989,18 @@ class GraspConstraintFilter:
         each pyramid to this step's force alone made the rows jump with the force's
         direction from step to step, and the rate-limited QP infeasible more often
         (docs/safety_filter.md §5)."""
-        f = self._touched_forces(o_rows)
         prev, tau = self._turn_force, self.settings.pyramid_align_s
+        robust = self._robust
+        if robust is not None and o_rows.dtype == np.float64:
+            # compiled, the same bits, into the filter's own array (nothing else holds it)
+            if prev is None or tau <= 0:
+                if prev is None:
+                    prev = self._turn_force = np.empty((self.n, 3))
+                robust.turn_force(o_rows, prev, None)
+            else:
+                robust.turn_force(o_rows, prev, min(1.0, self.control_dt / tau))
+            return
+        f = self._touched_forces(o_rows)
         if prev is not None and tau > 0:
             f = prev + min(1.0, self.control_dt / tau) * (f - prev)
         self._turn_force = f
@@ -1673,19 +1688,26 @@ class GraspConstraintFilter:
         compares the two."""
         s = self.settings
         ns, m, n = self.n_slip, self.m, self.n
-        qd = obs[self._iqd]
-        r_p = np.asarray(obs[self._ir3], dtype=float)
         nom = self.nominal
         st = self._ws_state
         nt, self._nt_last = self._nt_last, None
         if fast and nt is not None:
-            # the compiled rows' own MuJoCo terms at this step's (q, q̇), in the compiled twin
+            # the compiled rows' own MuJoCo terms at this step's (q, q̇), in the compiled
+            # twin; q̇ and r_p as views of a float64 observation (contiguous: no copies)
+            o = np.ascontiguousarray(obs, dtype=float)     # (obs itself, from solve)
             a_row, b_row, h, B = cast(CompiledRobustTerms, self._robust).workspace(
-                s, self.control_dt, ns, nt[0], nt[2], nt[3], nt[5],
-                np.ascontiguousarray(qd, dtype=float), np.ascontiguousarray(q0, dtype=float),
-                bias, A, r_p, st)
+                s, self.control_dt, ns, nt[0], nt[2], nt[3], nt[5], o[self._sqd],
+                np.ascontiguousarray(q0, dtype=float), bias, A, o[self._sr3], st)
             self._ws_hB = (h, B)
+            full = self._rows.full if self._rows is not None else None
+            if full is not None and A.base is full[0] and b.base is full[1]:
+                # the rows kernel's arrays have the row's place: the same numbers, no copy
+                full[0][-1] = a_row
+                full[1][-1] = b_row
+                return full
             return np.concatenate([A, a_row[None]]), np.concatenate([b, [b_row]])
+        qd = obs[self._iqd]
+        r_p = np.asarray(obs[self._ir3], dtype=float)
         if nt is not None:
             # the compiled rows' own MuJoCo terms at this step's (q, q̇) (:meth:`_nominal_terms`
             # ran this step): the same calls as below, so the same numbers
