@@ -74,6 +74,9 @@ def test_the_default_is_the_robust_configuration_and_the_thesis_one_stays():
                                                               0.9, None, False)
     a = FilterSettings.for_hand("Allegro", "thesis")
     assert (a.slip_margin, a.mu_hat, a.object_mass) == (0.15, 1.06, 0.05)     # §6.5.3
+    # the default's ε: half of §6.5.3's on the real-scale Allegro, §6.5.2's elsewhere
+    assert FilterSettings.for_hand("Allegro", "robust").slip_margin == 0.075
+    assert s.slip_margin == FilterSettings.for_hand("Allegro10x", "robust").slip_margin == 0.03
     with pytest.raises(ValueError, match="unknown safety-filter configuration 'bold'"):
         GraspSafetyFilter(env, config="bold")
 
@@ -722,3 +725,25 @@ def test_the_pyramid_turns_to_the_low_passed_touched_force():
         assert not np.allclose(forces[-1], forces[0])        # the forces did change
     f.reset(seed=0)
     assert f.filter._turn_force is None                       # a new episode starts afresh
+
+
+def test_a_filter_variant_name_sets_those_settings_and_refuses_unknown_ones():
+    """``bench_filter_robustness.py --filters robust+SETTING=VALUE[+...]``: a configuration with
+    some settings changed, read as JSON values; a bad part or an unknown setting is refused
+    with its name."""
+    from blindgrasp_gym.experiments.robustness import _filter_kwargs, variant_settings
+
+    assert variant_settings("robust+slip_margin=0.03+l_s=8+backup=null+pyramid_align=false") \
+        == {"slip_margin": 0.03, "l_s": 8, "backup": None, "pyramid_align": False}
+    assert _filter_kwargs("robust+slip_margin=0.03", "Allegro") == {"config": "robust",
+                                                                     "slip_margin": 0.03}
+    assert _filter_kwargs("thesis+nu=0.1", "Allegro") == {"config": "thesis", "nu": 0.1}
+    with pytest.raises(ValueError, match="'slip' is not a safety-filter setting"):
+        variant_settings("robust+slip=0.03")
+    with pytest.raises(ValueError, match="is not SETTING=VALUE"):
+        variant_settings("robust+slip_margin")
+    env = BlindGraspEnv(hand="Allegro")
+    flt = GraspSafetyFilter(env, **_filter_kwargs("robust+slip_margin=0.07", "Allegro")).filter
+    assert flt.settings.slip_margin == 0.07 and flt.settings.pyramid_align
+    with pytest.raises(ValueError, match="slip_margin"):
+        GraspSafetyFilter(env, **_filter_kwargs("robust+slip_margin=-1", "Allegro"))

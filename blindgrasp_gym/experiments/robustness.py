@@ -25,7 +25,7 @@ from collections.abc import Iterable
 import numpy as np
 
 __all__ = ["POLICIES", "ABLATIONS", "Cell", "run_cell_episode", "run_grid", "summarise",
-           "plot_survival", "format_table"]
+           "variant_settings", "plot_survival", "format_table"]
 
 #: name → (agent, agent kwargs, env kwargs). ``hold`` policies keep Δr = 0 (a pure hold).
 POLICIES: dict[str, tuple[str, dict, dict]] = {
@@ -60,6 +60,8 @@ ABLATIONS: dict[str, dict[str, Any]] = {
     "robust-no-pyramid_align": {"pyramid_align": False},
     # the pyramid turned to each step's own touched force, not low-passed
     "robust-no-pyramid_align_s": {"pyramid_align_s": 0.0},
+    # the thesis's no-slip margin ε (0.15 N on the real-scale Allegro, 0.03 N elsewhere)
+    "robust-thesis_slip_margin": {"slip_margin": "thesis"},
 }
 
 
@@ -67,7 +69,7 @@ ABLATIONS: dict[str, dict[str, Any]] = {
 class Cell:
     hand: str
     policy: str
-    filter: str          # "none", "thesis", "robust" or an ABLATIONS key
+    filter: str          # "none", "thesis", "robust", an ABLATIONS key or a variant name
     seed: int
     horizon_s: float
 
@@ -123,8 +125,37 @@ def _filter_kwargs(name: str, hand: str) -> dict[str, Any] | None:
         # "thesis": that setting at its thesis value for this hand
         kw = {k: getattr(thesis, k) if v == "thesis" else v for k, v in ABLATIONS[name].items()}
         return {"config": "robust", **kw}
-    raise ValueError(f"unknown filter configuration {name!r}; choose none, thesis, robust or "
-                     f"one of {sorted(ABLATIONS)}")
+    if name.startswith(("robust+", "thesis+")):
+        return {"config": name.split("+", 1)[0], **variant_settings(name)}
+    raise ValueError(f"unknown filter configuration {name!r}; choose none, thesis, robust, "
+                     f"one of {sorted(ABLATIONS)}, or a variant such as "
+                     f"'robust+slip_margin=0.03' (CONFIG+SETTING=VALUE[+...])")
+
+
+def variant_settings(name: str) -> dict[str, Any]:
+    """The settings a variant name changes: ``"robust+slip_margin=0.03+l_s=8"`` →
+    ``{"slip_margin": 0.03, "l_s": 8}`` (each value read as JSON: numbers, ``true``,
+    ``false``, ``null``, lists; anything else a string). Raises ``ValueError`` naming a part
+    that is not ``SETTING=VALUE`` or a setting :class:`FilterSettings` does not have."""
+    import json
+    from dataclasses import fields
+
+    from ..wrappers.safety_filter import FilterSettings
+
+    known = {f.name for f in fields(FilterSettings)}
+    out: dict[str, Any] = {}
+    for part in name.split("+")[1:]:
+        key, eq, text = part.partition("=")
+        if not eq or not key:
+            raise ValueError(f"filter variant {name!r}: {part!r} is not SETTING=VALUE")
+        if key not in known:
+            raise ValueError(f"filter variant {name!r}: {key!r} is not a safety-filter setting "
+                             f"(FilterSettings has {sorted(known)})")
+        try:
+            out[key] = json.loads(text)
+        except ValueError:
+            out[key] = text
+    return out
 
 
 def run_cell_episode(cell: Cell) -> dict[str, Any]:

@@ -64,7 +64,7 @@ _mj_kinematics, _mj_comPos, _mj_comVel, _mj_rne = (mujoco.mj_kinematics, mujoco.
 _mj_jacSite, _mj_jacDot, _mj_crb = mujoco.mj_jacSite, mujoco.mj_jacDot, mujoco.mj_crb
 _mj_factorM, _mj_solveM = mujoco.mj_factorM, mujoco.mj_solveM
 
-__all__ = ["ClassK", "linear", "cubic", "FilterSettings", "DEPRECATED_NAMES", "HAND_FILTER_DEFAULTS", "ROBUST_SETTINGS",
+__all__ = ["ClassK", "linear", "cubic", "FilterSettings", "DEPRECATED_NAMES", "HAND_FILTER_DEFAULTS", "ROBUST_SETTINGS", "ROBUST_SLIP_MARGIN",
            "FILTER_CONFIGS", "DEFAULT_CONFIG", "GraspConstraintFilter", "GraspSafetyFilter"]
 
 
@@ -512,14 +512,26 @@ def _robust(hand: str) -> dict[str, Any]:
     §6.5.3's α₁ = 3.3 h lets hostile policies approach the limits faster (more grasps lost on
     Allegro10x, docs/safety_filter.md). The workspace row keeps the fingertip centroid
     within :data:`WORKSPACE_RADIUS` × the hand's length scale of where it started, relative to
-    the reference (3 mm on the real-scale Allegro, 3 cm on the others)."""
+    the reference (3 mm on the real-scale Allegro, 3 cm on the others). The no-slip margin ε
+    is :data:`ROBUST_SLIP_MARGIN`'s where it names the hand (the real-scale Allegro: half of
+    §6.5.3's 0.15 N), else the thesis's (§6.5.2's 0.03 N)."""
     from ..envs.blind_grasp import RANDOM_FRICTION
     from ..models.hands import hand_spec
 
+    eps = {"slip_margin": ROBUST_SLIP_MARGIN[hand]} if hand in ROBUST_SLIP_MARGIN else {}
     return {**ROBUST_SETTINGS, **ROBUST_SOLVE, "object_mass": None, "object_size": None,
             "mu_hat": RANDOM_FRICTION[0], "alpha1": linear(2.0), "alpha2": cubic(10.0),
             "workspace_radius": WORKSPACE_RADIUS * hand_spec(hand).length_scale,
-            "workspace_gains": WORKSPACE_GAINS}
+            "workspace_gains": WORKSPACE_GAINS, **eps}
+
+
+#: The product default's no-slip margin ε (N) of (6.81) where it is not the thesis's. On the
+#: real-scale Allegro §6.5.3's 0.15 N (a hardware value, with no measured error envelope beside
+#: it) took a third of the robust PID's correction: with the envelope's ε + κE_i, 0.075 N
+#: (chosen from 0.03 / 0.075 / 0.15 on tuning seeds 100–107) lowered its mean correction on the
+#: held-out and fresh seeds and lost no grasp; 0.03 N left a 13 g cube a grip below its weight
+#: under zero torque and lost it (docs/safety_filter.md §5).
+ROBUST_SLIP_MARGIN: dict[str, float] = {"Allegro": 0.075}
 
 
 #: The product default's ``workspace_radius`` in units of the hand's length scale (m), and the
