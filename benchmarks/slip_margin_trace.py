@@ -113,9 +113,9 @@ def main(argv=None) -> int:
     runs = [trace(a.hand, a.seed, float(e), a.horizon) for e in a.eps.split(",")]
     for r in runs:
         fn = np.array(r["fn"])
-        print(f"ε = {r['eps']:g} N: {'lost at %.3f s (%s)' % (r['failure_time'], r['failure']) if r['failure'] else 'held'}"
-              f"; median smallest normal force {np.median(fn.min(axis=1)):.3f} N, largest tilt "
-              f"{max(r['tilt']):.3f} rad")
+        end = f"lost at {r['failure_time']:.3f} s ({r['failure']})" if r["failure"] else "held"
+        print(f"ε = {r['eps']:g} N: {end}; median smallest normal force "
+              f"{np.median(fn.min(axis=1)):.3f} N, largest tilt {max(r['tilt']):.3f} rad")
     os.makedirs(a.out, exist_ok=True)
     plot(runs, os.path.join(a.out, "slip_margin_trace.png"))
     with open(a.json or os.path.join(a.out, "slip_margin_trace.json"), "w") as fh:
