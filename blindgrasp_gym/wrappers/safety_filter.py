@@ -527,10 +527,10 @@ def _robust(hand: str) -> dict[str, Any]:
 
 #: The product default's no-slip margin ε (N) of (6.81) where it is not the thesis's. On the
 #: real-scale Allegro §6.5.3's 0.15 N (a hardware value, with no measured error envelope beside
-#: it) took a quarter to a third of the robust PID's correction: with the envelope's ε + κE_i, 0.075 N
-#: (chosen from 0.03 / 0.075 / 0.15 on tuning seeds 100–107) lowered its mean correction on the
-#: held-out and fresh seeds and lost no grasp; 0.03 N left a 13 g cube a grip below its weight
-#: under zero torque and lost it (docs/safety_filter.md §5).
+#: it) took a quarter to a third of the robust PID's correction: with the envelope's ε + κE_i,
+#: 0.075 N (chosen from 0.03 / 0.075 / 0.15 on tuning seeds 100–107) lowered its mean
+#: correction on the held-out and fresh seeds and lost no grasp; 0.03 N left a 13 g cube a grip
+#: below its weight under zero torque and lost it (docs/safety_filter.md §5).
 ROBUST_SLIP_MARGIN: dict[str, float] = {"Allegro": 0.075}
 
 
