@@ -1059,7 +1059,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated: zero, random, random-0.3, push-away, sac-init, "
                         "robust-pid, robust-pid-hold, gfo-hold")
     s.add_argument("--filters", default="none,robust",
-                   help="comma-separated: none, thesis, robust (or robust-no-<setting>)")
+                   help="comma-separated: none, thesis, robust (or robust-no-<setting>, or a "
+                        "variant such as robust+slip_margin=0.03)")
     s.add_argument("--episodes", type=int, default=4, help="episodes per cell")
     s.add_argument("--horizon-s", type=float, default=3.0, help="simulated seconds per episode")
     s.add_argument("--seed", type=int, default=1000, help="first episode seed")
