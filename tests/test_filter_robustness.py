@@ -443,10 +443,14 @@ def test_force_based_ingredients_are_off_where_touch_measures_no_force():
     env = AllegroHardwareEnv(interface="virtual", channel="force-sensing-test")
     flt = GraspConstraintFilter(env)
     assert flt.settings.margin_gain == 0 and flt.settings.mass_observer_s == 0
-    assert set(flt.disabled) == {"margin_gain", "mass_observer_s"}
+    # the default's smaller no-slip margin rests on that envelope: the thesis's ε instead
+    assert flt.settings.slip_margin == 0.15
+    assert set(flt.disabled) == {"margin_gain", "mass_observer_s", "slip_margin"}
     assert flt.settings.touch_hold_s > 0 and flt.settings.rate_limit is not None
+    assert GraspConstraintFilter(env, slip_margin=0.075).settings.slip_margin == 0.075   # asked
     sim = GraspConstraintFilter(BlindGraspEnv(hand="Allegro"))
     assert sim.disabled == {} and sim.settings.margin_gain > 0
+    assert sim.settings.slip_margin == 0.075
 
 
 def test_robust_fallback_keeps_the_rows():

@@ -591,6 +591,16 @@ class GraspConstraintFilter:
                     setattr(s, name, off)
                     self.disabled[name] = ("the environment's touch measures no force (emulated "
                                            "tactile sensing): off")
+            # the default's smaller ε (ROBUST_SLIP_MARGIN) rests on the measured error
+            # envelope beside it, which is off here: the thesis's ε, unless one was asked for
+            hand_eps = ROBUST_SLIP_MARGIN.get(base.hand.name)
+            asked = any(DEPRECATED_NAMES.get(k, k) == "slip_margin" for k in overrides)
+            if (settings is None and config == "robust" and not asked
+                    and hand_eps is not None and s.slip_margin == hand_eps):
+                s.slip_margin = FilterSettings.for_hand(base.hand.name, "thesis").slip_margin
+                self.disabled["slip_margin"] = (
+                    f"{hand_eps} N rests on the force-error envelope (margin_gain), which is off "
+                    f"without force sensing: the thesis's {s.slip_margin} N")
         if not base.tactile:
             raise ValueError("the safety filter needs touch (contact points and normals): make "
                              "the environment with tactile=True")
