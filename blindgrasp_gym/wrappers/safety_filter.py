@@ -678,9 +678,8 @@ class GraspConstraintFilter:
                              f"{s.workspace_radius!r}: needs the task's reference r in the "
                              "observation; this env has none (use workspace_radius=None)")
         self._ir = idx("r") if "r" in lay else np.arange(0)
-        self._ir3 = self._ir[:3]                 # the reference's position r_p
-        self._sr3 = (slice(lay["r"].start, lay["r"].start + 3) if "r" in lay
-                     else slice(0, 0))            # (as a slice: a view)
+        # the reference's position r_p, as a slice (a view of the observation)
+        self._sr3 = slice(lay["r"].start, lay["r"].start + 3) if "r" in lay else slice(0, 0)
         self._icontact = np.array([idx(f"{f}/contact")[0] for f in self.fingers])
         self._ilocation = np.stack([idx(f"{f}/location") for f in self.fingers])
         self._inormal = np.stack([idx(f"{f}/normal") for f in self.fingers])
@@ -1729,7 +1728,7 @@ class GraspConstraintFilter:
                 return full
             return np.concatenate([A, a_row[None]]), np.concatenate([b, [b_row]])
         qd = obs[self._iqd]
-        r_p = np.asarray(obs[self._ir3], dtype=float)
+        r_p = np.asarray(obs[self._sr3], dtype=float)
         if nt is not None:
             # the compiled rows' own MuJoCo terms at this step's (q, q̇) (:meth:`_nominal_terms`
             # ran this step): the same calls as below, so the same numbers
