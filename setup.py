@@ -6,8 +6,10 @@
 * ``blindgrasp_gym._cbf_rows``, the safety filter's constraint rows (pure math on arrays). With
   NumPy's headers it reads NumPy arrays through NumPy's C API (``CBF_NUMPY``), without them
   through the buffer protocol (the same results, slower calls).
+* ``blindgrasp_gym._gi_qp``, the dual active-set QP solver of ``gi_qp`` (the filter's ``"gi"``
+  backend), on plain arrays, read the same two ways (``GI_NUMPY``).
 
-Without a C compiler the install still succeeds and both fall back to their Python reference
+Without a C compiler the install still succeeds and each falls back to its Python reference
 paths (``env.unwrapped.snapshot_backend`` and ``GraspConstraintFilter.backend`` say which runs)."""
 
 from setuptools import Extension, setup
@@ -29,6 +31,10 @@ ext = [Extension("blindgrasp_gym._cbf_rows", ["blindgrasp_gym/_cbf_rows.c"],
                  include_dirs=np_include,
                  define_macros=[("CBF_NUMPY", "1")] if np_include else [],
                  extra_compile_args=["-O3", "-std=c11"], optional=True)]
+ext.append(Extension("blindgrasp_gym._gi_qp", ["blindgrasp_gym/_gi_qp.c"],
+                     include_dirs=np_include,
+                     define_macros=[("GI_NUMPY", "1")] if np_include else [],
+                     extra_compile_args=["-O3", "-std=c11"], optional=True))
 if np_include:
     ext.append(Extension("blindgrasp_gym._snapshot", ["blindgrasp_gym/_snapshot.c"],
                          include_dirs=np_include, extra_compile_args=flags,

@@ -1,24 +1,25 @@
 """Safety-filter step time per QP backend against the bare QP solves it makes, per hand, in one run.
 
     python benchmarks/bench_filter.py [--steps 300] [--repeat 3] [--configs thesis,robust]
-        [--nominal hold|random|robust-pid|random0.3[,...]] [--driver piqp|daqp] [--json PATH]
+        [--nominal hold|random|robust-pid|random0.3[,...]] [--driver piqp|daqp|gi] [--json PATH]
         [--stages [--stages-hand HAND]]
 
-One filter per backend the filter calls directly (PIQP, DAQP; ``FilterSettings.solver``) sees
+One filter per backend the filter calls directly (PIQP, DAQP, GI; ``FilterSettings.solver``) sees
 the same observation and nominal torque every step; the ``--driver``'s torque (the default
 backend's) steps the env. For each hand and configuration: median and p99 of one filter step
 per backend (build the constraints of (6.101) and solve), the bare solve of the driver's QP by
-each solver (PIQP: DenseSolver update + solve; DAQP: Model update + solve, warm-started; both
-with the torque bounds as their box), the filter / bare ratio, the same QP through
-``qpsolvers.solve_qp`` with PIQP and DAQP (which rebuild the solver every call), and the
-largest difference of the backends' filtered torques (× u_max). The nominal torque is the
-reset's hold torque, the random agent's (±u_max), the robust PID's (``robust-pid``) or uniform
-±0.3 u_max (``random0.3``); several, comma-separated, are timed in turn. Steps that fell back
-(``report["fallback"]``) are timed apart (``fallback_median_us``), so ``filter_median_us`` and
-``filter_p99_us`` are the filter's own QP steps; ``<solver>_median_us`` is the bare solve. The
-backends run in turn, in an order that alternates step by step. Each hand is run ``--repeat`` times and the
-least-disturbed run (lowest sum of the filter medians) is reported, as ``timeit`` reports its
-minimum; every run's sum is in the JSON.
+each solver (PIQP: DenseSolver update + solve; DAQP: Model update + solve, warm-started; GI:
+this package's dual active-set solver, cold; all with the torque bounds as their box), the
+filter / bare ratio, the same QP through ``qpsolvers.solve_qp`` with PIQP and DAQP (which
+rebuild the solver every call), and the largest difference of each backend's filtered torque
+from the driver's (× u_max). The nominal torque is the reset's hold torque, the random agent's
+(±u_max), the robust PID's (``robust-pid``) or uniform ±0.3 u_max (``random0.3``); several,
+comma-separated, are timed in turn. Steps that fell back (``report["fallback"]``) are timed
+apart (``fallback_median_us``), so ``filter_median_us`` and ``filter_p99_us`` are the filter's
+own QP steps; ``<solver>_median_us`` is the bare solve. The backends run in turn, each first on
+every third step. Each hand is run ``--repeat`` times and the least-disturbed run (lowest sum
+of the filter medians) is reported, as ``timeit`` reports its minimum; every run's sum is in
+the JSON.
 
 ``--stages`` times, instead, where one filter step goes (the default configuration on the
 ``--stages-hand``, DAQP, each nominal): each stage of ``GraspConstraintFilter.solve`` is wrapped
@@ -44,13 +45,14 @@ import qpsolvers
 
 from blindgrasp_gym.agents import make_agent
 from blindgrasp_gym.envs.blind_grasp import BlindGraspEnv
+from blindgrasp_gym.qp import DenseQP
 from blindgrasp_gym.wrappers import FilterSettings
 from blindgrasp_gym.wrappers.safety_filter import GraspConstraintFilter
 from _common import least_disturbed, save_json  # benchmarks/_common.py (this folder is on sys.path)
 
 HANDS = ("HandModel1", "Allegro10x", "Allegro")
-FILTER_BACKENDS = ("piqp", "daqp")                      # what the filter calls directly
-BARE = ("piqp", "daqp", "qpsolvers:piqp", "qpsolvers:daqp")
+FILTER_BACKENDS = ("piqp", "daqp", "gi")                # what the filter calls directly
+BARE = ("piqp", "daqp", "gi", "qpsolvers:piqp", "qpsolvers:daqp")
 NOMINALS = ("hold", "random", "robust-pid", "random0.3")
 
 
@@ -61,6 +63,8 @@ class _Bare:
         self.m, self.rows = m, rows
         self.piqp: Any = None
         self.daqp: Any = None
+        self.gi = DenseQP(m, 0, rows, solver="gi", constant=("P",), duals=False)
+        self.noeq = (np.zeros((0, m)), np.zeros(0))
         self.P = 2.0 * np.eye(m)
         self.inf = np.full(rows, np.inf)
 
@@ -87,6 +91,10 @@ class _Bare:
             self.daqp.update(f=c, A=np.ascontiguousarray(A), bupper=np.concatenate([xu, self.inf]),
                              blower=np.concatenate([xl, b]))
             ok = self.daqp.solve()[2] == 1
+            return time.perf_counter() - t0, ok
+        if name == "gi":
+            t0 = time.perf_counter()
+            ok = self.gi.solve(self.P, c, *self.noeq, A, b, self.inf, xl, xu).solved
             return time.perf_counter() - t0, ok
         t0 = time.perf_counter()
         x = qpsolvers.solve_qp(self.P, c, -A, -b, lb=xl, ub=xu, solver=name.split(":")[1])
@@ -119,7 +127,7 @@ def bench(hand: str, steps: int, config: str = "robust", nominal: str = "hold",
     bare_failed = dict.fromkeys(BARE, 0)
     fallbacks = dict.fromkeys(FILTER_BACKENDS, 0)
     relaxed = dict.fromkeys(FILTER_BACKENDS, 0)
-    du_max = 0.0
+    du_max = dict.fromkeys(FILTER_BACKENDS, 0.0)
     bare = _Bare(m, flt.rows)
     for k in range(steps):
         if nominal == "random0.3":
@@ -127,7 +135,7 @@ def bench(hand: str, steps: int, config: str = "robust", nominal: str = "hold",
         else:
             u_nom = np.asarray(policy.act(obs) if policy is not None else hold, dtype=float)
         u_prev = None if flt._u_applied is None else flt._u_applied.copy()
-        order = FILTER_BACKENDS if k % 2 == 0 else FILTER_BACKENDS[::-1]
+        order = FILTER_BACKENDS[k % 3:] + FILTER_BACKENDS[:k % 3]    # each first in turn
         out = {}
         dt = {}
         for b in order:
@@ -138,8 +146,9 @@ def bench(hand: str, steps: int, config: str = "robust", nominal: str = "hold",
             (t_fallback if rep["fallback"] else t_filter)[b].append(dt[b])
             fallbacks[b] += int(rep["fallback"])
             relaxed[b] += int(bool(rep.get("relaxed")))
-        us = [u for u, _ in out.values()]
-        du_max = max(du_max, float(np.abs(us[0] - us[1]).max()) / u_max)
+        ud = out[driver][0]
+        for b, (u_b, _) in out.items():
+            du_max[b] = max(du_max[b], float(np.abs(u_b - ud).max()) / u_max)
         u, rep = out[driver]
         if not rep["fallback"] and not rep.get("relaxed"):
             # the QP the driver solved: the torque box, tightened by the rate limit
@@ -149,7 +158,7 @@ def bench(hand: str, steps: int, config: str = "robust", nominal: str = "hold",
                 xl = np.maximum(xl, u_prev - rl * u_max)
                 xu = np.minimum(xu, u_prev + rl * u_max)
             c = -2.0 * u_nom
-            names = BARE if k % 2 == 0 else BARE[::-1]
+            names = BARE[k % len(BARE):] + BARE[:k % len(BARE)]
             for s in names:
                 dt_bare, ok = bare.solve(s, c, flt.last_A, flt.last_b, xl, xu)
                 t_bare[s].append(dt_bare)
@@ -302,23 +311,34 @@ def main() -> None:
                     args.repeat, "sum_filter_median_us"))
     print(f"the env steps with the {args.driver} filter's torque; times in µs (medians unless "
           "p99; fallback steps apart)")
+    fb_names = {"piqp": "PIQP", "daqp": "DAQP", "gi": "GI"}
+    names = [fb_names[b] for b in FILTER_BACKENDS]
     head = (f"{'hand':<11} {'config':<7} {'nominal':<10} {'joints':>6} {'rows':>4} | "
-            f"{'filter PIQP':>11} "
-            f"{'p99':>5} {'DAQP':>5} {'p99':>5} | {'bare PIQP':>9} {'DAQP':>5} | "
-            f"{'ratio PIQP':>10} {'DAQP':>5} | {'qpsolvers PIQP':>14} {'DAQP':>5} | "
-            f"{'max|Δu|/u_max':>13} {'fallbacks':>9} {'fb median':>9}")
+            + " ".join(f"{'filter ' + n if i == 0 else n:>{11 if i == 0 else 5}} {'p99':>5}"
+                       for i, n in enumerate(names)) + " | "
+            + " ".join(f"{'bare ' + n if i == 0 else n:>{9 if i == 0 else 5}}"
+                       for i, n in enumerate(names)) + " | "
+            + " ".join(f"{'ratio ' + n if i == 0 else n:>{10 if i == 0 else 5}}"
+                       for i, n in enumerate(names)) + " | "
+            f"{'qpsolvers PIQP':>14} {'DAQP':>5} | "
+            f"{'max|Δu − Δu_driver|/u_max':>27} {'fallbacks':>9} {'fb median':>9}")
     print(head)
     for r in rows:
         f, p99, bm, ra = (r["filter_median_us"], r["filter_p99_us"], r["bare_median_us"],
                           r["ratio"])
         fb = "/".join(str(r["fallback_steps"][b]) for b in FILTER_BACKENDS)
         fbm = "/".join(f"{r['fallback_median_us'][b]:.0f}" for b in FILTER_BACKENDS)
+        du = "/".join(f"{r['max_du_over_u_max'][b]:.0e}" for b in FILTER_BACKENDS)
         print(f"{r['hand']:<11} {r['config']:<7} {r['nominal']:<10} {r['joints']:>6} "
               f"{r['rows']:>4} | "
-              f"{f['piqp']:>11.0f} {p99['piqp']:>5.0f} {f['daqp']:>5.0f} {p99['daqp']:>5.0f} | "
-              f"{bm['piqp']:>9.0f} {bm['daqp']:>5.0f} | {ra['piqp']:>10.1f} {ra['daqp']:>5.1f} | "
+              + " ".join(f"{f[b]:>{11 if i == 0 else 5}.0f} {p99[b]:>5.0f}"
+                         for i, b in enumerate(FILTER_BACKENDS)) + " | "
+              + " ".join(f"{bm[b]:>{9 if i == 0 else 5}.0f}"
+                         for i, b in enumerate(FILTER_BACKENDS)) + " | "
+              + " ".join(f"{ra[b]:>{10 if i == 0 else 5}.1f}"
+                         for i, b in enumerate(FILTER_BACKENDS)) + " | "
               f"{bm['qpsolvers:piqp']:>14.0f} {bm['qpsolvers:daqp']:>5.0f} | "
-              f"{r['max_du_over_u_max']:>13.1e} {fb:>9} {fbm:>9}")
+              f"{du:>27} {fb:>9} {fbm:>9}")
     save_json(args.json, rows)
 
 

@@ -14,6 +14,11 @@ Backends (``solver=``), each called directly with its workspace kept between sol
   ``sense`` flags are not sent). A solve that fails warm is retried from the empty active set;
   one that fails (or an infeasible one) leaves the next solve cold. Its solutions are the exact
   optimum of the active set it ends on (KKT to ~1e-12).
+* ``"gi"`` — this package's Goldfarb–Idnani dual active-set solver (:mod:`blindgrasp_gym.gi_qp`,
+  compiled, its NumPy reference where the extension is not built), for a positive definite P:
+  it starts each solve from the unconstrained minimum (no warm start) and adds the most
+  violated constraint at a time, ending on the exact optimum of its active set. P's inverse
+  Cholesky factor is kept while P is unchanged. No equality rows (p = 0), no duals.
 * any other solver that ``qpsolvers`` knows, or ``"qpsolvers:NAME"`` for any of them including
   PIQP and DAQP (the comparison path: ``qpsolvers.solve_qp`` rebuilds the solver each call).
 
@@ -33,7 +38,7 @@ import numpy as np
 __all__ = ["QPResult", "DenseQP", "BACKENDS", "DAQP_STATUS", "PIQP_STATUS"]
 
 #: The backends :class:`DenseQP` calls directly (any other name goes through ``qpsolvers``).
-BACKENDS = ("piqp", "daqp")
+BACKENDS = ("piqp", "daqp", "gi")
 
 #: DAQP's exit flags (daqp/include/constants.h) → the statuses of :class:`QPResult`.
 DAQP_STATUS = {1: "solved", 2: "solved", -1: "primal_infeasible", -2: "cycling",
@@ -112,6 +117,19 @@ class DenseQP:
             # immutable), in DAQP's order (simple bounds, A, G)
             self._daqp_sense = np.zeros(n + p + q, dtype=np.intc)
             self._daqp_sense[n:n + p] = 5
+        elif solver == "gi":
+            from . import gi_qp
+
+            if p:
+                raise ValueError("the 'gi' QP backend takes no equality rows (p = 0); use "
+                                 "'piqp' or 'daqp' for a QP with equalities")
+            self._gi_mod = gi_qp
+            self._gi_solve = gi_qp.compiled()
+            self._gi_P: np.ndarray | None = None      # the P that _gi_J0 factors
+            self._gi_J0 = np.empty((n, n))
+            self._gi_x = np.empty(n)
+            self._gi_inf = np.full(n, np.inf)
+            self._gi_ninf = np.full(n, -np.inf)
         else:
             import qpsolvers
 
@@ -136,6 +154,8 @@ class DenseQP:
             return self._solve_piqp(P, c, A, b, G, h_l, h_u, x_l, x_u)
         if self.solver == "daqp":
             return self._solve_daqp(P, c, A, b, G, h_l, h_u, x_l, x_u)
+        if self.solver == "gi":
+            return self._solve_gi(P, c, G, h_l, h_u, x_l, x_u)
         if x_l is not None or x_u is not None:
             eye = np.eye(self.n)
             lo = np.full(self.n, -np.inf) if x_l is None else np.asarray(x_l, float)
@@ -245,6 +265,31 @@ class DenseQP:
             return QPResult(x, "solved", lam[n:n + p].copy(), lam[n + p:].copy())
         self._daqp_warm = False
         return QPResult(None, DAQP_STATUS.get(flag, f"daqp_exitflag_{flag}"))
+
+    def _solve_gi(self, P: np.ndarray, c: np.ndarray, G: np.ndarray, h_l: np.ndarray,
+                  h_u: np.ndarray, x_l: np.ndarray | None, x_u: np.ndarray | None) -> QPResult:
+        """The ``"gi"`` backend: J₀ = L⁻ᵀ of P (factored again only when P changes; a P that
+        is not positive definite is the status ``"nonconvex"``), then one solve."""
+        last = self._gi_P
+        if last is None or ("P" not in self.constant and not np.array_equal(last, P)):
+            try:
+                self._gi_J0 = self._gi_mod.inverse_cholesky(P)
+            except np.linalg.LinAlgError:
+                self._gi_P = None
+                return QPResult(None, "nonconvex")
+            self._gi_P = np.array(P, dtype=float)
+        f = np.ascontiguousarray
+        args = (self._gi_J0, f(c, dtype=float), f(G, dtype=float), f(h_l, dtype=float),
+                f(h_u, dtype=float), self._gi_ninf if x_l is None else f(x_l, dtype=float),
+                self._gi_inf if x_u is None else f(x_u, dtype=float))
+        if self._gi_solve is not None:
+            x = np.empty(self.n)
+            code, _ = self._gi_solve(*args, x)
+        else:
+            x, code, _ = self._gi_mod.solve(*args)
+        if code != 0:
+            return QPResult(None, self._gi_mod.STATUS[code])
+        return QPResult(x, "solved")
 
     def _solve_qpsolvers(self, P: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray,
                          G: np.ndarray, h_l: np.ndarray, h_u: np.ndarray) -> QPResult:

@@ -1,8 +1,8 @@
-"""The QP backends :class:`~blindgrasp_gym.qp.DenseQP` calls directly (PIQP, DAQP) give the
+"""The QP backends :class:`~blindgrasp_gym.qp.DenseQP` calls directly (PIQP, DAQP, GI) give the
 filter the same torques, the same fallbacks and the same reports.
 
-"The same" is within 1e-5 · u_max. DAQP (active set) ends on the exact optimum of its active
-set; PIQP (interior point) stops within its tolerances, a duality gap of 1e-8, which on a
+"The same" is within 1e-5 · u_max. DAQP and GI (active set, warm and cold) end on the exact
+optimum of their active set; PIQP (interior point) stops within its tolerances, a duality gap of 1e-8, which on a
 filter QP leaves up to ~1e-4 · u_max (and more once the robust configuration's observers and
 rate limit carry it to the next steps). The step-by-step comparisons therefore run PIQP with
 tight tolerances (:data:`TIGHT_PIQP`); :func:`test_default_piqp_is_within_its_own_tolerance_of_daqp`
@@ -131,9 +131,9 @@ def test_an_infeasible_qp_is_not_solved(solver):
 
 
 @pytest.mark.parametrize("config", ["thesis", "robust"])
-def test_infeasible_filter_qp_falls_back_the_same_way_on_both(tight_piqp, config):
+def test_infeasible_filter_qp_falls_back_the_same_way_on_each(tight_piqp, config):
     """No torque squeezes 1e6 N: the thesis configuration falls back to the GFO, the robust one
-    relaxes the QP; both backends do the same, with the same torque and report. (The relaxed
+    relaxes the QP; every backend does the same (GI relaxes with DAQP), with the same torque and report. (The relaxed
     QP's cost is ~4e17 here: PIQP at its default tolerances stops up to 0.9 N·m from its
     optimum. With the robust configuration's workspace row among the relaxed rows it stops
     0.013 N·m from DAQP's, beyond the 1e-5 u_max this compares at, so the row is left out,
@@ -153,19 +153,22 @@ def test_infeasible_filter_qp_falls_back_the_same_way_on_both(tight_piqp, config
             if term or trunc:
                 break
         out[solver] = (np.array(us), reps, f.filter.stats)
-    (u_p, r_p, s_p), (u_d, r_d, s_d) = out["piqp"], out["daqp"]
-    assert len(r_p) == len(r_d) == 20
+    u_d, r_d, s_d = out["daqp"]
+    assert len(r_d) == 20
     u_max = BlindGraspEnv(hand="HandModel1").u_max
-    np.testing.assert_allclose(u_p, u_d, rtol=0, atol=1e-5 * u_max)
-    for a, b in zip(r_p, r_d):
-        for k in ("fallback", "status", "reason", "relaxed"):
-            assert a.get(k) == b.get(k), (k, a.get(k), b.get(k))
+    for solver in BACKENDS:
+        u_p, r_p, s_p = out[solver]
+        assert len(r_p) == 20
+        np.testing.assert_allclose(u_p, u_d, rtol=0, atol=1e-5 * u_max, err_msg=solver)
+        for a, b in zip(r_p, r_d):
+            for k in ("fallback", "status", "reason", "relaxed"):
+                assert a.get(k) == b.get(k), (solver, k, a.get(k), b.get(k))
+        for k in ("fallbacks", "relaxed", "interventions"):
+            assert s_p[k] == s_d[k], (solver, k)
     if config == "thesis":
         assert all(r["fallback"] and r["reason"] == "QP primal_infeasible" for r in r_d)
     else:
         assert all(r["relaxed"] and not r["fallback"] for r in r_d)
-    for k in ("fallbacks", "relaxed", "interventions"):
-        assert s_p[k] == s_d[k]
 
 
 def test_daqp_warm_start_gives_the_cold_solution():
@@ -221,7 +224,7 @@ def test_daqp_gfo_qp_with_equalities_and_duals():
 
 
 def test_solver_choice():
-    """Both direct backends and the qpsolvers path are accepted; an unknown one names them."""
+    """The direct backends and the qpsolvers path are accepted; an unknown one names them."""
     assert FilterSettings().solver in BACKENDS
     # the thesis configuration keeps PIQP; the product default solves with DAQP
     assert FilterSettings.for_hand("Allegro", "thesis").solver == FilterSettings().solver == "piqp"

@@ -304,7 +304,7 @@ class FilterSettings:
     joint_damping: float | None = None   # β̂ of τ̂_e = −β̂ q̇; None: the env's
     lipschitz: float | None = None       # a of Remark 6.8; None: no check
     exact: bool = False                  # privileged exact object model from info (§6.5.1)
-    solver: str = "piqp"                 # QP backend: "piqp", "daqp" or "qpsolvers:NAME"
+    solver: str = "piqp"                 # QP backend: "piqp", "daqp", "gi" or "qpsolvers:NAME"
     # --- robustness ingredients beyond the thesis (all off in the thesis configuration) ---
     margin_gain: float = 0.0             # κ: no-slip margin grows by κ × measured prediction error
     margin_decay_s: float = 0.3          # time constant of that error's envelope (s)
@@ -382,7 +382,7 @@ class FilterSettings:
                 isinstance(self.lipschitz, (int, float)) and self.lipschitz > 0):
             bad("lipschitz", "None (off) or a number > 0")
         if not (isinstance(self.solver, str) and self.solver):
-            bad("solver", "a QP solver name: 'piqp', 'daqp' or 'qpsolvers:NAME'")
+            bad("solver", "a QP solver name: 'piqp', 'daqp', 'gi' or 'qpsolvers:NAME'")
         if self.object_mass is not None and not self.object_mass > 0:
             bad("object_mass", "None (the hand's default object) or a mass > 0 kg")
         if self.backup is not None:
@@ -729,7 +729,8 @@ class GraspConstraintFilter:
                     kernel, n=self.n, m=self.m, l_s=s.l_s, order=self.order,
                     gravity=self.gravity, settings=s, obj=self.object, damping=self.damping,
                     Lambda=self.Lambda, q_min=self.q_min, q_max=self.q_max,
-                    row_major=s.solver == "daqp",     # DAQP takes A row by row, PIQP by columns
+                    # DAQP and GI take A row by row, PIQP by columns
+                    row_major=s.solver in ("daqp", "gi"),
                     # the workspace row is written into the rows' own arrays (no ceiling rows
                     # before it)
                     spare_rows=self.n_workspace if not self.n_ceiling else 0)
@@ -1824,7 +1825,11 @@ class GraspConstraintFilter:
             w = np.ones(rows)
             w[:self.n_slip] = self.settings.relax_slip_weight
             self._relaxed_w = w
-            self._relaxed_qp = DenseQP(m + rows, 0, rows, solver=self.settings.solver,
+            # GI starts cold and pays O(n²) per active row: on this QP of m + rows variables
+            # (73 on the Allegro) DAQP, warm, is faster (Allegro, `random`, 50 relaxed steps:
+            # median 458 µs a step against 626 µs), so the "gi" filter relaxes with DAQP
+            solver = "daqp" if self.settings.solver == "gi" else self.settings.solver
+            self._relaxed_qp = DenseQP(m + rows, 0, rows, solver=solver,
                                        constant=("A", "b", "h_u"), duals=False)
             self._relaxed_G = np.zeros((rows, m + rows))
             self._relaxed_G[:, m:] = np.eye(rows)
