@@ -22,7 +22,7 @@ of the filter medians) is reported, as ``timeit`` reports its minimum; every run
 the JSON.
 
 ``--stages`` times, instead, where one filter step goes (the default configuration on the
-``--stages-hand``, DAQP, each nominal): each stage of ``GraspConstraintFilter.solve`` is wrapped
+``--stages-hand``, with its solver, each nominal): each stage of ``GraspConstraintFilter.solve`` is wrapped
 by a timer (the nominal model's MuJoCo calls, the compiled rows with their arguments, the
 robust terms before and after, the mass observer, the QP, …; a stage marked "apart" is one
 that a version of the filter folds into another), in filtered episodes as above;
@@ -203,7 +203,7 @@ STAGES = (("touch memory + error envelope (+ mass observer)", "", "_robust_pre")
           ("workspace row (its compiled twin, or NumPy)", "", "_with_workspace"),
           ("backup switch", "", "_backup_nominal"),
           ("skip test (u_nom meets every row)", "", "_meets"),
-          ("QP (DenseQP, DAQP)", "qp", "solve"),
+          ("QP (DenseQP, the default's solver)", "qp", "solve"),
           ("slack + active set (apart)", "", "_active"),
           ("next step's predictions (apart)", "_robust", "predictions"),
           ("slack, active set, predictions (one call)", "_robust", "post"))
@@ -212,7 +212,7 @@ STAGES = (("touch memory + error envelope (+ mass observer)", "", "_robust_pre")
 def stages(hand: str, steps: int, nominal: str) -> dict:
     """Median µs per step of each stage of the default filter's step (see the module doc)."""
     env = BlindGraspEnv(hand=hand)
-    flt = GraspConstraintFilter(env, solver="daqp")
+    flt = GraspConstraintFilter(env)           # the default configuration, its own solver
     spent: dict[str, float] = {}
 
     def timed(label: str, fn: Any) -> Any:
@@ -292,7 +292,8 @@ def main() -> None:
     if args.stages:
         runs = [least_disturbed(partial(stages, args.stages_hand, args.steps, nom),
                                 args.repeat, "whole_median_us") for nom in nominals]
-        print(f"{args.stages_hand}, default filter (DAQP): median µs per step")
+        print(f"{args.stages_hand}, default filter "
+              f"({FilterSettings.for_hand(args.stages_hand).solver}): median µs per step")
         print(f"{'stage':<64} " + " ".join(f"{r['nominal']:>10}" for r in runs))
         for label, _, _ in STAGES:
             print(f"{label:<64} " + " ".join(

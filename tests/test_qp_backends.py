@@ -226,9 +226,9 @@ def test_daqp_gfo_qp_with_equalities_and_duals():
 def test_solver_choice():
     """The direct backends and the qpsolvers path are accepted; an unknown one names them."""
     assert FilterSettings().solver in BACKENDS
-    # the thesis configuration keeps PIQP; the product default solves with DAQP
+    # the thesis configuration keeps PIQP; the product default solves with GI
     assert FilterSettings.for_hand("Allegro", "thesis").solver == FilterSettings().solver == "piqp"
-    assert FilterSettings.for_hand("Allegro").solver == "daqp"
+    assert FilterSettings.for_hand("Allegro").solver == "gi"
     env = BlindGraspEnv(hand="HandModel1")
     for solver in BACKENDS + ("qpsolvers:piqp",):
         f = GraspSafetyFilter(env, config="thesis", solver=solver)

@@ -16,10 +16,11 @@ with the rows
 
 The hand terms come from the nominal hand model, the object terms from the blind model of
 §6.4.2 (:mod:`blindgrasp_gym.wrappers.grasp_model`), contact points and normals from touch.
-The QP solver (``FilterSettings.solver``: PIQP, the default, or DAQP, warm-started from the last
-active set; :mod:`blindgrasp_gym.qp`) is called directly (setup once, update each step). DAQP
-gives PIQP's torques and reports when PIQP is run to tight tolerances; at its default ones PIQP
-stops up to ~1e-4 u_max from the optimum (``tests/test_qp_backends.py``). When the QP is not
+The QP solver (``FilterSettings.solver``: PIQP, the thesis configuration's; DAQP, warm-started
+from the last active set; or GI, this package's dual active-set solver and the robust
+configuration's; :mod:`blindgrasp_gym.qp`) is called directly (setup once, update each step).
+DAQP and GI give PIQP's torques and reports when PIQP is run to tight tolerances; at its
+default ones PIQP stops up to ~1e-4 u_max from the optimum (``tests/test_qp_backends.py``). When the QP is not
 solved, the inputs are not finite, or the optional Lipschitz check
 ‖u_k − u_{k−1}‖ ≤ a‖x_k − x_{k−1}‖ fails, the filter falls back to the chapter-5 GFO law holding
 r = x_{k−1} (Remark 6.8) and says so.
@@ -549,10 +550,12 @@ ROBUST_SETTINGS: dict[str, Any] = dict(margin_gain=1.0, margin_decay_s=0.3, touc
                                        backup_hold_s=0.1, pyramid_align=True,
                                        pyramid_align_s=0.1)
 #: How the product default solves its QP (not robustness ingredients, so not in the ablation):
-#: DAQP warm-started from the last active set (the exact optimum, 5–8× faster than PIQP's
-#: interior point on these QPs) and no solve at all when u_nom already meets every row. The
-#: thesis configuration keeps PIQP and always solves, so its studies reproduce unchanged.
-ROBUST_SOLVE: dict[str, Any] = dict(solver="daqp", skip_feasible=True)
+#: GI, this package's dual active-set solver (:mod:`blindgrasp_gym.gi_qp`: the exact optimum,
+#: cold from u_nom; on these QPs 8–15 % less per filter step than DAQP warm-started, which was
+#: the default before and is 5–8× faster than PIQP's interior point; README, "Safety-filter
+#: speed"), and no solve at all when u_nom already meets every row. The thesis configuration
+#: keeps PIQP and always solves, so its studies reproduce unchanged.
+ROBUST_SOLVE: dict[str, Any] = dict(solver="gi", skip_feasible=True)
 
 #: Named filter configurations: ``thesis`` (the §6.5.2 / §6.5.3 values) and ``robust``.
 FILTER_CONFIGS: dict[str, Callable[[str], dict[str, Any]]] = {
