@@ -1,4 +1,4 @@
-"""Build the two optional C extensions (everything else is in pyproject.toml):
+"""Build the three optional C extensions (everything else is in pyproject.toml):
 
 * ``blindgrasp_gym._snapshot``, the env's per-step readout. It takes the MuJoCo bindings' arrays
   (no MuJoCo headers, no version coupling) and builds NumPy arrays, so it compiles against
@@ -27,11 +27,13 @@ np_include = _numpy_include()
 flags = ["-O2", "-std=c11"]
 # -O3 lets GCC vectorise the rows' products across independent entries; ISO C (no FMA
 # contraction, no -ffast-math) keeps every entry's additions in source order, so the same bits
-ext = [Extension("blindgrasp_gym._cbf_rows", ["blindgrasp_gym/_cbf_rows.c"],
+# (the AVX2 clones' attribute, shared by the rows kernel and the QP solver)
+clones = ["blindgrasp_gym/_wide_clones.h"]
+ext = [Extension("blindgrasp_gym._cbf_rows", ["blindgrasp_gym/_cbf_rows.c"], depends=clones,
                  include_dirs=np_include,
                  define_macros=[("CBF_NUMPY", "1")] if np_include else [],
                  extra_compile_args=["-O3", "-std=c11"], optional=True)]
-ext.append(Extension("blindgrasp_gym._gi_qp", ["blindgrasp_gym/_gi_qp.c"],
+ext.append(Extension("blindgrasp_gym._gi_qp", ["blindgrasp_gym/_gi_qp.c"], depends=clones,
                      include_dirs=np_include,
                      define_macros=[("GI_NUMPY", "1")] if np_include else [],
                      extra_compile_args=["-O3", "-std=c11"], optional=True))

@@ -26,14 +26,8 @@
 #include <numpy/arrayobject.h>
 #endif
 
-/* The rows kernel is compiled twice on x86-64 Linux with GCC, for AVX2 and for the baseline,
- * and the loader picks the one the CPU runs (an ifunc). Wider vectors compute more entries at
- * once; ISO C (-std=c11) contracts no FMA and reorders no sum, so both give the same bits. */
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
-#define WIDE_CLONES __attribute__((target_clones("avx2", "default")))
-#else
-#define WIDE_CLONES
-#endif
+/* The rows kernel is compiled for AVX2 and for the baseline (WIDE_CLONES). */
+#include "_wide_clones.h"
 
 #define MAXN 4   /* grasping fingers */
 #define MAXM 16  /* joints */

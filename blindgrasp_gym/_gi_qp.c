@@ -18,13 +18,8 @@
 #include <numpy/arrayobject.h>
 #endif
 
-/* The solver is compiled twice on x86-64 Linux with GCC, for AVX2 and for the baseline, and the
- * loader picks the one the CPU runs (an ifunc), as _cbf_rows.c does. */
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
-#define WIDE_CLONES __attribute__((target_clones("avx2", "default")))
-#else
-#define WIDE_CLONES
-#endif
+/* The solver is compiled for AVX2 and for the baseline (WIDE_CLONES). */
+#include "_wide_clones.h"
 
 #define FEAS_TOL 1e-10
 #define DEP_TOL 1e-14
