@@ -16,6 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import blindgrasp_gym  # noqa: F401
+from blindgrasp_gym import gi_qp
 from blindgrasp_gym.agents import make_agent
 from blindgrasp_gym.envs.blind_grasp import BlindGraspEnv
 from blindgrasp_gym.qp import BACKENDS, DenseQP
@@ -226,9 +227,10 @@ def test_daqp_gfo_qp_with_equalities_and_duals():
 def test_solver_choice():
     """The direct backends and the qpsolvers path are accepted; an unknown one names them."""
     assert FilterSettings().solver in BACKENDS
-    # the thesis configuration keeps PIQP; the product default solves with GI
+    # the thesis configuration keeps PIQP; the product default solves with GI where its
+    # compiled twin is built (its NumPy reference is too slow for a 3 ms loop), else DAQP
     assert FilterSettings.for_hand("Allegro", "thesis").solver == FilterSettings().solver == "piqp"
-    assert FilterSettings.for_hand("Allegro").solver == "gi"
+    assert FilterSettings.for_hand("Allegro").solver == ("gi" if gi_qp.compiled() else "daqp")
     env = BlindGraspEnv(hand="HandModel1")
     for solver in BACKENDS + ("qpsolvers:piqp",):
         f = GraspSafetyFilter(env, config="thesis", solver=solver)

@@ -18,7 +18,8 @@ The hand terms come from the nominal hand model, the object terms from the blind
 §6.4.2 (:mod:`blindgrasp_gym.wrappers.grasp_model`), contact points and normals from touch.
 The QP solver (``FilterSettings.solver``: PIQP, the thesis configuration's; DAQP, warm-started
 from the last active set; or GI, this package's dual active-set solver and the robust
-configuration's; :mod:`blindgrasp_gym.qp`) is called directly (setup once, update each step).
+configuration's where its compiled twin is built, else DAQP (:data:`ROBUST_SOLVE`);
+:mod:`blindgrasp_gym.qp`) is called directly (setup once, update each step).
 DAQP and GI give PIQP's torques and reports when PIQP is run to tight tolerances; at its
 default ones PIQP stops up to ~1e-4 u_max from the optimum (``tests/test_qp_backends.py``). When the QP is not
 solved, the inputs are not finite, or the optional Lipschitz check
@@ -52,6 +53,7 @@ from ..grasp.friction import (aligned_frames, contact_frames, friction_pyramid,
                               inscribed_pyramid_coefficient)
 from ..models.nominal import NominalHand
 from ..models.objects import object_spec
+from .. import gi_qp
 from ..qp import DenseQP, QPResult
 from .cbf_rows import (MAX_FINGERS, MAX_JOINTS, MAX_PYRAMID_FACES, CompiledRobustTerms,
                        CompiledRows, load_robust_kernel, load_rows_kernel, settings_written,
@@ -551,11 +553,16 @@ ROBUST_SETTINGS: dict[str, Any] = dict(margin_gain=1.0, margin_decay_s=0.3, touc
                                        pyramid_align_s=0.1)
 #: How the product default solves its QP (not robustness ingredients, so not in the ablation):
 #: GI, this package's dual active-set solver (:mod:`blindgrasp_gym.gi_qp`: the exact optimum,
-#: cold from u_nom; on these QPs 8–15 % less per filter step than DAQP warm-started, which was
-#: the default before and is 5–8× faster than PIQP's interior point; README, "Safety-filter
-#: speed"), and no solve at all when u_nom already meets every row. The thesis configuration
-#: keeps PIQP and always solves, so its studies reproduce unchanged.
-ROBUST_SOLVE: dict[str, Any] = dict(solver="gi", skip_feasible=True)
+#: cold from u_nom; on these QPs 8–20 % less per filter step than DAQP warm-started, which was
+#: the default before and is 3–8× faster than PIQP's interior point; README, "Safety-filter
+#: speed"), and no solve at all when u_nom already meets every row. GI only where its compiled
+#: twin is built: its NumPy reference (for the tests) costs ~0.2 ms a step more, ~2.5 ms at the
+#: p99, which a 3 ms hardware loop cannot carry, so without the extension (or with
+#: ``BLINDGRASP_PURE_PYTHON``) the default solves with DAQP, whose torques are GI's to ~1e-10
+#: u_max. The thesis configuration keeps PIQP and always solves, so its studies reproduce
+#: unchanged.
+ROBUST_SOLVE: dict[str, Any] = dict(solver="gi" if gi_qp.compiled() is not None else "daqp",
+                                    skip_feasible=True)
 
 #: Named filter configurations: ``thesis`` (the §6.5.2 / §6.5.3 values) and ``robust``.
 FILTER_CONFIGS: dict[str, Callable[[str], dict[str, Any]]] = {
