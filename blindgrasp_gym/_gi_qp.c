@@ -104,7 +104,8 @@ static void rotate(double *JT, int n, int j0, int j1, double c, double s) {
 }
 
 /* The solver on plain arrays: JT (n x n, J0 transposed: overwritten), R (n x n, zeroed),
- * work arrays as named. Returns the exit code (0 solved, 1 infeasible, 2 iteration limit) and
+ * work arrays as named. Returns the exit code (0 solved, 1 infeasible, 2 iteration limit,
+ * 3 a NaN in the input or a non-finite solution) and
  * the iterations in *iters. x holds the last iterate. */
 WIDE_CLONES static int gi_solve(int n, int q, double *JT, const double *c, const double *G,
                                 double *GT,
@@ -155,9 +156,19 @@ WIDE_CLONES static int gi_solve(int n, int q, double *JT, const double *c, const
         const int k = 2 * i + side;
         if (is_active[k]) continue;
         const double bound = side == 0 ? lo[i] : hi[i];
-        if (!isfinite(bound)) continue;
+        if (!isfinite(bound)) {
+          if (isnan(bound)) {
+            *iters = it;
+            return 3;
+          }
+          continue;
+        }
         double s = side == 0 ? v[i] - bound : bound - v[i];
         s *= scale[i];
+        if (s != s) { /* a NaN in c, G or x: no answer to give */
+          *iters = it;
+          return 3;
+        }
         if (s < worst) {
           worst = s;
           p = k;
@@ -166,6 +177,8 @@ WIDE_CLONES static int gi_solve(int n, int q, double *JT, const double *c, const
     }
     if (p < 0) {
       *iters = it;
+      for (int k = 0; k < n; k++)
+        if (!isfinite(x[k])) return 3;
       return 0;
     }
     const int row = p / 2;
@@ -274,7 +287,7 @@ PyDoc_STRVAR(solve_doc,
              "Goldfarb-Idnani on plain float64 arrays (gi_qp.solve's twin): J0 (n, n) = L^-T,\n"
              "c (n,), G (q, n) C-ordered, h_l, h_u (q,), x_l, x_u (n,); the solution (or the\n"
              "last iterate) is written into x (n,). Returns (exit code, iterations): 0 solved,\n"
-             "1 primal infeasible, 2 iteration limit.");
+             "1 primal infeasible, 2 iteration limit, 3 a NaN in the input or a non-finite x.");
 
 static PyObject *solve(PyObject *self, PyObject *args) {
   (void)self;

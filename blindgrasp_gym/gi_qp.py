@@ -42,7 +42,7 @@ from .compiled import import_extension
 __all__ = ["solve", "inverse_cholesky", "STATUS", "FEAS_TOL", "compiled"]
 
 #: Exit codes of :func:`solve` (and of the compiled twin) → the statuses of ``QPResult``.
-STATUS = {0: "solved", 1: "primal_infeasible", 2: "max_iter_reached"}
+STATUS = {0: "solved", 1: "primal_infeasible", 2: "max_iter_reached", 3: "non_finite"}
 
 #: A one-sided constraint counts as met when its slack per unit row norm is above −FEAS_TOL.
 FEAS_TOL = 1e-10
@@ -100,13 +100,17 @@ def solve(J0: np.ndarray, c: np.ndarray, G: np.ndarray, h_l: np.ndarray, h_u: np
                     continue
                 bound = lo[i] if side == 0 else hi[i]
                 if not math.isfinite(bound):
+                    if math.isnan(bound):
+                        return x, 3, it
                     continue
                 s = (v[i] - bound) if side == 0 else (bound - v[i])
                 s *= scale[i]
+                if s != s:                    # a NaN in c, G or x: no answer to give
+                    return x, 3, it
                 if s < worst:
                     worst, p = s, k
         if p < 0:
-            return x, 0, it
+            return x, (0 if bool(np.isfinite(x).all()) else 3), it
         g, sg = _constraint(p, G, q_rows)
         npv = sg * g
         beta = sg * (lo[p // 2] if p % 2 == 0 else hi[p // 2])

@@ -163,3 +163,33 @@ def test_iteration_limit_and_bad_problems():
     assert qp.solve(P, c, np.zeros((0, 6)), np.zeros(0), G, h_l, h_u, lo, hi).solved
     with pytest.raises(ValueError, match="equality"):
         DenseQP(6, 1, 20, solver="gi")
+
+
+def test_a_nan_anywhere_is_not_solved():
+    """A NaN in c, G or a bound gives the exit code "non_finite" in the reference and the twin
+    (a NaN slack is neither met nor violated, so it would otherwise pass for met), and a
+    ``DenseQP`` result that is not solved; an infinite bound is no bound, as before."""
+    n = 3
+    P, J0 = 2.0 * np.eye(n), gi_qp.inverse_cholesky(2.0 * np.eye(n))
+    c, G = np.array([-2.0, 1.0, 0.5]), np.array([[1.0, 1.0, 0.0], [0.0, 1.0, -1.0]])
+    h_l, h_u = np.array([0.3, -0.2]), np.array([np.inf, 0.4])
+    lo, hi = -np.ones(n), np.ones(n)
+    base = (J0, c, G, h_l, h_u, lo, hi)
+    cases = []
+    for k, idx in ((1, 0), (2, (1, 2)), (3, 0), (4, 1), (5, 2)):
+        args = [a.copy() for a in base]
+        args[k][idx] = np.nan
+        cases.append(args)
+    solve = gi_qp.compiled()
+    for args in cases:
+        assert gi_qp.STATUS[gi_qp.solve(*args)[1]] == "non_finite"
+        if solve is not None:
+            assert gi_qp.STATUS[solve(*args, np.empty(n))[0]] == "non_finite"
+        res = DenseQP(n, 0, 2, solver="gi").solve(P, args[1], np.zeros((0, n)), np.zeros(0),
+                                                  *args[2:])
+        assert not res.solved and res.status == "non_finite" and res.x is None
+    x, code, _ = gi_qp.solve(*base)
+    assert gi_qp.STATUS[code] == "solved" and np.all(np.isfinite(x))
+    if solve is not None:
+        out = np.empty(n)
+        assert solve(*base, out)[0] == 0 and np.array_equal(out, x)
