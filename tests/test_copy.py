@@ -64,3 +64,41 @@ def test_the_safety_filter_pickles_with_its_settings_and_refuses_deepcopy():
     obs, *_ = back.step(info["hold_torque"].astype(np.float32))
     with pytest.raises(TypeError, match="deep-copied"):
         copy.deepcopy(f)
+
+
+def test_the_filter_report_deep_copies_its_mutable_values_and_shares_the_rest():
+    """SB3 deep-copies each step's info: the report's own deep copy gives equal values, copies
+    its arrays, lists and barrier values (deferred or made), deep-copies anything else mutable,
+    and pickles as the dict it is."""
+    from blindgrasp_gym.wrappers import GraspSafetyFilter
+    from blindgrasp_gym.wrappers.safety_filter import BarrierValues, FilterReport
+
+    env = GraspSafetyFilter(BlindGraspEnv(hand="HandModel1", horizon_s=1.0))
+    obs, info = env.reset(seed=0)
+    for _ in range(3):
+        obs, _, _, _, info = env.step(info.get("hold_torque", np.zeros(9)).astype(np.float32))
+    rep = info["safety_filter"]
+    assert type(rep) is FilterReport and isinstance(rep["barriers"], BarrierValues)
+    rep["extra"] = {"nested": [1.0]}            # a mutable value of no kind it knows
+    for made in (False, True):
+        if made:
+            assert len(rep["barriers"]) > 0      # reading makes the barrier values
+        twin = copy.deepcopy(rep)
+        assert type(twin) is FilterReport and list(twin) == list(rep)
+        for k, v in rep.items():
+            w = twin[k]
+            if isinstance(v, np.ndarray):
+                np.testing.assert_array_equal(w, v)
+                assert w is not v
+            else:
+                assert w == v
+            if isinstance(v, (list, dict, np.ndarray)):
+                assert w is not v, k
+        assert twin["extra"]["nested"] is not rep["extra"]["nested"]
+        twin["u"][:] = np.nan
+        twin["active"].append("not a row")
+        assert np.isfinite(rep["u"]).all() and "not a row" not in rep["active"]
+        back = pickle.loads(pickle.dumps(rep))
+        assert type(back) is FilterReport and list(back["barriers"]) == list(rep["barriers"])
+        np.testing.assert_array_equal(list(back["barriers"].values()),   # NaN where a row has
+                                      list(rep["barriers"].values()))     # no B: equal here
