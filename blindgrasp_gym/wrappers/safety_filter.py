@@ -69,7 +69,8 @@ _mj_jacSite, _mj_jacDot, _mj_crb = mujoco.mj_jacSite, mujoco.mj_jacDot, mujoco.m
 _mj_factorM, _mj_solveM = mujoco.mj_factorM, mujoco.mj_solveM
 
 __all__ = ["ClassK", "linear", "cubic", "FilterSettings", "DEPRECATED_NAMES", "HAND_FILTER_DEFAULTS", "ROBUST_SETTINGS", "ROBUST_SLIP_MARGIN",
-           "FILTER_CONFIGS", "DEFAULT_CONFIG", "GraspConstraintFilter", "GraspSafetyFilter"]
+           "FILTER_CONFIGS", "DEFAULT_CONFIG", "GraspConstraintFilter", "GraspSafetyFilter",
+           "FilterReport", "BarrierValues"]
 
 
 class ClassK:
