@@ -5,8 +5,11 @@
         [--stages [--stages-hand HAND]]
 
 One filter per backend the filter calls directly (PIQP, DAQP, GI; ``FilterSettings.solver``) sees
-the same observation and nominal torque every step; the ``--driver``'s torque (the default
-backend's) steps the env. For each hand and configuration: median and p99 of one filter step
+the same observation and nominal torque every step; the ``--driver``'s torque steps the env
+(by default each configuration's own solver: PIQP for ``thesis``, GI for ``robust``). Each
+filter keeps its own state (the rate limit's centre is its own last torque, the backup switch
+its own triggers), so a backend whose torques part from the driver's (PIQP's inexact optimum,
+over long runs) times different work: the max |Δu| column says when. For each hand and configuration: median and p99 of one filter step
 per backend (build the constraints of (6.101) and solve), the bare solve of the driver's QP by
 each solver (PIQP: DenseSolver update + solve; DAQP: Model update + solve, warm-started; GI:
 this package's dual active-set solver, cold; all with the torque bounds as their box), the
@@ -278,8 +281,9 @@ def main() -> None:
                    help="the nominal torque (comma-separated to time several): hold (the "
                         "reset's hold torque), random (the random agent, ±u_max), robust-pid, "
                         "random0.3 (uniform ±0.3 u_max)")
-    p.add_argument("--driver", choices=FILTER_BACKENDS, default=FilterSettings().solver,
-                   help="the backend whose torque steps the env (default: the filter default)")
+    p.add_argument("--driver", choices=FILTER_BACKENDS, default=None,
+                   help="the backend whose torque steps the env (default: each configuration's "
+                        "own solver, PIQP for thesis, GI for robust)")
     p.add_argument("--stages", action="store_true",
                    help="time each stage of the default filter's step instead (see the doc)")
     p.add_argument("--stages-hand", default="Allegro", choices=HANDS)
@@ -307,10 +311,12 @@ def main() -> None:
     for h in HANDS:
         for config in args.configs.split(","):
             for nom in nominals:
+                driver = args.driver or FilterSettings.for_hand(h, config).solver
                 rows.append(least_disturbed(
-                    partial(bench, h, args.steps, config, nom, args.driver),
+                    partial(bench, h, args.steps, config, nom, driver),
                     args.repeat, "sum_filter_median_us"))
-    print(f"the env steps with the {args.driver} filter's torque; times in µs (medians unless "
+    drivers = ", ".join(sorted({f"{r['config']}: {r['driver']}" for r in rows}))
+    print(f"the env steps with the driver's torque ({drivers}); times in µs (medians unless "
           "p99; fallback steps apart)")
     fb_names = {"piqp": "PIQP", "daqp": "DAQP", "gi": "GI"}
     names = [fb_names[b] for b in FILTER_BACKENDS]
