@@ -127,7 +127,6 @@ class DenseQP:
             self._gi_solve = gi_qp.compiled()
             self._gi_P: np.ndarray | None = None      # the P that _gi_J0 factors
             self._gi_J0 = np.empty((n, n))
-            self._gi_x = np.empty(n)
             self._gi_inf = np.full(n, np.inf)
             self._gi_ninf = np.full(n, -np.inf)
         else:

@@ -261,9 +261,9 @@ class FilterReport(dict):
     """One filter step's report (:meth:`GraspConstraintFilter.solve`, ``info["safety_filter"]``):
     a plain dict of its keys, whose deep copy copies what can change (arrays, lists) and shares
     what cannot (numbers, strings, ``None``; :class:`BarrierValues` copies itself). SB3's
-    ``DummyVecEnv`` deep-copies every step's info: ``copy.deepcopy`` took ~11 µs for a report
-    (1.7 µs per array, 2.4 µs for the list of active row names), this ~3 µs. Any other value
-    is deep-copied as ``copy.deepcopy`` would."""
+    ``DummyVecEnv`` deep-copies every step's info: ``copy.deepcopy`` of the same report as a
+    plain dict took ~8 µs (1.7 µs per array, 2.4 µs for the list of active row names), this
+    ~4 µs, measured side by side. Any other value is deep-copied as ``copy.deepcopy`` would."""
 
     __slots__ = ()
 
