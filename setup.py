@@ -28,7 +28,7 @@ flags = ["-O2", "-std=c11"]
 # -O3 lets GCC vectorise the rows' products across independent entries; ISO C (no FMA
 # contraction, no -ffast-math) keeps every entry's additions in source order, so the same bits
 # (the AVX2 clones' attribute, shared by the rows kernel and the QP solver)
-clones = ["blindgrasp_gym/_wide_clones.h"]
+clones = ["blindgrasp_gym/_wide_clones.h", "blindgrasp_gym/_gi_core.h"]
 ext = [Extension("blindgrasp_gym._cbf_rows", ["blindgrasp_gym/_cbf_rows.c"], depends=clones,
                  include_dirs=np_include,
                  define_macros=[("CBF_NUMPY", "1")] if np_include else [],

@@ -14,6 +14,7 @@
 #include <float.h>
 #include <math.h>
 #include <stdint.h>
+#include <stdlib.h>
 #include <string.h>
 
 /* Built with NumPy's headers (setup.py defines CBF_NUMPY when NumPy is there at build time),
@@ -28,6 +29,8 @@
 
 /* The rows kernel is compiled for AVX2 and for the baseline (WIDE_CLONES). */
 #include "_wide_clones.h"
+/* The QP solver of the fused pass (qp_pass): the same source as _gi_qp.c's. */
+#include "_gi_core.h"
 
 #define MAXN 4   /* grasping fingers */
 #define MAXM 16  /* joints */
@@ -1669,6 +1672,157 @@ static PyObject *clip(PyObject *self, PyObject *args) {
   return result;
 }
 
+PyDoc_STRVAR(qp_pass_doc,
+"qp_pass(flags, eps, half, u_max, names, J0, u_nom, x_l, x_u, centre, A, b, h_u, b_model, q0,\n"
+"        u, slack, pred_rows, qdd_pred) -> (kind, code, Au, active)\n\n"
+"GraspConstraintFilter.solve's QP half in one call, the default's steps in their order, each\n"
+"as its own kernel does it: with flags[0] (the rate limit) the box x_l, x_u tightened around\n"
+"centre by half (box); u_nom kept when it meets the box and every row A u >= b (the skip test:\n"
+"all_ge, with A u by A.dot, NumPy's own product); else min |u - u_nom|^2 s.t. A u >= b, the box,\n"
+"by Goldfarb-Idnani from J0 (gi_qp's solve on the same arrays: c = -2 u_nom, P = J0^-T J0^-1),\n"
+"again over the full box x_l, x_u when the tightened one is infeasible, the solution clipped to\n"
+"+-u_max (clip) and A u by A.dot; then robust_post with flags[1] (the pyramid prediction) and\n"
+"flags[2] (the joint one). Writes u, slack (fresh arrays from the caller) and the predictions.\n"
+"kind: 0 skipped (u = u_nom), 1 solved, 2 solved over the full box, 3 infeasible over both\n"
+"boxes, 4 infeasible (no tightened box); code: the last solve's gi_qp exit code (0 when none\n"
+"ran). Au and active (the names with slack < 1e-6 (1 + |b|)) are None when kind >= 3.");
+
+static PyObject *qp_pass(PyObject *self, PyObject *args) {
+  (void)self;
+  int f_box, f_pred, f_joint;
+  double eps, half, u_max;
+  PyObject *names, *o[14];
+  if (!PyArg_ParseTuple(args, "(iii)dddOOOOOOOOOOOOOOO", &f_box, &f_pred, &f_joint, &eps, &half,
+                        &u_max, &names, &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6], &o[7],
+                        &o[8], &o[9], &o[10], &o[11], &o[12], &o[13]))
+    return NULL;
+  enum { J0, UN, XL, XU, CE, AA, BB, HU, BM, Q0, UU, SL, PR, QDD };
+  static const char *bn[14] = {"J0", "u_nom", "x_l", "x_u", "centre", "A", "b", "h_u",
+                               "b_model", "q0", "u", "slack", "pred_rows", "qdd_pred"};
+  static const int writable[14] = {0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1};
+  Buf buf[14];
+  memset(buf, 0, sizeof(buf));
+  int got = 0;
+  PyObject *result = NULL, *Au_obj = NULL;
+  for (; got < 14; got++)
+    if (get_vec(o[got], &buf[got], writable[got], bn[got]) < 0) goto done;
+  {
+    const Py_ssize_t m = buf[UN].b.len / 8, rows = buf[BB].b.len / 8, ns = buf[BM].b.len / 8;
+    const Py_ssize_t len[14] = {m * m, m, m, m, m, rows * m, rows, rows, ns, m, m, rows, ns, m};
+    for (int k = 0; k < 14; k++)
+      if (buf[k].b.len != 8 * len[k]) {
+        PyErr_Format(PyExc_ValueError, "qp_pass: %s has %zd items, expected %zd", bn[k],
+                     buf[k].b.len / 8, len[k]);
+        goto done;
+      }
+    if (m < 1 || m > MAXM || rows < 1 || ns + m > rows || !PyTuple_Check(names) ||
+        PyTuple_GET_SIZE(names) != rows) {
+      PyErr_SetString(PyExc_ValueError,
+                      "qp_pass: 1 <= m <= 16 joints, b_model's rows and the q_max rows within "
+                      "A's, and a tuple of the rows' names");
+      goto done;
+    }
+    const double *un = buf[UN].b.buf, *xl0 = buf[XL].b.buf, *xu0 = buf[XU].b.buf,
+                 *ce = buf[CE].b.buf, *b = buf[BB].b.buf;
+    double *u = buf[UU].b.buf;
+    double xl[MAXM], xu[MAXM], c[MAXM], x[MAXM];
+    for (Py_ssize_t k = 0; k < m; k++) {
+      xl[k] = xl0[k];
+      xu[k] = xu0[k];
+    }
+    if (f_box)       /* box: numpy.maximum(lo, centre - half), numpy.minimum(hi, centre + half) */
+      for (Py_ssize_t k = 0; k < m; k++) {
+        const double l = ce[k] - half, h = ce[k] + half;
+        xl[k] = (xl0[k] >= l || isnan(xl0[k])) ? xl0[k] : l;
+        xu[k] = (xu0[k] <= h || isnan(xu0[k])) ? xu0[k] : h;
+      }
+    int kind = -1, code = 0, ok = 1;
+    for (Py_ssize_t k = 0; k < m && ok; k++) ok = un[k] >= xl[k];    /* all_ge(u, xl) */
+    for (Py_ssize_t k = 0; k < m && ok; k++) ok = xu[k] >= un[k];    /* all_ge(xu, u) */
+    if (ok) {
+      Au_obj = PyObject_CallMethod(o[AA], "dot", "O", o[UN]);
+      if (Au_obj == NULL) goto done;
+      Buf ga;
+      if (get_vec(Au_obj, &ga, 0, "A.dot(u)") < 0) goto done;
+      const double *Au = ga.b.buf;
+      for (Py_ssize_t r = 0; r < rows && ok; r++) ok = Au[r] >= b[r];
+      release(&ga);
+      if (ok) {
+        kind = 0;
+        for (Py_ssize_t k = 0; k < m; k++) u[k] = un[k];
+      } else {
+        Py_CLEAR(Au_obj);
+      }
+    }
+    if (kind < 0) {
+      for (Py_ssize_t k = 0; k < m; k++) c[k] = -2.0 * un[k];
+      int iters = 0;
+      code = gi_run((int)m, (int)rows, buf[J0].b.buf, c, buf[AA].b.buf, b, buf[HU].b.buf, xl,
+                    xu, 1000, FEAS_TOL, x, &iters);
+      kind = 1;
+      if (code > 0 && f_box) {     /* infeasible within the rate limit: the full torque range */
+        code = gi_run((int)m, (int)rows, buf[J0].b.buf, c, buf[AA].b.buf, b, buf[HU].b.buf,
+                      xl0, xu0, 1000, FEAS_TOL, x, &iters);
+        kind = 2;
+      }
+      if (code < 0) {
+        PyErr_NoMemory();
+        goto done;
+      }
+      if (code > 0) {
+        result = Py_BuildValue("(iiOO)", f_box ? 3 : 4, code, Py_None, Py_None);
+        goto done;
+      }
+      for (Py_ssize_t k = 0; k < m; k++) {       /* clip: minimum(maximum(x, -u_max), u_max) */
+        const double a = (x[k] >= -u_max || isnan(x[k])) ? x[k] : -u_max;
+        u[k] = (a <= u_max || isnan(a)) ? a : u_max;
+      }
+      Au_obj = PyObject_CallMethod(o[AA], "dot", "O", o[UU]);
+      if (Au_obj == NULL) goto done;
+    }
+    /* robust_post: slack, the active names, the next step's predictions */
+    Buf ga;
+    if (get_vec(Au_obj, &ga, 0, "A.dot(u)") < 0) goto done;
+    if (ga.b.len != 8 * rows) {
+      release(&ga);
+      PyErr_SetString(PyExc_ValueError, "qp_pass: A.dot(u) is not of A's rows");
+      goto done;
+    }
+    const double *Au = ga.b.buf;
+    double *sl = buf[SL].b.buf;
+    PyObject *active = PyList_New(0);
+    if (active == NULL) {
+      release(&ga);
+      goto done;
+    }
+    for (Py_ssize_t r = 0; r < rows; r++) {
+      sl[r] = Au[r] - b[r];
+      if (sl[r] < 1e-6 * (1.0 + fabs(b[r])) &&
+          PyList_Append(active, PyTuple_GET_ITEM(names, r)) < 0) {
+        Py_DECREF(active);
+        release(&ga);
+        goto done;
+      }
+    }
+    if (f_pred) {
+      const double *bm = buf[BM].b.buf;
+      double *pr = buf[PR].b.buf;
+      for (Py_ssize_t r = 0; r < ns; r++) pr[r] = Au[r] - bm[r] + eps;
+    }
+    if (f_joint) {
+      const double *q0 = buf[Q0].b.buf;
+      double *qdd = buf[QDD].b.buf;
+      for (Py_ssize_t j = 0; j < m; j++) qdd[j] = -Au[ns + j] + q0[j];
+    }
+    release(&ga);
+    result = Py_BuildValue("(iiON)", kind, code, Au_obj, active);
+  }
+done:
+  Py_XDECREF(Au_obj);
+  for (int k = 0; k < got; k++) release(&buf[k]);
+  return result;
+}
+
 static PyMethodDef methods[] = {
     {"finite_sum", finite_sum, METH_O, finite_sum_doc},
     {"box", box, METH_VARARGS, box_doc},
@@ -1682,6 +1836,7 @@ static PyMethodDef methods[] = {
     {"robust_pre_step", robust_pre_step, METH_VARARGS, robust_pre_step_doc},
     {"robust_post", robust_post, METH_VARARGS, robust_post_doc},
     {"workspace_row", workspace_row, METH_VARARGS, workspace_row_doc},
+    {"qp_pass", qp_pass, METH_VARARGS, qp_pass_doc},
     {"align_frames", align_frames, METH_VARARGS, align_frames_doc},
     {NULL, NULL, 0, NULL},
 };

@@ -105,3 +105,138 @@ def test_compiled_touch_memory_matches_the_reference_through_a_loss_of_touch():
         runs.append(out)
     for a, b in zip(*runs):
         np.testing.assert_array_equal(a, b)
+
+
+def _qp_half_episode(hand, agent, seed, steps, fused, monkeypatch):
+    """A closed loop with the default filter (randomised objects but for the robust PID, which
+    holds the reset's object at rest, where u_nom meets every row); ``fused`` False: the plan sees no compiled
+    GI (``gi_qp.compiled`` patched once the filter's QP holds its solver), so the QP half runs
+    as separate calls (DenseQP's compiled GI, the box, skip test, clip and post kernels)."""
+    from blindgrasp_gym.wrappers import safety_filter as sf
+
+    env = BlindGraspEnv(hand=hand, randomize=agent != "robust-pid")
+    f = GraspSafetyFilter(env)
+    kinds = []
+    rob = f.filter._robust
+    real = rob.qp_pass
+
+    def spy(*args, **kwargs):
+        out = real(*args, **kwargs)
+        kinds.append(out[0])
+        return out
+    rob.qp_pass = spy
+    with monkeypatch.context() as mp:
+        if not fused:
+            mp.setattr(sf.gi_qp, "compiled", lambda: None)
+        policy = make_agent(agent, env)
+        obs, _ = f.reset(seed=seed)
+        policy.reset()
+        us, reps = [], []
+        for _ in range(steps):
+            obs, _, term, trunc, info = f.step(policy.act(obs))
+            rep = info["safety_filter"]
+            us.append(rep["u"])
+            reps.append((rep["fallback"], rep["status"], rep.get("skipped"), rep.get("relaxed"),
+                         rep.get("rate_limit_released"), rep.get("backup"), rep["active"],
+                         repr(sorted(rep["barriers"].items()))))
+            if term or trunc:
+                break
+    flt = f.filter
+    state = [flt.error_envelope, flt.joint_bias, flt._pred_rows, flt._qdd_pred]
+    return np.array(us), reps, state, kinds
+
+
+@pytest.mark.compiled
+def test_the_fused_qp_half_takes_the_separate_calls_steps(monkeypatch):
+    seen = set()
+    for hand, agent, seed in (("HandModel1", "robust-pid", 0), ("Allegro", "random", 3),
+                              ("Allegro", "push-away", 21), ("Allegro10x", "random", 5)):
+        u, rep, state, kinds = _qp_half_episode(hand, agent, seed, 300, True, monkeypatch)
+        u2, rep2, state2, kinds2 = _qp_half_episode(hand, agent, seed, 300, False, monkeypatch)
+        assert len(kinds) == len(u) and not kinds2     # every step fused, or none
+        np.testing.assert_array_equal(u, u2)
+        assert rep == rep2
+        for a, b in zip(state, state2):
+            np.testing.assert_array_equal(a, b)
+        seen |= set(kinds)
+    # skipped, solved, solved over the full box, infeasible over both (then relaxed)
+    assert {0, 1, 2, 3} <= seen
+
+
+@pytest.mark.compiled
+def test_the_fused_qp_half_names_a_mis_sized_array():
+    flt = GraspConstraintFilter(BlindGraspEnv(hand="HandModel1"))
+    rob, m, rows = flt._robust, flt.m, flt.rows
+    A, b = np.zeros((rows, m)), np.full(rows, -1.0)
+    args = dict(J0=np.eye(m) / np.sqrt(2.0), u_nom=np.zeros(m), xl=flt._qp_xl, xu=flt._qp_xu,
+                centre=None, half=0.0, A=A, b=b, h_u=flt._qp_hu, u_max=flt.u_max, eps=0.0,
+                b_model=np.zeros(flt.n_slip), slip=True, joint=True)
+    kind, code, u, Au, slack, active = rob.qp_pass(**args)
+    assert (kind, code, active) == (0, 0, [])          # u_nom = 0 meets A u = 0 >= -1
+    np.testing.assert_array_equal(u, np.zeros(m))
+    with pytest.raises(ValueError, match="qp_pass: A has"):     # the rows come from b
+        rob.qp_pass(**dict(args, b=np.zeros(rows - 1)))
+    with pytest.raises(ValueError, match="x_l has"):
+        rob.qp_pass(**dict(args, xl=np.zeros(m + 1)))
+
+
+def _qp_half_by_separate_calls(flt, J0, u_nom, centre, half, A, b, eps, b_model):
+    """What ``qp_pass`` replaces, call by call: the box kernel, the skip test (``all_ge`` and
+    A.dot), DenseQP's GI over the tightened then the full box, the clip kernel, ``post``."""
+    rob, xl0, xu0 = flt._robust, flt._qp_xl, flt._qp_xu
+    xl, xu = (xl0, xu0) if centre is None else rob.box(xl0, xu0, centre, half)
+    Au = A.dot(u_nom) if rob.all_ge(u_nom, xl) and rob.all_ge(xu, u_nom) else None
+    if Au is not None and rob.all_ge(Au, b):
+        kind, code, u = 0, 0, u_nom.copy()
+    else:
+        c = -2.0 * u_nom
+        res, kind = flt.qp.solve(flt._qp_P, c, flt._qp_A, flt._qp_b, A, b, flt._qp_hu, xl, xu), 1
+        if not res.solved and centre is not None:
+            res, kind = flt.qp.solve(flt._qp_P, c, flt._qp_A, flt._qp_b, A, b, flt._qp_hu, xl0,
+                                     xu0), 2
+        if not res.solved:
+            return 3 if centre is not None else 4, res.status, None, None, None, None
+        code, u = 0, rob.clip(res.x, -flt.u_max, flt.u_max)
+        Au = A.dot(u)
+    slack, names, pred, qdd = rob.post(Au, b, eps, b_model, True, True)
+    return kind, code, u, Au, slack, names, pred.copy(), qdd.copy()
+
+
+@pytest.mark.compiled
+def test_the_fused_qp_half_matches_the_separate_calls_on_made_up_qps():
+    from blindgrasp_gym import gi_qp
+
+    flt = GraspConstraintFilter(BlindGraspEnv(hand="HandModel1"))
+    rob, m, rows, ns, u_max = flt._robust, flt.m, flt.rows, flt.n_slip, flt.u_max
+    J0 = gi_qp.inverse_cholesky(flt._qp_P)
+    rng = np.random.default_rng(7)
+    kinds = set()
+    for case in range(400):
+        A = rng.normal(size=(rows, m))
+        u_nom = rng.uniform(-0.5, 0.5, m) * u_max
+        b = A.dot(u_nom) - rng.uniform(0.0, 1.0, rows)        # u_nom meets every row ...
+        if case % 4 == 1:
+            b[rng.integers(rows)] += 2.0                      # ... or one row not
+        elif case % 4 == 2:
+            b += rng.uniform(0.0, 5.0, rows)                  # ... or many (some infeasible)
+        centre = None if case % 5 == 0 else u_nom + rng.normal(scale=0.1 * u_max, size=m)
+        if case % 7 == 3 and centre is not None:
+            u_nom[rng.integers(m)] = centre[0] + 10 * u_max   # outside the box, above
+        half = 0.05 * u_max
+        b_model = rng.normal(size=ns)
+        rob.q0[:] = rng.normal(size=m)                     # the joint rows' drift (kept array)
+        got = rob.qp_pass(J0, u_nom, flt._qp_xl, flt._qp_xu, centre, half, A, b, flt._qp_hu,
+                          u_max, 0.03, b_model, True, True)
+        kinds.add(got[0])
+        pred, qdd = rob.pred.copy(), rob.qdd.copy()      # (the kept arrays: post rewrites them)
+        want = _qp_half_by_separate_calls(flt, J0, u_nom, centre, half, A, b, 0.03, b_model)
+        assert got[0] == want[0]
+        if got[0] >= 3:
+            assert gi_qp.STATUS[got[1]] == want[1]
+            continue
+        for a, w in zip(got[2:5], want[2:5]):
+            np.testing.assert_array_equal(a, w)
+        assert got[5] == want[5]
+        np.testing.assert_array_equal(pred, want[6])
+        np.testing.assert_array_equal(qdd, want[7])
+    assert kinds == {0, 1, 2, 3, 4}

@@ -79,7 +79,7 @@ def load_rows_kernel() -> tuple[Any, str]:
 #: :func:`load_robust_kernel` gives them.
 ROBUST_FUNCTIONS = ("robust_terms", "robust_pre", "robust_post", "touch_forces", "force_sum",
                     "all_ge", "finite_sum", "box", "clip", "robust_pre_step", "workspace_row",
-                    "align_frames")
+                    "align_frames", "qp_pass")
 
 
 def load_robust_kernel() -> tuple[Any, ...] | None:
@@ -240,7 +240,7 @@ class CompiledRobustTerms:
                  iforce: np.ndarray, names: list[str]) -> None:
         (self.kernel, self.pre_kernel, self.post_kernel, self.force_kernel, self.sum_kernel,
          self.all_ge, self._finite_sum, self._box, self._clip, self.pre_step_kernel,
-         self.workspace_kernel, self.align_kernel) = kernels
+         self.workspace_kernel, self.align_kernel, self.qp_kernel) = kernels
         # every row's name, the thesis's rows first and the filter's extra rows after them:
         # the slack and the active set (:meth:`active`, :meth:`post`) cover them all
         self.names = tuple(names)
@@ -467,6 +467,30 @@ class CompiledRobustTerms:
             Au[:ns] if slip else dummy, b_model, pred, Au[ns:ns + m] if joint else dummy,
             self.q0, qdd)
         return slack, names, (pred if slip else None), (qdd if joint else None)
+
+    def qp_pass(self, J0: np.ndarray, u_nom: np.ndarray, xl: np.ndarray, xu: np.ndarray,
+                centre: np.ndarray | None, half: float, A: np.ndarray, b: np.ndarray,
+                h_u: np.ndarray, u_max: float, eps: float, b_model: np.ndarray, slip: bool,
+                joint: bool) -> tuple[int, int, np.ndarray | None, np.ndarray | None,
+                                      np.ndarray | None, list[str] | None]:
+        """The filter step's QP half in one ``qp_pass`` call: :meth:`box` (around ``centre``
+        by ``half``, when ``centre`` is given), the skip test (u_nom meets every bound and
+        row), else the ``"gi"`` solve from ``J0`` (again over the full box ``xl``, ``xu`` when
+        the tightened one is infeasible) and :meth:`clip` to ±``u_max``, then :meth:`post`;
+        each as its own kernel does it, so the same bits. (kind, the last solve's exit code,
+        u, A u, slack, the active names; the predictions into :attr:`pred` and :attr:`qdd`
+        when ``slip`` and ``joint``); kind 0: u_nom kept, 1: solved, 2: solved over the full
+        box; 3 and 4: infeasible over both boxes or over the one (no tightened box), and then
+        u, A u, slack and the names are None."""
+        m = self.m
+        u, slack = np.empty(m), np.empty(self.rows)
+        box = centre is not None
+        kind, code, Au, names = self.qp_kernel(
+            (int(box), int(slip), int(joint)), eps, half, u_max, self.names, J0, u_nom, xl, xu,
+            centre if box else xl, A, b, h_u, b_model, self.q0, u, slack, self.pred, self.qdd)
+        if kind >= 3:
+            return kind, code, None, None, None, None
+        return kind, code, u, Au, slack, names
 
     def predictions(self, eps: float, Aslip_u: np.ndarray | None, b_model: np.ndarray,
                     Ajoint_u: np.ndarray | None, q0: np.ndarray

@@ -1368,7 +1368,8 @@ class GraspConstraintFilter:
         decay e^{−T_s/τ}, the rate limit's step (N·m) or None, the active set and the
         predictions in one compiled call after the step, the gravity, the mass guess,
         ``robust_pre_step``'s parameters and flags, the rows and the robust terms in one
-        method (:meth:`_rows_fast`), ``_rows``)."""
+        method (:meth:`_rows_fast`), ``_rows``, J₀ of the QP half in one compiled call
+        (:meth:`CompiledRobustTerms.qp_pass`) or None)."""
         s, robust = self.settings, self._robust
         pre_fast = robust is not None and (s.touch_hold_s > 0 or s.margin_gain > 0)
         fast = (robust is not None and (
@@ -1384,8 +1385,13 @@ class GraspConstraintFilter:
                                if mass else 0.0, self.mass_guess])
         pre_flags = (int(s.touch_hold_s > 0), int(s.margin_gain > 0), 0, int(mass))
         fused = pre_fast and fast and self._rows is not None
+        # the QP half in one compiled call (CompiledRobustTerms.qp_pass): the default's
+        # steps, with GI's compiled twin as the solver and J₀ = L⁻ᵀ of the constant P = 2I
+        fused_qp = (one_post and s.skip_feasible and self._rows is not None
+                    and self.qp.solver == "gi" and gi_qp.compiled() is not None)
+        J0 = gi_qp.inverse_cholesky(self._qp_P) if fused_qp else None
         plan = (_settings_writes[0], robust, self.backup_policy, pre_fast, fast, decay, du,
-                one_post, g, self.mass_guess, pre_params, pre_flags, fused, self._rows)
+                one_post, g, self.mass_guess, pre_params, pre_flags, fused, self._rows, J0)
         self._plan = plan
         return plan
 
@@ -1436,6 +1442,9 @@ class GraspConstraintFilter:
         u = None
         ns = self.n_slip
         b_model = None
+        kind = -1                 # qp_pass's outcome (-1: not run; 0-2: u, slack, predictions)
+        pred: np.ndarray | None = None     # the next step's predictions (compiled robust terms)
+        qdd: np.ndarray | None = None
         built = False             # the rows were built this step (report["barriers"] holds them)
         fast = False              # the compiled robust terms ran (CompiledRobustTerms)
         Au = None                 # A u at the torque u (one product for the slack, active set
@@ -1511,14 +1520,50 @@ class GraspConstraintFilter:
                 if self.backup_policy is not None:
                     u_nom = self._backup_nominal(obs, u_nom, report, low)
                 xl, xu = self._qp_xl, self._qp_xu
-                if du is not None and self._u_applied is not None:
+                J0 = plan[14] if fast else None
+                kind = -1
+                if J0 is not None:
+                    # the lines below in one compiled call (the same kernels' steps, the same
+                    # bits): the box, the skip test, GI over the tightened and then the full
+                    # box, the clip, the slack, the active set and the next step's predictions
+                    rob = cast(CompiledRobustTerms, robust)
+                    centre = self._u_applied if du is not None else None
+                    kind, code, u_f, Au_f, slack_f, active = rob.qp_pass(
+                        J0, u_nom, xl, xu, centre, 0.0 if du is None else du, A, b,
+                        self._qp_hu, self.u_max, s.slip_margin, cast(np.ndarray, b_model),
+                        s.margin_gain > 0, s.joint_observer > 0)
+                    if kind < 3:
+                        u = cast(np.ndarray, u_f)
+                        Au, slack = cast(np.ndarray, Au_f), cast(np.ndarray, slack_f)
+                        report["active"] = active
+                        if kind == 0:
+                            report["skipped"] = True
+                        else:
+                            if kind == 2:
+                                report["rate_limit_released"] = True
+                            report["status"] = "solved"
+                        pred, qdd = rob.pred, rob.qdd
+                        self.last_A, self.last_b = A, b
+                    else:       # infeasible: the relaxed QP (or the fallback) below
+                        if kind == 3:
+                            report["rate_limit_released"] = True
+                        report["status"] = gi_qp.STATUS[code]
+                elif du is not None and self._u_applied is not None:
                     if robust is not None:
                         xl, xu = robust.box(xl, xu, self._u_applied, du)
                     else:
                         xl = np.maximum(xl, self._u_applied - du)
                         xu = np.minimum(xu, self._u_applied + du)
                 # (the compiled rows are checked in C)
-                if self._rows is None and not math.isfinite(A.sum() + b.sum()):
+                if kind >= 0:
+                    if kind >= 3:
+                        u = self._relaxed_torque(A, b, u_nom, report)
+                        if u is not None:
+                            post = True
+                            self.last_A, self.last_b = A, b
+                        else:
+                            reason = f"QP {report['status']}"
+                elif self._rows is None and not math.isfinite(A.sum() + b.sum()):
                     reason = "non-finite constraints"
                 elif s.skip_feasible and (Au := self._meets(u_nom, xl, xu, A, b)) is not None:
                     # u_nom meets every row and bound: it is the QP's solution, no solve
@@ -1539,22 +1584,17 @@ class GraspConstraintFilter:
                         res = self.qp.solve(self._qp_P, c, self._qp_A, self._qp_b,
                                             A, b, self._qp_hu, self._qp_xl, self._qp_xu)
                         report["rate_limit_released"] = True
-                    if not res.solved and s.relax is not None:
-                        res = self._solve_relaxed(A, b, u_nom, self._qp_xl, self._qp_xu)
-                        report["relaxed"] = True
-                        self.stats["relaxed"] += int(res.solved)
                     report["status"] = res.status
-                    if res.solved:
-                        x = cast(np.ndarray, res.x)   # a solved QPResult has its x
-                        u = (robust.clip(x, -self.u_max, self.u_max) if robust is not None
-                             else np.minimum(np.maximum(x, -self.u_max), self.u_max))
+                    u = (self._clipped(cast(np.ndarray, res.x)) if res.solved
+                         else self._relaxed_torque(A, b, u_nom, report))
+                    if u is not None:
                         if one_post:
                             post = True
                         else:
                             slack, report["active"], Au = self._active(A, b, u, fast)
                         self.last_A, self.last_b = A, b
                     else:
-                        reason = f"QP {res.status}"
+                        reason = f"QP {report['status']}"
         a = s.lipschitz
         state = None
         if a is not None:
@@ -1585,7 +1625,8 @@ class GraspConstraintFilter:
             k, now = int(self.stats["steps"]) % 10, "rate_limit_released" in report
             self._n_released += now - self._released[k]
             self._released[k] = now
-        if built and fast:               # next step's predictions below, in one compiled call
+        if built and fast and not (0 <= kind < 3 and u is not None):
+            # next step's predictions below, in one compiled call (qp_pass made them already)
             r, m = ns, self.m
             rob = cast(CompiledRobustTerms, robust)
             if post:                     # with the slack and the active set
@@ -1858,6 +1899,24 @@ class GraspConstraintFilter:
             return u_nom
         report["backup"] = True
         return np.clip(u, -self.u_max, self.u_max)
+
+    def _clipped(self, x: np.ndarray) -> np.ndarray:
+        """x clipped to ±u_max, a fresh array (compiled with the robust terms)."""
+        robust = self._robust
+        return (robust.clip(x, -self.u_max, self.u_max) if robust is not None
+                else np.minimum(np.maximum(x, -self.u_max), self.u_max))
+
+    def _relaxed_torque(self, A: np.ndarray, b: np.ndarray, u_nom: np.ndarray,
+                        report: dict[str, Any]) -> np.ndarray | None:
+        """After an infeasible QP: the relaxed QP's torque (``relax``), clipped, or None (no
+        ``relax``, or it failed too); ``report``'s ``relaxed`` and ``status`` set as it ran."""
+        if self.settings.relax is None:
+            return None
+        res = self._solve_relaxed(A, b, u_nom, self._qp_xl, self._qp_xu)
+        report["relaxed"] = True
+        self.stats["relaxed"] += int(res.solved)
+        report["status"] = res.status
+        return self._clipped(cast(np.ndarray, res.x)) if res.solved else None
 
     def _solve_relaxed(self, A: np.ndarray, b: np.ndarray, u_nom: np.ndarray, xl: np.ndarray,
                        xu: np.ndarray) -> QPResult:
