@@ -107,13 +107,11 @@ def test_compiled_touch_memory_matches_the_reference_through_a_loss_of_touch():
         np.testing.assert_array_equal(a, b)
 
 
-def _qp_half_episode(hand, agent, seed, steps, fused, monkeypatch):
+def _qp_half_episode(hand, agent, seed, steps, fused):
     """A closed loop with the default filter (randomised objects but for the robust PID, which
-    holds the reset's object at rest, where u_nom meets every row); ``fused`` False: the plan sees no compiled
-    GI (``gi_qp.compiled`` patched once the filter's QP holds its solver), so the QP half runs
-    as separate calls (DenseQP's compiled GI, the box, skip test, clip and post kernels)."""
-    from blindgrasp_gym.wrappers import safety_filter as sf
-
+    holds the reset's object at rest, where u_nom meets every row); ``fused`` False
+    (``fuse_qp``): the QP half as separate calls (DenseQP's compiled GI, the box, skip test,
+    clip and post kernels)."""
     env = BlindGraspEnv(hand=hand, randomize=agent != "robust-pid")
     f = GraspSafetyFilter(env)
     kinds = []
@@ -125,34 +123,32 @@ def _qp_half_episode(hand, agent, seed, steps, fused, monkeypatch):
         kinds.append(out[0])
         return out
     rob.qp_pass = spy
-    with monkeypatch.context() as mp:
-        if not fused:
-            mp.setattr(sf.gi_qp, "compiled", lambda: None)
-        policy = make_agent(agent, env)
-        obs, _ = f.reset(seed=seed)
-        policy.reset()
-        us, reps = [], []
-        for _ in range(steps):
-            obs, _, term, trunc, info = f.step(policy.act(obs))
-            rep = info["safety_filter"]
-            us.append(rep["u"])
-            reps.append((rep["fallback"], rep["status"], rep.get("skipped"), rep.get("relaxed"),
-                         rep.get("rate_limit_released"), rep.get("backup"), rep["active"],
-                         repr(sorted(rep["barriers"].items()))))
-            if term or trunc:
-                break
+    f.filter.fuse_qp = fused
+    policy = make_agent(agent, env)
+    obs, _ = f.reset(seed=seed)
+    policy.reset()
+    us, reps = [], []
+    for _ in range(steps):
+        obs, _, term, trunc, info = f.step(policy.act(obs))
+        rep = info["safety_filter"]
+        us.append(rep["u"])
+        reps.append((rep["fallback"], rep["status"], rep.get("skipped"), rep.get("relaxed"),
+                     rep.get("rate_limit_released"), rep.get("backup"), rep["active"],
+                     repr(sorted(rep["barriers"].items()))))
+        if term or trunc:
+            break
     flt = f.filter
     state = [flt.error_envelope, flt.joint_bias, flt._pred_rows, flt._qdd_pred]
     return np.array(us), reps, state, kinds
 
 
 @pytest.mark.compiled
-def test_the_fused_qp_half_takes_the_separate_calls_steps(monkeypatch):
+def test_the_fused_qp_half_takes_the_separate_calls_steps():
     seen = set()
     for hand, agent, seed in (("HandModel1", "robust-pid", 0), ("Allegro", "random", 3),
                               ("Allegro", "push-away", 21), ("Allegro10x", "random", 5)):
-        u, rep, state, kinds = _qp_half_episode(hand, agent, seed, 300, True, monkeypatch)
-        u2, rep2, state2, kinds2 = _qp_half_episode(hand, agent, seed, 300, False, monkeypatch)
+        u, rep, state, kinds = _qp_half_episode(hand, agent, seed, 300, True)
+        u2, rep2, state2, kinds2 = _qp_half_episode(hand, agent, seed, 300, False)
         assert len(kinds) == len(u) and not kinds2     # every step fused, or none
         np.testing.assert_array_equal(u, u2)
         assert rep == rep2

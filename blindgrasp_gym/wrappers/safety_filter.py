@@ -758,6 +758,7 @@ class GraspConstraintFilter:
         self._nominal_buffers: tuple[Any, ...] | None = None
         self._gg: tuple[Any, float] = (None, 0.0)   # (gravity, ‖gravity‖²) of the mass observer
         self._plan: tuple[Any, ...] = (-1,)   # made by _step_plan on the first step
+        self._fuse_qp = True
         robust = load_robust_kernel()
         #: the robustness ingredients' compiled path (None: the NumPy reference methods)
         self._robust = (CompiledRobustTerms(robust, n=self.n, m=self.m, l_s=s.l_s,
@@ -783,6 +784,20 @@ class GraspConstraintFilter:
                     # before it)
                     spare_rows=self.n_workspace if not self.n_ceiling else 0)
         self.reset()
+
+    @property
+    def fuse_qp(self) -> bool:
+        """Whether the QP half of a step runs as one compiled call
+        (:meth:`CompiledRobustTerms.qp_pass`) where it can (the compiled robust terms and
+        rows, ``skip_feasible``, the ``"gi"`` solver's compiled twin): True by default; False
+        runs the same steps as separate calls, the same bits (for comparison:
+        ``benchmarks/bench_fused_qp.py``, ``tests/test_compiled_rows_robust.py``)."""
+        return self._fuse_qp
+
+    @fuse_qp.setter
+    def fuse_qp(self, value: bool) -> None:
+        self._fuse_qp = bool(value)
+        self._plan = (-1,)                # made again at the next step
 
     @property
     def backend(self) -> str:
@@ -1387,7 +1402,7 @@ class GraspConstraintFilter:
         fused = pre_fast and fast and self._rows is not None
         # the QP half in one compiled call (CompiledRobustTerms.qp_pass): the default's
         # steps, with GI's compiled twin as the solver and J₀ = L⁻ᵀ of the constant P = 2I
-        fused_qp = (one_post and s.skip_feasible and self._rows is not None
+        fused_qp = (self._fuse_qp and one_post and s.skip_feasible and self._rows is not None
                     and self.qp.solver == "gi" and gi_qp.compiled() is not None)
         J0 = gi_qp.inverse_cholesky(self._qp_P) if fused_qp else None
         plan = (_settings_writes[0], robust, self.backup_policy, pre_fast, fast, decay, du,
