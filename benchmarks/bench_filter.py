@@ -209,7 +209,9 @@ STAGES = (("touch memory + error envelope (+ mass observer)", "", "_robust_pre")
           ("QP (DenseQP, the default's solver)", "qp", "solve"),
           ("slack + active set (apart)", "", "_active"),
           ("next step's predictions (apart)", "_robust", "predictions"),
-          ("slack, active set, predictions (one call)", "_robust", "post"))
+          ("slack, active set, predictions (one call)", "_robust", "post"),
+          ("QP half in one call: box, skip test, GI, clip, slack, predictions", "_robust",
+           "qp_pass"))
 
 
 def stages(hand: str, steps: int, nominal: str) -> dict:
