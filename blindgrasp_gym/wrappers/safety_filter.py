@@ -1027,7 +1027,7 @@ class GraspConstraintFilter:
         (the default configuration's step: the same calls of the same kernels, without the
         layers between them): (Â, b̂ with the robust terms, the barrier values, the backup
         trigger). Raises as :meth:`constraints` does."""
-        rows = cast(CompiledRows, self._rows)
+        rows: CompiledRows = self._rows  # type: ignore[assignment]  # (the plan chose this)
         params = rows.params()
         if params is None:          # (a custom α: the plan does not choose this method then)
             A, b, barriers = self.constraints(o_rows)
@@ -1051,7 +1051,7 @@ class GraspConstraintFilter:
         flags = self._observer_flags()
         meas, joint = flags[0], flags[2]
         qdd_pred, qd_prev = self._qdd_pred, self._qd_prev
-        robust = cast(CompiledRobustTerms, self._robust)
+        robust: CompiledRobustTerms = self._robust  # type: ignore[assignment]
         dt = self.control_dt
         p = robust.params
         if robust._params_key != (_settings_writes[0], dt):
@@ -1116,7 +1116,8 @@ class GraspConstraintFilter:
         pred = self._pred_rows if flags[1] else None
         if pred is not None:
             flags = (flags[0], flags[1], 1, flags[3])
-        out, touch, mass = cast(CompiledRobustTerms, self._robust).pre_step(
+        robust: CompiledRobustTerms = self._robust  # type: ignore[assignment]
+        out, touch, mass = robust.pre_step(
             obs, flags, plan[10], self.Lambda, self._touch_rows, self._lost_s,
             self.error_envelope, pred, self._pred_frames, self._pred_on, self.object.mass)
         if flags[3]:
@@ -1436,6 +1437,9 @@ class GraspConstraintFilter:
         reason = None
         s = self.settings
         robust = self._robust
+        # the compiled robust terms where the step's plan runs them (``fast``): typed so, with
+        # no runtime cast on the hot path (typing.cast is a call)
+        rob: CompiledRobustTerms = robust  # type: ignore[assignment]
         plan = self._plan
         if (plan[0] != _settings_writes[0] or plan[1] is not robust
                 or plan[2] is not self.backup_policy or plan[8] is not self.gravity
@@ -1458,6 +1462,7 @@ class GraspConstraintFilter:
         ns = self.n_slip
         b_model = None
         kind = -1                 # qp_pass's outcome (-1: not run; 0-2: u, slack, predictions)
+        slack: np.ndarray                  # A u − b̂ at the torque sent (where rows were built)
         pred: np.ndarray | None = None     # the next step's predictions (compiled robust terms)
         qdd: np.ndarray | None = None
         built = False             # the rows were built this step (report["barriers"] holds them)
@@ -1506,7 +1511,7 @@ class GraspConstraintFilter:
                 if fast:        # the same as the reference lines below, in one compiled call
                     if not plan[12]:     # (else _rows_fast ran them)
                         low = self._robust_terms(o_rows, obs, b)
-                    b_model = cast(CompiledRobustTerms, robust).b_model
+                    b_model = rob.b_model
                 else:
                     b_model = b[:ns].copy()
                     if s.measured_rates:
@@ -1524,7 +1529,7 @@ class GraspConstraintFilter:
                 if self.n_workspace:
                     jl = slice(ns, ns + self.m)
                     if s.joint_observer > 0:      # the model's q0 of the q_max rows, and d̂
-                        q0 = (cast(CompiledRobustTerms, robust).q0 if fast else
+                        q0 = (rob.q0 if fast else
                               self._row_drift(b_joint, self._H[jl], -obs[self._iqd],
                                               self._B[jl]))
                         bias = self.joint_bias
@@ -1541,15 +1546,13 @@ class GraspConstraintFilter:
                     # the lines below in one compiled call (the same kernels' steps, the same
                     # bits): the box, the skip test, GI over the tightened and then the full
                     # box, the clip, the slack, the active set and the next step's predictions
-                    rob = cast(CompiledRobustTerms, robust)
                     centre = self._u_applied if du is not None else None
-                    kind, code, u_f, Au_f, slack_f, active = rob.qp_pass(
+                    # (u, A u and the slack are None only where kind >= 3)
+                    kind, code, u, Au, slack, active = rob.qp_pass(  # type: ignore[assignment]
                         J0, u_nom, xl, xu, centre, 0.0 if du is None else du, A, b,
-                        self._qp_hu, self.u_max, s.slip_margin, cast(np.ndarray, b_model),
-                        s.margin_gain > 0, s.joint_observer > 0)
+                        self._qp_hu, self.u_max, s.slip_margin,
+                        b_model, s.margin_gain > 0, s.joint_observer > 0)  # type: ignore[arg-type]
                     if kind < 3:
-                        u = cast(np.ndarray, u_f)
-                        Au, slack = cast(np.ndarray, Au_f), cast(np.ndarray, slack_f)
                         report["active"] = active
                         if kind == 0:
                             report["skipped"] = True
@@ -1643,7 +1646,6 @@ class GraspConstraintFilter:
         if built and fast and not (0 <= kind < 3 and u is not None):
             # next step's predictions below, in one compiled call (qp_pass made them already)
             r, m = ns, self.m
-            rob = cast(CompiledRobustTerms, robust)
             if post:                     # with the slack and the active set
                 if Au is None:
                     Au = A.dot(u)        # (A @ u: the same BLAS call, fewer layers)
@@ -1680,10 +1682,10 @@ class GraspConstraintFilter:
                 if fast:
                     # the kernel's kept array, not a copy: the next step reads it (its touch
                     # memory and envelope, _robust_pre) before its robust terms rewrite it
-                    frames = cast(CompiledRobustTerms, robust).frames
+                    frames = rob.frames
                     if s.pyramid_align:  # turned as the rows' were (aligned_frames)
-                        cast(CompiledRobustTerms, robust).align(
-                            self._turn, frames, cast(np.ndarray, self._turn_force), self._touch)
+                        rob.align(self._turn, frames, self._turn_force,  # type: ignore[arg-type]
+                                  self._touch)
                 else:
                     normals = np.where(self._touch[:, None], o_rows[self._inormal], self._ez)
                     frames = contact_frames(normals)
@@ -1821,7 +1823,8 @@ class GraspConstraintFilter:
             # the compiled rows' own MuJoCo terms at this step's (q, q̇), in the compiled
             # twin; q̇ and r_p as views of a float64 observation (contiguous: no copies)
             o = np.ascontiguousarray(obs, dtype=float)     # (obs itself, from solve)
-            a_row, b_row, h, B = cast(CompiledRobustTerms, self._robust).workspace(
+            robust: CompiledRobustTerms = self._robust  # type: ignore[assignment]  # (fast)
+            a_row, b_row, h, B = robust.workspace(
                 s, self.control_dt, ns, nt[0], nt[2], nt[3], nt[5], o[self._sqd],
                 np.ascontiguousarray(q0, dtype=float), bias, A, o[self._sr3], st)
             self._ws_hB = (h, B)
