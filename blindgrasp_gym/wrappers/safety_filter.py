@@ -697,6 +697,9 @@ class GraspConstraintFilter:
         self._qp_P, self._qp_A, self._qp_b = 2.0 * np.eye(self.m), np.zeros((0, self.m)), np.zeros(0)
         self._qp_hu = np.full(self.rows, np.inf)
         self._qp_xl, self._qp_xu = np.full(self.m, -self.u_max), np.full(self.m, self.u_max)
+        self._relaxed_qp: DenseQP | None = None
+        if s.relax is not None:
+            self._relaxed_setup()     # (its solver set up now, not at a first relaxed step)
         self.fallback_policy = make_agent("gfo", env)     # per-hand gains (registry)
         self.backup_policy = None
         if s.backup is not None:
@@ -825,7 +828,7 @@ class GraspConstraintFilter:
             self.backup_policy.reset()
         # each episode's solves start cold: its torques do not depend on the episode before
         self.qp.cold_start()
-        if getattr(self, "_relaxed_qp", None) is not None:
+        if self._relaxed_qp is not None:
             self._relaxed_qp.cold_start()
         self.stats = {"steps": 0, "interventions": 0, "fallbacks": 0, "relaxed": 0,
                       "backup_steps": 0, "backup_switches": 0, "time_s": 0.0}
@@ -1946,21 +1949,12 @@ class GraspConstraintFilter:
         inputs. The thesis switches to the GFO (Remark 6.8), which on randomised objects
         loses grasps the relaxed QP keeps (docs/safety_filter.md)."""
         m, rows = self.m, self.rows
-        if getattr(self, "_relaxed_qp", None) is None:
-            w = np.ones(rows)
-            w[:self.n_slip] = self.settings.relax_slip_weight
-            self._relaxed_w = w
-            # GI starts cold and pays O(n²) per active row: on this QP of m + rows variables
-            # (73 on the Allegro) DAQP, warm, is faster (Allegro, `random`, 50 relaxed steps:
-            # median 458 µs a step against 626 µs), so the "gi" filter relaxes with DAQP
-            solver = "daqp" if self.settings.solver == "gi" else self.settings.solver
-            self._relaxed_qp = DenseQP(m + rows, 0, rows, solver=solver,
-                                       constant=("A", "b", "h_u"), duals=False)
-            self._relaxed_G = np.zeros((rows, m + rows))
-            self._relaxed_G[:, m:] = np.eye(rows)
-            self._relaxed_Aeq, self._relaxed_hu = np.zeros((0, m + rows)), np.full(rows, np.inf)
+        if self._relaxed_qp is None:
+            self._relaxed_setup()
+        w = np.ones(rows)
+        w[:self.n_slip] = self.settings.relax_slip_weight
         rho = float(cast(float, self.settings.relax))     # not None: the caller checks
-        P = np.diag(np.concatenate([np.full(m, 2.0), 2.0 * rho * self._relaxed_w]))
+        P = np.diag(np.concatenate([np.full(m, 2.0), 2.0 * rho * w]))
         norms = np.sqrt(np.einsum("ij,ij->i", A, A))
         norms[norms < 1e-12] = 1.0
         G = self._relaxed_G
@@ -1968,11 +1962,34 @@ class GraspConstraintFilter:
         c = np.concatenate([-2.0 * u_nom, np.zeros(rows)])
         lo = np.concatenate([xl, np.zeros(rows)])
         hi = np.concatenate([xu, np.full(rows, np.inf)])
-        res = self._relaxed_qp.solve(P, c, self._relaxed_Aeq, self._qp_b, G, b / norms,
-                                     self._relaxed_hu, lo, hi)
+        res = cast(DenseQP, self._relaxed_qp).solve(P, c, self._relaxed_Aeq, self._qp_b, G,
+                                                     b / norms, self._relaxed_hu, lo, hi)
         if res.solved:
             res.x = cast(np.ndarray, res.x)[:m]
         return res
+
+    def _relaxed_setup(self) -> None:
+        """The relaxed QP's solver and buffers (``relax``). Made with the filter where
+        ``relax`` is set (else at the first relaxed step): a solver's first solve sets it up
+        (DAQP's model, with the buffers: 0.35–1.6 ms on the Allegro, 3–12× a relaxed solve),
+        which at a filter's first relaxed step, mid-episode, made that step the slowest of all.
+        So a warm-up solve runs here, of a problem whose every row is active (Â = 0, b̂ = 1:
+        each slack at 1, the most active rows the solver will see), then a cold start, which
+        gives the same bits as the solver's first solve."""
+        m, rows = self.m, self.rows
+        # GI starts cold and pays O(n²) per active row: on this QP of m + rows variables
+        # (73 on the Allegro) DAQP, warm, is faster (Allegro, `random`, 50 relaxed steps:
+        # median 458 µs a step against 626 µs), so the "gi" filter relaxes with DAQP
+        solver = "daqp" if self.settings.solver == "gi" else self.settings.solver
+        self._relaxed_qp = DenseQP(m + rows, 0, rows, solver=solver,
+                                   constant=("A", "b", "h_u"), duals=False)
+        self._relaxed_G = np.zeros((rows, m + rows))
+        self._relaxed_G[:, m:] = np.eye(rows)
+        self._relaxed_Aeq, self._relaxed_hu = np.zeros((0, m + rows)), np.full(rows, np.inf)
+        if self.settings.relax is not None:
+            self._solve_relaxed(np.zeros((rows, m)), np.ones(rows), np.zeros(m),
+                                self._qp_xl, self._qp_xu)
+            self._relaxed_qp.cold_start()
 
     def _fallback(self, obs: np.ndarray) -> np.ndarray:
         """``fallback="gfo"`` (the thesis): the chapter-5 GFO holding r = x_{k−1} (Remark 6.8);
