@@ -14,12 +14,10 @@ from blindgrasp_gym.wrappers.cbf_rows import CompiledRobustTerms
 from blindgrasp_gym.wrappers.safety_filter import GraspConstraintFilter, cubic, linear
 
 
-def _episode(hand, agent, seed, steps, reference, **settings):
-    env = BlindGraspEnv(hand=hand, randomize=True)
-    f = GraspSafetyFilter(env, **settings)
-    if reference:
-        f.filter._robust = None               # the NumPy reference methods
-    policy = make_agent(agent, env)
+def _closed_loop(f, agent, seed, steps):
+    """(the filtered torques, each step's report in a comparable form) of ``agent`` through
+    the filter ``f`` for up to ``steps`` steps from ``seed``."""
+    policy = make_agent(agent, f.env)
     obs, _ = f.reset(seed=seed)
     policy.reset()
     us, reps = [], []
@@ -27,14 +25,24 @@ def _episode(hand, agent, seed, steps, reference, **settings):
         obs, _, term, trunc, info = f.step(policy.act(obs))
         rep = info["safety_filter"]
         us.append(rep["u"])
-        reps.append((rep["fallback"], rep.get("relaxed"), rep.get("backup"), rep["active"],
+        reps.append((rep["fallback"], rep["status"], rep.get("skipped"), rep.get("relaxed"),
+                     rep.get("rate_limit_released"), rep.get("backup"), rep["active"],
                      repr(sorted(rep["barriers"].items()))))
         if term or trunc:
             break
+    return np.array(us), reps
+
+
+def _episode(hand, agent, seed, steps, reference, **settings):
+    env = BlindGraspEnv(hand=hand, randomize=True)
+    f = GraspSafetyFilter(env, **settings)
+    if reference:
+        f.filter._robust = None               # the NumPy reference methods
+    us, reps = _closed_loop(f, agent, seed, steps)
     flt = f.filter
     state = [flt.error_envelope, flt.joint_bias, flt._xi_rate, np.array([flt.object.mass]),
              flt.rolling_bias]
-    return np.array(us), reps, state, dict(flt.stats, time_s=0)
+    return us, reps, state, dict(flt.stats, time_s=0)
 
 
 @pytest.mark.compiled
@@ -124,22 +132,10 @@ def _qp_half_episode(hand, agent, seed, steps, fused):
         return out
     rob.qp_pass = spy
     f.filter.fuse_qp = fused
-    policy = make_agent(agent, env)
-    obs, _ = f.reset(seed=seed)
-    policy.reset()
-    us, reps = [], []
-    for _ in range(steps):
-        obs, _, term, trunc, info = f.step(policy.act(obs))
-        rep = info["safety_filter"]
-        us.append(rep["u"])
-        reps.append((rep["fallback"], rep["status"], rep.get("skipped"), rep.get("relaxed"),
-                     rep.get("rate_limit_released"), rep.get("backup"), rep["active"],
-                     repr(sorted(rep["barriers"].items()))))
-        if term or trunc:
-            break
+    us, reps = _closed_loop(f, agent, seed, steps)
     flt = f.filter
     state = [flt.error_envelope, flt.joint_bias, flt._pred_rows, flt._qdd_pred]
-    return np.array(us), reps, state, kinds
+    return us, reps, state, kinds
 
 
 @pytest.mark.compiled
