@@ -1544,7 +1544,6 @@ class GraspConstraintFilter:
                     u_nom = self._backup_nominal(obs, u_nom, report, low)
                 xl, xu = self._qp_xl, self._qp_xu
                 J0 = plan[14] if fast else None
-                kind = -1
                 if J0 is not None:
                     # the lines below in one compiled call (the same kernels' steps, the same
                     # bits): the box, the skip test, GI over the tightened and then the full
@@ -1646,7 +1645,7 @@ class GraspConstraintFilter:
             k, now = int(self.stats["steps"]) % 10, "rate_limit_released" in report
             self._n_released += now - self._released[k]
             self._released[k] = now
-        if built and fast and not (0 <= kind < 3 and u is not None):
+        if built and fast and not 0 <= kind < 3:
             # next step's predictions below, in one compiled call (qp_pass made them already)
             r, m = ns, self.m
             if post:                     # with the slack and the active set
