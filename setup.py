@@ -1,4 +1,4 @@
-"""Build the three optional C extensions (everything else is in pyproject.toml):
+"""Build the four optional C extensions (everything else is in pyproject.toml):
 
 * ``blindgrasp_gym._snapshot``, the env's per-step readout. It takes the MuJoCo bindings' arrays
   (no MuJoCo headers, no version coupling) and builds NumPy arrays, so it compiles against
@@ -8,6 +8,9 @@
   through the buffer protocol (the same results, slower calls).
 * ``blindgrasp_gym._gi_qp``, the dual active-set QP solver of ``gi_qp`` (the filter's ``"gi"``
   backend), on plain arrays, read the same two ways (``GI_NUMPY``).
+* ``blindgrasp_gym._tree_dynamics``, the filter's nominal hand terms (kinematics, Jacobians and
+  their rates, M⁻¹, the bias force) on the model's constants, the twin of its MuJoCo calls
+  (``models.tree_dynamics``); with NumPy's headers only.
 
 Without a C compiler the install still succeeds and each falls back to its Python reference
 paths (``env.unwrapped.snapshot_backend`` and ``GraspConstraintFilter.backend`` say which runs)."""
@@ -40,5 +43,8 @@ ext.append(Extension("blindgrasp_gym._gi_qp", ["blindgrasp_gym/_gi_qp.c"], depen
 if np_include:
     ext.append(Extension("blindgrasp_gym._snapshot", ["blindgrasp_gym/_snapshot.c"],
                          include_dirs=np_include, extra_compile_args=flags,
+                         optional=True))
+    ext.append(Extension("blindgrasp_gym._tree_dynamics", ["blindgrasp_gym/_tree_dynamics.c"],
+                         include_dirs=np_include, extra_compile_args=["-O2", "-std=c11"],
                          optional=True))
 setup(ext_modules=ext)

@@ -33,10 +33,12 @@ def pytest_configure(config):
 
 def pytest_sessionstart(session):
     if os.environ.get(REQUIRE_COMPILED, "") not in ("", "0"):
+        from blindgrasp_gym.compiled import import_extension
         from blindgrasp_gym.sensing.snapshot import load_kernel
         from blindgrasp_gym.wrappers.cbf_rows import load_rows_kernel
 
-        for name, (kernel, why) in (("_snapshot", load_kernel()), ("_cbf_rows", load_rows_kernel())):
+        for name, (kernel, why) in (("_snapshot", load_kernel()), ("_cbf_rows", load_rows_kernel()),
+                                    ("_tree_dynamics", import_extension("_tree_dynamics"))):
             if kernel is None:
                 raise pytest.UsageError(f"{REQUIRE_COMPILED} is set but {name} does not load: {why}")
 

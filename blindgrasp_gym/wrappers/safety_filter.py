@@ -52,7 +52,9 @@ from ..agents.registry import AGENTS, make_agent
 from ..grasp.fingertip_surface import flat_contact_coordinate_rates
 from ..grasp.friction import (aligned_frames, contact_frames, friction_pyramid,
                               inscribed_pyramid_coefficient)
+from ..models import tree_dynamics
 from ..models.nominal import NominalHand
+from ..models.tree_dynamics import TreeDynamics
 from ..models.objects import object_spec
 from .. import gi_qp
 from ..qp import DenseQP, QPResult
@@ -762,6 +764,10 @@ class GraspConstraintFilter:
         self._gg: tuple[Any, float] = (None, 0.0)   # (gravity, ‖gravity‖²) of the mass observer
         self._plan: tuple[Any, ...] = (-1,)   # made by _step_plan on the first step
         self._fuse_qp = True
+        # the nominal terms by the compiled twin of the MuJoCo calls (models.tree_dynamics),
+        # in the product default; the thesis configuration keeps MuJoCo's calls, so that its
+        # studies' torques stay the same bits
+        self._nominal_twin = self._gravity_free
         robust = load_robust_kernel()
         #: the robustness ingredients' compiled path (None: the NumPy reference methods)
         self._robust = (CompiledRobustTerms(robust, n=self.n, m=self.m, l_s=s.l_s,
@@ -801,6 +807,30 @@ class GraspConstraintFilter:
     def fuse_qp(self, value: bool) -> None:
         self._fuse_qp = bool(value)
         self._plan = (-1,)                # made again at the next step
+
+    @property
+    def nominal_twin(self) -> bool:
+        """Whether the nominal hand's per-step terms come from the compiled twin of MuJoCo's
+        calls (:class:`..models.tree_dynamics.TreeDynamics`: the same quantities to rounding,
+        1e-9 relative in its tests) where the model is a tree of hinge joints and the extension
+        is built: True by default, False in the thesis configuration (MuJoCo's calls, its
+        studies' bits). Set it to compare the two (``benchmarks/bench_filter.py --stages``,
+        ``tests/test_tree_dynamics.py``); :attr:`nominal_backend` says which runs."""
+        return self._nominal_twin
+
+    @nominal_twin.setter
+    def nominal_twin(self, value: bool) -> None:
+        self._nominal_twin = bool(value)
+        self._nominal_buffers = None      # made again at the next step
+
+    @property
+    def nominal_backend(self) -> str:
+        """``"compiled"`` (the twin, :attr:`nominal_twin`) or ``"mujoco"``: what computes the
+        nominal terms of the compiled rows' steps."""
+        buf = self._nominal_buffers
+        if buf is None:
+            buf = self._nominal_buffers = self._nominal_setup()
+        return "compiled" if buf[-1] is not None else "mujoco"
 
     @property
     def backend(self) -> str:
@@ -1245,7 +1275,11 @@ class GraspConstraintFilter:
         buf = self._nominal_buffers
         if buf is None:
             buf = self._nominal_buffers = self._nominal_setup()
-        mm, d, qpos, qvel, grav, bias, Minv, eye, fingers, out = buf
+        mm, d, qpos, qvel, grav, bias, Minv, eye, fingers, out, twin = buf
+        if twin is not None:          # the compiled twin: the same terms in one call
+            twin[0](twin[1], twin[2], q, qd, 0, twin[3], *twin[4])
+            self._nt_last = out
+            return out
         qpos[:] = q
         if self._gravity_free:
             qvel[:] = qd
@@ -1280,7 +1314,17 @@ class GraspConstraintFilter:
         fingers = [(jac[0][i], jac[1][i], jac[2][i], jac[3][i], sid, d.site_xpos[sid],
                     int(mm.site_bodyid[sid])) for i, sid in enumerate(nom.site_ids.tolist())]
         out = (d.site_xpos, d.site_xmat, self._site_ids.astype(float), *jac, Minv, bias, grav)
-        return mm, d, d.qpos, d.qvel, grav, bias, Minv, nom._eye, fingers, out
+        twin = None
+        if (self._nominal_twin and self._gravity_free
+                and TreeDynamics.unsupported(mm, nom.site_ids) is None):
+            tree = TreeDynamics(mm, nom.site_ids)
+            xpos, xmat = np.zeros((mm.nsite, 3)), np.zeros((mm.nsite, 9))
+            outs = (xpos, xmat, *jac, Minv, bias, grav)
+            out = (xpos, xmat, self._site_ids.astype(float), *jac, Minv, bias, grav)
+            ext = tree_dynamics.compiled()
+            assert ext is not None        # (unsupported() said it is built)
+            twin = (ext.terms, tree.ints, tree.reals, tree.nsite, outs)
+        return mm, d, d.qpos, d.qvel, grav, bias, Minv, nom._eye, fingers, out, twin
 
     def constraints_reference(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
         """:meth:`constraints` in NumPy: the reference the compiled rows are tested against,
