@@ -26,7 +26,7 @@ the JSON.
 
 ``--stages`` times, instead, where one filter step goes (the default configuration on the
 ``--stages-hand``, with its solver, each nominal): each stage of ``GraspConstraintFilter.solve`` is wrapped
-by a timer (the nominal model's MuJoCo calls, the compiled rows with their arguments, the
+by a timer (the nominal model's terms, by the compiled twin of MuJoCo's calls, the compiled rows with their arguments, the
 robust terms before and after, the mass observer, the QP, …; a stage marked "apart" is one
 that a version of the filter folds into another), in filtered episodes as above;
 the median per step of each stage and of the whole step are printed (and saved with
@@ -198,7 +198,7 @@ def bench(hand: str, steps: int, config: str = "robust", nominal: str = "hold",
 #: (label, object path, method) of the stages --stages times, in the order of a step
 STAGES = (("touch memory + error envelope (+ mass observer)", "", "_robust_pre"),
           ("mass observer (apart)", "", "_observe_mass"),
-          ("nominal model's MuJoCo calls", "", "_nominal_terms"),
+          ("nominal model's terms (the compiled twin, or MuJoCo's calls)", "", "_nominal_terms"),
           ("rows' parameters", "_rows", "params"),
           ("compiled rows (kernel call)", "_rows", "build"),
           ("robust terms (measured rates, joint observer, margin, trigger)", "", "_robust_terms"),

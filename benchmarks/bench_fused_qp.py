@@ -1,14 +1,20 @@
-"""The default filter's step alone: its QP half in one compiled call against the same steps as
-separate calls, in one run.
+"""The default filter's step alone, with one of its compiled paths on and off, in one run.
 
-    python benchmarks/bench_fused_qp.py [--hands Allegro] [--nominal robust-pid,random0.3]
-        [--steps 1000] [--rounds 4] [--json PATH]
+    python benchmarks/bench_fused_qp.py [--toggle fuse_qp|nominal_twin] [--hands Allegro]
+        [--nominal robust-pid,random0.3] [--steps 1000] [--rounds 4] [--json PATH]
 
-``GraspConstraintFilter.fuse_qp`` (True by default) runs the QP half of a step, the rate-limited
-box, the skip test, GI over the tightened then the full box, the clip, the slack, the active
-set and the next step's predictions, as one call (``CompiledRobustTerms.qp_pass``); False runs
-the same kernels one by one, with the same bits. One filter per env, as a user runs it (no
-other backend's filter between its steps, unlike ``bench_filter.py``), in two settings:
+``--toggle fuse_qp`` (the default): ``GraspConstraintFilter.fuse_qp`` (True by default) runs
+the QP half of a step, the rate-limited box, the skip test, GI over the tightened then the full
+box, the clip, the slack, the active set and the next step's predictions, as one call
+(``CompiledRobustTerms.qp_pass``); False runs the same kernels one by one, with the same bits.
+``--toggle nominal_twin``: ``GraspConstraintFilter.nominal_twin`` (True by default) computes the
+nominal hand's terms (kinematics, site Jacobians and their rates, M⁻¹, the bias force) with the
+compiled twin of MuJoCo's calls (``models.tree_dynamics``); False makes MuJoCo's 13 calls. The
+twin's terms are MuJoCo's to rounding, not bit for bit, so its torques are compared to a
+tolerance (the largest difference is printed).
+
+One filter per env, as a user runs it (no other backend's filter between its steps, unlike
+``bench_filter.py``), in two settings:
 
 * ``closed loop``: the env steps with the filter's torque between two filter steps, as in
   training or on the hand, so each filter step starts after MuJoCo's physics step;
@@ -16,8 +22,9 @@ other backend's filter between its steps, unlike ``bench_filter.py``), in two se
   fresh filter.
 
 Each round times both, in alternating order; the median step per round, the best round of
-each and their ratio (separate / fused) are printed, and the torques of the two are checked
-equal bit for bit. The nominal is the robust PID's torque (``robust-pid``), the reset's hold
+each and their ratio (off / on) are printed, and the torques of the two are compared (bit for
+bit for ``fuse_qp``; for ``nominal_twin`` the largest |Δu| / u_max of the warm replays, on the
+same inputs). The nominal is the robust PID's torque (``robust-pid``), the reset's hold
 torque (``hold``) or uniform ±0.3 u_max (``random0.3``).
 """
 
@@ -35,11 +42,13 @@ from blindgrasp_gym.wrappers.safety_filter import GraspConstraintFilter
 from _common import save_json  # benchmarks/_common.py (this folder is on sys.path)
 
 NOMINALS = ("hold", "robust-pid", "random0.3")
+TOGGLES = ("fuse_qp", "nominal_twin")
+_TOGGLE = ["fuse_qp"]      # the property main() compares (set from --toggle)
 
 
 def _filter(env: BlindGraspEnv, hold: np.ndarray, fused: bool) -> GraspConstraintFilter:
     flt = GraspConstraintFilter(env)
-    flt.fuse_qp = fused
+    setattr(flt, _TOGGLE[0], fused)
     flt.reset(initial_torque=hold)
     return flt
 
@@ -94,12 +103,16 @@ def replay(hand: str, seq: list[tuple[np.ndarray, np.ndarray]], hold: np.ndarray
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--toggle", default="fuse_qp", choices=TOGGLES,
+                    help="the filter property compared on and off")
     ap.add_argument("--hands", default="Allegro")
     ap.add_argument("--nominal", default="robust-pid,random0.3")
     ap.add_argument("--steps", type=int, default=1000)
     ap.add_argument("--rounds", type=int, default=4)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
+    _TOGGLE[0] = args.toggle
+    exact = args.toggle == "fuse_qp"        # the same bits; the twin: the same to rounding
     nominals = args.nominal.split(",")
     bad = [n for n in nominals if n not in NOMINALS]
     if bad:
@@ -109,8 +122,8 @@ def main() -> None:
     bar = tqdm(total=len(cells) * args.rounds, desc="rounds", unit="round")
     for hand, nominal in cells:
         med: dict[str, list[float]] = {f"{k}_{m}": [] for k in ("loop", "warm")
-                                        for m in ("fused", "separate")}
-        same = True
+                                        for m in ("on", "off")}
+        same, du = True, 0.0
         for r in range(args.rounds):
             order = (True, False) if r % 2 == 0 else (False, True)
             loops = {}
@@ -125,26 +138,31 @@ def main() -> None:
             for fused in order:
                 warm[fused] = replay(hand, seq, hold, fused)
             same &= bool(np.array_equal(warm[True][1], warm[False][1]))
+            du = max(du, float(np.max(np.abs(warm[True][1] - warm[False][1]))) / env.u_max)
             for fused in (True, False):
-                m = "fused" if fused else "separate"
+                m = "on" if fused else "off"
                 med[f"loop_{m}"].append(1e6 * float(np.median(loops[fused][0])))
                 med[f"warm_{m}"].append(1e6 * float(np.median(warm[fused][0])))
             bar.update()
         best = {k: min(v) for k, v in med.items()}
-        rows.append(dict(hand=hand, nominal=nominal, steps=args.steps, rounds=args.rounds,
-                         same_torques=same, per_round_median_us=med,
+        rows.append(dict(hand=hand, nominal=nominal, toggle=args.toggle, steps=args.steps,
+                         rounds=args.rounds, same_torques=same, warm_max_du_over_u_max=du,
+                         per_round_median_us=med,
                          best_round_median_us=best,
-                         loop_ratio=best["loop_separate"] / best["loop_fused"],
-                         warm_ratio=best["warm_separate"] / best["warm_fused"]))
+                         loop_ratio=best["loop_off"] / best["loop_on"],
+                         warm_ratio=best["warm_off"] / best["warm_on"]))
     bar.close()
-    print("median µs per filter step, best round of", args.rounds, "(each round's in the JSON)")
-    print(f"{'hand':<11} {'nominal':<10} | {'closed loop: fused':>18} {'separate':>9} "
-          f"{'ratio':>6} | {'warm: fused':>11} {'separate':>9} {'ratio':>6} | same torques")
+    print(f"median µs per filter step, {args.toggle} on / off, best round of", args.rounds,
+          "(each round's in the JSON)")
+    check = "same torques" if exact else "warm max |du|/u_max"
+    print(f"{'hand':<11} {'nominal':<10} | {'closed loop: on':>15} {'off':>6} "
+          f"{'ratio':>6} | {'warm: on':>8} {'off':>6} {'ratio':>6} | {check}")
     for row in rows:
         b = row["best_round_median_us"]
-        print(f"{row['hand']:<11} {row['nominal']:<10} | {b['loop_fused']:18.1f} "
-              f"{b['loop_separate']:9.1f} {row['loop_ratio']:6.2f} | {b['warm_fused']:11.1f} "
-              f"{b['warm_separate']:9.1f} {row['warm_ratio']:6.2f} | {row['same_torques']}")
+        print(f"{row['hand']:<11} {row['nominal']:<10} | {b['loop_on']:15.1f} "
+              f"{b['loop_off']:6.1f} {row['loop_ratio']:6.2f} | {b['warm_on']:8.1f} "
+              f"{b['warm_off']:6.1f} {row['warm_ratio']:6.2f} | "
+              + (f"{row['same_torques']}" if exact else f"{row['warm_max_du_over_u_max']:.1e}"))
     save_json(args.json, rows)
 
 

@@ -102,3 +102,39 @@ def test_the_filter_report_deep_copies_its_mutable_values_and_shares_the_rest():
         assert type(back) is FilterReport and list(back["barriers"]) == list(rep["barriers"])
         np.testing.assert_array_equal(list(back["barriers"].values()),   # NaN where a row has
                                       list(rep["barriers"].values()))     # no B: equal here
+
+
+def test_barrier_values_pickle_deferred_and_make_the_same_entries():
+    """A report's barrier values pickle as their names and two arrays while not made yet (a
+    vector env's workers pickle each step's info), and unpickle deferred: once made, the same
+    entries as the original's, the no-slip rows' margins included."""
+    from blindgrasp_gym.wrappers import GraspSafetyFilter
+
+    env = GraspSafetyFilter(BlindGraspEnv(hand="Allegro", horizon_s=1.0))
+    obs, info = env.reset(seed=1)
+    hold = info["hold_torque"].astype(np.float32)
+    for _ in range(5):
+        obs, _, _, _, info = env.step(hold)
+    bars = info["safety_filter"]["barriers"]
+    assert bars._parts is not None                      # deferred: nothing read it yet
+    blob = pickle.dumps(info["safety_filter"])
+    back = pickle.loads(blob)["barriers"]
+    assert back._parts is not None                      # still deferred after the trip
+    made, made_back = dict(bars.items()), dict(back.items())
+    assert list(made) == list(made_back) and any(k.startswith("slip/") for k in made)
+    np.testing.assert_array_equal(np.array(list(made_back.values())),
+                                  np.array(list(made.values())))
+    again = pickle.loads(pickle.dumps(bars))            # made values pickle as their entries
+    assert list(again) == list(made)
+    np.testing.assert_array_equal(np.array(list(again.values())), np.array(list(made.values())))
+
+
+def test_a_deferred_slip_margin_pickles_nan_where_the_finger_does_not_touch():
+    from blindgrasp_gym.wrappers.safety_filter import BarrierValues, _SlipMargin
+
+    names = [f"slip/f{i}/{j}" for i in range(2) for j in range(2)]
+    margin = _SlipMargin(np.array([True, False]), 2, np.array([0.1, 0.2, 0.3, 0.4]))
+    bars = BarrierValues.deferred(names, margin, (np.nan,) * 4)   # type: ignore[arg-type]
+    back = pickle.loads(pickle.dumps(bars))
+    h = [v[0] for v in back.values()]
+    assert list(back) == names and h[:2] == [0.1, 0.2] and np.isnan(h[2:]).all()

@@ -254,9 +254,43 @@ class BarrierValues(dict):
         dict.update(out, dict.items(self))
         return out
 
-    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]:
-        self._fill()
-        return BarrierValues, (dict(self),)
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        """Pickled deferred: the row names as one string and h, B as two arrays, not ~50
+        (name, (h, B)) entries (a vector env's workers pickle every step's info: the entries
+        took ~40 of the report's ~46 µs to pickle and half its bytes); made on first use
+        after unpickling, the same entries."""
+        parts = self._parts
+        if parts is None:
+            return BarrierValues, (dict(self),)
+        hs, Bs = [], []
+        for _, h, B in parts:
+            hs.append(h() if isinstance(h, _SlipMargin) else h)
+            Bs.append(np.asarray(B, dtype=float))
+        return _barriers_from, (_joined_names([p[0] for p in parts]), np.concatenate(hs),
+                                np.concatenate(Bs))
+
+
+#: the row names of a report's barrier values joined for pickling, by the ids of their lists
+#: (a filter's own lists, which it keeps): {ids: (the lists, the string)}
+_JOINED: dict[tuple[int, ...], tuple[list[list[str]], str]] = {}
+_NAME_SEPARATOR = "\x1f"
+
+
+def _joined_names(names: list[list[str]]) -> str:
+    key = tuple(map(id, names))
+    hit = _JOINED.get(key)
+    if hit is not None and all(a is b for a, b in zip(hit[0], names)):
+        return hit[1]
+    if len(_JOINED) > 256:
+        _JOINED.clear()
+    joined = _NAME_SEPARATOR.join(n for part in names for n in part)
+    _JOINED[key] = (names, joined)
+    return joined
+
+
+def _barriers_from(joined: str, h: np.ndarray, B: np.ndarray) -> BarrierValues:
+    """A pickled :class:`BarrierValues` back, deferred."""
+    return BarrierValues.deferred(joined.split(_NAME_SEPARATOR) if joined else [], h, B)
 
 
 class FilterReport(dict):
