@@ -187,3 +187,21 @@ def test_armature_gravity_and_folded_bodies_on_a_model_of_its_own():
                      (out[3][0], jr), (out[4][0], djp), (out[5][0], djr),
                      (out[6], Minv), (out[7], d.qfrc_bias), (out[8], grav)):
             assert _relative(a, b) < TOL
+
+
+def test_the_thesis_configuration_can_take_the_twin_too():
+    """Off by default there (its studies' bits); turned on, its model's gravity is computed
+    apart as MuJoCo's path does, and the torques are MuJoCo's to rounding."""
+    env = BlindGraspEnv(hand="HandModel1")
+    obs, info = env.reset(seed=2)
+    filters = [GraspConstraintFilter(env, config="thesis") for _ in range(2)]
+    filters[0].nominal_twin = True
+    assert [f.nominal_backend for f in filters] == ["compiled", "mujoco"]
+    for f in filters:
+        f.reset(initial_torque=info["hold_torque"])
+    for _ in range(60):
+        (u, _), (u_ref, _) = (f.solve(obs, info["hold_torque"]) for f in filters)
+        assert np.max(np.abs(u - u_ref)) < 1e-7 * float(env.u_max)   # PIQP's tolerance carries it
+        obs, _, term, trunc, _ = env.step(u.astype(np.float32))
+        if term or trunc:
+            break

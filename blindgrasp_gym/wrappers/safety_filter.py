@@ -846,9 +846,10 @@ class GraspConstraintFilter:
     def nominal_twin(self) -> bool:
         """Whether the nominal hand's per-step terms come from the compiled twin of MuJoCo's
         calls (:class:`..models.tree_dynamics.TreeDynamics`: the same quantities to rounding,
-        1e-9 relative in its tests) where the model is a tree of hinge joints and the extension
-        is built: True by default, False in the thesis configuration (MuJoCo's calls, its
-        studies' bits). Set it to compare the two (``benchmarks/bench_filter.py --stages``,
+        1e-10 relative in its tests) where the model is a tree of hinge joints and the
+        extension is built: True by default, False in the thesis configuration (MuJoCo's
+        calls, its studies' bits; True there too computes its model's gravity torque apart,
+        as MuJoCo's path does). Set it to compare the two (``benchmarks/bench_filter.py --stages``,
         ``tests/test_tree_dynamics.py``); :attr:`nominal_backend` says which runs."""
         return self._nominal_twin
 
@@ -1311,7 +1312,7 @@ class GraspConstraintFilter:
             buf = self._nominal_buffers = self._nominal_setup()
         mm, d, qpos, qvel, grav, bias, Minv, eye, fingers, out, twin = buf
         if twin is not None:          # the compiled twin: the same terms in one call
-            twin[0](twin[1], twin[2], q, qd, 0, twin[3], *twin[4])
+            twin[0](twin[1], twin[2], q, qd, twin[3], twin[4], *twin[5])
             self._nt_last = out
             return out
         qpos[:] = q
@@ -1349,15 +1350,16 @@ class GraspConstraintFilter:
                     int(mm.site_bodyid[sid])) for i, sid in enumerate(nom.site_ids.tolist())]
         out = (d.site_xpos, d.site_xmat, self._site_ids.astype(float), *jac, Minv, bias, grav)
         twin = None
-        if (self._nominal_twin and self._gravity_free
-                and TreeDynamics.unsupported(mm, nom.site_ids) is None):
+        if self._nominal_twin and TreeDynamics.unsupported(mm, nom.site_ids) is None:
             tree = TreeDynamics(mm, nom.site_ids)
             xpos, xmat = np.zeros((mm.nsite, 3)), np.zeros((mm.nsite, 9))
             outs = (xpos, xmat, *jac, Minv, bias, grav)
             out = (xpos, xmat, self._site_ids.astype(float), *jac, Minv, bias, grav)
             ext = tree_dynamics.compiled()
             assert ext is not None        # (unsupported() said it is built)
-            twin = (ext.terms, tree.ints, tree.reals, tree.nsite, outs)
+            # (with the model's gravity, the thesis configuration's, its torque apart too)
+            twin = (ext.terms, tree.ints, tree.reals, int(not self._gravity_free), tree.nsite,
+                    outs)
         return mm, d, d.qpos, d.qvel, grav, bias, Minv, nom._eye, fingers, out, twin
 
     def constraints_reference(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
