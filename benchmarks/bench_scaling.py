@@ -3,7 +3,7 @@ and on Ray, and the vector envs of ``gymnasium.make_vec``, measured in one run.
 
     python benchmarks/bench_scaling.py [--json PATH] [--parts ceiling,evaluate,vector]
         [--episodes 32] [--horizon-s 10] [--repeat 3] [--vec-steps 4000] [--filter-steps N]
-        [--no-four]
+        [--filter-kwargs JSON] [--no-four]
 
 1. **Ceiling**: ``benchmarks/bench_env.py`` (the compiled step, every hand) alone, then two copies
    side by side; the ratio is 2 x (wall time of one) / (wall time of the two): 2.0 on two free
@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import io
 import json
 import os
@@ -218,10 +219,16 @@ def _cpu_s(pid: int, tid: int | None = None) -> float | None:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+#: the safety filter's settings of the filtered rows (``--filter-kwargs``)
+FILTER_KWARGS: dict = {}
+
+
 def _wrappers(timed: bool, filtered: bool) -> list:
     from blindgrasp_gym.wrappers import GraspSafetyFilter
 
-    return ([GraspSafetyFilter] if filtered else []) + ([StepTimer] if timed else [])
+    flt = functools.partial(GraspSafetyFilter, **FILTER_KWARGS) if FILTER_KWARGS \
+        else GraspSafetyFilter
+    return ([flt] if filtered else []) + ([StepTimer] if timed else [])
 
 
 def _make_vec(mode: str, timed: bool, num_envs: int = 2, filtered: bool = False):
@@ -513,6 +520,9 @@ def main() -> None:
     p.add_argument("--filter-steps", type=int, default=None,
                    help="env steps of each run with the safety filter (default: a quarter of "
                         "--vec-steps)")
+    p.add_argument("--filter-kwargs", default="{}",
+                   help="the safety filter's settings in the filtered rows, as JSON (e.g. "
+                        "'{\"report_barriers\": false}': no barrier values in its report)")
     p.add_argument("--no-four", dest="four", action="store_false",
                    help="leave out the 4-env rows of the vector-env part")
     p.add_argument("--repeat", type=int, default=3,
@@ -521,6 +531,7 @@ def main() -> None:
     p.add_argument("--no-ray", dest="ray", action="store_false",
                    help="leave Ray out (it is the optional [distributed] extra)")
     args = p.parse_args()
+    FILTER_KWARGS.update(json.loads(args.filter_kwargs))
     parts = set(args.parts.split(","))
     if parts - {"ceiling", "evaluate", "vector"}:
         raise SystemExit(f"--parts: unknown {sorted(parts - {'ceiling', 'evaluate', 'vector'})}")

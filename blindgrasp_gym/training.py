@@ -659,6 +659,18 @@ class CorrectionPenalty(gym.Wrapper):
         return obs, r, term, trunc, info
 
 
+#: What training sets in the safety filter before ``TrainConfig.filter_kwargs``: no barrier
+#: values in the per-step report (``report_barriers``), which nothing in training reads and a
+#: vector env (RLlib's env runners, ``SubprocVecEnv``'s pickling) pays for at every step.
+TRAINING_FILTER_DEFAULTS: dict[str, Any] = {"report_barriers": False}
+
+
+def training_filter_kwargs(cfg: TrainConfig) -> dict[str, Any]:
+    """The safety filter's settings of a training run: :data:`TRAINING_FILTER_DEFAULTS` under
+    ``cfg.filter_kwargs`` (which may set ``report_barriers=True`` again)."""
+    return {**TRAINING_FILTER_DEFAULTS, **cfg.filter_kwargs}
+
+
 def make_env(cfg: TrainConfig, rank: int = 0, seed_offset: int = 0) -> Callable[[], gym.Env]:
     """A thunk building one training env: base env → filter → residual → [−1, 1] actions,
     reset with seed ``cfg.seed + rank + seed_offset`` (a resumed run offsets by its step count,
@@ -671,7 +683,7 @@ def make_env(cfg: TrainConfig, rank: int = 0, seed_offset: int = 0) -> Callable[
 
         env = gym.make(cfg.env, **cfg.env_kwargs)
         if cfg.safety_filter:
-            env = GraspSafetyFilter(env, **cfg.filter_kwargs)
+            env = GraspSafetyFilter(env, **training_filter_kwargs(cfg))
             if cfg.correction_penalty:
                 env = CorrectionPenalty(env, cfg.correction_penalty)
         if cfg.residual is not None:
@@ -820,7 +832,8 @@ def _evaluate(model: BaseAlgorithm, vecnorm: VecNormalize | None, cfg: TrainConf
 
     env = gym.make(cfg.env, **cfg.env_kwargs)
     agent = SB3Agent(model, vecnorm, cfg, env)
-    wrapped = GraspSafetyFilter(env, **cfg.filter_kwargs) if cfg.safety_filter else env
+    wrapped = (GraspSafetyFilter(env, **training_filter_kwargs(cfg)) if cfg.safety_filter
+               else env)
     res = [run_episode(wrapped, agent, seed=10_000 + k, keep_trace=False)
            for k in progress_bar(range(episodes), desc="final evaluation", unit="ep",
                                  disable=not progress)]

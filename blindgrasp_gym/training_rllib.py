@@ -59,7 +59,7 @@ from .training import (RESUME_MAY_CHANGE, CorrectionPenalty, NormalizedTorque, P
                        checkpoint_folders,
                        ResidualTorque, TrainConfig, TrainingInterrupted, _flag, _plot_curve,
                        _save_atomically, _signals_held, _sigterm_interrupts, _spaces_text,
-                       check_trained_hand, cuda_warning)
+                       check_trained_hand, cuda_warning, training_filter_kwargs)
 
 if TYPE_CHECKING:
     from ray.rllib.algorithms.algorithm import Algorithm
@@ -287,7 +287,7 @@ def _make_train_env(env_config: dict[str, Any]) -> gym.Env:
     cfg = TrainConfig(**env_config["cfg"])
     env: gym.Env = gym.make(cfg.env, **cfg.env_kwargs)
     if cfg.safety_filter:
-        env = GraspSafetyFilter(env, **cfg.filter_kwargs)
+        env = GraspSafetyFilter(env, **training_filter_kwargs(cfg))
         if cfg.correction_penalty:
             env = CorrectionPenalty(env, cfg.correction_penalty)
     if cfg.residual is not None:
@@ -460,7 +460,8 @@ def _evaluate(checkpoint: Path, cfg: TrainConfig, episodes: int) -> dict[str, An
 
     env = gym.make(cfg.env, **cfg.env_kwargs)
     agent = load_rllib_agent(checkpoint, env)
-    wrapped = GraspSafetyFilter(env, **cfg.filter_kwargs) if cfg.safety_filter else env
+    wrapped = (GraspSafetyFilter(env, **training_filter_kwargs(cfg)) if cfg.safety_filter
+               else env)
     res = [run_episode(wrapped, agent, seed=10_000 + k, keep_trace=False)
            for k in range(episodes)]
     env.close()

@@ -88,6 +88,7 @@ def test_the_default_is_the_robust_configuration_and_the_thesis_one_stays():
     ("rolling_observer", float("nan")), ("rolling_observer_h", float("nan")), ("rolling_observer_h", "high"), ("rolling_observer_rest", 0.0), ("rolling_observer_rest", float("inf")), ("fallback", 3), ("relax", 0.0), ("relax", float("inf")), ("slip_margin", -0.1),
     ("mu_hat", 0.0), ("l_s", 2), ("lipschitz", -1.0), ("object_mass", 0.0),
     ("mass_observer_s", -0.2), ("measured_rates", "yes"), ("exact", 1), ("pyramid_align", 1),
+    ("report_barriers", 0),
     ("pyramid_align_s", -0.1), ("pyramid_align_s", float("inf")),
     ("backup", "pray"), ("backup_trigger", float("nan")), ("backup_hold_s", 0.0),
     ("backup_release", 11), ("backup_release", 1.5), ("backup_release", -1),
@@ -790,3 +791,42 @@ def test_the_relaxed_qp_is_set_up_with_the_filter_and_solves_as_a_fresh_solver()
         flt._relaxed_qp = kept
         assert warmed.solved and fresh.solved
         np.testing.assert_array_equal(warmed.x, fresh.x)
+
+
+@pytest.mark.parametrize("hand", ["HandModel1", "Allegro"])
+def test_report_barriers_off_leaves_the_barrier_values_out_and_changes_nothing_else(hand):
+    """``report_barriers=False``: the report's barriers are an empty dict (a vector env then
+    batches ~50 entries fewer each step); the torques and every other report entry are the
+    same bits as with them, over a closed loop of hostile torques."""
+    env = BlindGraspEnv(hand=hand)
+    obs, info = env.reset(seed=4)
+    full, light = GraspSafetyFilter(env).filter, GraspSafetyFilter(env, report_barriers=False).filter
+    for f in (full, light):
+        f.reset(initial_torque=info["hold_torque"])
+    rng = np.random.default_rng(0)
+    u_max = float(env.u_max)
+    for _ in range(120):
+        u_nom = rng.uniform(-0.3, 0.3, env.action_space.shape) * u_max
+        (u, r), (u_l, r_l) = full.solve(obs, u_nom), light.solve(obs, u_nom)
+        np.testing.assert_array_equal(u_l, u)
+        assert len(r["barriers"]) > 0 and r_l["barriers"] == {}
+        assert set(r_l) == set(r)
+        for k in r:
+            if k not in ("barriers", "solve_time_s"):
+                np.testing.assert_equal(r_l[k], r[k])
+        obs, _, term, trunc, _ = env.step(u.astype(np.float32))
+        if term or trunc:
+            break
+
+
+def test_training_leaves_the_barrier_values_out_unless_asked():
+    from blindgrasp_gym.training import TrainConfig, make_env
+
+    def barriers(cfg):
+        env = make_env(cfg)()
+        _, _, _, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+        return info["safety_filter"]["barriers"]
+
+    base = dict(env_kwargs={"horizon_s": 0.5}, safety_filter=True)
+    assert barriers(TrainConfig(**base)) == {}
+    assert len(barriers(TrainConfig(**base, filter_kwargs={"report_barriers": True}))) > 0

@@ -407,6 +407,7 @@ class FilterSettings:
     workspace_gains: tuple = (2.0, 10.0)   # its linear class-K gains k₁, k₂ (1/s)
     backup_release: int = 0              # also trigger when the rate limit was released on this
     #                                      many of the last 10 steps (0: off)
+    report_barriers: bool = True         # the report's barrier values (False: an empty dict)
     config: str = "thesis"               # the name of the configuration these came from
 
     def __setattr__(self, name: str, value: Any) -> None:
@@ -446,7 +447,8 @@ class FilterSettings:
         if self.rate_limit is not None and not (
                 isinstance(self.rate_limit, (int, float)) and 0 < self.rate_limit <= 2):
             bad("rate_limit", "None (off) or a fraction of u_max per step in (0, 2]")
-        for name in ("measured_rates", "exact", "skip_feasible", "pyramid_align"):
+        for name in ("measured_rates", "exact", "skip_feasible", "pyramid_align",
+                     "report_barriers"):
             if not isinstance(getattr(self, name), bool):
                 bad(name, "True or False")
         if self.fallback not in ("gfo", "rows"):
@@ -1581,7 +1583,8 @@ class GraspConstraintFilter:
             except FloatingPointError:
                 reason = "non-finite constraints"
             else:
-                report["barriers"] = barriers
+                if s.report_barriers:
+                    report["barriers"] = barriers
                 built = True
                 if remembered is not None and remembered.any():
                     report["remembered"] = [f for f, r in zip(self.fingers, remembered) if r]
@@ -1744,17 +1747,18 @@ class GraspConstraintFilter:
         if built:                        # no-slip rows: predicted pyramid margin at u (N)
             if Au is None and not fast and (s.margin_gain > 0 or s.joint_observer > 0):
                 Au = A @ u
-            report["barriers"].defer(self._slip_names,
-                                     _SlipMargin(self._touch, s.l_s, slack[:ns]), self._slip_nan)
-            if self.n_ceiling:           # ceiling rows: f_max − predicted normal force at u (N)
-                nc = self.n_core
-                report["barriers"].defer(self._ceiling_names,
-                                         _SlipMargin(self._touch, 1,
-                                                     slack[nc:nc + self.n_ceiling]),
-                                         self._ceiling_nan)
-            if self.n_workspace:         # the workspace row: its barrier h (m) and B (m/s)
-                report["barriers"].defer(self._workspace_names, np.array(self._ws_hB[:1]),
-                                         self._ws_hB[1:])
+            if s.report_barriers:
+                bars = report["barriers"]
+                bars.defer(self._slip_names, _SlipMargin(self._touch, s.l_s, slack[:ns]),
+                           self._slip_nan)
+                if self.n_ceiling:       # ceiling rows: f_max − predicted normal force at u (N)
+                    nc = self.n_core
+                    bars.defer(self._ceiling_names,
+                               _SlipMargin(self._touch, 1, slack[nc:nc + self.n_ceiling]),
+                               self._ceiling_nan)
+                if self.n_workspace:     # the workspace row: its barrier h (m) and B (m/s)
+                    bars.defer(self._workspace_names, np.array(self._ws_hB[:1]),
+                               self._ws_hB[1:])
             if s.margin_gain > 0:        # L f̂(u) per row, for next step's measured error
                 if fast:
                     self._pred_rows = pred
