@@ -830,3 +830,23 @@ def test_training_leaves_the_barrier_values_out_unless_asked():
     base = dict(env_kwargs={"horizon_s": 0.5}, safety_filter=True)
     assert barriers(TrainConfig(**base)) == {}
     assert len(barriers(TrainConfig(**base, filter_kwargs={"report_barriers": True}))) > 0
+
+
+def test_the_relaxed_qp_follows_a_write_of_its_weights():
+    """The relaxed QP's P is its solver's constant: writing ``relax`` (or the slip weight)
+    after the filter is made sets the solver up again, so the solution is a fresh filter's with
+    that weight, not the old P's."""
+    env = BlindGraspEnv(hand="Allegro")
+    env.reset(seed=0)
+    f = GraspSafetyFilter(env).filter
+    fresh = GraspSafetyFilter(env, relax=1e2).filter
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(f.rows, f.m))
+    b = rng.uniform(0.5, 2.0, f.rows)            # rows no torque in the box meets at once
+    u_nom = rng.uniform(-0.5, 0.5, f.m) * f.u_max
+    before = f._solve_relaxed(A, b, u_nom, f._qp_xl, f._qp_xu).x
+    f.settings.relax = 1e2
+    after = f._solve_relaxed(A, b, u_nom, f._qp_xl, f._qp_xu).x
+    want = fresh._solve_relaxed(A, b, u_nom, fresh._qp_xl, fresh._qp_xu).x
+    np.testing.assert_array_equal(after, want)
+    assert not np.allclose(before, after)

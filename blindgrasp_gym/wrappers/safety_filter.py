@@ -736,6 +736,7 @@ class GraspConstraintFilter:
         self._qp_hu = np.full(self.rows, np.inf)
         self._qp_xl, self._qp_xu = np.full(self.m, -self.u_max), np.full(self.m, self.u_max)
         self._relaxed_qp: DenseQP | None = None
+        self._relaxed_key: tuple[Any, float] | None = None   # (ρ, w) its constant P was made of
         if s.relax is not None:
             self._relaxed_setup()     # (its solver set up now, not at a first relaxed step)
         self.fallback_policy = make_agent("gfo", env)     # per-hand gains (registry)
@@ -2031,20 +2032,19 @@ class GraspConstraintFilter:
         first. Always feasible, so the GFO fallback is left for non-finite or singular
         inputs. The thesis switches to the GFO (Remark 6.8), which on randomised objects
         loses grasps the relaxed QP keeps (docs/safety_filter.md)."""
-        m, rows = self.m, self.rows
-        if self._relaxed_qp is None:
-            self._relaxed_setup()
-        w = np.ones(rows)
-        w[:self.n_slip] = self.settings.relax_slip_weight
-        rho = float(cast(float, self.settings.relax))     # not None: the caller checks
-        P = np.diag(np.concatenate([np.full(m, 2.0), 2.0 * rho * w]))
+        m = self.m
+        s = self.settings
+        if self._relaxed_qp is None or self._relaxed_key != (s.relax, s.relax_slip_weight):
+            self._relaxed_setup()       # (a settings write changed P: a new solver)
+        # P is the solver's constant (sent with its set-up): c and the bounds are written into
+        # the set-up's arrays, whose slack parts stay as made there
+        P, c, lo, hi = self._relaxed_P, self._relaxed_c, self._relaxed_lo, self._relaxed_hi
         norms = np.sqrt(np.einsum("ij,ij->i", A, A))
         norms[norms < 1e-12] = 1.0
         G = self._relaxed_G
         G[:, :m] = A / norms[:, None]
-        c = np.concatenate([-2.0 * u_nom, np.zeros(rows)])
-        lo = np.concatenate([xl, np.zeros(rows)])
-        hi = np.concatenate([xu, np.full(rows, np.inf)])
+        np.multiply(u_nom, -2.0, out=c[:m])
+        lo[:m], hi[:m] = xl, xu
         res = cast(DenseQP, self._relaxed_qp).solve(P, c, self._relaxed_Aeq, self._qp_b, G,
                                                      b / norms, self._relaxed_hu, lo, hi)
         if res.solved:
@@ -2065,7 +2065,16 @@ class GraspConstraintFilter:
         # median 458 µs a step against 626 µs), so the "gi" filter relaxes with DAQP
         solver = "daqp" if self.settings.solver == "gi" else self.settings.solver
         self._relaxed_qp = DenseQP(m + rows, 0, rows, solver=solver,
-                                   constant=("A", "b", "h_u"), duals=False)
+                                   constant=("P", "A", "b", "h_u"), duals=False)
+        s = self.settings
+        self._relaxed_key = (s.relax, s.relax_slip_weight)
+        w = np.ones(rows)
+        w[:self.n_slip] = s.relax_slip_weight
+        rho = float(s.relax) if s.relax is not None else 1.0
+        self._relaxed_P = np.diag(np.concatenate([np.full(m, 2.0), 2.0 * rho * w]))
+        self._relaxed_c = np.zeros(m + rows)
+        self._relaxed_lo = np.concatenate([np.zeros(m), np.zeros(rows)])
+        self._relaxed_hi = np.concatenate([np.zeros(m), np.full(rows, np.inf)])
         self._relaxed_G = np.zeros((rows, m + rows))
         self._relaxed_G[:, m:] = np.eye(rows)
         self._relaxed_Aeq, self._relaxed_hu = np.zeros((0, m + rows)), np.full(rows, np.inf)
