@@ -43,24 +43,24 @@ from _common import save_json  # benchmarks/_common.py (this folder is on sys.pa
 
 NOMINALS = ("hold", "robust-pid", "random0.3")
 TOGGLES = ("fuse_qp", "nominal_twin")
-_TOGGLE = ["fuse_qp"]      # the property main() compares (set from --toggle)
 
 
-def _filter(env: BlindGraspEnv, hold: np.ndarray, fused: bool) -> GraspConstraintFilter:
+def _filter(env: BlindGraspEnv, hold: np.ndarray, toggle: str, on: bool
+            ) -> GraspConstraintFilter:
     flt = GraspConstraintFilter(env)
-    setattr(flt, _TOGGLE[0], fused)
+    setattr(flt, toggle, on)
     flt.reset(initial_torque=hold)
     return flt
 
 
-def closed_loop(hand: str, nominal: str, steps: int, fused: bool
+def closed_loop(hand: str, nominal: str, steps: int, toggle: str, on: bool
                 ) -> tuple[list[float], list[tuple[np.ndarray, np.ndarray]], np.ndarray]:
     """(step times in s, the (observation, nominal) sequence, the torques) of one closed loop
     from seed 0 (a new episode, seed + 1, if the grasp ends)."""
     env = BlindGraspEnv(hand=hand)
     obs, info = env.reset(seed=0)
     hold = np.asarray(info["hold_torque"], dtype=float)
-    flt = _filter(env, hold, fused)
+    flt = _filter(env, hold, toggle, on)
     policy = make_agent("robust-pid", env) if nominal == "robust-pid" else None
     rng = np.random.default_rng(0)
     times, seq, us = [], [], []
@@ -86,12 +86,12 @@ def closed_loop(hand: str, nominal: str, steps: int, fused: bool
     return times, seq, np.array(us)
 
 
-def replay(hand: str, seq: list[tuple[np.ndarray, np.ndarray]], hold: np.ndarray, fused: bool
-           ) -> tuple[list[float], np.ndarray]:
+def replay(hand: str, seq: list[tuple[np.ndarray, np.ndarray]], hold: np.ndarray, toggle: str,
+           on: bool) -> tuple[list[float], np.ndarray]:
     """(step times in s, torques) of a fresh filter on the recorded sequence, back to back."""
     env = BlindGraspEnv(hand=hand)
     env.reset(seed=0)
-    flt = _filter(env, hold, fused)
+    flt = _filter(env, hold, toggle, on)
     times, us = [], []
     for obs, u_nom in seq:
         t0 = time.perf_counter()
@@ -111,7 +111,6 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=4)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
-    _TOGGLE[0] = args.toggle
     exact = args.toggle == "fuse_qp"        # the same bits; the twin: the same to rounding
     nominals = args.nominal.split(",")
     bad = [n for n in nominals if n not in NOMINALS]
@@ -128,7 +127,7 @@ def main() -> None:
             order = (True, False) if r % 2 == 0 else (False, True)
             loops = {}
             for fused in order:
-                loops[fused] = closed_loop(hand, nominal, args.steps, fused)
+                loops[fused] = closed_loop(hand, nominal, args.steps, args.toggle, fused)
             same &= bool(np.array_equal(loops[True][2], loops[False][2]))
             seq = loops[True][1]
             env = BlindGraspEnv(hand=hand)
@@ -136,7 +135,7 @@ def main() -> None:
             hold = np.asarray(info["hold_torque"], dtype=float)
             warm = {}
             for fused in order:
-                warm[fused] = replay(hand, seq, hold, fused)
+                warm[fused] = replay(hand, seq, hold, args.toggle, fused)
             same &= bool(np.array_equal(warm[True][1], warm[False][1]))
             du = max(du, float(np.max(np.abs(warm[True][1] - warm[False][1]))) / env.u_max)
             for fused in (True, False):

@@ -87,7 +87,7 @@ class TreeDynamics:
         for i in site_ids:
             b = int(model.site_bodyid[i])
             # a site on a moving body is placed in it; on a jointless one, in its anchor
-            base = (b, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])) if b in index else frames[b]
+            base = _origin(b) if b in index else frames[b]
             site_frames.append(_compose(base, model.site_pos[i], model.site_quat[i]))
         if any(f[0] not in index for f in site_frames):
             raise ValueError("TreeDynamics: a site is fixed to the world (no joint moves it)")
@@ -160,19 +160,27 @@ def _compose(frame: tuple[int, np.ndarray, np.ndarray], pos: np.ndarray, quat: n
 def _fold_fixed_bodies(model: mujoco.MjModel) -> tuple[list[int], dict]:
     """The bodies that joints move (MuJoCo ids, parents first) and every body's frame in the
     nearest such ancestor (or the world, 0), as (anchor, position, quaternion): a body without
-    a joint is rigidly fixed to that anchor, so its frame there is constant."""
+    a joint is rigidly fixed to that anchor, so its frame there is constant (a moving body's
+    is its placement in its kinematic parent)."""
     frames: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
     moving: list[int] = []
     for b in range(1, model.nbody):
         p = int(model.body_parentid[b])
-        base = (p, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])) if (p == 0 or p in moving) \
-            else frames[p]
-        rel = _compose(base, model.body_pos[b], model.body_quat[b])
-        frames[b] = rel
-        if model.body_jntnum[b] > 0:
+        base = _origin(p) if p == 0 or _moves(model, p) else frames[p]
+        frames[b] = _compose(base, model.body_pos[b], model.body_quat[b])
+        if _moves(model, b):
             moving.append(b)
-            frames[b] = rel                       # its own placement in its anchor
     return moving, frames
+
+
+def _moves(model: mujoco.MjModel, b: int) -> bool:
+    """Whether a joint moves body ``b`` relative to its parent."""
+    return bool(model.body_jntnum[b] > 0)
+
+
+def _origin(b: int) -> tuple[int, np.ndarray, np.ndarray]:
+    """Body ``b``'s own frame, as (anchor, position, quaternion)."""
+    return b, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
 
 
 def _folded_inertia(model: mujoco.MjModel, moving: list[int], frames: dict
@@ -185,7 +193,7 @@ def _folded_inertia(model: mujoco.MjModel, moving: list[int], frames: dict
     parts: list[list[tuple[float, np.ndarray, np.ndarray]]] = [[] for _ in range(nb)]
     for b in range(1, model.nbody):
         if b in index:
-            k, P, Q = index[b], np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
+            (_, P, Q), k = _origin(b), index[b]
         else:
             anchor, P, Q = frames[b]
             if anchor == 0:
