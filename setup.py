@@ -1,4 +1,4 @@
-"""Build the four optional C extensions (everything else is in pyproject.toml):
+"""Build the five optional C extensions (everything else is in pyproject.toml):
 
 * ``blindgrasp_gym._snapshot``, the env's per-step readout. It takes the MuJoCo bindings' arrays
   (no MuJoCo headers, no version coupling) and builds NumPy arrays, so it compiles against
@@ -11,6 +11,9 @@
 * ``blindgrasp_gym._tree_dynamics``, the filter's nominal hand terms (kinematics, Jacobians and
   their rates, M⁻¹, the bias force) on the model's constants, the twin of its MuJoCo calls
   (``models.tree_dynamics``); with NumPy's headers only.
+* ``blindgrasp_gym._robust_pid``, the robust PID law of thesis §4.3 on the nominal's fingertip
+  terms (``agents.robust_pid``, ``act_from_terms``: the safety filter's backup); with NumPy's
+  headers only.
 
 Without a C compiler the install still succeeds and each falls back to its Python reference
 paths (``env.unwrapped.snapshot_backend`` and ``GraspConstraintFilter.backend`` say which runs)."""
@@ -45,6 +48,9 @@ if np_include:
                          include_dirs=np_include, extra_compile_args=flags,
                          optional=True))
     ext.append(Extension("blindgrasp_gym._tree_dynamics", ["blindgrasp_gym/_tree_dynamics.c"],
+                         include_dirs=np_include, extra_compile_args=["-O2", "-std=c11"],
+                         optional=True))
+    ext.append(Extension("blindgrasp_gym._robust_pid", ["blindgrasp_gym/_robust_pid.c"],
                          include_dirs=np_include, extra_compile_args=["-O2", "-std=c11"],
                          optional=True))
 setup(ext_modules=ext)

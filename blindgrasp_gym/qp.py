@@ -80,15 +80,36 @@ class DenseQP:
     out each) are limited to ``daqp_iter_limit``.
 
     :attr:`piqp_settings` / :attr:`daqp_settings` (class defaults, empty: the solvers' own)
-    are applied when a solver is set up, e.g. PIQP's ``eps_duality_gap_abs``."""
+    are applied when a solver is set up, e.g. PIQP's ``eps_duality_gap_abs``.
+
+    ``soft`` (DAQP only): the q inequality rows softened, ``soft[j]`` > 0 the weight w_j of
+    row j's squared violation s_j. The QP becomes
+
+        minimise ½ xᵀ P x + cᵀ x + Σ_j w_j s_j²   s.t.   h_l − s ≤ G x ≤ h_u + s,   s ≥ 0
+
+    (the equalities and the simple bounds stay hard), solved by DAQP's soft constraints: in its
+    dual, without the slacks as variables (DAQP's reciprocal weight is 1/(2 w_j)). The same
+    optimum as the QP in (x, s) with the slacks as variables, to rounding."""
 
     piqp_settings: ClassVar[dict[str, Any]] = {}
     daqp_settings: ClassVar[dict[str, Any]] = {}
 
     def __init__(self, n: int, p: int, q: int, solver: str = "piqp", max_iter: int = 200,
                  constant: tuple[str, ...] = (), duals: bool = True,
-                 daqp_iter_limit: int = 1000):
+                 daqp_iter_limit: int = 1000, soft: np.ndarray | None = None):
         self.duals = duals
+        self._soft: np.ndarray | None = None
+        if soft is not None:
+            w = np.asarray(soft, dtype=float)
+            if solver != "daqp":
+                raise ValueError(f"soft rows need solver='daqp' (DAQP's soft constraints), got "
+                                 f"solver={solver!r}")
+            if w.shape != (q,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
+                raise ValueError(f"soft: expected {q} finite weights > 0, one per inequality "
+                                 f"row, got shape {w.shape}")
+            # DAQP's reciprocal quadratic weights, one per constraint (simple bounds, A, G);
+            # only the rows marked soft read theirs
+            self._soft = np.concatenate([np.ones(n + p), 0.5 / w])
         self.n, self.p, self.q = n, p, q
         unknown = set(constant) - _ARGS
         if unknown:
@@ -117,6 +138,8 @@ class DenseQP:
             # immutable), in DAQP's order (simple bounds, A, G)
             self._daqp_sense = np.zeros(n + p + q, dtype=np.intc)
             self._daqp_sense[n:n + p] = 5
+            if self._soft is not None:
+                self._daqp_sense[n + p:] = 8         # DAQP_SOFT
         elif solver == "gi":
             from . import gi_qp
 
@@ -244,6 +267,8 @@ class DenseQP:
             flag, _ = model.setup(H, f, M, bu, bl, self._daqp_sense)
             if flag < 0:
                 return QPResult(None, DAQP_STATUS.get(flag, f"daqp_setup_exitflag_{flag}"))
+            if self._soft is not None:
+                model.soft_weights(rho_l=self._soft, rho_u=self._soft)
             self._daqp = model
         else:
             # cold: the empty active set (warm: DAQP keeps the last one when no sense is sent)

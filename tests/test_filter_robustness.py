@@ -755,8 +755,6 @@ def test_a_filter_variant_name_sets_those_settings_and_refuses_unknown_ones():
 
 
 def test_the_relaxed_qp_is_set_up_with_the_filter_and_solves_as_a_fresh_solver():
-    from blindgrasp_gym.qp import DenseQP
-
     env = BlindGraspEnv(hand="Allegro", randomize=True)
     f = GraspSafetyFilter(env)                  # the default: relax on
     flt = f.filter
@@ -780,13 +778,12 @@ def test_the_relaxed_qp_is_set_up_with_the_filter_and_solves_as_a_fresh_solver()
                 break
     assert len(caps) >= 5
     flt._solve_relaxed = real
-    m, rows = flt.m, flt.rows
+    assert flt._relaxed_soft                   # the default's form: DAQP's soft rows
     for A, b, u_nom, xl, xu in caps:
         flt._relaxed_qp.cold_start()           # as at every reset
         warmed = real(A, b, u_nom, xl, xu)
         kept = flt._relaxed_qp
-        flt._relaxed_qp = DenseQP(m + rows, 0, rows, solver="daqp",
-                                  constant=("A", "b", "h_u"), duals=False)   # a fresh solver
+        flt._relaxed_qp = flt._new_relaxed_qp()        # a fresh solver
         fresh = real(A, b, u_nom, xl, xu)
         flt._relaxed_qp = kept
         assert warmed.solved and fresh.solved

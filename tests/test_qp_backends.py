@@ -139,12 +139,17 @@ def test_infeasible_filter_qp_falls_back_the_same_way_on_each(tight_piqp, config
     optimum. With the robust configuration's workspace row among the relaxed rows it stops
     0.013 N·m from DAQP's, beyond the 1e-5 u_max this compares at, so the row is left out,
     and so is the pyramid turned to the touched force (0.004 N·m on one step): this test is
-    about the infeasible path, which neither changes.)"""
+    about the infeasible path, which neither changes. At that cost a torque's last 0.02 N·m
+    moves the objective by 1e-10 of itself, so DAQP's soft rows, the DAQP and GI filters'
+    default, and the QP with the slacks as variables, PIQP's form, end 0.02 N·m apart, each
+    optimal to double precision: every backend solves the slack form here, and
+    test_relaxed_soft_rows_match_the_slack_form compares the two forms on hostile episodes.)"""
     out = {}
     for solver in BACKENDS:
         env = BlindGraspEnv(hand="HandModel1", horizon_s=0.1)
         f = GraspSafetyFilter(env, config=config, solver=solver, slip_margin=1e6,
                               workspace_radius=None, pyramid_align=False)
+        f.filter.relaxed_soft = False
         obs, _ = f.reset(seed=0)
         us, reps = [], []
         for _ in range(20):

@@ -14,7 +14,7 @@ import numpy as np
 from ..grasp.task_frame import task_state_and_rate_floats
 from ..models.nominal import NominalHand
 
-__all__ = ["BlindState", "blind_state", "task_error"]
+__all__ = ["BlindState", "blind_state", "blind_state_from_terms", "task_error"]
 
 
 @dataclass
@@ -30,10 +30,18 @@ class BlindState:
 def blind_state(nominal: NominalHand, obs: np.ndarray, layout: dict, order: list[int],
                 R0: np.ndarray) -> BlindState:
     """Evaluate the nominal model at the observed joint state."""
-    q, qd = obs[layout["q"]], obs[layout["qdot"]]
+    q = obs[layout["q"]]
     nominal.update(q)
-    p_t = nominal.tip_positions()
-    J = nominal.tip_jacobians()
+    return blind_state_from_terms(obs, layout, order, R0, nominal.tip_positions(),
+                                  nominal.tip_jacobians())
+
+
+def blind_state_from_terms(obs: np.ndarray, layout: dict, order: list[int],
+                           R0: np.ndarray | None, p_t: np.ndarray, J: np.ndarray) -> BlindState:
+    """:func:`blind_state` from the nominal's fingertip centres ``p_t`` (n, 3) and Jacobians
+    ``J`` (n, 3, m) at the observed q, computed by the caller (the safety filter's own nominal
+    terms of the step)."""
+    q, qd = obs[layout["q"]], obs[layout["qdot"]]
     pl, vl = p_t.tolist(), (J @ qd).tolist()
     R0l = None if R0 is None else R0.tolist()
     x, dx = task_state_and_rate_floats([pl[k] for k in order], [vl[k] for k in order], R0l)

@@ -21,17 +21,28 @@ the integrator) and m̂_o g the weight of a guessed object mass (``object_mass_g
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ..grasp.gains import gain_matrix as _gain
 from ..grasp.gains import pid_gains
 from ..grasp.grasp_map import grasp_map, min_norm_solve
 from ..grasp.task_frame import euler_rate_matrix
+from ..compiled import import_extension
 from ..models.nominal import NominalHand
 from .base import Policy
-from .blind_state import blind_state, task_error
+from .blind_state import BlindState, blind_state, blind_state_from_terms, task_error
 
-__all__ = ["RobustPIDPolicy"]
+__all__ = ["RobustPIDPolicy", "compiled"]
+
+_ext, _why_not = import_extension("_robust_pid")
+
+
+def compiled():
+    """The compiled law's module (``blindgrasp_gym._robust_pid``), or None
+    (:func:`..compiled.import_extension`'s reasons)."""
+    return _ext
 
 
 class RobustPIDPolicy(Policy):
@@ -89,6 +100,11 @@ class RobustPIDPolicy(Policy):
         self._weight = np.concatenate([-self.object_mass_guess * g, np.zeros(3)])  # holds m̂_o g
         self.k = 0
         self.tactile = bool(tactile)
+        self.hand_joints = int(base.action_space.shape[0])
+        self._iqd, self._ir = self.layout["qdot"], self.layout["r"]
+        self._kernel: tuple[Any, ...] | None = None     # act_from_terms' constants, key
+        if _ext is not None and self.terms_supported() is None:
+            self._kernel = (*self._kernel_constants(), self._kernel_key())
         if self.tactile:
             if not base.tactile:
                 raise ValueError("tactile=True needs an environment with tactile=True")
@@ -100,7 +116,80 @@ class RobustPIDPolicy(Policy):
         self.k = 0
 
     def act(self, obs):
-        s = blind_state(self.nominal, obs, self.layout, self.order, self.R0)
+        return self._law(obs, blind_state(self.nominal, obs, self.layout, self.order, self.R0))
+
+    def terms_supported(self) -> str | None:
+        """Why :meth:`act_from_terms` cannot take this law's terms (None: it can): the tactile
+        and gravity-compensated variants read their own nominal model beyond p_t and J."""
+        if self.tactile:
+            return "tactile=True reads the nominal fingertip rotations"
+        if self.gravity_compensation:
+            return "gravity_compensation=True reads the nominal gravity torque"
+        return None
+
+    def act_from_terms(self, obs, p_t: np.ndarray, J: np.ndarray, *,
+                       compiled: bool = True) -> np.ndarray:
+        """:meth:`act` with the nominal hand's fingertip centres ``p_t`` (n, 3) and Jacobians
+        ``J`` (n, 3, m) at the observed q given by the caller (the safety filter's backup: the
+        terms it computed this step), instead of from this law's own model. ``compiled``: the
+        law by its compiled twin (``blindgrasp_gym._robust_pid``, the same torque to rounding)
+        where built; else, or with ``compiled=False``, the reference :meth:`_law`, which on the
+        same p_t and J gives :meth:`act`'s bits. Needs :meth:`terms_supported` to be None."""
+        why = self.terms_supported()
+        if why is not None:
+            raise ValueError(f"robust-pid act_from_terms: {why}; call act(obs) instead")
+        if compiled and _ext is not None:
+            k = self._kernel
+            if k is None or k[2] != self._kernel_key():   # (made again after a gain is set)
+                k = self._kernel = (*self._kernel_constants(), self._kernel_key())
+            u = np.empty(self.hand_joints)
+            o = np.asarray(obs, dtype=float)
+            outside = _ext.law(k[0], k[1], np.ascontiguousarray(p_t, dtype=float),
+                               np.ascontiguousarray(J, dtype=float), o[self._iqd], o[self._ir],
+                               self.integral, u)
+            if outside is None:
+                raise np.linalg.LinAlgError("robust-pid: P^T G is rank-deficient")
+            self._advance(u, outside)
+            return u
+        return self._law(obs, blind_state_from_terms(obs, self.layout, self.order, self.R0,
+                                                     p_t, J))
+
+    def _kernel_key(self) -> tuple[Any, ...]:
+        """What the compiled law's constants are made of (the gain arrays by identity: set a
+        gain anew, not in place, for the compiled law to see it)."""
+        return (id(self.K_p), id(self.K_i), id(self.K_d), self.k_f, self.error_limit,
+                self.integral_tol, self.integral_limit, id(self._weight), id(self.R0))
+
+    def _kernel_constants(self) -> tuple[np.ndarray, np.ndarray]:
+        """The compiled law's (ints, consts) of its module docstring, from this law's gains."""
+        lim = (0.0, 0.0) if self.error_limit is None else self.error_limit
+        tol = self.integral_tol
+        if tol is None:
+            mode, tv = 0.0, np.zeros(6)
+        elif np.ndim(tol) == 0:
+            mode, tv = 1.0, np.full(6, float(tol))
+        else:
+            mode, tv = 2.0, np.broadcast_to(np.asarray(tol, dtype=float), (6,))
+        R0 = np.eye(3) if self.R0 is None else np.asarray(self.R0, dtype=float)
+        il = 0.0 if self.integral_limit is None else float(self.integral_limit)
+        consts = np.concatenate([
+            self.K_p.ravel(), self.K_i.ravel(), self.K_d.ravel(), self._weight, R0.ravel(),
+            [self.k_f, self.control_dt, lim[0], lim[1], il, mode], tv,
+            [0.0 if self.R0 is None else 1.0]]).astype(float)
+        ints = np.array([len(self.nominal.site_ids), self.hand_joints, *self.order], dtype=np.int32)
+        return ints, np.ascontiguousarray(consts)
+
+    def _advance(self, u: np.ndarray, outside: bool) -> None:
+        """The end of a step of the law: the dither d(t) (4.45) added to ``u`` outside the
+        tolerance, and the step counter t = k T_s advanced."""
+        t = self.k * self.control_dt
+        self.k += 1
+        if self.dither is not None and outside:
+            a, freq, b = self.dither
+            u += a * np.sin(2 * np.pi * freq * t) + b                      # d(t), (4.45)
+
+    def _law(self, obs, s: BlindState) -> np.ndarray:
+        """The law (4.16)–(4.17), (4.21), (4.46) on the blind state ``s`` at obs's q."""
         nom, p_t, x = self.nominal, s.p_t, s.x
         e = task_error(x, obs[self.layout["r"]])
         if self.error_limit is not None:
@@ -131,11 +220,7 @@ class RobustPIDPolicy(Policy):
         u = np.einsum("nij,ni->j", s.J, f)                                 # (4.16) Ĵ_hᵀ f
         if self.gravity_compensation:
             u += nom.gravity_torque()                                      # τ̂_g(q)
-        t = self.k * self.control_dt
-        self.k += 1
-        if self.dither is not None and outside:
-            a, freq, b = self.dither
-            u += a * np.sin(2 * np.pi * freq * t) + b                      # d(t), (4.45)
+        self._advance(u, outside)
         return u
 
     def _contact_points(self, obs, p_t):

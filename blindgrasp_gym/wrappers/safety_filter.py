@@ -49,6 +49,7 @@ import mujoco
 import numpy as np
 
 from ..agents.registry import AGENTS, make_agent
+from ..agents import robust_pid
 from ..grasp.fingertip_surface import flat_contact_coordinate_rates
 from ..grasp.friction import (aligned_frames, contact_frames, friction_pyramid,
                               inscribed_pyramid_coefficient)
@@ -737,6 +738,8 @@ class GraspConstraintFilter:
         self._qp_xl, self._qp_xu = np.full(self.m, -self.u_max), np.full(self.m, self.u_max)
         self._relaxed_qp: DenseQP | None = None
         self._relaxed_key: tuple[Any, float] | None = None   # (ρ, w) its constant P was made of
+        self._relaxed_soft_wanted = True   # relaxed_soft: DAQP's soft rows where DAQP relaxes
+        self._relaxed_soft = False         # whether the solver made is that
         if s.relax is not None:
             self._relaxed_setup()     # (its solver set up now, not at a first relaxed step)
         self.fallback_policy = make_agent("gfo", env)     # per-hand gains (registry)
@@ -749,6 +752,7 @@ class GraspConstraintFilter:
                                  f"not keyword arguments of the {s.backup!r} agent ({exc})"
                                  ) from exc
         self._backup_steps = max(1, int(round(s.backup_hold_s / self.control_dt)))
+        self._backup_terms: tuple[Any, bool] = (None, False)   # _backup_takes_terms' decision
         self.names = ([f"slip/{f}/{j}" for f in self.fingers for j in range(s.l_s)]
                       + [f"q_max/{j}" for j in base.joint_names]
                       + [f"q_min/{j}" for j in base.joint_names]
@@ -860,6 +864,21 @@ class GraspConstraintFilter:
     def nominal_twin(self, value: bool) -> None:
         self._nominal_twin = bool(value)
         self._nominal_buffers = None      # made again at the next step
+
+    @property
+    def relaxed_soft(self) -> bool:
+        """Whether the relaxed QP (``relax``, :meth:`_solve_relaxed`) goes to DAQP with its
+        rows soft (:class:`..qp.DenseQP`'s ``soft``: m variables, the slacks in DAQP's dual)
+        where DAQP solves it (the ``"daqp"`` and ``"gi"`` filters): True by default. False:
+        the QP with the m + rows slacks as variables, as the PIQP filter solves it. The same
+        optimum to rounding (the tests compare the two); the soft form is ~2× faster."""
+        return self._relaxed_soft_wanted
+
+    @relaxed_soft.setter
+    def relaxed_soft(self, value: bool) -> None:
+        self._relaxed_soft_wanted = bool(value)
+        if self.settings.relax is not None:
+            self._relaxed_setup()         # (its warm-up solve made now, not mid-episode)
 
     @property
     def nominal_backend(self) -> str:
@@ -1522,6 +1541,7 @@ class GraspConstraintFilter:
                                               active=[], barriers={})
         reason = None
         s = self.settings
+        self._nt_last = None               # _nominal_terms' arrays, once this step makes them
         robust = self._robust
         # the compiled robust terms where the step's plan runs them (``fast``): typed so, with
         # no runtime cast on the hot path (typing.cast is a call)
@@ -1905,7 +1925,7 @@ class GraspConstraintFilter:
         ns, m, n = self.n_slip, self.m, self.n
         nom = self.nominal
         st = self._ws_state
-        nt, self._nt_last = self._nt_last, None
+        nt = self._nt_last          # (solve clears it at each step's start)
         if fast and nt is not None:
             # the compiled rows' own MuJoCo terms at this step's (q, q̇), in the compiled
             # twin; q̇ and r_p as views of a float64 observation (contiguous: no copies)
@@ -1996,14 +2016,38 @@ class GraspConstraintFilter:
             return u_nom
         self._backup_left -= 1
         self.stats["backup_steps"] += 1
+        pol = self.backup_policy
+        nt = self._nt_last
         try:
-            u = np.asarray(self.backup_policy.act(obs), dtype=float)  # type: ignore[union-attr]
+            if nt is not None and self._backup_takes_terms(pol):
+                # the robust PID on this step's nominal terms (the fingertip centres and their
+                # Jacobians at the measured q), by its compiled law: the same torque to
+                # rounding as its own act, ~20× faster (it runs on every backup step)
+                u = pol.act_from_terms(obs, nt[0][self._site_ids], nt[3])  # type: ignore[union-attr]
+            else:
+                u = np.asarray(pol.act(obs), dtype=float)  # type: ignore[union-attr]
         except (np.linalg.LinAlgError, ValueError):
             return u_nom
         if u.shape != (self.m,) or not math.isfinite(float(u.sum())):
             return u_nom
         report["backup"] = True
-        return np.clip(u, -self.u_max, self.u_max)
+        return self._clipped(u)
+
+    def _backup_takes_terms(self, pol: Any) -> bool:
+        """Whether the backup agent ``pol`` runs on the filter's nominal terms of the step
+        (:meth:`RobustPIDPolicy.act_from_terms`, its compiled law): where the twin makes those
+        terms (:attr:`nominal_twin`, so to rounding already; with MuJoCo's calls the backup
+        keeps its own, for the same bits), the law is built, ``pol`` is the robust PID on the
+        exact nominal hand (no ``nominal`` in ``backup_kwargs``) and its options need no more
+        than the fingertip centres and Jacobians. Decided once per agent and twin setting."""
+        key = (pol, self._nominal_twin)
+        if self._backup_terms[0] != key:
+            ok = bool(self._nominal_twin and robust_pid.compiled() is not None
+                      and isinstance(pol, robust_pid.RobustPIDPolicy)
+                      and pol.terms_supported() is None
+                      and "nominal" not in (self.settings.backup_kwargs or {}))
+            self._backup_terms = (key, ok)
+        return self._backup_terms[1]
 
     def _clipped(self, x: np.ndarray) -> np.ndarray:
         """x clipped to ±u_max, a fresh array (compiled with the robust terms)."""
@@ -2036,17 +2080,24 @@ class GraspConstraintFilter:
         s = self.settings
         if self._relaxed_qp is None or self._relaxed_key != (s.relax, s.relax_slip_weight):
             self._relaxed_setup()       # (a settings write changed P: a new solver)
+        norms = np.sqrt(np.einsum("ij,ij->i", A, A))
+        norms[norms < 1e-12] = 1.0
+        qp = cast(DenseQP, self._relaxed_qp)
+        if self._relaxed_soft:
+            # the slacks as DAQP's soft rows: m variables, the rows' weights in the solver
+            G = A / norms[:, None]
+            np.multiply(u_nom, -2.0, out=self._relaxed_c)
+            return qp.solve(self._relaxed_P, self._relaxed_c, self._relaxed_Aeq, self._qp_b, G,
+                            b / norms, self._relaxed_hu, xl, xu)
         # P is the solver's constant (sent with its set-up): c and the bounds are written into
         # the set-up's arrays, whose slack parts stay as made there
         P, c, lo, hi = self._relaxed_P, self._relaxed_c, self._relaxed_lo, self._relaxed_hi
-        norms = np.sqrt(np.einsum("ij,ij->i", A, A))
-        norms[norms < 1e-12] = 1.0
         G = self._relaxed_G
         G[:, :m] = A / norms[:, None]
         np.multiply(u_nom, -2.0, out=c[:m])
         lo[:m], hi[:m] = xl, xu
-        res = cast(DenseQP, self._relaxed_qp).solve(P, c, self._relaxed_Aeq, self._qp_b, G,
-                                                     b / norms, self._relaxed_hu, lo, hi)
+        res = qp.solve(P, c, self._relaxed_Aeq, self._qp_b, G, b / norms, self._relaxed_hu, lo,
+                       hi)
         if res.solved:
             res.x = cast(np.ndarray, res.x)[:m]
         return res
@@ -2064,24 +2115,43 @@ class GraspConstraintFilter:
         # (73 on the Allegro) DAQP, warm, is faster (Allegro, `random`, 50 relaxed steps:
         # median 458 µs a step against 626 µs), so the "gi" filter relaxes with DAQP
         solver = "daqp" if self.settings.solver == "gi" else self.settings.solver
-        self._relaxed_qp = DenseQP(m + rows, 0, rows, solver=solver,
-                                   constant=("P", "A", "b", "h_u"), duals=False)
         s = self.settings
         self._relaxed_key = (s.relax, s.relax_slip_weight)
         w = np.ones(rows)
         w[:self.n_slip] = s.relax_slip_weight
         rho = float(s.relax) if s.relax is not None else 1.0
-        self._relaxed_P = np.diag(np.concatenate([np.full(m, 2.0), 2.0 * rho * w]))
-        self._relaxed_c = np.zeros(m + rows)
-        self._relaxed_lo = np.concatenate([np.zeros(m), np.zeros(rows)])
-        self._relaxed_hi = np.concatenate([np.zeros(m), np.full(rows, np.inf)])
-        self._relaxed_G = np.zeros((rows, m + rows))
-        self._relaxed_G[:, m:] = np.eye(rows)
         self._relaxed_Aeq, self._relaxed_hu = np.zeros((0, m + rows)), np.full(rows, np.inf)
+        self._relaxed_soft = solver == "daqp" and self._relaxed_soft_wanted
+        self._relaxed_qp = self._new_relaxed_qp()
+        if self._relaxed_soft:
+            self._relaxed_P, self._relaxed_c = 2.0 * np.eye(m), np.zeros(m)
+            self._relaxed_Aeq = np.zeros((0, m))
+        else:
+            self._relaxed_P = np.diag(np.concatenate([np.full(m, 2.0), 2.0 * rho * w]))
+            self._relaxed_c = np.zeros(m + rows)
+            self._relaxed_lo = np.concatenate([np.zeros(m), np.zeros(rows)])
+            self._relaxed_hi = np.concatenate([np.zeros(m), np.full(rows, np.inf)])
+            self._relaxed_G = np.zeros((rows, m + rows))
+            self._relaxed_G[:, m:] = np.eye(rows)
         if self.settings.relax is not None:
             self._solve_relaxed(np.zeros((rows, m)), np.ones(rows), np.zeros(m),
                                 self._qp_xl, self._qp_xu)
             self._relaxed_qp.cold_start()
+
+    def _new_relaxed_qp(self) -> DenseQP:
+        """A fresh solver for the relaxed QP in the form :meth:`_relaxed_setup` chose: the
+        m + rows variables (u, s) with P = diag(2, 2ρw) constant, or (:attr:`relaxed_soft`) the
+        m torques with the rows soft in DAQP, ρ w_j s_j² on row j's violation."""
+        m, rows, s = self.m, self.rows, self.settings
+        solver = "daqp" if s.solver == "gi" else s.solver
+        if self._relaxed_soft:
+            w = np.ones(rows)
+            w[:self.n_slip] = s.relax_slip_weight
+            rho = float(s.relax) if s.relax is not None else 1.0
+            return DenseQP(m, 0, rows, solver=solver, constant=("P", "h_u"), duals=False,
+                           soft=rho * w)
+        return DenseQP(m + rows, 0, rows, solver=solver, constant=("P", "A", "b", "h_u"),
+                       duals=False)
 
     def _fallback(self, obs: np.ndarray) -> np.ndarray:
         """``fallback="gfo"`` (the thesis): the chapter-5 GFO holding r = x_{k−1} (Remark 6.8);
