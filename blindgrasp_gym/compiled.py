@@ -1,12 +1,13 @@
 """The package's optional C extensions: whether one may be used, and why not.
 
-Four hot paths have a compiled kernel beside their reference implementation:
+Five hot paths have a compiled kernel beside their reference implementation:
 ``blindgrasp_gym._snapshot`` (the env's per-step readout, :mod:`.sensing.snapshot`),
 ``blindgrasp_gym._cbf_rows`` (the safety filter's constraint rows and the robust configuration's
 per-step terms, :mod:`.wrappers.cbf_rows`), ``blindgrasp_gym._gi_qp`` (the ``"gi"`` QP
 backend's dual active-set solver, :mod:`.gi_qp`) and ``blindgrasp_gym._tree_dynamics`` (the
 filter's nominal hand terms, whose reference is MuJoCo's own calls,
-:mod:`.models.tree_dynamics`).
+:mod:`.models.tree_dynamics`) and ``blindgrasp_gym._robust_pid`` (the robust PID law on given
+fingertip terms, the filter's backup, :mod:`.agents.robust_pid`).
 ``pip install`` builds them when a C compiler is there (setup.py); otherwise, or with the
 environment variable ``BLINDGRASP_PURE_PYTHON=1``, the Python paths run. The tests compare the
 two paths.

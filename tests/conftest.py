@@ -38,7 +38,9 @@ def pytest_sessionstart(session):
         from blindgrasp_gym.wrappers.cbf_rows import load_rows_kernel
 
         for name, (kernel, why) in (("_snapshot", load_kernel()), ("_cbf_rows", load_rows_kernel()),
-                                    ("_tree_dynamics", import_extension("_tree_dynamics"))):
+                                    ("_gi_qp", import_extension("_gi_qp")),
+                                    ("_tree_dynamics", import_extension("_tree_dynamics")),
+                                    ("_robust_pid", import_extension("_robust_pid"))):
             if kernel is None:
                 raise pytest.UsageError(f"{REQUIRE_COMPILED} is set but {name} does not load: {why}")
 

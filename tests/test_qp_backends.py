@@ -285,3 +285,88 @@ def test_daqp_and_piqp_agree_on_generated_filter_qps(seed, n, q, infeasible):
     # generated example (seed=50, n=5, q=27) ends 3.9e-7 inside it
     assert np.all(G @ d.x >= h - 1e-6) and np.all(np.abs(d.x) <= 1 + 1e-9)
     np.testing.assert_allclose(d.x, p.x, atol=1e-6)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 16), q=st.integers(1, 40))
+def test_soft_rows_give_the_optimum_of_the_qp_with_the_slacks_as_variables(seed, n, q):
+    """``DenseQP(soft=w)`` (DAQP's soft constraints, n variables) against the same QP written
+    out with the q slacks as variables, min ½ xᵀPx + cᵀx + Σ w_j s_j² s.t. G x + s ≥ h, s ≥ 0,
+    −1 ≤ x ≤ 1 (n + q variables, DAQP): the same x, on generated rows of which about half
+    cannot hold inside the box (h beyond what any x in it reaches), the relaxed filter QP's
+    case."""
+    rng = np.random.default_rng(seed)
+    G = rng.normal(size=(q, n))
+    h = G @ rng.uniform(-0.8, 0.8, size=n) + rng.uniform(-0.5, 0.5, size=q)
+    far = rng.uniform(size=q) < 0.5
+    h[far] = np.abs(G[far]).sum(axis=1) + rng.uniform(0.1, 2.0, size=int(far.sum()))
+    w = rng.uniform(0.5, 50.0, size=q)
+    P, c = 2.0 * np.eye(n), -2.0 * rng.normal(scale=2.0, size=n)
+    lo, hi = -np.ones(n), np.ones(n)
+    soft = DenseQP(n, 0, q, solver="daqp", duals=False, soft=w).solve(
+        P, c, np.zeros((0, n)), np.zeros(0), G, h, np.full(q, np.inf), lo, hi)
+    N = n + q
+    Pw = np.zeros((N, N))
+    Pw[:n, :n] = P
+    Pw[n:, n:] = np.diag(2.0 * w)
+    Gw = np.hstack([G, np.eye(q)])
+    wide = DenseQP(N, 0, q, solver="daqp", duals=False).solve(
+        Pw, np.concatenate([c, np.zeros(q)]), np.zeros((0, N)), np.zeros(0), Gw, h,
+        np.full(q, np.inf), np.concatenate([lo, np.zeros(q)]),
+        np.concatenate([hi, np.full(q, np.inf)]))
+    assert soft.solved and wide.solved, (soft.status, wide.status)
+    assert soft.x.shape == (n,)
+    np.testing.assert_allclose(soft.x, wide.x[:n], atol=1e-8)
+    assert np.all(np.abs(soft.x) <= 1 + 1e-9)
+
+
+def test_soft_rows_are_validated():
+    with pytest.raises(ValueError, match="soft rows need solver='daqp'"):
+        DenseQP(2, 0, 3, solver="piqp", soft=np.ones(3))
+    with pytest.raises(ValueError, match="soft: expected 3 finite weights > 0"):
+        DenseQP(2, 0, 3, solver="daqp", soft=np.ones(2))
+    with pytest.raises(ValueError, match="soft: expected 3 finite weights > 0"):
+        DenseQP(2, 0, 3, solver="daqp", soft=np.array([1.0, 0.0, 1.0]))
+
+
+@pytest.mark.parametrize("hand", ["Allegro10x", "Allegro"])
+def test_relaxed_soft_rows_match_the_slack_form(hand):
+    """The default filter's relaxed QP (``relax``) as DAQP's soft rows in m variables
+    (``relaxed_soft``, the default) and as the QP with the slacks as variables: the relaxed QPs
+    of hostile episodes (±u_max random torques, randomised objects), each solved by a fresh
+    solver of either form, give the same torque within 1e-9 u_max; and a setter write makes
+    the filter's solver in the form asked for."""
+    env = BlindGraspEnv(hand=hand, randomize=True)
+    f = GraspSafetyFilter(env)
+    flt = f.filter
+    assert flt.relaxed_soft and flt._relaxed_soft and flt._relaxed_qp.n == flt.m
+    caps = []
+    real = flt._solve_relaxed
+
+    def spy(A, b, u_nom, xl, xu):
+        caps.append((A.copy(), b.copy(), u_nom.copy(), xl.copy(), xu.copy()))
+        return real(A, b, u_nom, xl, xu)
+    flt._solve_relaxed = spy
+    policy = make_agent("random", env)
+    for seed in (1, 2, 3):
+        obs, _ = f.reset(seed=seed)
+        policy.reset()
+        for _ in range(300):
+            obs, _, term, trunc, _ = f.step(policy.act(obs))
+            if term or trunc:
+                break
+    flt._solve_relaxed = real
+    assert len(caps) >= 5, len(caps)
+    out = {}
+    for soft in (True, False):
+        flt.relaxed_soft = soft
+        assert flt._relaxed_soft is soft
+        assert flt._relaxed_qp.n == (flt.m if soft else flt.m + flt.rows)
+        xs = []
+        for A, b, u_nom, xl, xu in caps:
+            flt._relaxed_qp = flt._new_relaxed_qp()
+            res = flt._solve_relaxed(A, b, u_nom, xl, xu)
+            assert res.solved and res.x.shape == (flt.m,)
+            xs.append(res.x)
+        out[soft] = np.array(xs)
+    np.testing.assert_allclose(out[True], out[False], rtol=0, atol=1e-9 * env.u_max)
