@@ -19,7 +19,11 @@ from the driver's (× u_max). The nominal torque is the reset's hold torque, the
 (±u_max), the robust PID's (``robust-pid``) or uniform ±0.3 u_max (``random0.3``); several,
 comma-separated, are timed in turn. Steps that fell back (``report["fallback"]``) are timed
 apart (``fallback_median_us``), so ``filter_median_us`` and ``filter_p99_us`` are the filter's
-own QP steps; ``<solver>_median_us`` is the bare solve. The backends run in turn, each first on
+own QP steps; ``<solver>_median_us`` is the bare solve. Of those, the relaxed steps (an
+infeasible QP relaxed: three solves) and the backup steps (the backup agent's torque filtered)
+are counted (``relaxed_steps``, ``backup_steps``) and timed by kind (``relaxed_median_us``,
+``backup_median_us``, ``other_median_us``; the last columns print the driver's), since under a
+hostile nominal they set the p99. The backends run in turn, each first on
 every third step. Each hand is run ``--repeat`` times and the least-disturbed run (lowest sum
 of the filter medians) is reported, as ``timeit`` reports its minimum; every run's sum is in
 the JSON.
@@ -130,6 +134,11 @@ def bench(hand: str, steps: int, config: str = "robust", nominal: str = "hold",
     bare_failed = dict.fromkeys(BARE, 0)
     fallbacks = dict.fromkeys(FILTER_BACKENDS, 0)
     relaxed = dict.fromkeys(FILTER_BACKENDS, 0)
+    backups = dict.fromkeys(FILTER_BACKENDS, 0)
+    # the solve-path samples by kind: a relaxed step (three solves), a backup step (the backup
+    # agent's torque filtered), any other
+    t_kind: dict[str, dict[str, list[float]]] = {
+        b: {"relaxed": [], "backup": [], "other": []} for b in FILTER_BACKENDS}
     du_max = dict.fromkeys(FILTER_BACKENDS, 0.0)
     bare = _Bare(m, flt.rows)
     for k in range(steps):
@@ -149,6 +158,11 @@ def bench(hand: str, steps: int, config: str = "robust", nominal: str = "hold",
             (t_fallback if rep["fallback"] else t_filter)[b].append(dt[b])
             fallbacks[b] += int(rep["fallback"])
             relaxed[b] += int(bool(rep.get("relaxed")))
+            backups[b] += int(bool(rep.get("backup")))
+            if not rep["fallback"]:
+                kind = ("relaxed" if rep.get("relaxed") else
+                        "backup" if rep.get("backup") else "other")
+                t_kind[b][kind].append(dt[b])
         ud = out[driver][0]
         for b, (u_b, _) in out.items():
             du_max[b] = max(du_max[b], float(np.abs(u_b - ud).max()) / u_max)
@@ -192,6 +206,10 @@ def bench(hand: str, steps: int, config: str = "robust", nominal: str = "hold",
             "bare_median_us": bare_med,
             "ratio": {b: med[b] / bare_med[b] for b in FILTER_BACKENDS},
             "bare_failed": bare_failed, "fallback_steps": fallbacks, "relaxed_steps": relaxed,
+            "backup_steps": backups,
+            **{f"{kind}_median_us": {b: stat(np.array(t_kind[b][kind]) * 1e6)
+                                     for b in FILTER_BACKENDS}
+               for kind in ("relaxed", "backup", "other")},
             "max_du_over_u_max": du_max, "sum_filter_median_us": sum(med.values())}
 
 
@@ -330,7 +348,8 @@ def main() -> None:
             + " ".join(f"{'ratio ' + n if i == 0 else n:>{10 if i == 0 else 5}}"
                        for i, n in enumerate(names)) + " | "
             f"{'qpsolvers PIQP':>14} {'DAQP':>5} | "
-            f"{'max|Δu − Δu_driver|/u_max':>27} {'fallbacks':>9} {'fb median':>9}")
+            f"{'max|Δu − Δu_driver|/u_max':>27} {'fallbacks':>9} {'fb median':>9} | "
+            f"{'driver: relaxed':>15} {'backup':>6} {'median':>14}")
     print(head)
     for r in rows:
         f, p99, bm, ra = (r["filter_median_us"], r["filter_p99_us"], r["bare_median_us"],
@@ -338,6 +357,7 @@ def main() -> None:
         fb = "/".join(str(r["fallback_steps"][b]) for b in FILTER_BACKENDS)
         fbm = "/".join(f"{r['fallback_median_us'][b]:.0f}" for b in FILTER_BACKENDS)
         du = "/".join(f"{r['max_du_over_u_max'][b]:.0e}" for b in FILTER_BACKENDS)
+        d = r["driver"]
         print(f"{r['hand']:<11} {r['config']:<7} {r['nominal']:<10} {r['joints']:>6} "
               f"{r['rows']:>4} | "
               + " ".join(f"{f[b]:>{11 if i == 0 else 5}.0f} {p99[b]:>5.0f}"
@@ -347,7 +367,10 @@ def main() -> None:
               + " ".join(f"{ra[b]:>{10 if i == 0 else 5}.1f}"
                          for i, b in enumerate(FILTER_BACKENDS)) + " | "
               f"{bm['qpsolvers:piqp']:>14.0f} {bm['qpsolvers:daqp']:>5.0f} | "
-              f"{du:>27} {fb:>9} {fbm:>9}")
+              f"{du:>27} {fb:>9} {fbm:>9} | "
+              f"{r['relaxed_steps'][d]:>15} {r['backup_steps'][d]:>6} "
+              f"{r['relaxed_median_us'][d]:>4.0f}/{r['backup_median_us'][d]:>4.0f}/"
+              f"{r['other_median_us'][d]:>4.0f}")
     save_json(args.json, rows)
 
 

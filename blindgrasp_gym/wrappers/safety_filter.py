@@ -871,7 +871,8 @@ class GraspConstraintFilter:
         rows soft (:class:`..qp.DenseQP`'s ``soft``: m variables, the slacks in DAQP's dual)
         where DAQP solves it (the ``"daqp"`` and ``"gi"`` filters): True by default. False:
         the QP with the m + rows slacks as variables, as the PIQP filter solves it. The same
-        optimum to rounding (the tests compare the two); the soft form is ~2× faster."""
+        optimum to rounding (the tests compare the two); the soft form is ~1.4× faster
+        in a hostile closed loop (docs/safety_filter.md §2)."""
         return self._relaxed_soft_wanted
 
     @relaxed_soft.setter
