@@ -122,6 +122,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
     import mujoco
     import numpy
 
+    from .compiled import import_extension
     from .sensing.snapshot import load_kernel
     from .wrappers.cbf_rows import load_rows_kernel
 
@@ -136,8 +137,12 @@ def _cmd_info(args: argparse.Namespace) -> int:
     print(f"mujoco {mujoco.__version__}, numpy {numpy.__version__}, "
           f"gymnasium {version('gymnasium')}, piqp {version('piqp')}")
     ok = True
-    for label, (kernel, why) in (("env step snapshot (_snapshot)", load_kernel()),
-                                 ("safety-filter rows (_cbf_rows)", load_rows_kernel())):
+    for label, (kernel, why) in (
+            ("env step snapshot (_snapshot)", load_kernel()),
+            ("safety-filter rows (_cbf_rows)", load_rows_kernel()),
+            ("safety-filter QP solver (_gi_qp)", import_extension("_gi_qp")),
+            ("safety-filter nominal terms (_tree_dynamics)", import_extension("_tree_dynamics")),
+            ("safety-filter backup law (_robust_pid)", import_extension("_robust_pid"))):
         ok &= kernel is not None
         print(f"{label}: " + ("compiled" if kernel is not None else f"Python path — {why}"))
     return 0 if ok or not args.require_compiled else 1

@@ -126,7 +126,9 @@ def test_cli_info_reports_the_kernels(monkeypatch, capsys):
     from blindgrasp_gym.cli import main
     assert main(["info", "--require-compiled"]) == 0
     out = capsys.readouterr().out
-    assert "mujoco" in out and out.count(": compiled") == 2
+    assert "mujoco" in out and out.count(": compiled") == 5    # every extension
+    for name in ("_snapshot", "_cbf_rows", "_gi_qp", "_tree_dynamics", "_robust_pid"):
+        assert f"({name}): compiled" in out
     monkeypatch.setenv("BLINDGRASP_PURE_PYTHON", "1")
     assert main(["info"]) == 0
     assert main(["info", "--require-compiled"]) == 1
