@@ -34,7 +34,7 @@ flags = ["-O2", "-std=c11"]
 # -O3 lets GCC vectorise the rows' products across independent entries; ISO C (no FMA
 # contraction, no -ffast-math) keeps every entry's additions in source order, so the same bits
 # (the AVX2 clones' attribute, shared by the rows kernel and the QP solver)
-clones = ["blindgrasp_gym/_wide_clones.h", "blindgrasp_gym/_gi_core.h"]
+clones = ["blindgrasp_gym/_wide_clones.h", "blindgrasp_gym/_gi_core.h", "blindgrasp_gym/_vec3.h"]
 ext = [Extension("blindgrasp_gym._cbf_rows", ["blindgrasp_gym/_cbf_rows.c"], depends=clones,
                  include_dirs=np_include,
                  define_macros=[("CBF_NUMPY", "1")] if np_include else [],
@@ -47,10 +47,11 @@ if np_include:
     ext.append(Extension("blindgrasp_gym._snapshot", ["blindgrasp_gym/_snapshot.c"],
                          include_dirs=np_include, extra_compile_args=flags,
                          optional=True))
+    shared = ["blindgrasp_gym/_np_doubles.h", "blindgrasp_gym/_vec3.h"]   # argument check, 3-vectors
     ext.append(Extension("blindgrasp_gym._tree_dynamics", ["blindgrasp_gym/_tree_dynamics.c"],
-                         include_dirs=np_include, extra_compile_args=["-O2", "-std=c11"],
-                         optional=True))
+                         depends=shared, include_dirs=np_include,
+                         extra_compile_args=["-O2", "-std=c11"], optional=True))
     ext.append(Extension("blindgrasp_gym._robust_pid", ["blindgrasp_gym/_robust_pid.c"],
-                         include_dirs=np_include, extra_compile_args=["-O2", "-std=c11"],
-                         optional=True))
+                         depends=shared, include_dirs=np_include,
+                         extra_compile_args=["-O2", "-std=c11"], optional=True))
 setup(ext_modules=ext)

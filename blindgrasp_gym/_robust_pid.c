@@ -32,38 +32,8 @@
 #define PI_ 3.14159265358979323846  /* np.pi */
 #define N_CONSTS (3 * 36 + 6 + 9 + 6 + 6 + 1)
 
-static double *get_doubles(PyObject *o, npy_intp len, const char *name, int writable) {
-    if (!PyArray_Check(o)) {
-        PyErr_Format(PyExc_TypeError, "%s: expected a float64 NumPy array", name);
-        return NULL;
-    }
-    PyArrayObject *a = (PyArrayObject *)o;
-    if (PyArray_TYPE(a) != NPY_DOUBLE || !PyArray_IS_C_CONTIGUOUS(a) || PyArray_SIZE(a) != len
-        || (writable && !PyArray_ISWRITEABLE(a))) {
-        PyErr_Format(PyExc_ValueError, "%s: expected a C-contiguous%s float64 array of %zd "
-                     "entries", name, writable ? " writable" : "", (Py_ssize_t)len);
-        return NULL;
-    }
-    return (double *)PyArray_DATA(a);
-}
-
-static void cross(const double *a, const double *b, double *c) {
-    c[0] = a[1] * b[2] - a[2] * b[1];
-    c[1] = a[2] * b[0] - a[0] * b[2];
-    c[2] = a[0] * b[1] - a[1] * b[0];
-}
-
-static double dot3(const double *a, const double *b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
-
-/* r = u / |u| and its rate (du - r (r . du)) / |u| */
-static void unit_rate(const double *u, const double *du, double *r, double *dr) {
-    double nrm = sqrt(dot3(u, u));
-    for (int k = 0; k < 3; k++)
-        r[k] = u[k] / nrm;
-    double k_ = dot3(r, du);
-    for (int k = 0; k < 3; k++)
-        dr[k] = (du[k] - r[k] * k_) / nrm;
-}
+#include "_np_doubles.h"
+#include "_vec3.h"
 
 /* Python's float modulo (the sign of the divisor), as NumPy's remainder */
 static double py_mod(double a, double b) {
@@ -127,40 +97,21 @@ static PyObject *law(PyObject *self, PyObject *args) {
     const double *p1 = p + 3 * iv[2], *p2 = p + 3 * iv[3], *p3 = p + 3 * iv[4];
     const double *v1 = v[iv[2]], *v2 = v[iv[3]], *v3 = v[iv[4]];
     /* omega_a = 1/2 sum_k rho_k x rho_k' (virtual_frame_angular_velocity_floats) */
-    double uy[3], duy[3], ea[3], eb[3], dea[3], deb[3];
-    for (int k = 0; k < 3; k++) {
-        uy[k] = p1[k] - p2[k];
-        duy[k] = v1[k] - v2[k];
-        ea[k] = p3[k] - p1[k];
-        eb[k] = p2[k] - p1[k];
-        dea[k] = v3[k] - v1[k];
-        deb[k] = v2[k] - v1[k];
-    }
-    double ry[3], dry[3], rz[3], drz[3], rx[3], drx[3], uz[3], duz[3], t1[3], t2[3];
-    unit_rate(uy, duy, ry, dry);
-    cross(dea, eb, t1);
-    cross(ea, deb, t2);
-    for (int k = 0; k < 3; k++)
-        duz[k] = t1[k] + t2[k];
-    cross(ea, eb, uz);
-    unit_rate(uz, duz, rz, drz);
-    cross(ry, rz, rx);
-    cross(dry, rz, t1);
-    cross(ry, drz, t2);
-    for (int k = 0; k < 3; k++)
-        drx[k] = t1[k] + t2[k];
-    double wx[3], wy[3], wz[3], w[3];
-    cross(rx, drx, wx);
-    cross(ry, dry, wy);
-    cross(rz, drz, wz);
-    for (int k = 0; k < 3; k++)
-        w[k] = 0.5 * (wx[k] + wy[k] + wz[k]);
+    double R_unused[9], w[3];
+    virtual_frame(p1, p2, p3, v1, v2, v3, R_unused, w);
     if (has_R0) {
         double w0[3] = {w[0], w[1], w[2]};
         for (int k = 0; k < 3; k++)
             w[k] = R0[0 * 3 + k] * w0[0] + R0[1 * 3 + k] * w0[1] + R0[2 * 3 + k] * w0[2];
     }
-    /* the frame's axes as task_state_floats forms them (_frame_axes_floats) */
+    /* the frame's axes as task_state_floats forms them (_frame_axes_floats: u * (1 / |u|)) */
+    double uy[3], uz[3], ea[3], eb[3], rx[3], ry[3], rz[3];
+    for (int k = 0; k < 3; k++) {
+        uy[k] = p1[k] - p2[k];
+        ea[k] = p3[k] - p1[k];
+        eb[k] = p2[k] - p1[k];
+    }
+    cross(ea, eb, uz);
     {
         double kk = 1.0 / sqrt(uy[0] * uy[0] + uy[1] * uy[1] + uy[2] * uy[2]);
         for (int k = 0; k < 3; k++)

@@ -25,28 +25,8 @@
 #include <math.h>
 #include <string.h>
 
-static double *get_doubles(PyObject *o, npy_intp len, const char *name, int writable) {
-    if (!PyArray_Check(o)) {
-        PyErr_Format(PyExc_TypeError, "%s: expected a float64 NumPy array", name);
-        return NULL;
-    }
-    PyArrayObject *a = (PyArrayObject *)o;
-    if (PyArray_TYPE(a) != NPY_DOUBLE || !PyArray_IS_C_CONTIGUOUS(a) || PyArray_SIZE(a) != len
-        || (writable && !PyArray_ISWRITEABLE(a))) {
-        PyErr_Format(PyExc_ValueError, "%s: expected a C-contiguous%s float64 array of %zd "
-                     "entries", name, writable ? " writable" : "", (Py_ssize_t)len);
-        return NULL;
-    }
-    return (double *)PyArray_DATA(a);
-}
-
-static void cross(const double *a, const double *b, double *c) {
-    c[0] = a[1] * b[2] - a[2] * b[1];
-    c[1] = a[2] * b[0] - a[0] * b[2];
-    c[2] = a[0] * b[1] - a[1] * b[0];
-}
-
-static double dot3(const double *a, const double *b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+#include "_np_doubles.h"
+#include "_vec3.h"
 
 static void mat_vec(const double *R, const double *x, double *y) {
     y[0] = R[0] * x[0] + R[1] * x[1] + R[2] * x[2];

@@ -64,3 +64,34 @@ def hm1():
 
 def hold(env, info):
     return np.asarray(info["hold_torque"], dtype=np.float32)
+
+
+@pytest.fixture
+def relaxed_qps():
+    """A function: the relaxed QPs (A, b, u_nom, x_l, x_u) that a ``GraspSafetyFilter`` ``f``
+    solves over ±u_max random torques on each of ``seeds`` (up to ``steps`` steps each), the
+    filter's own solves left as they are."""
+    from blindgrasp_gym.agents import make_agent
+
+    def capture(f, seeds, steps=300):
+        flt = f.filter
+        caps = []
+        real = flt._solve_relaxed
+
+        def spy(A, b, u_nom, xl, xu):
+            caps.append((A.copy(), b.copy(), u_nom.copy(), xl.copy(), xu.copy()))
+            return real(A, b, u_nom, xl, xu)
+        flt._solve_relaxed = spy
+        policy = make_agent("random", f)
+        try:
+            for seed in seeds:
+                obs, _ = f.reset(seed=seed)
+                policy.reset()
+                for _ in range(steps):
+                    obs, _, term, trunc, _ = f.step(policy.act(obs))
+                    if term or trunc:
+                        break
+        finally:
+            del flt._solve_relaxed              # the method again
+        return caps
+    return capture

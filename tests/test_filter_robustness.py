@@ -754,30 +754,16 @@ def test_a_filter_variant_name_sets_those_settings_and_refuses_unknown_ones():
         GraspSafetyFilter(env, **_filter_kwargs("robust+slip_margin=-1", "Allegro"))
 
 
-def test_the_relaxed_qp_is_set_up_with_the_filter_and_solves_as_a_fresh_solver():
+def test_the_relaxed_qp_is_set_up_with_the_filter_and_solves_as_a_fresh_solver(relaxed_qps):
     env = BlindGraspEnv(hand="Allegro", randomize=True)
     f = GraspSafetyFilter(env)                  # the default: relax on
     flt = f.filter
     # set up with the filter (a warm-up solve), not at its first relaxed step
     assert flt._relaxed_qp is not None and flt._relaxed_qp._daqp is not None
     assert GraspSafetyFilter(env, config="thesis").filter._relaxed_qp is None   # relax off
-    caps = []
-    real = flt._solve_relaxed
-
-    def spy(A, b, u_nom, xl, xu):
-        caps.append((A.copy(), b.copy(), u_nom.copy(), xl.copy(), xu.copy()))
-        return real(A, b, u_nom, xl, xu)
-    flt._solve_relaxed = spy
-    policy = make_agent("random", env)
-    for seed in (1, 2):
-        obs, _ = f.reset(seed=seed)
-        policy.reset()
-        for _ in range(300):
-            obs, _, term, trunc, _ = f.step(policy.act(obs))
-            if term or trunc:
-                break
+    caps = relaxed_qps(f, (1, 2))
     assert len(caps) >= 5
-    flt._solve_relaxed = real
+    real = flt._solve_relaxed
     assert flt._relaxed_soft                   # the default's form: DAQP's soft rows
     for A, b, u_nom, xl, xu in caps:
         flt._relaxed_qp.cold_start()           # as at every reset

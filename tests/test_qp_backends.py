@@ -330,7 +330,7 @@ def test_soft_rows_are_validated():
 
 
 @pytest.mark.parametrize("hand", ["Allegro10x", "Allegro"])
-def test_relaxed_soft_rows_match_the_slack_form(hand):
+def test_relaxed_soft_rows_match_the_slack_form(hand, relaxed_qps):
     """The default filter's relaxed QP (``relax``) as DAQP's soft rows in m variables
     (``relaxed_soft``, the default) and as the QP with the slacks as variables: the relaxed QPs
     of hostile episodes (±u_max random torques, randomised objects), each solved by a fresh
@@ -340,22 +340,7 @@ def test_relaxed_soft_rows_match_the_slack_form(hand):
     f = GraspSafetyFilter(env)
     flt = f.filter
     assert flt.relaxed_soft and flt._relaxed_soft and flt._relaxed_qp.n == flt.m
-    caps = []
-    real = flt._solve_relaxed
-
-    def spy(A, b, u_nom, xl, xu):
-        caps.append((A.copy(), b.copy(), u_nom.copy(), xl.copy(), xu.copy()))
-        return real(A, b, u_nom, xl, xu)
-    flt._solve_relaxed = spy
-    policy = make_agent("random", env)
-    for seed in (1, 2, 3):
-        obs, _ = f.reset(seed=seed)
-        policy.reset()
-        for _ in range(300):
-            obs, _, term, trunc, _ = f.step(policy.act(obs))
-            if term or trunc:
-                break
-    flt._solve_relaxed = real
+    caps = relaxed_qps(f, (1, 2, 3))
     assert len(caps) >= 5, len(caps)
     out = {}
     for soft in (True, False):
