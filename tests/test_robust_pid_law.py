@@ -25,7 +25,7 @@ OPTIONS = {
     "error_limit": {"error_limit": (0.004, 0.02)},
     "tolerance": {"integral_tol": 0.004},
     "inside_tolerance": {"integral_tol": 1.0, "dither": (0.01, 150.0, 0.002)},
-    "tolerances": {"integral_tol": [0.002, 0.002, 0.002, 0.03, 0.03, 0.03]},
+    "tolerances": {"integral_tol": np.array([0.002, 0.002, 0.002, 0.03, 0.03, 0.03])},
     "integral_limit": {"integral_limit": 1e-4},
     "mass_guess": {"object_mass_guess": 0.1},
     "dither": {"dither": (0.01, 150.0, 0.002), "integral_tol": 0.004},

@@ -157,8 +157,11 @@ class RobustPIDPolicy(Policy):
     def _kernel_key(self) -> tuple[Any, ...]:
         """What the compiled law's constants are made of (the gain arrays by identity: set a
         gain anew, not in place, for the compiled law to see it)."""
-        return (id(self.K_p), id(self.K_i), id(self.K_d), self.k_f, self.error_limit,
-                self.integral_tol, self.integral_limit, id(self._weight), id(self.R0))
+        tol = self.integral_tol
+        tol_key = (None if tol is None else float(tol) if np.ndim(tol) == 0
+                   else tuple(np.asarray(tol, dtype=float).ravel().tolist()))
+        return (id(self.K_p), id(self.K_i), id(self.K_d), self.k_f, self.error_limit, tol_key,
+                self.integral_limit, id(self._weight), id(self.R0))
 
     def _kernel_constants(self) -> tuple[np.ndarray, np.ndarray]:
         """The compiled law's (ints, consts) of its module docstring, from this law's gains."""

@@ -2046,6 +2046,7 @@ class GraspConstraintFilter:
             ok = bool(self._nominal_twin and robust_pid.compiled() is not None
                       and isinstance(pol, robust_pid.RobustPIDPolicy)
                       and pol.terms_supported() is None
+                      and len(pol.nominal.site_ids) == self.n
                       and "nominal" not in (self.settings.backup_kwargs or {}))
             self._backup_terms = (key, ok)
         return self._backup_terms[1]
@@ -2118,17 +2119,16 @@ class GraspConstraintFilter:
         solver = "daqp" if self.settings.solver == "gi" else self.settings.solver
         s = self.settings
         self._relaxed_key = (s.relax, s.relax_slip_weight)
-        w = np.ones(rows)
-        w[:self.n_slip] = s.relax_slip_weight
-        rho = float(s.relax) if s.relax is not None else 1.0
-        self._relaxed_Aeq, self._relaxed_hu = np.zeros((0, m + rows)), np.full(rows, np.inf)
+        self._relaxed_hu = np.full(rows, np.inf)
         self._relaxed_soft = solver == "daqp" and self._relaxed_soft_wanted
         self._relaxed_qp = self._new_relaxed_qp()
         if self._relaxed_soft:
             self._relaxed_P, self._relaxed_c = 2.0 * np.eye(m), np.zeros(m)
             self._relaxed_Aeq = np.zeros((0, m))
         else:
-            self._relaxed_P = np.diag(np.concatenate([np.full(m, 2.0), 2.0 * rho * w]))
+            self._relaxed_P = np.diag(np.concatenate([np.full(m, 2.0),
+                                                      2.0 * self._relaxed_weights()]))
+            self._relaxed_Aeq = np.zeros((0, m + rows))
             self._relaxed_c = np.zeros(m + rows)
             self._relaxed_lo = np.concatenate([np.zeros(m), np.zeros(rows)])
             self._relaxed_hi = np.concatenate([np.zeros(m), np.full(rows, np.inf)])
@@ -2146,13 +2146,18 @@ class GraspConstraintFilter:
         m, rows, s = self.m, self.rows, self.settings
         solver = "daqp" if s.solver == "gi" else s.solver
         if self._relaxed_soft:
-            w = np.ones(rows)
-            w[:self.n_slip] = s.relax_slip_weight
-            rho = float(s.relax) if s.relax is not None else 1.0
             return DenseQP(m, 0, rows, solver=solver, constant=("P", "h_u"), duals=False,
-                           soft=rho * w)
+                           soft=self._relaxed_weights())
         return DenseQP(m + rows, 0, rows, solver=solver, constant=("P", "A", "b", "h_u"),
                        duals=False)
+
+    def _relaxed_weights(self) -> np.ndarray:
+        """ρ w_j, the relaxed QP's weight on each row's squared slack (``relax`` ρ; w_j the
+        ``relax_slip_weight`` on the no-slip rows, 1 on the others)."""
+        s = self.settings
+        w = np.ones(self.rows)
+        w[:self.n_slip] = s.relax_slip_weight
+        return (float(s.relax) if s.relax is not None else 1.0) * w
 
     def _fallback(self, obs: np.ndarray) -> np.ndarray:
         """``fallback="gfo"`` (the thesis): the chapter-5 GFO holding r = x_{k−1} (Remark 6.8);
