@@ -248,7 +248,8 @@ static double alpha_d(int kind, double k, double h) { return kind ? 3 * k * h * 
 PyDoc_STRVAR(cbf_rows_doc,
 "cbf_rows(n, m, ls, order, nsite, row_major, obs_q, obs_qd, touch, loc, normals, xi,\n"
 "         site_xpos, site_xmat, sites, Jp, Jr, dJp, dJr, Minv, bias, gravity_torque, Lambda,\n"
-"         params, q_min, q_max, At, b, H, Bv[, touched[, forces, turn]]) -> int\n\n"
+"         params, q_min, q_max, At, b, H, Bv[, touched[, forces, turn[, tip_forces,\n"
+"         moment]]]) -> int\n\n"
 "Fill At (A itself, rows x m, when row_major, else m x rows: the transpose of A), b, H, Bv\n"
 "(rows) of the safety filter's constraints\n"
 "A u >= b. Returns 0, or 1 when the blind model's B matrix (6.78) is singular, 2 when A or b\n"
@@ -256,20 +257,27 @@ PyDoc_STRVAR(cbf_rows_doc,
 "n) gets touch > 0.5, which fingers the rows take as touching, first of all. With forces (3 n,\n"
 "the touched forces) and turn (cos, sin of pi / ls), each contact's pyramid is turned about\n"
 "its normal so that an edge lies along its force's tangential part (FilterSettings\n"
-"pyramid_align). See\n"
+"pyramid_align). params[18:21] is the blind model's external moment about the virtual\n"
+"frame (N m, FilterSettings moment_observer_s), added to w_e of (3.5). With tip_forces (3 n,\n"
+"the measured forces of the fingertips on the object) moment (3) gets -sum_i (p_c,i - p_o) x\n"
+"f_i, the moment those forces put on the object about the virtual frame, negated. See\n"
 "blindgrasp_gym/wrappers/cbf_rows.py for the arguments.");
 
 #define NARG 24
+#define NPAR 21
 WIDE_CLONES static PyObject *cbf_rows(PyObject *self, PyObject *args) {
   int n, m, ls, o0, o1, o2, nsite, row_major;
-  PyObject *objs[NARG], *touched_obj = NULL, *forces_obj = NULL;
+  PyObject *objs[NARG], *touched_obj = NULL, *forces_obj = NULL, *tipf_obj = NULL,
+           *moment_obj = NULL;
   double turn_c = 1.0, turn_s = 0.0;
-  if (!PyArg_ParseTuple(args, "iii(iii)iiOOOOOOOOOOOOOOOOOOOOOOOO|OO(dd)", &n, &m, &ls, &o0, &o1,
+  if (!PyArg_ParseTuple(args, "iii(iii)iiOOOOOOOOOOOOOOOOOOOOOOOO|OO(dd)OO", &n, &m, &ls, &o0,
+                        &o1,
                         &o2, &nsite, &row_major, &objs[0], &objs[1], &objs[2], &objs[3],
                         &objs[4], &objs[5], &objs[6], &objs[7], &objs[8], &objs[9], &objs[10],
                         &objs[11], &objs[12], &objs[13], &objs[14], &objs[15], &objs[16],
                         &objs[17], &objs[18], &objs[19], &objs[20], &objs[21], &objs[22],
-                        &objs[23], &touched_obj, &forces_obj, &turn_c, &turn_s))
+                        &objs[23], &touched_obj, &forces_obj, &turn_c, &turn_s, &tipf_obj,
+                        &moment_obj))
     return NULL;
   if (n < 3 || n > MAXN || m < 1 || m > MAXM || ls < 3 || ls > MAXLS || o0 < 0 || o0 >= n ||
       o1 < 0 || o1 >= n || o2 < 0 || o2 >= n || nsite < n) {
@@ -283,16 +291,20 @@ WIDE_CLONES static PyObject *cbf_rows(PyObject *self, PyObject *args) {
          LAM, PAR, QMIN, QMAX, AT, BB, HH, BV };
   const Py_ssize_t len[NARG] = {m, m, n, 3 * n, 3 * n, 2 * n, 3 * (Py_ssize_t)nsite,
                                 9 * (Py_ssize_t)nsite, n, 3 * n * m, 3 * n * m, 3 * n * m,
-                                3 * n * m, m * m, m, m, 3 * ls, 18, m, m,
+                                3 * n * m, m * m, m, m, 3 * ls, NPAR, m, m,
                                 (Py_ssize_t)m * rows, rows, rows, rows};
   static const char *names[NARG] = {"q", "qd", "touch", "loc", "normals", "xi", "site_xpos",
                                     "site_xmat", "sites", "Jp", "Jr", "dJp", "dJr", "Minv",
                                     "bias", "gravity_torque", "Lambda", "params", "q_min",
                                     "q_max", "At", "b", "H", "Bv"};
-  Buf buf[NARG], tbuf, fbuf;
+  Buf buf[NARG], tbuf, fbuf, tfbuf, mbuf;
   memset(buf, 0, sizeof(buf));
   memset(&tbuf, 0, sizeof(tbuf));
   memset(&fbuf, 0, sizeof(fbuf));
+  memset(&tfbuf, 0, sizeof(tfbuf));
+  memset(&mbuf, 0, sizeof(mbuf));
+  const double *tipf = NULL;     /* the measured fingertip forces (NULL: no moment wanted) */
+  double *moment = NULL;
   const double *tforce = NULL;   /* the touched forces the pyramids turn to (NULL: none) */
   PyObject *result = NULL;
   const double *in[NARG];
@@ -308,6 +320,16 @@ WIDE_CLONES static PyObject *cbf_rows(PyObject *self, PyObject *args) {
   if (forces_obj != NULL && forces_obj != Py_None) {
     if (get_buf(forces_obj, &fbuf, 3 * n, "forces", 0) < 0) goto done;
     tforce = (const double *)fbuf.b.buf;
+  }
+  if (tipf_obj != NULL && tipf_obj != Py_None) {
+    if (get_buf(tipf_obj, &tfbuf, 3 * n, "tip_forces", 0) < 0) goto done;
+    if (moment_obj == NULL || get_buf(moment_obj, &mbuf, 3, "moment", 1) < 0) {
+      if (!PyErr_Occurred())
+        PyErr_SetString(PyExc_TypeError, "cbf_rows: tip_forces needs moment (3, written)");
+      goto done;
+    }
+    tipf = (const double *)tfbuf.b.buf;
+    moment = (double *)mbuf.b.buf;
   }
   {
     const double *q = in[Q_], *qd = in[QD], *touchf = in[TOUCH], *loc = in[LOC],
@@ -398,7 +420,20 @@ WIDE_CLONES static PyObject *cbf_rows(PyObject *self, PyObject *args) {
     double Co[6] = {0, 0, 0, 0, 0, 0}, Iww[3], we[6] = {0, 0, 0, 0, 0, 0}; /* (6.109) */
     for (int a = 0; a < 3; a++) Iww[a] = dot3(Iw[a], wo);
     cross(wo, Iww, Co + 3);
-    for (int a = 0; a < 3; a++) we[a] = mass * grav[a];
+    for (int a = 0; a < 3; a++) {
+      we[a] = mass * grav[a];
+      we[3 + a] = par[18 + a]; /* the external moment's estimate (moment_observer_s) */
+    }
+    if (moment != NULL) { /* -sum_i (p_c,i - p_o) x f_i, finger by finger from the first */
+      double acc[3] = {0.0, 0.0, 0.0};
+      for (int i = 0; i < n; i++) {
+        double r[3], rf[3];
+        for (int a = 0; a < 3; a++) r[a] = pc[i][a] - po[a];
+        cross(r, tipf + 3 * i, rf);
+        for (int a = 0; a < 3; a++) acc[a] += rf[a];
+      }
+      for (int a = 0; a < 3; a++) moment[a] = -acc[a];
+    }
 
     /* Grasp map (6.110) about the blind COM, and the contact Jacobians at p_c (3.1): the
      * fingertip body's site Jacobian shifted by r = p_c - p_t, J = J_s - [r]x J_r,
@@ -629,6 +664,8 @@ done:
     if (buf[k].held) PyBuffer_Release(&buf[k].b);
   release(&tbuf);
   release(&fbuf);
+  release(&tfbuf);
+  release(&mbuf);
   return result;
 }
 #undef NARG

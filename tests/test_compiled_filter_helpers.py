@@ -94,7 +94,7 @@ def test_rows_from_mujocos_site_arrays_are_the_rows_from_the_fingertips(flt):
     n = flt.n
     g = o[flt._igather]
     args = (flt._rows.params(), q, qd, g[:n], g[n:4 * n].reshape(n, 3),
-            g[4 * n:7 * n].reshape(n, 3), g[7 * n:].reshape(n, 2))
+            g[4 * n:7 * n].reshape(n, 3), g[7 * n:9 * n].reshape(n, 2))
     at_sites = flt._rows.build(*args, xpos, xmat, Jp, Jr, dJp, dJr, Minv, bias, sites, grav)
     own = flt._rows.build(*args, xpos[ids], xmat[ids].reshape(n, 3, 3), Jp, Jr, dJp, dJr,
                           Minv, bias - grav)

@@ -21,6 +21,7 @@ the episodes (``tests/test_reproduce.py`` runs the studies).
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import re
 import shlex
@@ -126,6 +127,8 @@ def _skip_reason(tokens: list[str]) -> str | None:
         return "needs a real CAN bus (the default --interface socketcan --channel can0)"
     if any(t in ("...", "STUDY") or t.endswith("DIR") for t in tokens):
         return "a placeholder (DIR / STUDY / ...), not a command"
+    if "--ray" in tokens and importlib.util.find_spec("ray") is None:
+        return 'Ray is not installed: pip install -e ".[distributed]" (CI installs it)'
     if tokens[:2] == ["blindgrasp", "reproduce"] and "--all" in tokens:
         return ("reproduce --all: its resets alone take ~25 s however short the episodes "
                 "(tests/test_reproduce.py runs the studies)")

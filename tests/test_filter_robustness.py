@@ -87,7 +87,7 @@ def test_the_default_is_the_robust_configuration_and_the_thesis_one_stays():
     ("joint_observer", 1.5), ("location_observer", -0.1), ("rolling_observer", 1.5),
     ("rolling_observer", float("nan")), ("rolling_observer_h", float("nan")), ("rolling_observer_h", "high"), ("rolling_observer_rest", 0.0), ("rolling_observer_rest", float("inf")), ("fallback", 3), ("relax", 0.0), ("relax", float("inf")), ("slip_margin", -0.1),
     ("mu_hat", 0.0), ("l_s", 2), ("lipschitz", -1.0), ("object_mass", 0.0),
-    ("mass_observer_s", -0.2), ("measured_rates", "yes"), ("exact", 1), ("pyramid_align", 1),
+    ("mass_observer_s", -0.2), ("moment_observer_s", -0.2), ("measured_rates", "yes"), ("exact", 1), ("pyramid_align", 1),
     ("report_barriers", 0),
     ("pyramid_align_s", -0.1), ("pyramid_align_s", float("inf")),
     ("backup", "pray"), ("backup_trigger", float("nan")), ("backup_hold_s", 0.0),
@@ -139,7 +139,8 @@ def test_predicted_rows_are_the_pyramid_of_the_blind_model_forces():
 
 def test_measured_error_margin_grows_when_the_prediction_was_optimistic():
     env = BlindGraspEnv(hand="HandModel1")
-    f = GraspSafetyFilter(env, mass_observer_s=0.0)     # the margin alone (fixed m̂_o)
+    f = GraspSafetyFilter(env, mass_observer_s=0.0,     # the margin alone (fixed m̂_o, τ̂)
+                          moment_observer_s=0.0)
     obs, info = f.reset(seed=0)
     flt = f.filter
     flt.solve(obs, np.zeros(9))
@@ -235,7 +236,7 @@ def info_hold(f, obs):
 
 def test_joint_observer_learns_a_constant_acceleration_bias():
     env = BlindGraspEnv(hand="HandModel1")
-    f = GraspSafetyFilter(env)
+    f = GraspSafetyFilter(env, moment_observer_s=0.0)   # the model fixed while it learns
     obs, _ = f.reset(seed=0)
     flt = f.filter
     u, _ = flt.solve(obs, np.zeros(9))
@@ -446,7 +447,8 @@ def test_force_based_ingredients_are_off_where_touch_measures_no_force():
     assert flt.settings.margin_gain == 0 and flt.settings.mass_observer_s == 0
     # the default's smaller no-slip margin rests on that envelope: the thesis's ε instead
     assert flt.settings.slip_margin == 0.15
-    assert set(flt.disabled) == {"margin_gain", "mass_observer_s", "slip_margin"}
+    assert set(flt.disabled) == {"margin_gain", "mass_observer_s", "moment_observer_s",
+                                 "slip_margin"}
     assert flt.settings.touch_hold_s > 0 and flt.settings.rate_limit is not None
     assert GraspConstraintFilter(env, slip_margin=0.075).settings.slip_margin == 0.075   # asked
     sim = GraspConstraintFilter(BlindGraspEnv(hand="Allegro"))
@@ -505,13 +507,15 @@ def test_backup_takes_over_when_a_contact_enters_its_margin_and_hands_back():
     leaves the fingertip at 2.5 s. With it, the first step whose measured location barrier is
     below ``backup_trigger`` switches the nominal to the robust PID for ``backup_hold_s``,
     then back to the policy, and the grasp is kept. (The rolling observer, off by default,
-    removes that model error: with it the grasp is kept without the backup. So does the
-    default's workspace row, which is left out here: this is the backup's test.)"""
+    removes that model error: with it the grasp is kept without the backup. So do the
+    default's workspace row and its moment observer, which are left out here: this is the
+    backup's test.)"""
     def run(backup, rolling=0.0):
         env = gym.make(f"BlindGrasp/Allegro-SetPoint-v{VERSIONS['Allegro']}", randomize=True,
                        horizon_s=3.0)
         f = GraspSafetyFilter(env, backup=backup, backup_release=0, backup_hold_s=0.5,
-                              rolling_observer=rolling, workspace_radius=None)
+                              rolling_observer=rolling, workspace_radius=None,
+                              moment_observer_s=0.0)
         policy = make_agent("push-away", env)
         obs, info = f.reset(seed=112)
         policy.reset()

@@ -49,6 +49,7 @@ ABLATIONS: dict[str, dict[str, Any]] = {
     "robust-no-measured_rates": {"measured_rates": False},
     "robust-no-joint_observer": {"joint_observer": 0.0},
     "robust-no-mass_observer_s": {"mass_observer_s": 0.0},
+    "robust-no-moment_observer_s": {"moment_observer_s": 0.0},
     "robust-no-relax": {"relax": None, "fallback": "gfo"},
     "robust-thesis_object": {"object_mass": "thesis", "object_size": "thesis"},
     "robust-thesis_mu_hat": {"mu_hat": "thesis"},

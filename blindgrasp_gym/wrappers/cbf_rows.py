@@ -149,7 +149,7 @@ class CompiledRows:
         """The packed parameters, or None when α₁ or α₂ has since been set to a custom
         function (the caller then uses the reference). One kept array: packed again after a
         write to the settings (:func:`settings_writes`) or a new object size; the object mass
-        (the mass observer moves it) is written on every call."""
+        and moment (the mass and moment observers move them) are written on every call."""
         s, o = self.settings, self.obj
         p = self._params
         if p is None or self._params_key != (_writes[0], o.size):
@@ -158,10 +158,11 @@ class CompiledRows:
                 return None
             p = self._params = np.array(
                 [o.mass, *o.size, *self.gravity, self.damping, s.slip_margin, s.joint_margin,
-                 s.joint_rate_margin, s.tip_margin, s.tip_rate_margin, s.nu, *a1, *a2],
-                dtype=float)
+                 s.joint_rate_margin, s.tip_margin, s.tip_rate_margin, s.nu, *a1, *a2,
+                 0.0, 0.0, 0.0], dtype=float)
             self._params_key = (_writes[0], o.size)
         p[0] = o.mass
+        p[18:21] = o.moment
         return p
 
     def build(self, params: np.ndarray, q: np.ndarray, qd: np.ndarray, touch: np.ndarray,
@@ -170,7 +171,8 @@ class CompiledRows:
               dJr: np.ndarray, Minv: np.ndarray, coriolis: np.ndarray,
               sites: np.ndarray | None = None, gravity_torque: np.ndarray | None = None,
               touched: np.ndarray | None = None, forces: np.ndarray | None = None,
-              turn: tuple[float, float] = (1.0, 0.0)
+              turn: tuple[float, float] = (1.0, 0.0), tip_forces: np.ndarray | None = None,
+              moment: np.ndarray | None = None
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(A (rows, m), b, H, B) with A u ≥ b, all entries of A and b finite, from the
         fingertips' positions ``p_t`` (n, 3), rotations ``R_pf`` (n, 3, 3) and the Coriolis
@@ -186,6 +188,9 @@ class CompiledRows:
         ``forces`` (n, 3), when given, turns each touching contact's pyramid about its normal so
         that an edge lies along that force's tangential part (``pyramid_align``;
         :func:`~blindgrasp_gym.grasp.friction.aligned_frames`), ``turn`` = (cos, sin)(π / l_s).
+        ``tip_forces`` (n, 3), the forces touch measures, with ``moment`` (3, written): the
+        moment observer's measurement −Σ_i (p_c,i − p_o) × f_i (the filter's
+        :meth:`~blindgrasp_gym.wrappers.safety_filter.GraspConstraintFilter.measured_moment`).
         Raises
         ``np.linalg.LinAlgError`` when the blind model's B̂ (6.78) is singular,
         ``FloatingPointError`` when a row is not finite."""
@@ -209,7 +214,7 @@ class CompiledRows:
                            touch, loc,
                            normals, xi, p_t, R_pf, sites, Jp, Jr, dJp, dJr, Minv, coriolis,
                            gravity_torque, self.Lambda, params, self.q_min, self.q_max, At, b,
-                           H, B, touched, forces, turn)
+                           H, B, touched, forces, turn, tip_forces, moment)
         if code == 1:
             raise np.linalg.LinAlgError("Singular matrix (blind model B̂ of (6.78))")
         if code == 2:

@@ -16,7 +16,7 @@ in M_h⁻¹(I − Jᵀ B⁻¹ J M_h⁻¹) u: pressing on a held object slows the
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -35,10 +35,13 @@ def cuboid_inertia(m: float, h: float, w: float, d: float) -> np.ndarray:
 
 @dataclass
 class BlindObjectModel:
-    """Guesses for the unknown object (§6.4.2): mass (kg) and cuboid size (m)."""
+    """Guesses for the unknown object (§6.4.2): mass (kg), cuboid size (m), and the external
+    moment about the virtual frame (N·m, the 𝒫 frame; zero in the thesis's model, whose
+    object has its centre of mass at the virtual frame: ``moment_observer_s`` estimates it)."""
 
     mass: float = 0.11
     size: tuple[float, float, float] = (0.26, 0.26, 0.26)
+    moment: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
 @dataclass
@@ -120,6 +123,8 @@ def grasp_dynamics(nominal: NominalHand, q: np.ndarray, qd: np.ndarray, p_c: np.
     Co_dx[3:] = cross3(w_o, I_w @ w_o)
     w_e = np.zeros(6)
     w_e[:3] = mass * gravity
+    if exact is None:
+        w_e[3:] = obj.moment        # the blind model's external moment (moment_observer_s)
     if external_wrench is not None:
         w_e = w_e + external_wrench
     G = grasp_map(p_c, p_o)                                             # (6.110)

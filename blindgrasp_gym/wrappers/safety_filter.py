@@ -397,6 +397,7 @@ class FilterSettings:
     relax: float | None = None           # ρ: an infeasible QP is softened, not the GFO fallback
     relax_slip_weight: float = 10.0      # w of the no-slip rows' slack in that QP (CBF rows: 1)
     mass_observer_s: float = 0.0         # τ of the object-mass estimate from touch (0: off)
+    moment_observer_s: float = 0.0       # τ of the object's external moment from touch (0: off)
     fallback: str = "gfo"                # "gfo" (Remark 6.8) or "rows" (the rows around u = 0)
     skip_feasible: bool = False          # u = u_nom exactly, no solve, when u_nom meets every row
     backup: str | None = None            # agent that replaces u_nom while a trigger holds (simplex)
@@ -439,7 +440,8 @@ class FilterSettings:
                 "moves slower than that)")
         for name in ("slip_margin", "joint_margin", "joint_rate_margin", "tip_margin",
                      "tip_rate_margin", "nu", "margin_gain",
-                     "touch_hold_s", "mass_observer_s", "pyramid_align_s"):
+                     "touch_hold_s", "mass_observer_s", "moment_observer_s",
+                     "pyramid_align_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 bad(name, "a finite number ≥ 0")
@@ -625,6 +627,7 @@ WORKSPACE_GAINS = (5.0, 50.0)
 ROBUST_SETTINGS: dict[str, Any] = dict(margin_gain=1.0, margin_decay_s=0.3, touch_hold_s=0.1,
                                        rate_limit=0.02, measured_rates=True,
                                        joint_observer=0.2, relax=1e4, mass_observer_s=0.2,
+                                       moment_observer_s=0.2,
                                        fallback="rows", backup="robust-pid", backup_release=4,
                                        backup_hold_s=0.1, pyramid_align=True,
                                        pyramid_align_s=0.1)
@@ -673,7 +676,8 @@ class GraspConstraintFilter:
         #: robustness ingredients switched off for this env, with the reason
         self.disabled: dict[str, str] = {}
         if not getattr(base, "force_sensing", True):
-            for name, off in (("margin_gain", 0.0), ("mass_observer_s", 0.0)):
+            for name, off in (("margin_gain", 0.0), ("mass_observer_s", 0.0),
+                              ("moment_observer_s", 0.0)):
                 if getattr(s, name):
                     setattr(s, name, off)
                     self.disabled[name] = ("the environment's touch measures no force (emulated "
@@ -779,11 +783,14 @@ class GraspConstraintFilter:
         self._inormal = np.stack([idx(f"{f}/normal") for f in self.fingers])
         self._ixi = np.stack([idx(f"{f}/xi") for f in self.fingers])
         self._sq, self._sqd, self._sx = lay["q"], lay["qdot"], lay["x"]
-        # contact flags, locations, normals and ξ of every finger, in that order (one gather)
-        self._igather = np.concatenate([self._icontact, self._ilocation.ravel(),
-                                        self._inormal.ravel(), self._ixi.ravel()])
-        self._rows_obs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        # contact flags, locations, normals, ξ and forces of every finger, in that order (one
+        # gather)
         self._iforce = np.stack([idx(f"{f}/force") for f in self.fingers])
+        self._igather = np.concatenate([self._icontact, self._ilocation.ravel(),
+                                        self._inormal.ravel(), self._ixi.ravel(),
+                                        self._iforce.ravel()])
+        self._moment_meas = np.zeros(3)     # the moment observer's measurement of this step
+        self._rows_obs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._ez = np.array([0.0, 0.0, 1.0])      # a unit normal for rows that are off
         # what touch memory restores: the contact flag, location, ξ and normal of each finger
         self._itouchrow = np.concatenate([self._icontact[:, None], self._ilocation, self._ixi,
@@ -942,6 +949,9 @@ class GraspConstraintFilter:
         self._roll_c0: np.ndarray | None = None     # their s ḧ₀ this step
         self.joint_bias = np.zeros(self.m)       # d̂: measured − predicted q̈ (rad/s²)
         self.object.mass = self.mass_guess       # m̂_o (the mass observer moves it)
+        self.object.moment = np.zeros(3)         # its external moment (the moment observer)
+        self._moment_last = np.zeros(3)          # that observer's last measurement, and
+        self._moment_ready = False               # whether every fingertip touched then
         self._qdd_pred: np.ndarray | None = None  # q̈ = Q u + q0 predicted last step
         self._qd_prev: np.ndarray | None = None
         # the workspace row's state: (d (m), NaN until its first step; whether the reference's
@@ -1129,13 +1139,15 @@ class GraspConstraintFilter:
         xpos, xmat, sites, Jp, Jr, dJp, dJr, Minv, bias, grav = self._nominal_terms(q, qd)
         n = self.n
         g = o_rows[self._igather]
-        touch, normals, xi = g[:n], g[4 * n:7 * n], g[7 * n:]
+        touch, normals, xi = g[:n], g[4 * n:7 * n], g[7 * n:9 * n]
         tb = self._touch = np.empty(n, dtype=bool)   # touch > 0.5, written by the kernel
         s = self.settings
+        mo = s.moment_observer_s > 0
         A, b, H, Bv = rows.build(params, q, qd, touch, g[n:4 * n], normals, xi, xpos, xmat, Jp,
                                  Jr, dJp, dJr, Minv, bias, sites, grav, tb,
                                  self._turned_by(o_rows) if s.pyramid_align else None,
-                                 self._turn)
+                                 self._turn, g[9 * n:] if mo else None,
+                                 self._moment_meas if mo else None)
         self._H, self._B = H, Bv
         s = self.settings
         # _robust_terms
@@ -1243,6 +1255,47 @@ class GraspConstraintFilter:
         k = min(1.0, self.control_dt / self.settings.mass_observer_s)
         self.object.mass += k * (m - self.object.mass)
 
+    @staticmethod
+    def measured_moment(p_t: np.ndarray, p_c: np.ndarray, forces: np.ndarray) -> np.ndarray:
+        """The moment observer's measurement (``moment_observer_s``): −Σ_i (p_c,i − p_o) × f_i
+        (N·m), with p_o the virtual frame's origin (the fingertips' centroid, (6.104)), p_c,i
+        the touched points and f_i the forces of the fingertips on the object that touch
+        measures. At rest the object's weight and these forces balance, so this is the
+        weight's moment about p_o, (p_com − p_o) × m g: what the thesis's blind model, whose
+        object has its centre of mass at p_o, leaves out of w_e in (3.5). Finger by finger
+        from the first, as the compiled rows add it."""
+        p_o = p_t.sum(axis=0) / p_t.shape[0]
+        acc = np.zeros(3)
+        for r, f in zip((p_c - p_o).tolist(), forces.tolist()):
+            acc += (r[1] * f[2] - r[2] * f[1], r[2] * f[0] - r[0] * f[2],
+                    r[0] * f[1] - r[1] * f[0])
+        return -acc
+
+    def _observe_moment(self) -> None:
+        """``moment_observer_s`` τ: the blind model's external moment about the virtual frame
+        from touch, τ̂ ← τ̂ + (T_s/τ)(τ − τ̂) with τ the last step's :meth:`measured_moment`
+        (made by its rows, with every fingertip touching; the inertial part averaged out as
+        in the mass observer), before this step's rows are built, as the mass observer; its
+        norm kept within m̂ ‖g‖ × half the guessed cuboid's diagonal (no centre of mass lies
+        farther from the fingertips' centroid). Every row of the model (contact forces (6.79),
+        joint and object accelerations (6.86), (3.5)) then has w_e = (m̂ g, τ̂): the object's
+        weight acting off the virtual frame, which the thesis's model (its centre of mass at
+        p_o) takes as an unbalanced moment that turns the object and rolls the contacts
+        under a torque that holds the real object still (docs/safety_filter.md §5)."""
+        obj = self.object
+        k = min(1.0, self.control_dt / self.settings.moment_observer_s)
+        (mx, my, mz), (ex, ey, ez) = self._moment_last.tolist(), obj.moment.tolist()
+        ex += k * (mx - ex)
+        ey += k * (my - ey)
+        ez += k * (mz - ez)
+        h, w, d = obj.size
+        cap2 = obj.mass * obj.mass * self._gravity_norm2() * 0.25 * (h * h + w * w + d * d)
+        norm2 = ex * ex + ey * ey + ez * ez
+        if norm2 > cap2:
+            c = math.sqrt(cap2 / norm2)
+            ex, ey, ez = ex * c, ey * c, ez * c
+        obj.moment[:] = (ex, ey, ez)
+
     def _joint_rows_with_bias(self, obs: np.ndarray, b: np.ndarray) -> None:
         """``joint_observer`` γ: d̂ ← d̂ + γ (q̈_measured − q̈_predicted − d̂), with q̈_measured
         the finite difference of q̇ over the last hold and q̈_predicted = Q u + q0 (6.86) of
@@ -1307,13 +1360,15 @@ class GraspConstraintFilter:
         xpos, xmat, sites, Jp, Jr, dJp, dJr, Minv, bias, grav = self._nominal_terms(q, qd)
         n = self.n
         g = obs[self._igather]        # the touch readings in one gather, then flat views of
-        touch, normals, xi = g[:n], g[4 * n:7 * n], g[7 * n:]    # it (the kernels take those)
-        self._touch = np.empty(n, dtype=bool)        # touch > 0.5, written by the kernel
+        touch, normals, xi = g[:n], g[4 * n:7 * n], g[7 * n:9 * n]   # it (the kernels take
+        self._touch = np.empty(n, dtype=bool)        # those); touch > 0.5, by the kernel
         self._rows_obs = (obs, normals, xi)
+        mo = self.settings.moment_observer_s > 0
         A, b, H, Bv = cast(CompiledRows, rows).build(    # rows is not None: params is not
             params, q, qd, touch, g[n:4 * n], normals, xi, xpos, xmat, Jp, Jr,
             dJp, dJr, Minv, bias, sites, grav, self._touch,
-            self._turned_by(obs) if self.settings.pyramid_align else None, self._turn)
+            self._turned_by(obs) if self.settings.pyramid_align else None, self._turn,
+            g[9 * n:] if mo else None, self._moment_meas if mo else None)
         self._H, self._B = H, Bv
         ns = self.n_slip
         return A, b, BarrierValues.deferred(self._cbf_names, H[ns:], Bv[ns:])
@@ -1417,6 +1472,8 @@ class GraspConstraintFilter:
             p_c = np.where(found[:, None], info["contact_points"], p_c)
         dyn = grasp_dynamics(self.nominal, q, qd, p_c, self.object, self.gravity, self.order,
                              self.damping, exact=exact)
+        if s.moment_observer_s > 0:
+            self._moment_meas[:] = self.measured_moment(p_t, p_c, obs[self._iforce])
         A = np.empty((self.n_core, m))
         b = np.empty(self.n_core)
         H = np.full(self.n_core, math.nan)        # barrier values h, B per row (NaN: none)
@@ -1582,10 +1639,11 @@ class GraspConstraintFilter:
             if pre_fast:
                 # the same as the reference lines below, touch memory, the envelope and the
                 # mass observer compiled
-                (o_rows, remembered), _ = self._robust_pre(obs)
+                (o_rows, remembered), touch_now = self._robust_pre(obs)
                 if s.touch_hold_s <= 0:
                     remembered = None
             else:
+                touch_now = None
                 o_rows, remembered = (self._remember_touch(obs) if s.touch_hold_s > 0
                                       else (obs, None))
                 if s.mass_observer_s > 0:
@@ -1593,6 +1651,8 @@ class GraspConstraintFilter:
                 if s.margin_gain > 0:
                     self._update_error_envelope(obs)
             low = None
+            if s.moment_observer_s > 0 and self._moment_ready:
+                self._observe_moment()          # from the last step's rows' measurement
             if s.pyramid_align:
                 self._update_turn_force(o_rows)
             try:
@@ -1608,6 +1668,12 @@ class GraspConstraintFilter:
                 if s.report_barriers:
                     report["barriers"] = barriers
                 built = True
+                if s.moment_observer_s > 0:
+                    # this step's measurement, for the next step's estimate (it is kept apart:
+                    # constraints() called between two steps writes _moment_meas)
+                    self._moment_ready = bool((touch_now if touch_now is not None
+                                               else obs[self._icontact] > 0.5).all())
+                    self._moment_last[:] = self._moment_meas
                 if remembered is not None and remembered.any():
                     report["remembered"] = [f for f, r in zip(self.fingers, remembered) if r]
                 fast = plan_fast
