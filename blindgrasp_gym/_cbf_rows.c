@@ -259,8 +259,9 @@ PyDoc_STRVAR(cbf_rows_doc,
 "its normal so that an edge lies along its force's tangential part (FilterSettings\n"
 "pyramid_align). params[18:21] is the blind model's external moment about the virtual\n"
 "frame (N m, FilterSettings moment_observer_s), added to w_e of (3.5). With tip_forces (3 n,\n"
-"the measured forces of the fingertips on the object) moment (3) gets -sum_i (p_c,i - p_o) x\n"
-"f_i, the moment those forces put on the object about the virtual frame, negated. See\n"
+"the measured forces of the fingertips on the object) moment (4) gets -sum_i (p_c,i - p_o) x\n"
+"f_i, the moment those forces put on the object about the virtual frame, negated, and 1 where\n"
+"every finger touches with a non-zero force (else 0). See\n"
 "blindgrasp_gym/wrappers/cbf_rows.py for the arguments.");
 
 #define NARG 24
@@ -323,9 +324,9 @@ WIDE_CLONES static PyObject *cbf_rows(PyObject *self, PyObject *args) {
   }
   if (tipf_obj != NULL && tipf_obj != Py_None) {
     if (get_buf(tipf_obj, &tfbuf, 3 * n, "tip_forces", 0) < 0) goto done;
-    if (moment_obj == NULL || get_buf(moment_obj, &mbuf, 3, "moment", 1) < 0) {
+    if (moment_obj == NULL || get_buf(moment_obj, &mbuf, 4, "moment", 1) < 0) {
       if (!PyErr_Occurred())
-        PyErr_SetString(PyExc_TypeError, "cbf_rows: tip_forces needs moment (3, written)");
+        PyErr_SetString(PyExc_TypeError, "cbf_rows: tip_forces needs moment (4, written)");
       goto done;
     }
     tipf = (const double *)tfbuf.b.buf;
@@ -426,13 +427,17 @@ WIDE_CLONES static PyObject *cbf_rows(PyObject *self, PyObject *args) {
     }
     if (moment != NULL) { /* -sum_i (p_c,i - p_o) x f_i, finger by finger from the first */
       double acc[3] = {0.0, 0.0, 0.0};
+      int valid = 1; /* every finger touching and pressing (a remembered one measures 0) */
       for (int i = 0; i < n; i++) {
         double r[3], rf[3];
+        const double *f = tipf + 3 * i;
         for (int a = 0; a < 3; a++) r[a] = pc[i][a] - po[a];
-        cross(r, tipf + 3 * i, rf);
+        cross(r, f, rf);
         for (int a = 0; a < 3; a++) acc[a] += rf[a];
+        if (!touch[i] || !(f[0] * f[0] + f[1] * f[1] + f[2] * f[2] > 0.0)) valid = 0;
       }
       for (int a = 0; a < 3; a++) moment[a] = -acc[a];
+      moment[3] = valid;
     }
 
     /* Grasp map (6.110) about the blind COM, and the contact Jacobians at p_c (3.1): the

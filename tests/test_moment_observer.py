@@ -81,9 +81,16 @@ def test_compiled_rows_take_the_moment_as_the_reference_does(hand):
     A2, b2, _ = flt.constraints_reference(o)
     m2 = flt._moment_meas.copy()
     np.testing.assert_allclose(m1, m2, rtol=1e-12, atol=1e-15)    # (p_t: MuJoCo's, the twin's)
+    assert m1[3] == m2[3] == 1.0                  # every finger touches, with a force
     p_t, p_c, forces = _touch(flt, o)
-    np.testing.assert_allclose(m2, GraspConstraintFilter.measured_moment(p_t, p_c, forces),
+    np.testing.assert_allclose(m2[:3], GraspConstraintFilter.measured_moment(p_t, p_c, forces),
                                rtol=1e-12, atol=1e-15)
+    for rows_of in (flt.constraints, flt.constraints_reference):   # a finger that lets go
+        lifted = o.copy()
+        lifted[flt._icontact[1]] = 0.0
+        lifted[flt._iforce[1]] = 0.0
+        rows_of(lifted)
+        assert flt._moment_meas[3] == 0.0
     np.testing.assert_allclose(A1, A2, rtol=1e-9, atol=1e-9 * (1 + np.abs(A2).max()))
     np.testing.assert_allclose(b1, b2, rtol=1e-9, atol=1e-9 * (1 + np.abs(b2).max()))
     assert np.abs(b1 - b0).max() > 1e-3 * (1 + np.abs(b0).max())
@@ -164,16 +171,18 @@ def test_observer_state_and_settings():
     obs, *_ = f.step(hold)                  # a measurement: the next step's estimate takes it
     np.testing.assert_array_equal(flt.object.moment, 0.0)
     first = flt._moment_last.copy()
-    assert np.linalg.norm(first) > 0
+    assert np.linalg.norm(first[:3]) > 0 and first[3] == 1.0
     obs, *_ = f.step(hold)
-    np.testing.assert_allclose(flt.object.moment, (flt.control_dt / 0.2) * first, rtol=1e-12)
+    np.testing.assert_allclose(flt.object.moment, (flt.control_dt / 0.2) * first[:3],
+                               rtol=1e-12)
     lifted = obs.astype(float)
     lifted[flt._icontact[0]] = 0.0               # a fingertip out of touch: no measurement
+    lifted[flt._iforce[0]] = 0.0                 # (touch memory keeps its rows, not a force)
     flt.solve(lifted, hold)                      # (takes the last step's, not its own)
     after = flt.object.moment.copy()
     flt.solve(lifted, hold)
     np.testing.assert_array_equal(flt.object.moment, after)
-    flt._moment_last[:] = (1e3, 0.0, 0.0)        # far beyond any centre of mass
+    flt._moment_last[:] = (1e3, 0.0, 0.0, 1.0)   # far beyond any centre of mass
     flt._observe_moment()
     cap = flt.object.mass * np.linalg.norm(flt.gravity) * 0.5 * np.linalg.norm(flt.object.size)
     assert np.linalg.norm(flt.object.moment) == pytest.approx(cap, rel=1e-3)

@@ -188,9 +188,10 @@ class CompiledRows:
         ``forces`` (n, 3), when given, turns each touching contact's pyramid about its normal so
         that an edge lies along that force's tangential part (``pyramid_align``;
         :func:`~blindgrasp_gym.grasp.friction.aligned_frames`), ``turn`` = (cos, sin)(π / l_s).
-        ``tip_forces`` (n, 3), the forces touch measures, with ``moment`` (3, written): the
+        ``tip_forces`` (n, 3), the forces touch measures, with ``moment`` (4, written): the
         moment observer's measurement −Σ_i (p_c,i − p_o) × f_i (the filter's
-        :meth:`~blindgrasp_gym.wrappers.safety_filter.GraspConstraintFilter.measured_moment`).
+        :meth:`~blindgrasp_gym.wrappers.safety_filter.GraspConstraintFilter.measured_moment`)
+        and 1.0 where every finger touches with a non-zero force, else 0.0.
         Raises
         ``np.linalg.LinAlgError`` when the blind model's B̂ (6.78) is singular,
         ``FloatingPointError`` when a row is not finite."""

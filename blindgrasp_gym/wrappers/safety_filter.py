@@ -789,7 +789,9 @@ class GraspConstraintFilter:
         self._igather = np.concatenate([self._icontact, self._ilocation.ravel(),
                                         self._inormal.ravel(), self._ixi.ravel(),
                                         self._iforce.ravel()])
-        self._moment_meas = np.zeros(3)     # the moment observer's measurement of this step
+        # the moment observer's measurement of this step: (τ, 1.0 where every finger touches
+        # with a force), written by the rows; its last step's is _moment_last (reset())
+        self._moment_meas = np.zeros(4)
         self._rows_obs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._ez = np.array([0.0, 0.0, 1.0])      # a unit normal for rows that are off
         # what touch memory restores: the contact flag, location, ξ and normal of each finger
@@ -950,8 +952,10 @@ class GraspConstraintFilter:
         self.joint_bias = np.zeros(self.m)       # d̂: measured − predicted q̈ (rad/s²)
         self.object.mass = self.mass_guess       # m̂_o (the mass observer moves it)
         self.object.moment = np.zeros(3)         # its external moment (the moment observer)
-        self._moment_last = np.zeros(3)          # that observer's last measurement, and
-        self._moment_ready = False               # whether every fingertip touched then
+        self._moment_last = np.zeros(4)          # that observer's last step's measurement
+        # m̂² times this is the square of the largest moment it may estimate (m̂ ‖g‖ × half
+        # the guessed cuboid's diagonal)
+        self._moment_cap = 0.25 * self._gravity_norm2() * sum(x * x for x in self.object.size)
         self._qdd_pred: np.ndarray | None = None  # q̈ = Q u + q0 predicted last step
         self._qd_prev: np.ndarray | None = None
         # the workspace row's state: (d (m), NaN until its first step; whether the reference's
@@ -1274,8 +1278,9 @@ class GraspConstraintFilter:
     def _observe_moment(self) -> None:
         """``moment_observer_s`` τ: the blind model's external moment about the virtual frame
         from touch, τ̂ ← τ̂ + (T_s/τ)(τ − τ̂) with τ the last step's :meth:`measured_moment`
-        (made by its rows, with every fingertip touching; the inertial part averaged out as
-        in the mass observer), before this step's rows are built, as the mass observer; its
+        (made by its rows, with every fingertip touching and pressing: a finger only touch
+        memory keeps measures no force; the inertial part averaged out as in the mass
+        observer), before this step's rows are built, as the mass observer; its
         norm kept within m̂ ‖g‖ × half the guessed cuboid's diagonal (no centre of mass lies
         farther from the fingertips' centroid). Every row of the model (contact forces (6.79),
         joint and object accelerations (6.86), (3.5)) then has w_e = (m̂ g, τ̂): the object's
@@ -1284,12 +1289,11 @@ class GraspConstraintFilter:
         under a torque that holds the real object still (docs/safety_filter.md §5)."""
         obj = self.object
         k = min(1.0, self.control_dt / self.settings.moment_observer_s)
-        (mx, my, mz), (ex, ey, ez) = self._moment_last.tolist(), obj.moment.tolist()
+        (mx, my, mz, _), (ex, ey, ez) = self._moment_last.tolist(), obj.moment.tolist()
         ex += k * (mx - ex)
         ey += k * (my - ey)
         ez += k * (mz - ez)
-        h, w, d = obj.size
-        cap2 = obj.mass * obj.mass * self._gravity_norm2() * 0.25 * (h * h + w * w + d * d)
+        cap2 = obj.mass * obj.mass * self._moment_cap
         norm2 = ex * ex + ey * ey + ez * ez
         if norm2 > cap2:
             c = math.sqrt(cap2 / norm2)
@@ -1472,8 +1476,11 @@ class GraspConstraintFilter:
             p_c = np.where(found[:, None], info["contact_points"], p_c)
         dyn = grasp_dynamics(self.nominal, q, qd, p_c, self.object, self.gravity, self.order,
                              self.damping, exact=exact)
-        if s.moment_observer_s > 0:
-            self._moment_meas[:] = self.measured_moment(p_t, p_c, obs[self._iforce])
+        if s.moment_observer_s > 0:          # as the compiled rows: the moment, and whether
+            forces = obs[self._iforce]       # every finger touches with a force
+            self._moment_meas[:3] = self.measured_moment(p_t, p_c, forces)
+            self._moment_meas[3] = float(touch.all() and bool(
+                np.all(np.einsum("ij,ij->i", forces, forces) > 0.0)))
         A = np.empty((self.n_core, m))
         b = np.empty(self.n_core)
         H = np.full(self.n_core, math.nan)        # barrier values h, B per row (NaN: none)
@@ -1639,11 +1646,10 @@ class GraspConstraintFilter:
             if pre_fast:
                 # the same as the reference lines below, touch memory, the envelope and the
                 # mass observer compiled
-                (o_rows, remembered), touch_now = self._robust_pre(obs)
+                (o_rows, remembered), _ = self._robust_pre(obs)
                 if s.touch_hold_s <= 0:
                     remembered = None
             else:
-                touch_now = None
                 o_rows, remembered = (self._remember_touch(obs) if s.touch_hold_s > 0
                                       else (obs, None))
                 if s.mass_observer_s > 0:
@@ -1651,7 +1657,7 @@ class GraspConstraintFilter:
                 if s.margin_gain > 0:
                     self._update_error_envelope(obs)
             low = None
-            if s.moment_observer_s > 0 and self._moment_ready:
+            if s.moment_observer_s > 0 and self._moment_last[3] > 0.0:
                 self._observe_moment()          # from the last step's rows' measurement
             if s.pyramid_align:
                 self._update_turn_force(o_rows)
@@ -1669,11 +1675,9 @@ class GraspConstraintFilter:
                     report["barriers"] = barriers
                 built = True
                 if s.moment_observer_s > 0:
-                    # this step's measurement, for the next step's estimate (it is kept apart:
-                    # constraints() called between two steps writes _moment_meas)
-                    self._moment_ready = bool((touch_now if touch_now is not None
-                                               else obs[self._icontact] > 0.5).all())
-                    self._moment_last[:] = self._moment_meas
+                    # this step's measurement is the next step's last one (a swap of the two
+                    # kept arrays: constraints() called between two steps writes _moment_meas)
+                    self._moment_meas, self._moment_last = self._moment_last, self._moment_meas
                 if remembered is not None and remembered.any():
                     report["remembered"] = [f for f, r in zip(self.fingers, remembered) if r]
                 fast = plan_fast
