@@ -41,7 +41,8 @@ class BlindObjectModel:
 
     mass: float = 0.11
     size: tuple[float, float, float] = (0.26, 0.26, 0.26)
-    moment: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    moment: np.ndarray = field(default_factory=lambda: np.zeros(3),
+                               compare=False)   # (an array: == would be ambiguous)
 
 
 @dataclass
