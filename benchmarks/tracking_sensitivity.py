@@ -17,8 +17,9 @@ SetPoint task), the robust PID
   fraction ``f`` of ``--fractions`` — no filter, a torque change of known size and no
   direction of its own.
 
-Over the episodes the PID holds alone, it prints the change of the mean final error
-(mean(with) / mean(alone) − 1), the median episode's change, and the filter's mean correction
+Over the episodes the PID holds alone, it prints how many of them are still held, the change
+of the mean final error over the episodes held both ways (mean(with) / mean(alone) − 1), the
+median episode's change, and the filter's mean correction
 ‖u − u_nom‖ / ‖u_nom‖. Where a perturbation smaller than the filter's correction moves the
 final error by more than 10 %, that error is set by where the contacts' stiction stops the
 object on the PID's slow integrator tail, and the relative target cannot tell a filter that
@@ -99,7 +100,9 @@ def summarise(records: list[dict], hands: list[str], fractions: list[float]) -> 
             rows.append({"hand": hand, "case": "default filter" if kind == "filter"
                          else f"white {frac:g} of ‖u‖", "fraction": frac,
                          "episodes": len(seeds), "held": len(held),
-                         "mean_change": float(np.nanmean(err) / ref.mean() - 1),
+                         # over the episodes held in both, the same seeds on each side
+                         "mean_change": float(np.nanmean(err) / ref[~np.isnan(err)].mean() - 1)
+                         if held else float("nan"),
                          "median_change": float(np.nanmedian(ratio)),
                          "within_10pct": int(np.sum(np.abs(ratio) < 0.1)),
                          "mean_correction": float(np.mean(corr)) if corr else None,
