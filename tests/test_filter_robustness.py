@@ -546,6 +546,10 @@ def test_backup_takes_over_when_a_contact_enters_its_margin_and_hands_back():
     on = [k for k, v in enumerate(flags) if v]
     assert on[-1] == last_low + hold - 1               # held for backup_hold_s, then handed back
     assert flt.stats["backup_switches"] >= 1 and flt.stats["backup_steps"] == len(on)
+    # each trigger's count: the location barrier on every low step, the release trigger off
+    assert flt.stats["backup_by_location"] == sum(low)
+    assert flt.stats["backup_by_release"] == 0
+    assert flt.stats["backup_by_infeasible"] <= flt.stats["relaxed"]
     info, flags, low, flt2 = run(None, rolling=0.3)
     assert flt2.settings.rolling_observer == 0.3
     assert FilterSettings.for_hand("Allegro").rolling_observer == 0.0

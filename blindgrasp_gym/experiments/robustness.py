@@ -195,6 +195,9 @@ def run_cell_episode(cell: Cell) -> dict[str, Any]:
     # the share of steps whose nominal the filter's backup controller drove (0 without one)
     stats = wrapped.filter.stats if fkw is not None else None
     backup_share = stats["backup_steps"] / max(1, stats["steps"]) if stats else 0.0
+    # the share of steps on which each of its triggers fired
+    triggers = {k: stats[f"backup_by_{k}"] / max(1, stats["steps"])
+                for k in ("location", "infeasible", "release")} if stats else {}
     env.close()
     return {"hand": cell.hand, "policy": cell.policy, "filter": cell.filter, "seed": cell.seed,
             "horizon_s": cell.horizon_s, "success": r.success, "failure": r.failure,
@@ -203,7 +206,8 @@ def run_cell_episode(cell: Cell) -> dict[str, Any]:
             "final_pos_error": r.final_pos_error, "final_ori_error": r.final_ori_error,
             "mean_correction": r.mean_correction, "mean_nominal_torque": r.mean_nominal_torque,
             "interventions": r.interventions, "fallbacks": r.fallbacks,
-            "backup_share": backup_share, "filter_us_per_step": r.filter_us_per_step}
+            "backup_share": backup_share, "backup_triggers": triggers,
+            "filter_us_per_step": r.filter_us_per_step}
 
 
 def run_grid(hands: Iterable[str], policies: Iterable[str], filters: Iterable[str],

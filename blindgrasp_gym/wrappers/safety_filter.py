@@ -629,8 +629,11 @@ ROBUST_SETTINGS: dict[str, Any] = dict(margin_gain=1.0, margin_decay_s=0.3, touc
                                        joint_observer=0.2, relax=1e4, mass_observer_s=0.2,
                                        moment_observer_s=0.2,
                                        fallback="rows", backup="robust-pid", backup_release=4,
-                                       backup_hold_s=0.1, pyramid_align=True,
+                                       backup_hold_s=0.01, pyramid_align=True,
                                        pyramid_align_s=0.1)
+# backup_hold_s: 0.1 s before; on the tuning seeds (100–139) every hold from one step to
+# 0.1 s kept every grasp on every hand, and the backup's share of the Allegro's steps under
+# `random` fell 23.6 → 6.8 % at 0.01 s (docs/safety_filter.md §1 item 7, §3)
 #: How the product default solves its QP (not robustness ingredients, so not in the ablation):
 #: GI, this package's dual active-set solver (:mod:`blindgrasp_gym.gi_qp`: the exact optimum,
 #: cold from u_nom; on these QPs 8–20 % less per filter step than DAQP warm-started, which was
@@ -928,7 +931,12 @@ class GraspConstraintFilter:
         if self._relaxed_qp is not None:
             self._relaxed_qp.cold_start()
         self.stats = {"steps": 0, "interventions": 0, "fallbacks": 0, "relaxed": 0,
-                      "backup_steps": 0, "backup_switches": 0, "time_s": 0.0}
+                      "backup_steps": 0, "backup_switches": 0,
+                      # the steps on which each backup trigger fired (one step may count in
+                      # more than one): a contact inside its location margin, last step's QP
+                      # infeasible, the rate limit left on backup_release of the last 10
+                      "backup_by_location": 0, "backup_by_infeasible": 0,
+                      "backup_by_release": 0, "time_s": 0.0}
         n = self.n
         self.error_envelope = np.zeros(n)        # E_i (N): measured no-slip prediction error
         # the touched forces the pyramids turn to (pyramid_align), low-passed: None until a
@@ -2077,8 +2085,12 @@ class GraspConstraintFilter:
             h = self._H[r0:r0 + 4 * self.n]
             with np.errstate(invalid="ignore"):
                 low = bool(np.any(h < s.backup_trigger))   # NaN rows (no touch) do not trigger
-        if low or self._was_relaxed or (
-                s.backup_release and self._n_released >= s.backup_release):
+        release = bool(s.backup_release) and self._n_released >= s.backup_release
+        if low or self._was_relaxed or release:
+            st = self.stats
+            st["backup_by_location"] += int(low)
+            st["backup_by_infeasible"] += int(self._was_relaxed)
+            st["backup_by_release"] += int(release)
             if self._backup_left == 0:
                 self.backup_policy.reset()        # type: ignore[union-attr]
                 self.stats["backup_switches"] += 1
