@@ -1142,7 +1142,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict:
     curve.append({"timesteps": int(model.num_timesteps), "success_rate": final["success_rate"],
                   "reached_rate": final["reached_rate"], "mean_steps": final["mean_steps"], "rms_pos_error": final["rms_pos_error"],
                   "train_cost": cb.cost, "interventions": cb.interventions,
-                  "fallbacks": cb.fallbacks})
+                  "fallbacks": cb.fallbacks, "backup_steps": cb.backup_steps})
     text = json.dumps({"final": final, "curve": curve}, indent=2, default=float)
     _save_atomically(out / "eval.json", lambda p: p.write_text(text))
     _plot_curve(curve, out / "learning_curve.png", cfg)

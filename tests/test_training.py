@@ -293,6 +293,10 @@ def test_the_last_step_is_evaluated_once_and_competes_for_the_best_model(tmp_pat
     assert [c["timesteps"] for c in curve] == [64, 128]
     assert all(0.0 <= c["reached_rate"] <= c["success_rate"] for c in curve)
     assert (tmp_path / "best_model.zip").exists() and (tmp_path / "learning_curve.png").exists()
+    # the final row carries every cumulative count the rows before it do (the plot reads them)
+    assert set(curve[0]) - {"eval_reward_tracking", "fps"} <= set(curve[-1])
+    final = json.loads((tmp_path / "eval.json").read_text())["final"]
+    assert curve[-1]["backup_steps"] == final["backup_steps"]
 
 
 def test_progress_csv_has_reward_and_fps_when_no_episode_ends(tmp_path):
